@@ -1,0 +1,5 @@
+import sys
+
+from multiarm_sca.cli import main
+
+sys.exit(main())

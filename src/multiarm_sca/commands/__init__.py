@@ -1,0 +1,1 @@
+"""Command groups of the ``multiarm-sca`` CLI; each module defines ``register(subparsers)``."""

@@ -1,0 +1,605 @@
+"""The :class:`Scene`: several arms in one Pinocchio model, their collision pairs, the key-point
+features φ(q) and their Jacobian, and a fingerprint that identifies the scene exactly."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from multiarm_sca.scene.errors import JointVectorError, SceneError
+from multiarm_sca.scene.spec import SceneSpec
+from multiarm_sca.scene.urdf import SEP, merge_urdfs, prefixed, srdf_disabled_pairs
+
+#: tolerance [rad or m] when checking joint vectors against the position limits
+LIMIT_TOL = 1e-9
+
+FINGERPRINT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One arm of a scene.
+
+    Attributes:
+        name: arm name (``left``).
+        robot: the robot (URDF) it belongs to.
+        joints: its active joint names, unprefixed, in scene order.
+        index: slice of the scene joint vector that holds its joints.
+        task_frame: prefixed name of the frame the controller moves.
+        feature_frames: prefixed names of its key-point frames.
+    """
+
+    name: str
+    robot: str
+    joints: tuple[str, ...]
+    index: slice
+    task_frame: str
+    feature_frames: tuple[str, ...]
+
+
+def _sha256_file(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+class Scene:
+    """Arms of one or more URDFs in the world (see :func:`multiarm_sca.scene.load_scene`).
+
+    Attributes:
+        name: scene name.
+        arms: the arms, in scene order.
+        n_active: number of active joints (length of q).
+        joint_names: ``arm/joint`` names of q, in order.
+        lower, upper: position limits of q [rad or m].
+        velocity_limit: velocity limits of q [rad/s or m/s].
+        model, geom_model: the reduced Pinocchio model (inactive joints locked) and its
+            collision geometry.
+        collision_pairs: pairs ``(i, j)`` of geometry indices that are checked.
+        arm_pairs: pairs ``(a, b)`` of arm indices, ``a < b``.
+        pair_collision_indices: for each arm pair, indices into ``collision_pairs``.
+        fingerprint: hex SHA-256 over URDF and mesh contents, placements, active joints,
+            fixed values, pairs and geometry options.
+    """
+
+    def __init__(self, spec: SceneSpec):
+        self.spec = spec
+        self.name = spec.name
+        self.geometry = spec.geometry
+        xml, meshes, roots = merge_urdfs(spec)
+        self._xml = xml
+        try:
+            full = pin.buildModelFromXML(xml)
+            geom_full = pin.buildGeomFromUrdfString(full, xml, pin.GeometryType.COLLISION)
+        except (RuntimeError, ValueError) as exc:
+            raise SceneError(f"Pinocchio cannot build scene '{spec.name}': {exc}") from None
+
+        robots = {r.name: r for r in spec.robots}
+        active: list[str] = []
+        for arm in spec.arms:
+            for j in arm.joints:
+                pj = prefixed(arm.robot, j)
+                if not full.existJointName(pj):
+                    raise SceneError(
+                        f"scene '{spec.name}': arm '{arm.name}' has no joint '{j}' in "
+                        f"{robots[arm.robot].urdf.name}"
+                    )
+                jm = full.joints[full.getJointId(pj)]
+                if jm.nq != 1 or jm.nv != 1:
+                    raise SceneError(
+                        f"scene '{spec.name}': joint '{j}' has nq={jm.nq}; only 1-DoF revolute "
+                        "or prismatic joints can be active"
+                    )
+                active.append(pj)
+        if len(set(active)) != len(active):
+            raise SceneError(f"scene '{spec.name}': a joint is listed in two arms")
+
+        q_ref = pin.neutral(full)
+        fixed_values: dict[str, float] = {}
+        for robot in spec.robots:
+            for jname, value in robot.fixed.items():
+                pj = prefixed(robot.name, jname)
+                if not full.existJointName(pj):
+                    raise SceneError(
+                        f"scene '{spec.name}': fixed joint '{jname}' not in robot '{robot.name}'"
+                    )
+                if pj in active:
+                    raise SceneError(f"scene '{spec.name}': joint '{jname}' is active and fixed")
+                fixed_values[pj] = value
+        lock = []
+        for jid in range(1, full.njoints):
+            jname = full.names[jid]
+            if jname in active:
+                continue
+            lock.append(jid)
+            jm = full.joints[jid]
+            if jm.nq == 1:
+                lo = full.lowerPositionLimit[jm.idx_q]
+                hi = full.upperPositionLimit[jm.idx_q]
+                value = fixed_values.get(jname, 0.0)
+                q_ref[jm.idx_q] = min(max(value, lo), hi) if lo <= hi else value
+        self.fixed_values = {
+            full.names[j]: float(q_ref[full.joints[j].idx_q])
+            for j in lock
+            if full.joints[j].nq == 1
+        }
+        self.model, self.geom_model = pin.buildReducedModel(full, geom_full, lock, q_ref)
+        model = self.model
+
+        # scene order <-> pinocchio order
+        self.n_active = len(active)
+        self.joint_names: list[str] = []
+        perm = []
+        arms: list[Arm] = []
+        start = 0
+        for arm in spec.arms:
+            for j in arm.joints:
+                jid = model.getJointId(prefixed(arm.robot, j))
+                perm.append(model.joints[jid].idx_q)
+                self.joint_names.append(f"{arm.name}{SEP}{j}")
+            frames = arm.feature_frames or ()
+            arms.append(
+                Arm(
+                    name=arm.name,
+                    robot=arm.robot,
+                    joints=arm.joints,
+                    index=slice(start, start + len(arm.joints)),
+                    task_frame=prefixed(arm.robot, arm.task_frame),
+                    feature_frames=tuple(prefixed(arm.robot, f) for f in frames),
+                )
+            )
+            start += len(arm.joints)
+        assert model.nq == self.n_active == model.nv
+        self._perm = np.asarray(perm, dtype=np.intp)  # scene k -> pinocchio idx perm[k]
+        self._to_pin = np.argsort(self._perm)  # q_pin = q[_to_pin]
+        self._identity = bool(np.all(self._perm == np.arange(self.n_active)))
+        self.lower = model.lowerPositionLimit[self._perm].copy()
+        self.upper = model.upperPositionLimit[self._perm].copy()
+        self.velocity_limit = model.velocityLimit[self._perm].copy()
+        if np.any(self.lower > self.upper) or not (
+            np.all(np.isfinite(self.lower)) and np.all(np.isfinite(self.upper))
+        ):
+            raise SceneError(f"scene '{spec.name}': active joints need finite position limits")
+
+        # which arm each joint moves
+        joint_arm = np.full(model.njoints, -1, dtype=int)
+        for a, arm in enumerate(spec.arms):
+            for j in arm.joints:
+                joint_arm[model.getJointId(prefixed(arm.robot, j))] = a
+        for jid in range(1, model.njoints):  # propagate down the tree
+            if joint_arm[jid] < 0 and joint_arm[model.parents[jid]] >= 0:
+                joint_arm[jid] = joint_arm[model.parents[jid]]
+        arms_of_robot: dict[str, list[int]] = {}
+        for a, arm in enumerate(spec.arms):
+            arms_of_robot.setdefault(arm.robot, []).append(a)
+
+        if self.geometry.mode == "convex":
+            self._make_convex()
+        # owner arm of each geometry (-1: body shared by several arms)
+        owner = []
+        link_of_geom = []
+        for g in self.geom_model.geometryObjects:
+            robot_name = g.name.split(SEP, 1)[0]
+            a = joint_arm[g.parentJoint]
+            if a < 0:
+                candidates = arms_of_robot.get(robot_name, [])
+                a = candidates[0] if len(candidates) == 1 else -1
+            owner.append(int(a))
+            link_of_geom.append(model.frames[g.parentFrame].name)
+        self.geometry_owner = np.asarray(owner)
+
+        disabled: set[frozenset[str]] = set()
+        if self.geometry.intra_arm:
+            for robot in spec.robots:
+                if robot.srdf is not None:
+                    disabled |= srdf_disabled_pairs(robot.srdf, robot.name)
+        pairs: list[tuple[int, int]] = []
+        ngeom = len(owner)
+        for i in range(ngeom):
+            for j in range(i + 1, ngeom):
+                oi, oj = owner[i], owner[j]
+                if oi >= 0 and oj >= 0 and oi != oj:
+                    pairs.append((i, j))
+                elif self.geometry.intra_arm and (oi >= 0 or oj >= 0):
+                    gi = self.geom_model.geometryObjects[i]
+                    gj = self.geom_model.geometryObjects[j]
+                    if gi.parentJoint == gj.parentJoint:
+                        continue
+                    if frozenset((link_of_geom[i], link_of_geom[j])) in disabled:
+                        continue
+                    pairs.append((i, j))
+        if not pairs:
+            raise SceneError(f"scene '{spec.name}': no collision pairs between arms")
+        self.collision_pairs = pairs
+        for i, j in pairs:
+            self.geom_model.addCollisionPair(pin.CollisionPair(i, j))
+        n_arms = len(arms)
+        self.arm_pairs = [(a, b) for a in range(n_arms) for b in range(a + 1, n_arms)]
+        self.pair_collision_indices: dict[tuple[int, int], np.ndarray] = {}
+        for a, b in self.arm_pairs:
+            idx = [
+                k
+                for k, (i, j) in enumerate(pairs)
+                if {owner[i], owner[j]} == {a, b}
+            ]
+            self.pair_collision_indices[(a, b)] = np.asarray(idx, dtype=np.intp)
+
+        # key points
+        for arm_i, arm in enumerate(arms):
+            if not arm.feature_frames:
+                arms[arm_i] = Arm(
+                    **{
+                        **arm.__dict__,
+                        "feature_frames": self._auto_feature_frames(spec.arms[arm_i], arm),
+                    }
+                )
+        self.arms = arms
+        self._roots = roots
+        self._meshes = meshes
+        self._setup_points()
+        self.fingerprint = self._compute_fingerprint()
+
+    # ------------------------------------------------------------------ geometry
+    def _make_convex(self) -> None:
+        for g in self.geom_model.geometryObjects:
+            geo = g.geometry
+            if hasattr(geo, "buildConvexHull"):
+                geo.buildConvexHull(True, "Qt")
+                g.geometry = geo.convex
+
+    # ------------------------------------------------------------------ features
+    def _auto_feature_frames(self, arm_spec, arm: Arm, n_points: int = 6) -> tuple[str, ...]:
+        """Joint origins along the chain plus the task frame: the last ``n_points`` that move."""
+        model = self.model
+        names = [prefixed(arm.robot, j) for j in arm.joints] + [arm.task_frame]
+        data = model.createData()
+        rng = np.random.default_rng(0)
+        pos = []
+        for _ in range(2):
+            q = rng.uniform(self.lower, self.upper)
+            pin.framesForwardKinematics(model, data, q[self._to_pin])
+            pos.append([data.oMf[model.getFrameId(n)].translation.copy() for n in names])
+        p0, p1 = np.asarray(pos[0]), np.asarray(pos[1])
+        keep: list[int] = []
+        for k in range(len(names)):
+            if np.linalg.norm(p0[k] - p1[k]) < 1e-6:
+                continue  # does not move with the arm
+            if keep and np.linalg.norm(p0[k] - p0[keep[-1]]) < 1e-3:
+                keep[-1] = k  # same point as the previous one: keep the later frame
+                continue
+            keep.append(k)
+        return tuple(names[k] for k in keep[-n_points:])
+
+    def _setup_points(self) -> None:
+        model = self.model
+        fids, parents, offsets, owners = [], [], [], []
+        for a, arm in enumerate(self.arms):
+            for fname in [*arm.feature_frames]:
+                if not model.existFrame(fname):
+                    raise SceneError(
+                        f"scene '{self.name}': arm '{arm.name}' has no frame "
+                        f"'{fname.split(SEP, 1)[1]}'"
+                    )
+                fid = model.getFrameId(fname)
+                fids.append(fid)
+                parents.append(model.frames[fid].parentJoint)
+                offsets.append(model.frames[fid].placement.translation.copy())
+                owners.append(a)
+        self._point_frames = np.asarray(fids, dtype=np.intp)
+        self._point_parents = np.asarray(parents, dtype=np.intp)
+        self._point_offsets = np.asarray(offsets)
+        self.point_arm = np.asarray(owners, dtype=np.intp)
+        self.n_points = len(fids)
+        self.n_features = 3 * self.n_points
+        mask = np.zeros((self.n_points, model.nv))
+        for k, jid in enumerate(parents):
+            for s in model.supports[jid]:
+                if s > 0:
+                    mask[k, model.joints[s].idx_v] = 1.0
+        self._point_mask = mask
+        tmask = np.zeros((len(self.arms), model.nv))
+        self._task_frames = []
+        for a, arm in enumerate(self.arms):
+            if not model.existFrame(arm.task_frame):
+                raise SceneError(
+                    f"scene '{self.name}': arm '{arm.name}' has no task frame "
+                    f"'{arm.task_frame.split(SEP, 1)[1]}'"
+                )
+            fid = model.getFrameId(arm.task_frame)
+            self._task_frames.append(fid)
+            for s in model.supports[model.frames[fid].parentJoint]:
+                if s > 0:
+                    tmask[a, model.joints[s].idx_v] = 1.0
+        self._task_mask = tmask
+        # base frame of the first arm: the features are expressed in it
+        first = self.spec.arms[0]
+        base_name = (
+            prefixed(first.robot, first.base_frame) if first.base_frame else self._roots[first.robot]
+        )
+        if not model.existFrame(base_name):
+            raise SceneError(f"scene '{self.name}': no base frame '{base_name}'")
+        data = model.createData()
+        pin.framesForwardKinematics(model, data, pin.neutral(model))
+        base = data.oMf[model.getFrameId(base_name)]
+        self.base_rotation = base.rotation.copy()
+        self.base_translation = base.translation.copy()
+        self._base_identity = bool(
+            np.allclose(self.base_rotation, np.eye(3)) and np.allclose(self.base_translation, 0)
+        )
+
+    def feature_columns(self, arms) -> np.ndarray:
+        """Indices of the feature columns of the given arms (names or indices), in scene order."""
+        idx = sorted(self.arm_index(a) for a in arms)
+        pts = np.flatnonzero(np.isin(self.point_arm, idx))
+        return (3 * pts[:, None] + np.arange(3)[None, :]).ravel()
+
+    def arm_index(self, arm) -> int:
+        if isinstance(arm, int | np.integer):
+            if not 0 <= int(arm) < len(self.arms):
+                raise SceneError(f"scene '{self.name}' has no arm {arm}")
+            return int(arm)
+        for i, a in enumerate(self.arms):
+            if a.name == arm:
+                return i
+        raise SceneError(
+            f"scene '{self.name}' has no arm '{arm}' (arms: {', '.join(a.name for a in self.arms)})"
+        )
+
+    def kinematics(self) -> Kinematics:
+        """A fresh evaluator of φ, its Jacobian and the task frames (owns its Pinocchio data)."""
+        return Kinematics(self)
+
+    @cached_property
+    def _kin(self) -> Kinematics:
+        return Kinematics(self)
+
+    def features(self, Q: np.ndarray, check: bool = True) -> np.ndarray:
+        """Key-point features φ(q) of a batch.
+
+        Args:
+            Q: (N, n_active) or (n_active,) joint vectors in scene order [rad or m].
+            check: validate shape, finiteness and limits first.
+
+        Returns:
+            (N, n_features) (or (n_features,)) positions [m] of the key points, stacked
+            ``[x, y, z]`` per point, arms in scene order, expressed in the first arm's base frame.
+        """
+        Q = np.asarray(Q, dtype=float)
+        single = Q.ndim == 1
+        Q2 = Q[None] if single else Q
+        if check:
+            self.check_batch(Q2)
+        out = np.empty((Q2.shape[0], self.n_features))
+        kin = self._kin
+        for n in range(Q2.shape[0]):
+            out[n] = kin.positions(Q2[n])
+        return out[0] if single else out
+
+    def feature_jacobian(self, q: np.ndarray) -> np.ndarray:
+        """∂φ/∂q at q: (n_features, n_active), columns in scene order."""
+        q = self.check_q(q)
+        phi, jac = self._kin.features_and_jacobian(q)
+        return jac.copy()
+
+    # ------------------------------------------------------------------ checks
+    def check_q(self, q, what: str = "q") -> np.ndarray:
+        """Return q as a float array of shape (n_active,), or raise :class:`JointVectorError`."""
+        arr = np.asarray(q, dtype=float)
+        if arr.shape != (self.n_active,):
+            raise JointVectorError(
+                f"{what} has shape {arr.shape}; scene '{self.name}' needs ({self.n_active},)", q
+            )
+        self._check_values(arr[None], what)
+        return arr
+
+    def check_batch(self, Q, what: str = "Q") -> np.ndarray:
+        arr = np.asarray(Q, dtype=float)
+        if arr.ndim != 2 or arr.shape[1] != self.n_active:
+            raise JointVectorError(
+                f"{what} has shape {arr.shape}; scene '{self.name}' needs (N, {self.n_active})", Q
+            )
+        self._check_values(arr, what)
+        return arr
+
+    def _check_values(self, arr: np.ndarray, what: str) -> None:
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            n, k = np.argwhere(bad)[0]
+            raise JointVectorError(
+                f"{what} is not finite: {self.joint_names[k]} = {arr[n, k]}"
+                + (f" (row {n})" if arr.shape[0] > 1 else ""),
+                arr,
+            )
+        out = (arr < self.lower - LIMIT_TOL) | (arr > self.upper + LIMIT_TOL)
+        if out.any():
+            n, k = np.argwhere(out)[0]
+            raise JointVectorError(
+                f"{what} outside the joint limits: {self.joint_names[k]} = {arr[n, k]:.6g} not in "
+                f"[{self.lower[k]:.6g}, {self.upper[k]:.6g}]"
+                + (f" (row {n})" if arr.shape[0] > 1 else ""),
+                arr,
+            )
+
+    def to_pinocchio(self, Q: np.ndarray) -> np.ndarray:
+        """Reorder scene-order joint vectors (..., n_active) to Pinocchio's order."""
+        return Q if self._identity else Q[..., self._to_pin]
+
+    def from_pinocchio(self, Q: np.ndarray) -> np.ndarray:
+        return Q if self._identity else Q[..., self._perm]
+
+    @cached_property
+    def home(self) -> np.ndarray:
+        """A configuration inside the limits: the middle of each joint range."""
+        return 0.5 * (self.lower + self.upper)
+
+    # ------------------------------------------------------------------ identity
+    def _compute_fingerprint(self) -> str:
+        robots = []
+        for r in self.spec.robots:
+            robots.append(
+                {
+                    "name": r.name,
+                    "urdf": _sha256_file(r.urdf),
+                    "meshes": sorted(_sha256_file(p) for p in self._meshes[r.name]),
+                    "xyz": [round(v, 12) for v in r.xyz],
+                    "rpy": [round(v, 12) for v in r.rpy],
+                }
+            )
+        gm = self.geom_model.geometryObjects
+        doc = {
+            "version": FINGERPRINT_VERSION,
+            "robots": robots,
+            "arms": [{"name": a.name, "robot": a.robot, "joints": list(a.joints)} for a in self.arms],
+            "fixed": {k: round(v, 12) for k, v in sorted(self.fixed_values.items())},
+            "pairs": [[gm[i].name, gm[j].name] for i, j in self.collision_pairs],
+            "geometry": {
+                "mode": self.geometry.mode,
+                "inflation": self.geometry.inflation,
+                "intra_arm": self.geometry.intra_arm,
+            },
+        }
+        return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+    def feature_spec(self) -> dict:
+        """What φ is: the key-point frames per arm and the base frame (stored in model files)."""
+        return {
+            "arms": [a.name for a in self.arms],
+            "frames": [list(a.feature_frames) for a in self.arms],
+            "n_features": self.n_features,
+        }
+
+    def describe(self) -> str:
+        lines = [f"scene       {self.name}", f"fingerprint {self.fingerprint}"]
+        lines.append(
+            f"arms        {len(self.arms)}   active joints {self.n_active}   "
+            f"features {self.n_features} ({self.n_points} key points)"
+        )
+        lines.append(
+            f"geometry    {len(self.geom_model.geometryObjects)} objects, mode {self.geometry.mode}, "
+            f"inflation {self.geometry.inflation} m, {len(self.collision_pairs)} collision pairs"
+        )
+        for a, b in self.arm_pairs:
+            lines.append(
+                f"  pair {self.arms[a].name}-{self.arms[b].name}: "
+                f"{len(self.pair_collision_indices[(a, b)])} geometry pairs"
+            )
+        for arm in self.arms:
+            robot = next(r for r in self.spec.robots if r.name == arm.robot)
+            lines.append(
+                f"arm {arm.name}  (robot {arm.robot}: {robot.urdf.name}, xyz {list(robot.xyz)}, "
+                f"rpy {list(robot.rpy)})"
+            )
+            lines.append(f"  task frame {arm.task_frame.split(SEP, 1)[1]}")
+            lines.append(
+                "  key points " + ", ".join(f.split(SEP, 1)[1] for f in arm.feature_frames)
+            )
+            for k in range(arm.index.start, arm.index.stop):
+                lines.append(
+                    f"  {self.joint_names[k]:<28} [{self.lower[k]:+.4f}, {self.upper[k]:+.4f}]"
+                    f"  vmax {self.velocity_limit[k]:.3f}"
+                )
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return (
+            f"Scene({self.name!r}, arms={[a.name for a in self.arms]}, n_active={self.n_active}, "
+            f"fingerprint={self.fingerprint[:12]})"
+        )
+
+
+class Kinematics:
+    """Forward kinematics of a scene with preallocated buffers: φ(q), ∂φ/∂q, task frames.
+
+    The same code computes features for training (:meth:`Scene.features`) and at run time.
+    Jacobians are derived from Pinocchio's joint Jacobians (``computeJointJacobians``, world
+    frame): for a point p attached to the chain, ``J_p = J_v − [p]× J_ω`` over its supporting
+    joints. Not thread-safe: create one per thread with :meth:`Scene.kinematics`.
+    """
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self.model = scene.model
+        self.data = scene.model.createData()
+        n = scene.n_points
+        self._fids = [int(f) for f in scene._point_frames]
+        self._task_frames = [int(f) for f in scene._task_frames]
+        self._oMf = self.data.oMf
+        self._P = np.empty((n, 3))
+        # S (3n × 6) maps the world-frame joint Jacobian (6 × nv) to the point Jacobians:
+        # rows [I₃, −[p]×] per point, so that J_p = S_k J = J_v − [p]× J_ω.
+        S = np.zeros((n, 3, 6))
+        S[:, :, :3] = np.eye(3)
+        self._S = S
+        # −[p]× = [[0, z, −y], [−z, 0, x], [y, −x, 0]]
+        self._skew_rows = np.array([0, 0, 1, 1, 2, 2])
+        self._skew_cols = np.array([4, 5, 3, 5, 3, 4])
+        self._skew_src = np.array([2, 1, 2, 0, 1, 0])
+        self._skew_sign = np.array([1.0, -1.0, -1.0, 1.0, 1.0, -1.0])
+        self._mask = np.repeat(scene._point_mask, 3, axis=0)  # (3n, nv)
+        n_arms = len(scene.arms)
+        self._T = np.empty((n_arms, 3))
+        TS = np.zeros((n_arms, 6, 6))
+        TS[:, :3, :3] = np.eye(3)
+        TS[:, 3:, 3:] = np.eye(3)
+        self._TS = TS
+        self.phi = np.empty(scene.n_features)
+        self.jac = np.empty((scene.n_features, scene.n_active))
+
+    def positions(self, q: np.ndarray) -> np.ndarray:
+        """φ(q) without Jacobian (q in scene order, unchecked)."""
+        pin.framesForwardKinematics(self.model, self.data, self.scene.to_pinocchio(q))
+        self._fill_points()
+        return self._express(self._P).ravel().copy()
+
+    def _fill_points(self) -> None:
+        P = self._P
+        oMf = self._oMf
+        for k, f in enumerate(self._fids):
+            P[k] = oMf[f].translation
+
+    def _express(self, P: np.ndarray) -> np.ndarray:
+        sc = self.scene
+        if sc._base_identity:
+            return P
+        return (P - sc.base_translation) @ sc.base_rotation
+
+    def features_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(φ(q) (n_features,), ∂φ/∂q (n_features, n_active)); buffers are reused per call."""
+        sc = self.scene
+        pin.computeJointJacobians(self.model, self.data, sc.to_pinocchio(q))
+        pin.updateFramePlacements(self.model, self.data)
+        self._fill_points()
+        P = self._P
+        S = self._S
+        S[:, self._skew_rows, self._skew_cols] = P[:, self._skew_src] * self._skew_sign
+        jac = (S.reshape(-1, 6) @ self.data.J) * self._mask
+        if not sc._base_identity:
+            R = sc.base_rotation
+            jac = (R.T @ jac.reshape(sc.n_points, 3, -1)).reshape(sc.n_features, -1)
+        if not sc._identity:
+            jac = jac[:, sc._perm]
+        self.phi[:] = self._express(P).ravel()
+        self.jac[:] = jac
+        return self.phi, self.jac
+
+    def task(self, twist: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Task frames after :meth:`features_and_jacobian` (same q): positions (n_arms, 3)
+        [m, world] and Jacobians (n_arms, 3 or 6, n_active) (linear velocity of the frame
+        origin; with ``twist`` also the angular velocity, world frame). Buffers are reused."""
+        sc = self.scene
+        oMf = self._oMf
+        T = self._T
+        for a, fid in enumerate(self._task_frames):
+            T[a] = oMf[fid].translation
+        S = self._TS
+        S[:, self._skew_rows, self._skew_cols] = T[:, self._skew_src] * self._skew_sign
+        rows = 6 if twist else 3
+        jac = (S[:, :rows].reshape(-1, 6) @ self.data.J).reshape(len(sc.arms), rows, -1)
+        jac *= sc._task_mask[:, None, :]
+        if not sc._identity:
+            jac = jac[:, :, sc._perm]
+        return T, jac

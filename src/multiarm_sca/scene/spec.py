@@ -1,0 +1,184 @@
+"""Scene description: robots placed in the world, arms as joint subsets, geometry options.
+
+A scene file is TOML::
+
+    name = "panda-pair"
+
+    [geometry]            # optional
+    mode = "mesh"         # "mesh" (exact, as shipped) or "convex" (convex hulls)
+    inflation = 0.0       # [m] added to every collision geometry's security margin
+    intra_arm = false     # also check pairs inside one arm / arm-body, filtered by the SRDF
+
+    [[robots]]
+    name = "left"                                   # prefix of its links and joints
+    urdf = "erd:panda_description/urdf/panda.urdf"  # erd:, package:// or a path
+    srdf = "erd:panda_description/srdf/panda.srdf"  # optional, for intra-arm filtering
+    xyz = [0.0, 0.0, 0.0]                           # [m] base placement in the world
+    rpy = [0.0, 0.0, 0.0]                           # [rad] roll pitch yaw
+    fixed = { panda_finger_joint1 = 0.0 }           # values of inactive joints (default 0)
+
+    [[arms]]
+    name = "left"
+    robot = "left"
+    joints = ["panda_joint1", ...]                  # active joints, in scene order
+    task_frame = "panda_hand_tcp"
+    feature_frames = ["panda_link3", ...]           # optional; key points of φ(q)
+    base_frame = "panda_link0"                      # optional; default the robot's root link
+
+Arms appear in the order given; the active joint vector q is the concatenation of their joints.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from multiarm_sca.scene.errors import SceneError
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    name: str
+    urdf: Path
+    srdf: Path | None = None
+    xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    fixed: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ArmSpec:
+    name: str
+    robot: str
+    joints: tuple[str, ...]
+    task_frame: str
+    feature_frames: tuple[str, ...] | None = None
+    base_frame: str | None = None
+
+
+@dataclass(frozen=True)
+class GeometryOptions:
+    mode: str = "mesh"
+    inflation: float = 0.0
+    intra_arm: bool = False
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    name: str
+    robots: tuple[RobotSpec, ...]
+    arms: tuple[ArmSpec, ...]
+    geometry: GeometryOptions = GeometryOptions()
+    source: str = ""
+
+
+def _vec3(value: Any, what: str) -> tuple[float, float, float]:
+    if value is None:
+        return (0.0, 0.0, 0.0)
+    if (
+        not isinstance(value, list | tuple)
+        or len(value) != 3
+        or not all(isinstance(v, int | float) and math.isfinite(v) for v in value)
+    ):
+        raise SceneError(f"{what} must be a list of 3 finite numbers, got {value!r}")
+    return (float(value[0]), float(value[1]), float(value[2]))
+
+
+def _require(table: dict, key: str, what: str, kind: type | tuple[type, ...] = str):
+    if key not in table:
+        raise SceneError(f"{what}: missing key '{key}'")
+    value = table[key]
+    if not isinstance(value, kind):
+        raise SceneError(f"{what}: '{key}' has the wrong type ({type(value).__name__})")
+    return value
+
+
+def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
+    """Validate a parsed scene table (see the module docstring for the schema)."""
+    from multiarm_sca.scene.paths import resolve_path
+
+    name = data.get("name", Path(source).stem if source else "scene")
+    if not isinstance(name, str) or not name:
+        raise SceneError(f"{source}: 'name' must be a non-empty string")
+    robots_raw = data.get("robots")
+    arms_raw = data.get("arms")
+    if not isinstance(robots_raw, list) or not robots_raw:
+        raise SceneError(f"{source}: needs at least one [[robots]] table")
+    if not isinstance(arms_raw, list) or len(arms_raw) < 2:
+        raise SceneError(f"{source}: needs at least two [[arms]] tables")
+    robots = []
+    for i, r in enumerate(robots_raw):
+        what = f"{source}: robots[{i}]"
+        rname = _require(r, "name", what)
+        urdf = resolve_path(_require(r, "urdf", what), base_dir)
+        srdf = resolve_path(r["srdf"], base_dir) if r.get("srdf") else None
+        fixed = r.get("fixed", {})
+        if not isinstance(fixed, dict) or not all(
+            isinstance(v, int | float) for v in fixed.values()
+        ):
+            raise SceneError(f"{what}: 'fixed' must map joint names to numbers")
+        robots.append(
+            RobotSpec(
+                name=rname,
+                urdf=urdf,
+                srdf=srdf,
+                xyz=_vec3(r.get("xyz"), f"{what}.xyz"),
+                rpy=_vec3(r.get("rpy"), f"{what}.rpy"),
+                fixed={k: float(v) for k, v in fixed.items()},
+            )
+        )
+    names = [r.name for r in robots]
+    if len(set(names)) != len(names):
+        raise SceneError(f"{source}: robot names must be unique, got {names}")
+    arms = []
+    for i, a in enumerate(arms_raw):
+        what = f"{source}: arms[{i}]"
+        aname = _require(a, "name", what)
+        robot = a.get("robot", aname if len(robots) > 1 else robots[0].name)
+        if robot not in names:
+            raise SceneError(f"{what}: unknown robot '{robot}' (robots: {', '.join(names)})")
+        joints = _require(a, "joints", what, list)
+        if not joints or not all(isinstance(j, str) for j in joints):
+            raise SceneError(f"{what}: 'joints' must be a non-empty list of joint names")
+        ff = a.get("feature_frames")
+        if ff is not None and (not isinstance(ff, list) or not all(isinstance(f, str) for f in ff)):
+            raise SceneError(f"{what}: 'feature_frames' must be a list of frame names")
+        arms.append(
+            ArmSpec(
+                name=aname,
+                robot=robot,
+                joints=tuple(joints),
+                task_frame=_require(a, "task_frame", what),
+                feature_frames=tuple(ff) if ff else None,
+                base_frame=a.get("base_frame"),
+            )
+        )
+    anames = [a.name for a in arms]
+    if len(set(anames)) != len(anames):
+        raise SceneError(f"{source}: arm names must be unique, got {anames}")
+    g = data.get("geometry", {})
+    mode = g.get("mode", "mesh")
+    if mode not in ("mesh", "convex"):
+        raise SceneError(f"{source}: geometry.mode must be 'mesh' or 'convex', got {mode!r}")
+    inflation = g.get("inflation", 0.0)
+    if not isinstance(inflation, int | float) or inflation < 0:
+        raise SceneError(f"{source}: geometry.inflation must be a number >= 0")
+    geometry = GeometryOptions(
+        mode=mode, inflation=float(inflation), intra_arm=bool(g.get("intra_arm", False))
+    )
+    return SceneSpec(
+        name=name, robots=tuple(robots), arms=tuple(arms), geometry=geometry, source=source
+    )
+
+
+def read_scene_file(path: Path) -> SceneSpec:
+    if not path.is_file():
+        raise SceneError(f"scene file not found: {path}")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"invalid TOML in scene file {path}: {exc}") from None
+    return spec_from_dict(data, path.parent.resolve(), str(path))

@@ -1,0 +1,124 @@
+"""Merge several URDFs into one model: prefixed names, world placements, absolute mesh paths."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+from multiarm_sca.scene.errors import SceneError
+from multiarm_sca.scene.paths import resolve_path
+from multiarm_sca.scene.spec import SceneSpec
+
+SEP = "/"
+WORLD = "world"
+
+
+def prefixed(robot: str, name: str) -> str:
+    return f"{robot}{SEP}{name}"
+
+
+def _parse(path: Path) -> ET.Element:
+    if not path.is_file():
+        raise SceneError(f"URDF not found: {path}")
+    try:
+        return ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise SceneError(f"invalid URDF XML in {path}: {exc}") from None
+
+
+def merge_urdfs(spec: SceneSpec) -> tuple[str, dict[str, list[Path]], dict[str, str]]:
+    """Build the XML of one URDF holding every robot of ``spec``.
+
+    Visual elements are dropped (only collision geometry is used). Every link and joint name
+    is prefixed with ``<robot>/``; each robot's root link hangs from a common ``world`` link by a
+    fixed joint at its placement.
+
+    Returns:
+        (xml, meshes per robot, root link per robot (prefixed)).
+    """
+    out = ET.Element("robot", {"name": spec.name})
+    ET.SubElement(out, "link", {"name": WORLD})
+    meshes: dict[str, list[Path]] = {}
+    roots: dict[str, str] = {}
+    for robot in spec.robots:
+        root = _parse(robot.urdf)
+        base_dir = robot.urdf.parent
+        links = root.findall("link")
+        joints = root.findall("joint")
+        children = {j.find("child").get("link") for j in joints if j.find("child") is not None}
+        root_links = [lk.get("name") for lk in links if lk.get("name") not in children]
+        if len(root_links) != 1:
+            raise SceneError(f"{robot.urdf}: expected one root link, found {root_links}")
+        roots[robot.name] = prefixed(robot.name, root_links[0])
+        found: list[Path] = []
+        for lk in links:
+            new = ET.SubElement(out, "link", {"name": prefixed(robot.name, lk.get("name"))})
+            for child in lk:
+                if child.tag == "visual":
+                    continue
+                new.append(child)
+            for mesh in new.iter("mesh"):
+                path = resolve_path(mesh.get("filename", ""), base_dir)
+                if not path.is_file():
+                    raise SceneError(f"mesh not found: {path} (referenced by {robot.urdf})")
+                mesh.set("filename", str(path))
+                found.append(path)
+        for jt in joints:
+            jt.set("name", prefixed(robot.name, jt.get("name")))
+            for tag in ("parent", "child"):
+                el = jt.find(tag)
+                el.set("link", prefixed(robot.name, el.get("link")))
+            mimic = jt.find("mimic")
+            if mimic is not None:
+                mimic.set("joint", prefixed(robot.name, mimic.get("joint")))
+            out.append(jt)
+        fix = ET.SubElement(
+            out, "joint", {"name": prefixed(robot.name, "world_joint"), "type": "fixed"}
+        )
+        ET.SubElement(fix, "parent", {"link": WORLD})
+        ET.SubElement(fix, "child", {"link": roots[robot.name]})
+        ET.SubElement(
+            fix,
+            "origin",
+            {
+                "xyz": " ".join(repr(v) for v in robot.xyz),
+                "rpy": " ".join(repr(v) for v in robot.rpy),
+            },
+        )
+        meshes[robot.name] = sorted(set(found))
+    return ET.tostring(out, encoding="unicode"), meshes, roots
+
+
+def srdf_disabled_pairs(path: Path, robot: str) -> set[frozenset[str]]:
+    """Link pairs (prefixed) whose collisions the SRDF disables."""
+    if not path.is_file():
+        raise SceneError(f"SRDF not found: {path}")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise SceneError(f"invalid SRDF XML in {path}: {exc}") from None
+    pairs = set()
+    for el in root.iter("disable_collisions"):
+        a, b = el.get("link1"), el.get("link2")
+        if a and b:
+            pairs.add(frozenset((prefixed(robot, a), prefixed(robot, b))))
+    return pairs
+
+
+def rpy_to_matrix(rpy: tuple[float, float, float]):
+    import numpy as np
+
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
+    rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
+    return rz @ ry @ rx

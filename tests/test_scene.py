@@ -1,0 +1,167 @@
+import numpy as np
+import pytest
+
+from multiarm_sca.scene import JointVectorError, SceneError, builtin_scenes, load_scene
+
+
+def test_builtins_listed():
+    assert {"panda-pair", "baxter", "panda-trio"} <= set(builtin_scenes())
+
+
+def test_panda_pair_matches_design(panda_pair):
+    s = panda_pair
+    assert s.n_active == 14
+    assert [a.name for a in s.arms] == ["left", "right"]
+    assert s.joint_names[:7] == [f"left/panda_joint{i}" for i in range(1, 8)]
+    assert s.joint_names[7:] == [f"right/panda_joint{i}" for i in range(1, 8)]
+    np.testing.assert_allclose(s.lower[:7], [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+    np.testing.assert_allclose(s.upper[7:], [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+    # every (left geometry, right geometry) pair, link0, hand and fingers included: 17 x 17
+    assert len(s.collision_pairs) == 17 * 17
+    names = {s.geom_model.geometryObjects[i].name.split("/")[0] for i, _ in s.collision_pairs}
+    assert names == {"left"}
+    assert s.n_features == 36
+    # right arm base at (1, 0, 0) rotated pi about z: at q = 0 its joint-3 origin mirrors the left's
+    q = np.clip(np.zeros(14), s.lower, s.upper)
+    phi = s.features(q).reshape(12, 3)
+    np.testing.assert_allclose(phi[6] - [1.0, 0, 0], phi[0] * [-1, -1, 1], atol=1e-9)
+    assert all(f.endswith("panda_hand_tcp") for f in (s.arms[0].task_frame, s.arms[1].task_frame))
+
+
+@pytest.mark.parametrize("name", ["panda-pair", "baxter", "panda-trio"])
+def test_feature_jacobian_matches_finite_differences(name):
+    s = load_scene(name)
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        q = rng.uniform(s.lower + 1e-3, s.upper - 1e-3)
+        jac = s.feature_jacobian(q)
+        eps = 1e-6
+        fd = np.empty_like(jac)
+        for k in range(s.n_active):
+            dq = np.zeros(s.n_active)
+            dq[k] = eps
+            fd[:, k] = (s.features(q + dq) - s.features(q - dq)) / (2 * eps)
+        np.testing.assert_allclose(jac, fd, atol=1e-7)
+
+
+def test_task_jacobian_matches_pinocchio(panda_pair):
+    import pinocchio as pin
+
+    s = panda_pair
+    q = np.random.default_rng(0).uniform(s.lower, s.upper)
+    kin = s.kinematics()
+    kin.features_and_jacobian(q)
+    pos, jac = kin.task(twist=True)
+    m, d = s.model, s.model.createData()
+    pin.computeJointJacobians(m, d, q)
+    pin.updateFramePlacements(m, d)
+    for a, fid in enumerate(s._task_frames):
+        np.testing.assert_allclose(pos[a], d.oMf[fid].translation, atol=1e-12)
+        ref = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+        np.testing.assert_allclose(jac[a], ref, atol=1e-12)
+
+
+def test_features_batched_equals_single(panda_pair):
+    s = panda_pair
+    Q = np.random.default_rng(1).uniform(s.lower, s.upper, (20, 14))
+    F = s.features(Q)
+    assert F.shape == (20, 36)
+    for n in range(20):
+        np.testing.assert_array_equal(F[n], s.features(Q[n]))
+
+
+def test_feature_columns(panda_pair):
+    np.testing.assert_array_equal(panda_pair.feature_columns(["right"]), np.arange(18, 36))
+    np.testing.assert_array_equal(panda_pair.feature_columns(["left", "right"]), np.arange(36))
+    with pytest.raises(SceneError, match="no arm 'middle'"):
+        panda_pair.feature_columns(["middle"])
+
+
+def test_baxter_arms_are_joint_subsets_of_one_urdf():
+    s = load_scene("baxter")
+    assert {a.robot for a in s.arms} == {"baxter"}
+    assert s.n_active == 14
+    # the torso belongs to neither arm, so no pair involves it
+    owners = s.geometry_owner
+    assert (owners == -1).any()
+    for i, j in s.collision_pairs:
+        assert {owners[i], owners[j]} == {0, 1}
+
+
+def test_trio_has_three_arm_pairs():
+    s = load_scene("panda-trio")
+    assert s.arm_pairs == [(0, 1), (0, 2), (1, 2)]
+    assert all(len(v) == 289 for v in s.pair_collision_indices.values())
+    assert s.n_features == 54
+
+
+def test_fingerprint_depends_on_placement(tmp_path):
+    from importlib import resources
+
+    src = (resources.files("multiarm_sca.scene") / "scenes" / "panda-pair.toml").read_text()
+    a = tmp_path / "a.toml"
+    a.write_text(src)
+    b = tmp_path / "b.toml"
+    b.write_text(src.replace("xyz = [1.0, 0.0, 0.0]", "xyz = [1.1, 0.0, 0.0]"))
+    fa, fb = load_scene(a).fingerprint, load_scene(b).fingerprint
+    assert fa == load_scene("panda-pair").fingerprint
+    assert fa != fb
+
+
+def test_check_q_rejects_bad_vectors(panda_pair):
+    s = panda_pair
+    q = s.home.copy()
+    s.check_q(q)
+    with pytest.raises(JointVectorError, match="shape"):
+        s.check_q(q[:5])
+    bad = q.copy()
+    bad[3] = np.nan
+    with pytest.raises(JointVectorError, match="not finite: left/panda_joint4"):
+        s.check_q(bad)
+    bad = q.copy()
+    bad[10] = 5.0
+    with pytest.raises(JointVectorError, match="outside the joint limits: right/panda_joint4"):
+        s.check_q(bad)
+
+
+def test_scene_errors(tmp_path):
+    with pytest.raises(SceneError, match="unknown scene"):
+        load_scene("no-such-scene")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = [")
+    with pytest.raises(SceneError, match="invalid TOML"):
+        load_scene(bad)
+    missing = tmp_path / "missing.toml"
+    missing.write_text(
+        'name = "m"\n[[robots]]\nname = "a"\nurdf = "nowhere.urdf"\n'
+        '[[arms]]\nname = "l"\nrobot = "a"\njoints = ["j"]\ntask_frame = "t"\n'
+        '[[arms]]\nname = "r"\nrobot = "a"\njoints = ["k"]\ntask_frame = "t"\n'
+    )
+    with pytest.raises(SceneError, match="URDF not found"):
+        load_scene(missing)
+
+
+def test_missing_mesh_is_named(tmp_path):
+    from importlib import resources
+
+    from multiarm_sca.scene.paths import example_robot_data_share
+
+    urdf = example_robot_data_share() / "example-robot-data/robots/panda_description/urdf/panda.urdf"
+    text = urdf.read_text().replace("collision/link3.stl", "collision/link3_missing.stl")
+    local = tmp_path / "panda.urdf"
+    local.write_text(text)
+    src = (resources.files("multiarm_sca.scene") / "scenes" / "panda-pair.toml").read_text()
+    scene = tmp_path / "s.toml"
+    scene.write_text(src.replace('"erd:panda_description/urdf/panda.urdf"', f'"{local}"', 1))
+    with pytest.raises(SceneError, match="mesh not found: .*link3_missing.stl"):
+        load_scene(scene)
+
+
+def test_cli_scene_show(capsys):
+    from multiarm_sca.cli import main
+
+    assert main(["scene", "show", "panda-pair"]) == 0
+    out = capsys.readouterr().out
+    assert "fingerprint" in out and "289 collision pairs" in out
+    assert main(["scene", "show", "nope"]) == 2
+    assert "unknown scene 'nope'" in capsys.readouterr().err
