@@ -14,8 +14,12 @@ def test_panda_pair_matches_design(panda_pair):
     assert [a.name for a in s.arms] == ["left", "right"]
     assert s.joint_names[:7] == [f"left/panda_joint{i}" for i in range(1, 8)]
     assert s.joint_names[7:] == [f"right/panda_joint{i}" for i in range(1, 8)]
-    np.testing.assert_allclose(s.lower[:7], [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
-    np.testing.assert_allclose(s.upper[7:], [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+    np.testing.assert_allclose(
+        s.lower[:7], [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973]
+    )
+    np.testing.assert_allclose(
+        s.upper[7:], [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973]
+    )
     # every (left geometry, right geometry) pair, link0, hand and fingers included: 17 x 17
     assert len(s.collision_pairs) == 17 * 17
     names = {s.geom_model.geometryObjects[i].name.split("/")[0] for i, _ in s.collision_pairs}
@@ -146,14 +150,16 @@ def test_missing_mesh_is_named(tmp_path):
 
     from multiarm_sca.scene.paths import example_robot_data_share
 
-    urdf = example_robot_data_share() / "example-robot-data/robots/panda_description/urdf/panda.urdf"
+    urdf = (
+        example_robot_data_share() / "example-robot-data/robots/panda_description/urdf/panda.urdf"
+    )
     text = urdf.read_text().replace("collision/link3.stl", "collision/link3_missing.stl")
     local = tmp_path / "panda.urdf"
     local.write_text(text)
     src = (resources.files("multiarm_sca.scene") / "scenes" / "panda-pair.toml").read_text()
     scene = tmp_path / "s.toml"
     scene.write_text(src.replace('"erd:panda_description/urdf/panda.urdf"', f'"{local}"', 1))
-    with pytest.raises(SceneError, match="mesh not found: .*link3_missing.stl"):
+    with pytest.raises(SceneError, match=r"mesh not found: .*link3_missing\.stl"):
         load_scene(scene)
 
 

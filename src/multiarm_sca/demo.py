@@ -19,7 +19,7 @@ OUT = Path("demo-out")
 def _has(command: str) -> bool:
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
-    return command in sub.choices  # type: ignore[attr-defined]
+    return command in (sub.choices or {})
 
 
 def run() -> int:
@@ -33,8 +33,20 @@ def run() -> int:
     elif _has("dataset"):
         ds = str(OUT / "demo.zarr")
         steps.append(
-            ["dataset", "generate", "--scene", "panda-pair", "--sampler", "balanced",
-             "--n", "20000", "--out", ds, "--seed", "0"]
+            [
+                "dataset",
+                "generate",
+                "--scene",
+                "panda-pair",
+                "--sampler",
+                "balanced",
+                "--n",
+                "20000",
+                "--out",
+                ds,
+                "--seed",
+                "0",
+            ]
         )
         steps.append(["dataset", "info", ds])
     for step in steps:

@@ -11,7 +11,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     show = ssub.add_parser(
         "show",
         help="print arms, joints, limits, collision pairs, feature size and fingerprint",
-        description="Print a scene: a built-in name (panda-pair, baxter, panda-trio) or a TOML file.",
+        description="Print a scene: a built-in name (panda-pair, baxter, panda-trio) "
+        "or a scene TOML file.",
     )
     show.add_argument("scene", metavar="NAME|FILE", help="built-in scene name or scene TOML path")
     show.set_defaults(func=_show)

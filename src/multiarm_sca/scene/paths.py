@@ -46,7 +46,9 @@ def example_robot_data_share() -> Path:
 def resolve_path(path: str, base_dir: Path | None) -> Path:
     """Resolve ``erd:``, ``package://`` and relative paths to an absolute path (not checked)."""
     if path.startswith(ERD_PREFIX):
-        return example_robot_data_share() / "example-robot-data" / "robots" / path[len(ERD_PREFIX) :]
+        return (
+            example_robot_data_share() / "example-robot-data" / "robots" / path[len(ERD_PREFIX) :]
+        )
     if path.startswith(PACKAGE_PREFIX):
         rest = path[len(PACKAGE_PREFIX) :]
         package, _, sub = rest.partition("/")

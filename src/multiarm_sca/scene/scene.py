@@ -80,18 +80,18 @@ class Scene:
 
         robots = {r.name: r for r in spec.robots}
         active: list[str] = []
-        for arm in spec.arms:
-            for j in arm.joints:
-                pj = prefixed(arm.robot, j)
+        for arm_spec in spec.arms:
+            for jn in arm_spec.joints:
+                pj = prefixed(arm_spec.robot, jn)
                 if not full.existJointName(pj):
                     raise SceneError(
-                        f"scene '{spec.name}': arm '{arm.name}' has no joint '{j}' in "
-                        f"{robots[arm.robot].urdf.name}"
+                        f"scene '{spec.name}': arm '{arm_spec.name}' has no joint '{jn}' in "
+                        f"{robots[arm_spec.robot].urdf.name}"
                     )
                 jm = full.joints[full.getJointId(pj)]
                 if jm.nq != 1 or jm.nv != 1:
                     raise SceneError(
-                        f"scene '{spec.name}': joint '{j}' has nq={jm.nq}; only 1-DoF revolute "
+                        f"scene '{spec.name}': joint '{jn}' has nq={jm.nq}; only 1-DoF revolute "
                         "or prismatic joints can be active"
                     )
                 active.append(pj)
@@ -199,42 +199,38 @@ class Scene:
                     disabled |= srdf_disabled_pairs(robot.srdf, robot.name)
         pairs: list[tuple[int, int]] = []
         ngeom = len(owner)
-        for i in range(ngeom):
-            for j in range(i + 1, ngeom):
-                oi, oj = owner[i], owner[j]
+        for gi in range(ngeom):
+            for gj in range(gi + 1, ngeom):
+                oi, oj = owner[gi], owner[gj]
                 if oi >= 0 and oj >= 0 and oi != oj:
-                    pairs.append((i, j))
+                    pairs.append((gi, gj))
                 elif self.geometry.intra_arm and (oi >= 0 or oj >= 0):
-                    gi = self.geom_model.geometryObjects[i]
-                    gj = self.geom_model.geometryObjects[j]
-                    if gi.parentJoint == gj.parentJoint:
+                    obj_i = self.geom_model.geometryObjects[gi]
+                    obj_j = self.geom_model.geometryObjects[gj]
+                    if obj_i.parentJoint == obj_j.parentJoint:
                         continue
-                    if frozenset((link_of_geom[i], link_of_geom[j])) in disabled:
+                    if frozenset((link_of_geom[gi], link_of_geom[gj])) in disabled:
                         continue
-                    pairs.append((i, j))
+                    pairs.append((gi, gj))
         if not pairs:
             raise SceneError(f"scene '{spec.name}': no collision pairs between arms")
         self.collision_pairs = pairs
-        for i, j in pairs:
-            self.geom_model.addCollisionPair(pin.CollisionPair(i, j))
+        for gi, gj in pairs:
+            self.geom_model.addCollisionPair(pin.CollisionPair(gi, gj))
         n_arms = len(arms)
         self.arm_pairs = [(a, b) for a in range(n_arms) for b in range(a + 1, n_arms)]
         self.pair_collision_indices: dict[tuple[int, int], np.ndarray] = {}
         for a, b in self.arm_pairs:
-            idx = [
-                k
-                for k, (i, j) in enumerate(pairs)
-                if {owner[i], owner[j]} == {a, b}
-            ]
+            idx = [k for k, (gi, gj) in enumerate(pairs) if {owner[gi], owner[gj]} == {a, b}]
             self.pair_collision_indices[(a, b)] = np.asarray(idx, dtype=np.intp)
 
         # key points
-        for arm_i, arm in enumerate(arms):
-            if not arm.feature_frames:
+        for arm_i, arm_obj in enumerate(arms):
+            if not arm_obj.feature_frames:
                 arms[arm_i] = Arm(
                     **{
-                        **arm.__dict__,
-                        "feature_frames": self._auto_feature_frames(spec.arms[arm_i], arm),
+                        **arm_obj.__dict__,
+                        "feature_frames": self._auto_feature_frames(arm_obj),
                     }
                 )
         self.arms = arms
@@ -252,7 +248,7 @@ class Scene:
                 g.geometry = geo.convex
 
     # ------------------------------------------------------------------ features
-    def _auto_feature_frames(self, arm_spec, arm: Arm, n_points: int = 6) -> tuple[str, ...]:
+    def _auto_feature_frames(self, arm: Arm, n_points: int = 6) -> tuple[str, ...]:
         """Joint origins along the chain plus the task frame: the last ``n_points`` that move."""
         model = self.model
         names = [prefixed(arm.robot, j) for j in arm.joints] + [arm.task_frame]
@@ -318,7 +314,9 @@ class Scene:
         # base frame of the first arm: the features are expressed in it
         first = self.spec.arms[0]
         base_name = (
-            prefixed(first.robot, first.base_frame) if first.base_frame else self._roots[first.robot]
+            prefixed(first.robot, first.base_frame)
+            if first.base_frame
+            else self._roots[first.robot]
         )
         if not model.existFrame(base_name):
             raise SceneError(f"scene '{self.name}': no base frame '{base_name}'")
@@ -382,7 +380,7 @@ class Scene:
     def feature_jacobian(self, q: np.ndarray) -> np.ndarray:
         """∂φ/∂q at q: (n_features, n_active), columns in scene order."""
         q = self.check_q(q)
-        phi, jac = self._kin.features_and_jacobian(q)
+        _, jac = self._kin.features_and_jacobian(q)
         return jac.copy()
 
     # ------------------------------------------------------------------ checks
@@ -453,7 +451,9 @@ class Scene:
         doc = {
             "version": FINGERPRINT_VERSION,
             "robots": robots,
-            "arms": [{"name": a.name, "robot": a.robot, "joints": list(a.joints)} for a in self.arms],
+            "arms": [
+                {"name": a.name, "robot": a.robot, "joints": list(a.joints)} for a in self.arms
+            ],
             "fixed": {k: round(v, 12) for k, v in sorted(self.fixed_values.items())},
             "pairs": [[gm[i].name, gm[j].name] for i, j in self.collision_pairs],
             "geometry": {
@@ -479,7 +479,8 @@ class Scene:
             f"features {self.n_features} ({self.n_points} key points)"
         )
         lines.append(
-            f"geometry    {len(self.geom_model.geometryObjects)} objects, mode {self.geometry.mode}, "
+            f"geometry    {len(self.geom_model.geometryObjects)} objects, "
+            f"mode {self.geometry.mode}, "
             f"inflation {self.geometry.inflation} m, {len(self.collision_pairs)} collision pairs"
         )
         for a, b in self.arm_pairs:

@@ -18,6 +18,13 @@ def prefixed(robot: str, name: str) -> str:
     return f"{robot}{SEP}{name}"
 
 
+def _name(el: ET.Element | None, attr: str, where: Path) -> str:
+    value = el.get(attr) if el is not None else None
+    if not value:
+        raise SceneError(f"{where}: malformed URDF element (missing '{attr}')")
+    return value
+
+
 def _parse(path: Path) -> ET.Element:
     if not path.is_file():
         raise SceneError(f"URDF not found: {path}")
@@ -46,14 +53,17 @@ def merge_urdfs(spec: SceneSpec) -> tuple[str, dict[str, list[Path]], dict[str, 
         base_dir = robot.urdf.parent
         links = root.findall("link")
         joints = root.findall("joint")
-        children = {j.find("child").get("link") for j in joints if j.find("child") is not None}
-        root_links = [lk.get("name") for lk in links if lk.get("name") not in children]
+        children = {_name(j.find("child"), "link", robot.urdf) for j in joints}
+        root_links = [_name(lk, "name", robot.urdf) for lk in links]
+        root_links = [name for name in root_links if name not in children]
         if len(root_links) != 1:
             raise SceneError(f"{robot.urdf}: expected one root link, found {root_links}")
         roots[robot.name] = prefixed(robot.name, root_links[0])
         found: list[Path] = []
         for lk in links:
-            new = ET.SubElement(out, "link", {"name": prefixed(robot.name, lk.get("name"))})
+            new = ET.SubElement(
+                out, "link", {"name": prefixed(robot.name, _name(lk, "name", robot.urdf))}
+            )
             for child in lk:
                 if child.tag == "visual":
                     continue
@@ -65,13 +75,15 @@ def merge_urdfs(spec: SceneSpec) -> tuple[str, dict[str, list[Path]], dict[str, 
                 mesh.set("filename", str(path))
                 found.append(path)
         for jt in joints:
-            jt.set("name", prefixed(robot.name, jt.get("name")))
+            jt.set("name", prefixed(robot.name, _name(jt, "name", robot.urdf)))
             for tag in ("parent", "child"):
                 el = jt.find(tag)
-                el.set("link", prefixed(robot.name, el.get("link")))
+                link = _name(el, "link", robot.urdf)
+                assert el is not None
+                el.set("link", prefixed(robot.name, link))
             mimic = jt.find("mimic")
             if mimic is not None:
-                mimic.set("joint", prefixed(robot.name, mimic.get("joint")))
+                mimic.set("joint", prefixed(robot.name, _name(mimic, "joint", robot.urdf)))
             out.append(jt)
         fix = ET.SubElement(
             out, "joint", {"name": prefixed(robot.name, "world_joint"), "type": "fixed"}
