@@ -1,0 +1,126 @@
+"""The default collision labeller: Pinocchio + coal, broad phase, batched and multi-threaded."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import numpy as np
+import pinocchio as pin
+
+from multiarm_sca.sampling.errors import SamplingError
+from multiarm_sca.scene import Scene
+
+#: configurations handed to one ``computeCollisionsInParallel`` call
+BATCH = 16384
+
+FREE = 1
+COLLIDED = -1
+
+
+def pair_geometry_model(scene: Scene, arm_pair: Sequence[int | str] | None) -> pin.GeometryModel:
+    """The scene's geometry model, restricted to the collision pairs of one arm pair.
+
+    Args:
+        scene: the scene.
+        arm_pair: ``(a, b)`` arm indices or names, or None for every pair of the scene.
+
+    Returns:
+        ``scene.geom_model`` itself when ``arm_pair`` is None, else a copy whose collision
+        pairs are ``scene.collision_pairs[scene.pair_collision_indices[(a, b)]]``.
+    """
+    if arm_pair is None:
+        return scene.geom_model
+    key = arm_pair_key(scene, arm_pair)
+    gm = scene.geom_model.copy()
+    gm.removeAllCollisionPairs()
+    for k in scene.pair_collision_indices[key]:
+        i, j = scene.collision_pairs[int(k)]
+        gm.addCollisionPair(pin.CollisionPair(i, j))
+    return gm
+
+
+def arm_pair_key(scene: Scene, arm_pair: Sequence[int | str]) -> tuple[int, int]:
+    """``(a, b)`` with ``a < b`` arm indices for arm indices or names; raises on a bad pair."""
+    if len(arm_pair) != 2:
+        raise SamplingError(f"an arm pair needs two arms, got {list(arm_pair)}")
+    a, b = sorted(scene.arm_index(x) for x in arm_pair)
+    if (a, b) not in scene.pair_collision_indices:
+        raise SamplingError(f"scene '{scene.name}' has no arm pair {list(arm_pair)}")
+    return a, b
+
+
+class CollisionLabeller:
+    """Exact collision labels of joint configurations (coal meshes, broad phase).
+
+    A configuration is collided (label −1) when any checked geometry pair is in contact or
+    penetrating, free (+1) otherwise. The checked pairs are the scene's collision pairs
+    (``scene.collision_pairs``), or those of one arm pair. Labelling runs
+    ``pin.computeCollisionsInParallel`` over batches of configurations with a pool of
+    dynamic-AABB-tree broad-phase managers (one per thread); the broad phase only reports
+    registered collision pairs, so the result equals a loop over ``pin.computeCollisions``.
+
+    Not thread-safe: use one labeller per thread or process.
+
+    Args:
+        scene: the scene.
+        n_threads: threads used per batch (default ``os.cpu_count()``).
+        arm_pair: ``(a, b)`` arm indices or names to restrict the check to that pair's
+            geometry pairs (``scene.pair_collision_indices[(a, b)]``); None checks all pairs.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        n_threads: int | None = None,
+        arm_pair: Sequence[int | str] | None = None,
+    ):
+        self.scene = scene
+        self.n_threads = int(n_threads or os.cpu_count() or 1)
+        if self.n_threads < 1:
+            raise SamplingError(f"n_threads must be >= 1, got {n_threads}")
+        self.arm_pair = None if arm_pair is None else arm_pair_key(scene, arm_pair)
+        self.geom_model = pair_geometry_model(scene, arm_pair)
+        self._pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(
+            scene.model, self.geom_model, self.n_threads
+        )
+        self._data = scene.model.createData()
+        self._geom_data = self.geom_model.createData()
+
+    def collided(self, Q: np.ndarray, check: bool = True) -> np.ndarray:
+        """Boolean (N,) array, True where the configuration is collided.
+
+        Args:
+            Q: (N, n_active) joint vectors in scene order [rad or m].
+            check: validate shape, finiteness and limits first (``scene.check_batch``).
+        """
+        Q = self.scene.check_batch(Q) if check else np.asarray(Q, dtype=float)
+        out = np.empty(Q.shape[0], dtype=bool)
+        Qp = self.scene.to_pinocchio(Q)
+        for start in range(0, Q.shape[0], BATCH):
+            block = np.asfortranarray(Qp[start : start + BATCH].T, dtype=float)
+            out[start : start + BATCH] = pin.computeCollisionsInParallel(
+                self.n_threads, self._pool, block, True
+            )
+        return out
+
+    def label(self, Q: np.ndarray, check: bool = True) -> np.ndarray:
+        """Labels (N,) int8: +1 free, −1 collided, for Q (N, n_active) in scene order."""
+        return np.where(self.collided(Q, check=check), COLLIDED, FREE).astype(np.int8)
+
+    def distance(self, Q: np.ndarray, check: bool = True) -> np.ndarray:
+        """Minimum distance [m] (N,) float64 between the checked geometry pairs (coal).
+
+        The value is the exact separation for free configurations; for collided ones it is
+        ≤ 0 (coal's signed estimate, not a reliable penetration depth). Runs one
+        ``pin.computeDistances`` per configuration (all checked pairs, no broad phase), so it is
+        much slower than :meth:`label`; meant for boundary analysis on small sets.
+        """
+        Q = self.scene.check_batch(Q) if check else np.asarray(Q, dtype=float)
+        Qp = self.scene.to_pinocchio(Q)
+        model, data, gm, gd = self.scene.model, self._data, self.geom_model, self._geom_data
+        out = np.empty(Q.shape[0])
+        for n in range(Q.shape[0]):
+            pin.computeDistances(model, data, gm, gd, Qp[n])
+            out[n] = min(r.min_distance for r in gd.distanceResults)
+        return out
