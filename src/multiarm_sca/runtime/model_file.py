@@ -1,0 +1,280 @@
+"""The Γ model file, format v1: one ``.npz`` per arm-pair model, plain arrays, no pickle.
+
+Decision function (float64)::
+
+    x    = (φ(q)[feature_columns] − feature_mean) / feature_scale        (n_feat,)
+    h(x) = Σᵢ coef[i] · exp(−rbf_gamma · ‖x − support_vectors[i]‖²) + bias
+    Γ(q) = 1 + h(x) − offset
+
+``Γ < 1`` collided, ``Γ = 1`` boundary, ``Γ > 1`` free. Keys (exact names, see
+``MODEL_FORMAT``): ``format`` (``"multiarm-sca-gamma"``), ``format_version`` (int64, 1),
+``support_vectors`` (float64 (n_sv, n_feat)), ``coef`` (float64 (n_sv,)), ``rbf_gamma``,
+``bias``, ``offset`` (float64 scalars), ``feature_mean``, ``feature_scale`` (float64 (n_feat,)),
+``feature_columns`` (int64 (n_feat,)), ``arms`` (str (2,)), ``scene_fingerprint`` (str),
+``metadata`` (str, JSON object) and ``checksum``: the hex SHA-256 over every other key, sorted
+by name, of ``name.encode() + array.tobytes() + str(dtype).encode() + str(shape).encode()``.
+
+The writer (:func:`save_model`) validates before writing and writes atomically; the reader
+(:func:`read_model_file`) validates keys, dtypes, shapes, finiteness, ``feature_scale > 0`` and
+the checksum. Scene checks (fingerprint, arms, feature columns) are done by
+:func:`multiarm_sca.runtime.load_model`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import zipfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from multiarm_sca.runtime.errors import ModelFormatError
+
+FORMAT = "multiarm-sca-gamma"
+FORMAT_VERSION = 1
+
+#: key -> (dtype kind, ndim) of the stored arrays ("U": unicode string)
+_SCHEMA: dict[str, tuple[str, int]] = {
+    "format": ("U", 0),
+    "format_version": ("i", 0),
+    "support_vectors": ("f", 2),
+    "coef": ("f", 1),
+    "rbf_gamma": ("f", 0),
+    "bias": ("f", 0),
+    "offset": ("f", 0),
+    "feature_mean": ("f", 1),
+    "feature_scale": ("f", 1),
+    "feature_columns": ("i", 1),
+    "arms": ("U", 1),
+    "scene_fingerprint": ("U", 0),
+    "metadata": ("U", 0),
+}
+KEYS = (*_SCHEMA, "checksum")
+
+
+@dataclass
+class ModelFile:
+    """The content of a Γ model file (see the module docstring for the meaning of each field).
+
+    Attributes:
+        support_vectors: (n_sv, n_feat) basis vectors in scaled feature space.
+        coef: (n_sv,) signed coefficients.
+        rbf_gamma: RBF kernel parameter (scaled space), > 0.
+        bias: bias of h.
+        offset: calibration offset ≥ 0 subtracted from Γ (0 if uncalibrated).
+        feature_mean, feature_scale: (n_feat,) feature standardisation, scale > 0.
+        feature_columns: (n_feat,) columns of ``scene.features()`` the model reads.
+        arms: names of the two arms the model covers.
+        scene_fingerprint: ``scene.fingerprint`` at training time.
+        metadata: JSON-serialisable dict (scene name, feature_spec, training settings,
+            metrics, package version, created).
+        format_version: format version of the file (1).
+    """
+
+    support_vectors: np.ndarray
+    coef: np.ndarray
+    rbf_gamma: float
+    bias: float
+    offset: float
+    feature_mean: np.ndarray
+    feature_scale: np.ndarray
+    feature_columns: np.ndarray
+    arms: tuple[str, str]
+    scene_fingerprint: str
+    metadata: dict[str, Any] = field(default_factory=dict)
+    format_version: int = FORMAT_VERSION
+
+    @property
+    def n_support(self) -> int:
+        return int(np.shape(self.support_vectors)[0])
+
+    @property
+    def n_features(self) -> int:
+        return int(np.shape(self.support_vectors)[1])
+
+
+def _json_default(obj: Any) -> Any:
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+def model_checksum(arrays: Mapping[str, np.ndarray]) -> str:
+    """Hex SHA-256 over every key except ``checksum``, sorted by name, of
+    ``name + array bytes + dtype + shape``."""
+    h = hashlib.sha256()
+    for name in sorted(k for k in arrays if k != "checksum"):
+        a = np.asarray(arrays[name])  # tobytes() is C order; keep 0-d arrays 0-d
+        h.update(name.encode())
+        h.update(a.tobytes())
+        h.update(str(a.dtype).encode())
+        h.update(str(a.shape).encode())
+    return h.hexdigest()
+
+
+def to_arrays(model: ModelFile, path: str | Path | None = None) -> dict[str, np.ndarray]:
+    """The stored arrays of ``model`` (validated, with checksum)."""
+    try:
+        metadata = json.dumps(dict(model.metadata), sort_keys=True, default=_json_default)
+    except (TypeError, ValueError) as exc:
+        raise ModelFormatError(path, f"metadata is not JSON serialisable: {exc}") from None
+    try:
+        arrays: dict[str, np.ndarray] = {
+            "format": np.array(FORMAT),
+            "format_version": np.array(model.format_version, dtype=np.int64),
+            "support_vectors": np.asarray(model.support_vectors, dtype=np.float64),
+            "coef": np.asarray(model.coef, dtype=np.float64),
+            "rbf_gamma": np.array(model.rbf_gamma, dtype=np.float64),
+            "bias": np.array(model.bias, dtype=np.float64),
+            "offset": np.array(model.offset, dtype=np.float64),
+            "feature_mean": np.asarray(model.feature_mean, dtype=np.float64),
+            "feature_scale": np.asarray(model.feature_scale, dtype=np.float64),
+            "feature_columns": np.asarray(model.feature_columns, dtype=np.int64),
+            "arms": np.asarray([str(a) for a in model.arms]),
+            "scene_fingerprint": np.array(str(model.scene_fingerprint)),
+            "metadata": np.array(metadata),
+        }
+    except (TypeError, ValueError) as exc:
+        raise ModelFormatError(path, f"cannot convert a field to its array type: {exc}") from None
+    validate_arrays(arrays, path, check_sum=False)
+    arrays["checksum"] = np.array(model_checksum(arrays))
+    return arrays
+
+
+def validate_arrays(
+    arrays: Mapping[str, np.ndarray], path: str | Path | None = None, check_sum: bool = True
+) -> None:
+    """Check keys, dtypes, shapes, values and (``check_sum``) the checksum; raise
+    :class:`ModelFormatError` naming the first problem."""
+
+    def fail(problem: str) -> None:
+        raise ModelFormatError(path, problem)
+
+    expected = set(_SCHEMA) | ({"checksum"} if check_sum else set())
+    missing = sorted(expected - set(arrays))
+    if missing:
+        fail(f"missing key(s) {', '.join(missing)}")
+    extra = sorted(set(arrays) - expected - {"checksum"})
+    if extra:
+        fail(f"unexpected key(s) {', '.join(extra)}")
+    if arrays["format"].dtype.kind == "U" and arrays["format"].ndim == 0:
+        if str(arrays["format"]) != FORMAT:
+            fail(f"format is '{arrays['format']}', expected '{FORMAT}'")
+    a_version = arrays["format_version"]
+    if a_version.dtype.kind in "iu" and a_version.ndim == 0 and int(a_version) != FORMAT_VERSION:
+        fail(
+            f"format version {int(a_version)} is not supported "
+            f"(this package reads version {FORMAT_VERSION})"
+        )
+    for name, (kind, ndim) in _SCHEMA.items():
+        a = arrays[name]
+        if a.dtype.kind != kind or (kind != "U" and a.dtype.itemsize != 8):
+            want = {"f": "float64", "i": "int64", "U": "str"}[kind]
+            fail(f"'{name}' has dtype {a.dtype}, expected {want}")
+        if a.ndim != ndim:
+            fail(f"'{name}' has shape {a.shape}, expected {ndim} dimension(s)")
+        if kind == "f" and not np.all(np.isfinite(a)):
+            fail(f"'{name}' contains non-finite values")
+    sv = arrays["support_vectors"]
+    n_sv, n_feat = sv.shape
+    if n_sv == 0 or n_feat == 0:
+        fail(f"'support_vectors' has shape {sv.shape}: it needs at least one vector and feature")
+    if arrays["coef"].shape != (n_sv,):
+        fail(f"'coef' has shape {arrays['coef'].shape}, expected ({n_sv},) like support_vectors")
+    for name in ("feature_mean", "feature_scale", "feature_columns"):
+        if arrays[name].shape != (n_feat,):
+            fail(f"'{name}' has shape {arrays[name].shape}, expected ({n_feat},)")
+    if np.any(arrays["feature_scale"] <= 0):
+        fail("'feature_scale' must be > 0")
+    if float(arrays["rbf_gamma"]) <= 0:
+        fail(f"'rbf_gamma' must be > 0, got {float(arrays['rbf_gamma'])}")
+    if float(arrays["offset"]) < 0:
+        fail(f"'offset' must be ≥ 0, got {float(arrays['offset'])}")
+    cols = arrays["feature_columns"]
+    if np.any(cols < 0) or len(np.unique(cols)) != len(cols):
+        fail("'feature_columns' must be distinct non-negative column indices")
+    arms = arrays["arms"]
+    if arms.shape != (2,) or arms[0] == arms[1]:
+        fail(f"'arms' must name two different arms, got {arms.tolist()}")
+    try:
+        meta = json.loads(str(arrays["metadata"]))
+    except json.JSONDecodeError as exc:
+        fail(f"'metadata' is not valid JSON: {exc}")
+    if not isinstance(meta, dict):
+        fail("'metadata' must be a JSON object")
+    if check_sum:
+        c = arrays["checksum"]
+        if c.dtype.kind != "U" or c.ndim != 0:
+            fail(f"'checksum' has dtype {c.dtype} and shape {c.shape}, expected a str scalar")
+        actual = model_checksum(arrays)
+        if str(c) != actual:
+            fail(
+                f"checksum mismatch (stored {str(c)[:12]}…, content {actual[:12]}…): corrupted file"
+            )
+
+
+def from_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = None) -> ModelFile:
+    """Validate stored arrays and build the :class:`ModelFile`."""
+    validate_arrays(arrays, path)
+    arms = arrays["arms"]
+    return ModelFile(
+        support_vectors=np.array(arrays["support_vectors"]),
+        coef=np.array(arrays["coef"]),
+        rbf_gamma=float(arrays["rbf_gamma"]),
+        bias=float(arrays["bias"]),
+        offset=float(arrays["offset"]),
+        feature_mean=np.array(arrays["feature_mean"]),
+        feature_scale=np.array(arrays["feature_scale"]),
+        feature_columns=np.array(arrays["feature_columns"]),
+        arms=(str(arms[0]), str(arms[1])),
+        scene_fingerprint=str(arrays["scene_fingerprint"]),
+        metadata=json.loads(str(arrays["metadata"])),
+        format_version=int(arrays["format_version"]),
+    )
+
+
+def save_model(path: str | Path, model: ModelFile) -> Path:
+    """Validate ``model`` and write it to ``path`` (format v1, written atomically: a temporary
+    file in the same folder, then renamed). Returns the path."""
+    path = Path(path)
+    arrays = to_arrays(model, path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)  # type: ignore[arg-type]
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def read_model_file(path: str | Path) -> ModelFile:
+    """Read and validate a model file (keys, dtypes, shapes, finiteness, scale > 0, checksum).
+
+    Raises:
+        ModelFormatError: naming the file and the problem.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFormatError(path, "no such file")
+    if not zipfile.is_zipfile(path):
+        raise ModelFormatError(path, "not an .npz archive")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {name: npz[name] for name in npz.files}
+    except ValueError as exc:  # object arrays need pickle
+        raise ModelFormatError(path, f"cannot read without pickle: {exc}") from None
+    except (OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise ModelFormatError(path, f"not a readable .npz archive: {exc}") from None
+    return from_arrays(arrays, path)
