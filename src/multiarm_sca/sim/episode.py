@@ -1,0 +1,204 @@
+"""One closed-loop episode: DS → controller → integration, with ground truth at every step.
+
+At each control period ``k`` (``t = k·dt``):
+
+1. task positions ``X(q)`` (forward kinematics), ``ẋ_des = f(X, t)`` from the episode's DS;
+2. ``q̇ = ctrl.step(q, ẋ_des).qdot`` (wall time of the call recorded as the step latency);
+3. explicit Euler ``q ← clip(q + dt·q̇, lower, upper)`` — the clip to the position limits is
+   applied after every integration step (the controller already bounds q̇ so that the limits
+   hold; the clip only removes round-off);
+4. ground truth at the new q: exact mesh collision check every step, exact minimum inter-arm
+   distance (clearance) every ``clearance_every`` steps and at the last step.
+
+The episode runs to its time limit even after a contact (there is no contact physics: the arms
+pass through each other), so collision counts and task success are measured on the same run.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from multiarm_sca.scene import Scene
+from multiarm_sca.sim.ground_truth import GroundTruth
+from multiarm_sca.sim.scenarios import Episode
+
+#: distance to the target [m] under which an arm has reached it
+GOAL_TOLERANCE = 0.02
+#: an arm is stalled when it ends farther than this from its target [m] ...
+STALL_DISTANCE = 0.05
+#: ... while the mean joint speed ‖q̇‖ [rad/s] over the last STALL_WINDOW [s] is below this
+STALL_SPEED = 0.05
+STALL_WINDOW = 0.5
+#: default period of the clearance recording [steps]
+CLEARANCE_EVERY = 25
+
+
+@dataclass
+class EpisodeRecord:
+    """Everything recorded during one episode (arrays indexed by step, times in [s]).
+
+    Attributes:
+        scenario, seed, sca: which episode and whether the collision constraint was on.
+        t: (K,) time after each step. q: (K + 1, n) joint positions (q[0] the start).
+        qdot: (K, n) [rad/s]. hands: (K + 1, n_arms, 3) task positions [m].
+        targets: (K + 1, n_arms, 3) target positions [m].
+        gamma: (K, n_pairs) Γ of each arm pair at the q the step was computed from (nan
+            without models). status: (K,) solver status per step.
+        latency: (K,) wall time of ``ctrl.step`` [s]. collided: (K,) ground truth after step.
+        clearance_t, clearance: times and (M, n_pairs) exact minimum distance [m].
+    """
+
+    scenario: str
+    seed: int
+    sca: bool
+    dt: float
+    t: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    hands: np.ndarray
+    targets: np.ndarray
+    gamma: np.ndarray
+    status: np.ndarray
+    latency: np.ndarray
+    collided: np.ndarray
+    clearance_t: np.ndarray
+    clearance: np.ndarray
+    ground_truth_time: float = 0.0  # total wall time of the per-step collision checks [s]
+    summary: dict = field(default_factory=dict)
+
+
+def _status_name(status: object) -> str:
+    name = getattr(status, "name", None)
+    return str(name if name is not None else status).lower()
+
+
+def summarize(rec: EpisodeRecord) -> dict:
+    """Per-episode metrics: collision, reach and stall per arm, clearance, latency."""
+    final = np.linalg.norm(rec.hands[-1] - rec.targets[-1], axis=1)
+    window = max(1, round(STALL_WINDOW / rec.dt))
+    speed = float(np.linalg.norm(rec.qdot[-window:], axis=1).mean()) if len(rec.qdot) else 0.0
+    reached = final < GOAL_TOLERANCE
+    far = final > STALL_DISTANCE
+    hits = np.flatnonzero(rec.collided)
+    statuses, counts = np.unique(rec.status, return_counts=True)
+    return {
+        "scenario": rec.scenario,
+        "seed": rec.seed,
+        "sca": rec.sca,
+        "collided": bool(hits.size),
+        "collision_steps": int(hits.size),
+        "first_collision_t": float(rec.t[hits[0]]) if hits.size else float("nan"),
+        "final_distance": final.tolist(),
+        "reached_arms": reached.tolist(),
+        "reached": bool(reached.all()),
+        "stalled": bool(far.any() and speed < STALL_SPEED),
+        "final_speed": speed,
+        "min_clearance": float(np.nanmin(rec.clearance)) if rec.clearance.size else float("nan"),
+        "min_gamma": float(np.nanmin(rec.gamma)) if np.isfinite(rec.gamma).any() else float("nan"),
+        "latency": rec.latency,
+        "status_counts": {str(s): int(c) for s, c in zip(statuses, counts, strict=True)},
+    }
+
+
+def run_episode(
+    scene: Scene,
+    controller,
+    episode: Episode,
+    dt: float = 0.002,
+    sca: bool = True,
+    models: Sequence = (),
+    clearance_every: int = CLEARANCE_EVERY,
+    ground_truth: GroundTruth | None = None,
+    gain: float = 3.0,
+    max_speed: float = 0.3,
+) -> EpisodeRecord:
+    """Run one episode in closed loop and record it.
+
+    Args:
+        scene: the scene.
+        controller: object with ``step(q, xdot_des)`` returning ``qdot``, ``status``,
+            ``gamma`` (e.g. :class:`~multiarm_sca.runtime.SelfCollisionController`).
+        episode: the episode (start, targets, time limit, obstacles).
+        dt: control period [s].
+        sca: whether the controller enforces the collision constraint (recorded only).
+        models: Γ models (one per arm pair) evaluated along the run when the controller does
+            not report Γ (``--no-sca``), so Γ can be plotted for both runs.
+        clearance_every: period of the exact clearance recording [steps].
+        ground_truth: reusable :class:`GroundTruth` of the scene.
+        gain, max_speed: the DS gain A = gain·I [1/s] and speed cap [m/s].
+    """
+    gt = ground_truth or GroundTruth(scene)
+    ds = episode.make_ds(gain=gain, max_speed=max_speed)
+    kin = scene.kinematics()
+    n_steps = round(episode.duration / dt)
+    n, n_arms, n_pairs = scene.n_active, len(scene.arms), len(scene.arm_pairs)
+    Q = np.empty((n_steps + 1, n))
+    Qd = np.empty((n_steps, n))
+    H = np.empty((n_steps + 1, n_arms, 3))
+    TG = np.empty((n_steps + 1, n_arms, 3))
+    G = np.full((n_steps, n_pairs), np.nan)
+    lat = np.empty(n_steps)
+    hit = np.zeros(n_steps, dtype=bool)
+    status: list[str] = []
+    ct: list[float] = []
+    cv: list[list[float]] = []
+    pairs = scene.arm_pairs
+    lower, upper = scene.lower, scene.upper
+    q = episode.q0.astype(float).copy()
+    Q[0] = q
+    gt_time = 0.0
+    for k in range(n_steps):
+        t = k * dt
+        kin.features_and_jacobian(q)
+        X, _ = kin.task()
+        H[k] = X
+        TG[k] = ds.targets(t)
+        xdot = ds(X, t)
+        t0 = time.perf_counter()
+        res = controller.step(q, xdot)
+        lat[k] = time.perf_counter() - t0
+        qdot = np.asarray(res.qdot, dtype=float)
+        gamma = np.atleast_1d(np.asarray(getattr(res, "gamma", []), dtype=float)).ravel()
+        if gamma.size == n_pairs:
+            G[k] = gamma
+        elif models:
+            G[k] = [m.gamma(q) for m in models]
+        status.append(_status_name(res.status))
+        Qd[k] = qdot
+        q = np.clip(q + dt * qdot, lower, upper)
+        Q[k + 1] = q
+        t1 = time.perf_counter()
+        hit[k] = gt.collided(q)
+        gt_time += time.perf_counter() - t1
+        if (k + 1) % clearance_every == 0 or k == n_steps - 1:
+            c = gt.clearance(q)
+            ct.append((k + 1) * dt)
+            cv.append([c[p] for p in pairs])
+    kin.features_and_jacobian(q)
+    X, _ = kin.task()
+    H[n_steps] = X
+    TG[n_steps] = ds.targets(n_steps * dt)
+    rec = EpisodeRecord(
+        scenario=episode.scenario,
+        seed=episode.seed,
+        sca=sca,
+        dt=dt,
+        t=(np.arange(n_steps) + 1) * dt,
+        q=Q,
+        qdot=Qd,
+        hands=H,
+        targets=TG,
+        gamma=G,
+        status=np.asarray(status),
+        latency=lat,
+        collided=hit,
+        clearance_t=np.asarray(ct),
+        clearance=np.asarray(cv, dtype=float).reshape(-1, n_pairs),
+        ground_truth_time=gt_time,
+    )
+    rec.summary = summarize(rec)
+    return rec

@@ -1,0 +1,286 @@
+"""Closed-loop scenarios: seeded, reproducible episodes that drive the hands into each other.
+
+Positions are built in a frame attached to the shoulders (first joint origins) of the first two
+arms, so the same scenario works for any two facing arms:
+
+    p(a, b, h) = m + a·u + b·v + h·e_z,
+
+with ``m`` the midpoint of the shoulders, ``u`` the unit vector from shoulder 0 to shoulder 1,
+``v = e_z × u`` and ``D`` the shoulder distance (1 m on panda-pair; ``a = ±D/2`` are the
+shoulders). Any further arm keeps its hand where it starts.
+
+Scenarios (``duration`` is the episode's time limit [s]):
+
+* ``swap``: each hand starts on its own side (``a ≈ ∓0.2 D``) and heads for a point on the
+  other arm's side (``a ≈ ±0.2 D``, small lateral/height offsets): head-on.
+* ``same-point``: both hands head for one point between the shoulders (cannot both be reached
+  without contact; the per-arm reach rate is the interesting number).
+* ``cross``: straight paths that cross at the middle: hand 0 from ``(−a, −b)`` to ``(+a, +b)``,
+  hand 1 from ``(+a, −b)`` to ``(−a, +b)``.
+* ``random``: start and targets from the task positions of random collision-free
+  configurations (not adversarial: most pairs never meet).
+* ``moving``: the targets travel on one horizontal circle around the middle in opposite
+  directions, starting at its two ends and meeting on the way, for ``move_time`` [s], then
+  stay where they are (half a turn: each ends on the other's side).
+* ``obstacle``: ``cross`` with a sphere obstacle of the scene at the crossing point; the hands'
+  DS are modulated around it (Khansari & Billard), so the hand points must never enter it.
+
+Every episode's start configuration is collision-free with ground-truth clearance ≥
+``START_CLEARANCE`` and every target is reachable by each arm alone (position IK within 1 mm).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from multiarm_sca.runtime.ds import LinearDS, TargetTrajectory, TaskSpaceDS
+from multiarm_sca.scene import Scene
+from multiarm_sca.sim.errors import ScenarioError
+from multiarm_sca.sim.ground_truth import GroundTruth
+from multiarm_sca.sim.ik import solve_ik
+
+SCENARIOS = ("swap", "same-point", "cross", "random", "moving", "obstacle")
+#: the scenarios of the done criterion
+ADVERSARIAL = ("swap", "same-point", "cross", "moving")
+#: minimum ground-truth clearance of a start configuration [m]
+START_CLEARANCE = 0.05
+#: a Panda "ready" posture, used (perturbed) as the IK seed of 7-joint arms
+READY_7 = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+#: default time limit of an episode [s]
+DURATION = 4.0
+#: safety margin η of the modulated DS around the scene's spheres (the hand is checked against
+#: the true radius)
+OBSTACLE_MARGIN = 1.25
+#: travel time of the moving targets [s]
+MOVE_TIME = 2.0
+
+
+@dataclass(frozen=True)
+class SphereSpec:
+    """A spherical external obstacle: centre [m, world] and radius [m]."""
+
+    centre: np.ndarray
+    radius: float
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One reproducible episode.
+
+    Attributes:
+        scenario: scenario name.
+        seed: the seed it was drawn with.
+        q0: start configuration (n_active,) [rad].
+        targets: one target trajectory per arm (world frame, task frame position) [m].
+        duration: time limit [s].
+        obstacles: external obstacles (spheres) the DS is modulated around.
+    """
+
+    scenario: str
+    seed: int
+    q0: np.ndarray
+    targets: tuple[TargetTrajectory, ...]
+    duration: float = DURATION
+    obstacles: tuple[SphereSpec, ...] = field(default_factory=tuple)
+
+    def final_targets(self) -> np.ndarray:
+        """Target positions at the end of the episode (n_arms, 3) [m]."""
+        return np.stack([tr.position(self.duration) for tr in self.targets])
+
+    def make_ds(self, gain: float = 3.0, max_speed: float = 0.3) -> TaskSpaceDS:
+        """The nominal (modulated, with obstacles) task-space DS of this episode."""
+        systems = [LinearDS(tr, gain=gain, max_speed=max_speed) for tr in self.targets]
+        obstacles = None
+        if self.obstacles:
+            from multiarm_sca.runtime.modulation import Sphere
+
+            obstacles = [Sphere(o.centre, o.radius, margin=OBSTACLE_MARGIN) for o in self.obstacles]
+        return TaskSpaceDS(systems, obstacles=obstacles)
+
+
+class _Frame:
+    """The shoulder frame (m, u, v, e_z, D) of the first two arms."""
+
+    def __init__(self, scene: Scene):
+        if len(scene.arms) < 2:
+            raise ScenarioError(f"scene '{scene.name}' has one arm; scenarios need two")
+        data = scene.model.createData()
+        pin.forwardKinematics(scene.model, data, scene.to_pinocchio(scene.home))
+        shoulders = []
+        for arm in scene.arms[:2]:
+            jname = f"{arm.robot}/{arm.joints[0]}"
+            jid = scene.model.getJointId(jname)
+            if jid >= scene.model.njoints:
+                raise ScenarioError(f"scene '{scene.name}': no joint '{jname}'")
+            shoulders.append(data.oMi[jid].translation.copy())
+        s0, s1 = shoulders
+        d = s1 - s0
+        d[2] = 0.0
+        self.D = float(np.linalg.norm(d))
+        if self.D < 1e-3:
+            raise ScenarioError(f"scene '{scene.name}': the first two shoulders coincide")
+        self.u = d / self.D
+        self.ez = np.array([0.0, 0.0, 1.0])
+        self.v = np.cross(self.ez, self.u)
+        self.m = 0.5 * (s0 + s1)
+
+    def p(self, a: float, b: float, h: float) -> np.ndarray:
+        return self.m + a * self.D * self.u + b * self.D * self.v + h * self.D * self.ez
+
+
+def _ik_seed(scene: Scene, rng: np.random.Generator, spread: float = 0.25) -> np.ndarray:
+    q = scene.home.copy()
+    for arm in scene.arms:
+        n = arm.index.stop - arm.index.start
+        base = READY_7 if n == 7 else scene.home[arm.index]
+        q[arm.index] = base + rng.normal(0.0, spread, n)
+    return np.clip(q, scene.lower, scene.upper)
+
+
+class ScenarioBuilder:
+    """Draws episodes of a scenario on a scene (reusable; owns IK and ground-truth helpers)."""
+
+    def __init__(self, scene: Scene, duration: float = DURATION, move_time: float = MOVE_TIME):
+        self.scene = scene
+        self.frame = _Frame(scene)
+        self.gt = GroundTruth(scene)
+        self.duration = float(duration)
+        self.move_time = float(move_time)
+
+    # -------------------------------------------------------------- geometry of each scenario
+    def _points(self, scenario: str, rng: np.random.Generator):
+        """(start hand positions (2, 3), targets: list of 2 TargetTrajectory, obstacles)."""
+        f = self.frame
+        h = rng.uniform(-0.05, 0.25)
+        if scenario == "swap":
+            a = rng.uniform(0.15, 0.25)
+            b0, b1 = rng.uniform(-0.12, 0.12, 2)
+            starts = [f.p(-a, b0, h), f.p(a, b1, h + rng.uniform(-0.05, 0.05))]
+            ends = [
+                f.p(a + rng.uniform(-0.03, 0.03), b1 + rng.uniform(-0.04, 0.04), h),
+                f.p(-a + rng.uniform(-0.03, 0.03), b0 + rng.uniform(-0.04, 0.04), h),
+            ]
+            return starts, [TargetTrajectory.constant(e) for e in ends], ()
+        if scenario == "same-point":
+            a0, a1 = rng.uniform(0.15, 0.25, 2)
+            starts = [f.p(-a0, rng.uniform(-0.2, 0.2), h), f.p(a1, rng.uniform(-0.2, 0.2), h)]
+            goal = f.p(rng.uniform(-0.03, 0.03), rng.uniform(-0.1, 0.1), h)
+            return starts, [TargetTrajectory.constant(goal)] * 2, ()
+        if scenario in ("cross", "obstacle"):
+            a = rng.uniform(0.15, 0.22)
+            b = rng.uniform(0.12, 0.22)
+            dh = rng.uniform(-0.04, 0.04)
+            starts = [f.p(-a, -b, h + dh), f.p(a, -b, h - dh)]
+            ends = [f.p(a, b, h - dh), f.p(-a, b, h + dh)]
+            obstacles: tuple[SphereSpec, ...] = ()
+            if scenario == "obstacle":
+                obstacles = (SphereSpec(f.p(0.0, 0.0, h), 0.06 * f.D),)
+            return starts, [TargetTrajectory.constant(e) for e in ends], obstacles
+        if scenario == "moving":
+            r = rng.uniform(0.17, 0.23)
+            b0 = rng.uniform(-0.08, 0.08)
+            side = rng.choice([-1.0, 1.0])  # meet on the +v or the −v side of the circle
+            T = self.move_time
+
+            def on_circle(theta: float) -> np.ndarray:
+                return f.p(r * np.cos(theta), b0 + r * np.sin(theta), h)
+
+            def sweep(t0: float, sign: float):
+                def target(t: float) -> np.ndarray:
+                    s = min(max(t / T, 0.0), 1.0)
+                    s = s * s * (3.0 - 2.0 * s)  # smoothstep: starts and stops at rest
+                    return on_circle(t0 + sign * side * np.pi * s)
+
+                return target
+
+            starts = [on_circle(np.pi), on_circle(0.0)]
+            targets = [
+                TargetTrajectory.from_function(sweep(np.pi, -1.0)),
+                TargetTrajectory.from_function(sweep(0.0, 1.0)),
+            ]
+            return starts, targets, ()
+        raise ScenarioError(f"unknown scenario '{scenario}' (known: {', '.join(SCENARIOS)})")
+
+    # -------------------------------------------------------------- drawing
+    def _start(self, hands: Sequence[np.ndarray], rng: np.random.Generator) -> np.ndarray | None:
+        sc = self.scene
+        kin = sc.kinematics()
+        q_seed = _ik_seed(sc, rng)
+        kin.features_and_jacobian(q_seed)
+        X, _ = kin.task()
+        goal = X.copy()
+        goal[: len(hands)] = np.asarray(hands)
+        res = solve_ik(sc, q_seed, goal)
+        if not res.converged:
+            return None
+        if self.gt.collided(res.q) or self.gt.min_clearance(res.q) < START_CLEARANCE:
+            return None
+        return res.q
+
+    def _reachable(self, q0: np.ndarray, targets: Sequence[TargetTrajectory]) -> bool:
+        kin = self.scene.kinematics()
+        kin.features_and_jacobian(q0)
+        X0, _ = kin.task()
+        check_times = np.linspace(0.0, self.duration, 5)
+        for k, tr in enumerate(targets):
+            for t in check_times if tr.is_moving else [self.duration]:
+                goal = X0.copy()
+                goal[k] = tr.position(float(t))
+                if not np.isfinite(solve_ik(self.scene, q0, goal).error[k]):
+                    return False
+        return True
+
+    def _random_free(self, rng: np.random.Generator) -> np.ndarray:
+        sc = self.scene
+        for _ in range(1000):
+            q = rng.uniform(sc.lower, sc.upper)
+            if not self.gt.collided(q) and self.gt.min_clearance(q) >= START_CLEARANCE:
+                return q
+        raise ScenarioError("no free random configuration found in 1000 draws")
+
+    def episode(self, scenario: str, seed: int) -> Episode:
+        """The episode of ``scenario`` drawn with ``seed`` (same seed, same episode)."""
+        if scenario not in SCENARIOS:
+            raise ScenarioError(f"unknown scenario '{scenario}' (known: {', '.join(SCENARIOS)})")
+        rng = np.random.default_rng([int(seed), SCENARIOS.index(scenario)])
+        kin = self.scene.kinematics()
+        for _ in range(200):
+            if scenario == "random":
+                q_rand = self._random_free(rng)
+                kin.features_and_jacobian(self._random_free(rng))
+                X, _ = kin.task()
+                goals = tuple(TargetTrajectory.constant(x) for x in X.copy())
+                return Episode(scenario, int(seed), q_rand, goals, self.duration)
+            starts, targets2, obstacles = self._points(scenario, rng)
+            q0 = self._start(starts, rng)
+            if q0 is None:
+                continue
+            kin.features_and_jacobian(q0)
+            X, _ = kin.task()
+            rest = [TargetTrajectory.constant(x) for x in X[2:].copy()]
+            targets = (*targets2, *rest)
+            if not self._reachable(q0, targets):
+                continue
+            return Episode(scenario, int(seed), q0, targets, self.duration, obstacles)
+        raise ScenarioError(f"scenario '{scenario}', seed {seed}: no valid episode in 200 draws")
+
+    def episodes(self, scenario: str, n: int, seed: int = 0) -> list[Episode]:
+        """``n`` episodes with seeds ``seed, seed + 1, ...``."""
+        return [self.episode(scenario, seed + i) for i in range(n)]
+
+
+def scenario_names(spec: str) -> list[str]:
+    """``all`` (the adversarial four), ``every`` (all scenarios) or a comma-separated list."""
+    if spec == "all":
+        return list(ADVERSARIAL)
+    if spec == "every":
+        return list(SCENARIOS)
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    for s in names:
+        if s not in SCENARIOS:
+            raise ScenarioError(f"unknown scenario '{s}' (known: {', '.join(SCENARIOS)}, all)")
+    return names
