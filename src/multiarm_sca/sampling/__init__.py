@@ -2,7 +2,35 @@
 
 from __future__ import annotations
 
+from multiarm_sca.sampling.balanced import BalancedSampler
+from multiarm_sca.sampling.boundary import BoundarySampler, bisect_boundary
 from multiarm_sca.sampling.errors import DatasetError, SamplingError
+from multiarm_sca.sampling.fcl_labeller import FclLabeller
+from multiarm_sca.sampling.generate import generate_dataset, make_chunk
 from multiarm_sca.sampling.labeller import COLLIDED, FREE, CollisionLabeller
+from multiarm_sca.sampling.registry import SAMPLERS, make_sampler
+from multiarm_sca.sampling.sampler import ChunkSample, Sampler, chunk_rng
+from multiarm_sca.sampling.store import Dataset, open_dataset
+from multiarm_sca.sampling.uniform import UniformSampler
 
-__all__ = ["COLLIDED", "FREE", "CollisionLabeller", "DatasetError", "SamplingError"]
+__all__ = [
+    "COLLIDED",
+    "FREE",
+    "SAMPLERS",
+    "BalancedSampler",
+    "BoundarySampler",
+    "ChunkSample",
+    "CollisionLabeller",
+    "Dataset",
+    "DatasetError",
+    "FclLabeller",
+    "Sampler",
+    "SamplingError",
+    "UniformSampler",
+    "bisect_boundary",
+    "chunk_rng",
+    "generate_dataset",
+    "make_chunk",
+    "make_sampler",
+    "open_dataset",
+]

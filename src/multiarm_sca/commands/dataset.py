@@ -1,0 +1,142 @@
+"""``multiarm-sca dataset``: generate labelled configuration datasets and inspect them."""
+
+from __future__ import annotations
+
+import argparse
+
+GENERATE_HELP = """\
+Sample joint configurations of a scene, label them collided/free with exact mesh collision
+checks (Pinocchio + coal, broad phase), and write them chunk by chunk to a zarr dataset
+directory (arrays q, label and optionally features). Chunk k depends only on (seed, k): the
+same seed gives the same dataset whatever --workers or --scheduler, and --resume finishes an
+interrupted run with exactly the data an uninterrupted one gives.
+
+samplers:
+  uniform   i.i.d. uniform within the joint limits
+  balanced  rejection sampling to a collided fraction --ratio (default 0.5); reports the base
+            collision rate it saw
+  boundary  pairs (free, collided) bisected to within --tol rad of the boundary, both kept
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("dataset", help="generate and inspect labelled configuration datasets")
+    dsub = p.add_subparsers(dest="dataset_command", metavar="ACTION", required=True)
+    g = dsub.add_parser(
+        "generate",
+        help="sample, label and store configurations",
+        description=GENERATE_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    g.add_argument(
+        "--scene", default="panda-pair", help="built-in name or TOML (default %(default)s)"
+    )
+    g.add_argument(
+        "--sampler",
+        default="uniform",
+        choices=("uniform", "balanced", "boundary"),
+        help="sampling strategy (default %(default)s)",
+    )
+    g.add_argument("--n", type=int, required=True, help="number of configurations (> 0)")
+    g.add_argument(
+        "--out", required=True, help="dataset directory to create (e.g. datasets/u.zarr)"
+    )
+    g.add_argument("--seed", type=int, default=0, help="random seed (default %(default)s)")
+    g.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local worker processes (default: number of CPUs; 1 = this process)",
+    )
+    g.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="labeller threads per worker (default %(default)s)",
+    )
+    g.add_argument("--resume", action="store_true", help="continue an interrupted dataset at --out")
+    g.add_argument(
+        "--features", action="store_true", help="also store the key-point features phi(q)"
+    )
+    g.add_argument(
+        "--ratio",
+        type=float,
+        default=0.5,
+        help="balanced: fraction of collided rows (default %(default)s)",
+    )
+    g.add_argument(
+        "--tol",
+        type=float,
+        default=1e-3,
+        help="boundary: joint-space tolerance, Euclidean norm [rad] (default %(default)s)",
+    )
+    g.add_argument(
+        "--chunk-size",
+        type=int,
+        default=None,
+        help="rows per chunk, the unit of work and of resuming (default 50000)",
+    )
+    g.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        default=None,
+        help="run the chunks on the Dask cluster at ADDRESS (e.g. tcp://host:8786)",
+    )
+    g.add_argument(
+        "--pair",
+        metavar="A,B",
+        default=None,
+        help="label only the collision pairs between arms A and B (names or indices)",
+    )
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+    g.set_defaults(func=_generate)
+    info = dsub.add_parser(
+        "info",
+        help="print size, label balance, scene, sampler, seed and progress of a dataset",
+        description="Summarise a dataset directory (also an incomplete one).",
+    )
+    info.add_argument("path", help="dataset directory")
+    info.set_defaults(func=_info)
+
+
+def _parse_pair(text: str | None):
+    if text is None:
+        return None
+    parts = [p.strip() for p in text.split(",")]
+    return [int(p) if p.lstrip("-").isdigit() else p for p in parts]
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from multiarm_sca.sampling import SamplingError, generate_dataset, make_sampler
+    from multiarm_sca.sampling.generate import DEFAULT_CHUNK_SIZE
+    from multiarm_sca.scene import load_scene
+
+    if args.n <= 0:
+        raise SamplingError(f"--n must be positive, got {args.n}")
+    settings = {"balanced": {"ratio": args.ratio}, "boundary": {"tol": args.tol}}
+    sampler = make_sampler(args.sampler, **settings.get(args.sampler, {}))
+    scene = load_scene(args.scene)
+    ds = generate_dataset(
+        scene,
+        sampler,
+        args.n,
+        args.out,
+        seed=args.seed,
+        workers=args.workers,
+        resume=args.resume,
+        scheduler=args.scheduler,
+        chunk_size=args.chunk_size or DEFAULT_CHUNK_SIZE,
+        features=args.features,
+        arm_pair=_parse_pair(args.pair),
+        n_threads=args.threads,
+        progress=not args.quiet,
+    )
+    print(ds.summary())
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    from multiarm_sca.sampling import open_dataset
+
+    print(open_dataset(args.path, allow_incomplete=True).summary())
+    return 0

@@ -1,0 +1,284 @@
+"""Dataset generation: chunks made in parallel (joblib, or Dask through joblib), written in
+any order by one writer, resumable.
+
+Chunk k is made by :func:`make_chunk` from (scene, sampler, seed, k) alone, with the random
+stream :func:`~multiarm_sca.sampling.sampler.chunk_rng` (seed, k): the dataset is the same
+whatever the number of workers, the backend, the order chunks finish in, or how often the run
+was interrupted and resumed.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from multiarm_sca.sampling.errors import DatasetError, SamplingError
+from multiarm_sca.sampling.labeller import CollisionLabeller, arm_pair_key
+from multiarm_sca.sampling.sampler import Sampler, chunk_rng
+from multiarm_sca.sampling.store import (
+    DatasetWriter,
+    chunk_rows,
+    n_chunks,
+    package_versions,
+)
+from multiarm_sca.scene import Scene, SceneSpec
+
+DEFAULT_CHUNK_SIZE = 50_000
+
+_scenes: dict[str, Scene] = {}
+_local = threading.local()
+
+
+def _worker_scene(spec: SceneSpec, fingerprint: str) -> Scene:
+    """The scene in this worker process (built once per process, checked by fingerprint)."""
+    scene = _scenes.get(fingerprint)
+    if scene is None:
+        scene = Scene(spec)
+        if scene.fingerprint != fingerprint:
+            raise DatasetError(
+                spec.source or spec.name,
+                "the scene built on this worker has another fingerprint (different URDF or "
+                "mesh files?)",
+            )
+        _scenes[fingerprint] = scene
+    return scene
+
+
+def _worker_labeller(scene: Scene, arm_pair, n_threads: int) -> CollisionLabeller:
+    """One labeller per thread (labellers are not thread-safe), reused across chunks."""
+    cache = getattr(_local, "labellers", None)
+    if cache is None:
+        cache = _local.labellers = {}
+    key = (scene.fingerprint, None if arm_pair is None else tuple(arm_pair), n_threads)
+    if key not in cache:
+        cache[key] = CollisionLabeller(scene, n_threads=n_threads, arm_pair=arm_pair)
+    return cache[key]
+
+
+def compute_features(scene: Scene, Q: np.ndarray) -> np.ndarray:
+    """φ(Q) (N, n_features) float32 with a private evaluator (safe in threads)."""
+    kin = scene.kinematics()
+    Q = np.asarray(Q, dtype=float)
+    out = np.empty((len(Q), scene.n_features), dtype=np.float32)
+    for n in range(len(Q)):
+        out[n] = kin.positions(Q[n])
+    return out
+
+
+def make_chunk(
+    scene: Scene | tuple[SceneSpec, str],
+    sampler: Sampler,
+    seed: int,
+    k: int,
+    rows: int,
+    *,
+    arm_pair: tuple[int, int] | None = None,
+    features: bool = False,
+    n_threads: int = 1,
+) -> tuple[int, np.ndarray, np.ndarray, np.ndarray | None, tuple[int, int]]:
+    """Make dataset chunk k: ``(k, q, label, features or None, (n_seen, n_seen_collided))``.
+
+    Args:
+        scene: the scene, or ``(spec, fingerprint)`` to build it in a worker process.
+        sampler: the sampler.
+        seed: dataset seed; the chunk uses :func:`chunk_rng` (seed, k).
+        k: chunk index.
+        rows: number of rows of the chunk.
+        arm_pair: restrict labels to this arm pair.
+        features: also compute φ(q).
+        n_threads: labeller threads.
+    """
+    sc = _worker_scene(*scene) if isinstance(scene, tuple) else scene
+    labeller = _worker_labeller(sc, arm_pair, n_threads)
+    out = sampler.sample_chunk(sc, labeller, chunk_rng(seed, k), rows)
+    feats = compute_features(sc, out.q) if features else None
+    return k, out.q, out.label, feats, (out.n_seen, out.n_seen_collided)
+
+
+def _parallel_results(
+    scene: Scene,
+    sampler: Sampler,
+    seed: int,
+    tasks: list[tuple[int, int]],
+    *,
+    workers: int,
+    scheduler: str | None,
+    arm_pair,
+    features: bool,
+    n_threads: int,
+) -> Iterable:
+    kw = {"arm_pair": arm_pair, "features": features, "n_threads": n_threads}
+    if scheduler is None and workers == 1:
+        return (make_chunk(scene, sampler, seed, k, r, **kw) for k, r in tasks)
+    from joblib import Parallel, delayed
+
+    ref = (scene.spec, scene.fingerprint)
+    calls = [delayed(make_chunk)(ref, sampler, seed, k, r, **kw) for k, r in tasks]
+    if scheduler is None:
+        return Parallel(n_jobs=workers, return_as="generator_unordered")(calls)
+    return _dask_results(scheduler, calls)
+
+
+def _dask_results(scheduler: str, calls: list) -> Iterable:
+    import joblib
+
+    try:
+        from distributed import Client
+    except ImportError:
+        raise SamplingError(
+            "--scheduler needs dask.distributed: pip install 'dask[distributed]'"
+        ) from None
+    try:
+        client = Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise SamplingError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
+    try:
+        with joblib.parallel_config(backend="dask"):
+            yield from joblib.Parallel(n_jobs=-1, return_as="generator_unordered")(calls)
+    finally:
+        client.close()
+
+
+def dataset_attributes(
+    scene: Scene,
+    sampler: Sampler,
+    n: int,
+    *,
+    seed: int,
+    chunk_size: int,
+    features: bool,
+    arm_pair: tuple[int, int] | None,
+) -> dict[str, Any]:
+    """The attributes that define a dataset (the identity checked on resume and more)."""
+    return {
+        "scene": scene.name,
+        "scene_fingerprint": scene.fingerprint,
+        "sampler": sampler.name,
+        "sampler_settings": sampler.settings(),
+        "seed": int(seed),
+        "n": int(n),
+        "chunk_size": int(chunk_size),
+        "n_chunks": n_chunks(n, chunk_size),
+        "n_active": scene.n_active,
+        "joint_names": list(scene.joint_names),
+        "features": bool(features),
+        "n_features": scene.n_features,
+        "feature_spec": scene.feature_spec(),
+        "arm_pair": None if arm_pair is None else [int(arm_pair[0]), int(arm_pair[1])],
+        "label_convention": {"free": 1, "collided": -1},
+        "versions": package_versions(),
+    }
+
+
+def generate_dataset(
+    scene: Scene,
+    sampler: Sampler,
+    n: int,
+    out: str | Path,
+    *,
+    seed: int = 0,
+    workers: int | None = None,
+    resume: bool = False,
+    scheduler: str | None = None,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+    features: bool = False,
+    arm_pair: Sequence[int | str] | None = None,
+    n_threads: int = 1,
+    progress: bool = True,
+):
+    """Generate (or, with ``resume``, finish) a dataset directory.
+
+    Args:
+        scene: the scene.
+        sampler: the sampler (its settings are stored).
+        n: number of rows (> 0).
+        out: dataset directory; must not exist unless ``resume``.
+        seed: dataset seed.
+        workers: local worker processes (default ``os.cpu_count()``; 1 runs in this process).
+        resume: continue an interrupted dataset with the same scene, sampler, settings, seed,
+            n, chunk size and features; a complete one is left as it is.
+        scheduler: address of a Dask scheduler: run the chunks on that cluster (joblib's dask
+            backend) instead of local processes.
+        chunk_size: rows per chunk (the unit of work, of writing and of resuming).
+        features: also store φ(q).
+        arm_pair: label only this arm pair's geometry pairs.
+        n_threads: labeller threads per worker.
+        progress: show a progress bar.
+
+    Returns:
+        the :class:`~multiarm_sca.sampling.store.Dataset`, opened for reading.
+    """
+    from multiarm_sca.sampling.store import open_dataset
+
+    if not isinstance(n, int | np.integer) or n <= 0:
+        raise SamplingError(f"n must be a positive integer, got {n}")
+    if chunk_size <= 0:
+        raise SamplingError(f"chunk_size must be positive, got {chunk_size}")
+    workers = int(workers or os.cpu_count() or 1)
+    if workers < 1:
+        raise SamplingError(f"workers must be >= 1, got {workers}")
+    pair = None if arm_pair is None else arm_pair_key(scene, arm_pair)
+    out = Path(out)
+    attrs = dataset_attributes(
+        scene,
+        sampler,
+        int(n),
+        seed=seed,
+        chunk_size=chunk_size,
+        features=features,
+        arm_pair=pair,
+    )
+    if resume and out.exists():
+        writer = DatasetWriter.resume(out, attrs)
+    else:
+        writer = DatasetWriter.create(out, attrs)
+    if writer.attrs.get("complete"):
+        return open_dataset(out)
+    done = writer.completed
+    tasks = [
+        (k, chunk_rows(int(n), chunk_size, k).stop - k * chunk_size)
+        for k in range(attrs["n_chunks"])
+        if k not in done
+    ]
+    t0 = time.perf_counter()
+    previous = float(writer.attrs.get("generation_seconds") or 0.0)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=int(n),
+            initial=sum(chunk_rows(int(n), chunk_size, k).stop - k * chunk_size for k in done),
+            unit="cfg",
+            unit_scale=True,
+            desc=f"{sampler.name} {out.name}",
+            mininterval=1.0,
+        )
+    try:
+        results = _parallel_results(
+            scene,
+            sampler,
+            seed,
+            tasks,
+            workers=workers,
+            scheduler=scheduler,
+            arm_pair=pair,
+            features=features,
+            n_threads=n_threads,
+        )
+        for k, q, label, feats, stats in results:
+            elapsed = {"generation_seconds": previous + time.perf_counter() - t0}
+            writer.write_chunk(k, q, label, feats, stats, elapsed)
+            if bar is not None:
+                bar.update(len(q))
+    finally:
+        if bar is not None:
+            bar.close()
+    writer.finish({"generation_seconds": previous + time.perf_counter() - t0})
+    return open_dataset(out)
