@@ -1,0 +1,175 @@
+"""Base class of the obstacles: pose, margin, reactivity, boundary flag, motion; Γ and normal.
+
+Every obstacle is star-shaped around its reference point (its centre ``c``). In the obstacle
+frame, with the safety margin ``η`` (scalar or one per axis) scaling the relative state,
+
+    y = Rᵀ (x − c) / η                    (ordinary obstacle)
+    y = Rᵀ (x − c) · η                    (boundary obstacle: the margin shrinks the region)
+
+a concrete shape gives a *radial* distance function ``Γ₀(y) = ‖y‖ / R(y/‖y‖)`` (positively
+homogeneous of degree 1: ``Γ₀ = 1`` on the surface, ``< 1`` inside, ``> 1`` outside) and its
+gradient. Then
+
+    Γ(x) = Γ₀(y)           (ordinary: the robot lives outside)
+    Γ(x) = 1 / Γ₀(y)       (boundary, "inverted": the robot lives inside the surface)
+
+so that in both cases Γ = 1 on the surface, Γ > 1 in the free space and Γ → ∞ far from the
+surface (ordinary) or at the reference point (boundary). The normal is ``n = ∇Γ / ‖∇Γ‖``,
+pointing into the free space, and the reference direction ``r = (x − c)/‖x − c‖``.
+
+Parameters the modulation reads from each obstacle: the reactivity ``ρ > 0`` (eigenvalues
+``1 ∓ w/Γ^{1/ρ}``: larger ρ, earlier reaction) and the repulsion ``c ≥ 1`` (``λ₁ = 1 − c w/Γ^{1/ρ}``
+for velocities towards the obstacle: ``c > 1`` pushes away near the surface).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from multiarm_sca.runtime.modulation.errors import DimensionError, ObstacleSpecError
+from multiarm_sca.runtime.modulation.motion import (
+    Motion,
+    ObstacleState,
+    rotation_matrix,
+    skew_matrix,
+)
+
+#: smallest Γ₀ used in divisions (a point at the reference point itself)
+_TINY = 1e-12
+
+
+def as_points(X: np.ndarray, dim: int) -> np.ndarray:
+    """``X`` as a float (N, dim) array (a single point (dim,) becomes (1, dim))."""
+    A = np.asarray(X, dtype=float)
+    if A.ndim == 1:
+        A = A[None, :]
+    if A.ndim != 2 or A.shape[1] != dim:
+        raise DimensionError("points", dim, np.shape(X))
+    return A
+
+
+def _positive(name: str, value) -> np.ndarray:
+    v = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(v)) or np.any(v <= 0):
+        raise ObstacleSpecError(name, np.asarray(value).tolist(), "must be finite and > 0")
+    return v
+
+
+class Obstacle:
+    """An obstacle (or a boundary) in R^d, d ≥ 2. Subclasses implement :meth:`_radial`.
+
+    Args:
+        center: reference point ``c`` (d,) [m]; the shape is star-shaped around it.
+        orientation: rotation of the obstacle frame (angle [rad] in 2-D or a (d, d) matrix).
+        margin: safety margin ``η > 0`` (scalar or (d,) in the obstacle frame), scaling of the
+            relative state; η > 1 enlarges an obstacle, shrinks a boundary.
+        reactivity: ``ρ > 0``.
+        repulsion: ``c ≥ 1`` (1 is the original modulation).
+        boundary: True for an inverted obstacle enclosing the robot.
+        velocity, angular_velocity: current twist (see :mod:`.motion`).
+        motion: optional callable ``t -> ObstacleState`` used by :meth:`at_time`.
+    """
+
+    dim: int
+
+    def __init__(
+        self,
+        center,
+        *,
+        orientation=None,
+        margin=1.0,
+        reactivity: float = 1.0,
+        repulsion: float = 1.0,
+        boundary: bool = False,
+        velocity=None,
+        angular_velocity=None,
+        motion: Motion | None = None,
+    ):
+        c = np.asarray(center, dtype=float).ravel()
+        if c.shape[0] < 2:
+            raise DimensionError("center", ">= 2", c.shape)
+        self.dim = int(c.shape[0])
+        m = _positive("margin", margin)
+        if m.shape not in ((), (self.dim,)):
+            raise DimensionError("margin", self.dim, m.shape)
+        self.margin = m
+        self.reactivity = float(_positive("reactivity", reactivity))
+        if not np.isfinite(repulsion) or repulsion < 1.0:
+            raise ObstacleSpecError("repulsion", repulsion, "must be >= 1")
+        self.repulsion = float(repulsion)
+        self.boundary = bool(boundary)
+        self._scale = np.broadcast_to(m if self.boundary else 1.0 / m, (self.dim,)).copy()
+        self.motion = motion
+        self.center = c
+        self.orientation = rotation_matrix(orientation, self.dim)
+        self.linear_velocity = np.zeros(self.dim)
+        self.omega = np.zeros((self.dim, self.dim))
+        self.set_state(ObstacleState(c, velocity, orientation, angular_velocity))
+
+    # ------------------------------------------------------------------ state
+    def set_state(self, state: ObstacleState) -> None:
+        """Set centre [m], velocity [m/s], orientation and angular velocity [rad/s]."""
+        c = np.asarray(state.position, dtype=float).ravel()
+        if c.shape != (self.dim,):
+            raise DimensionError("position", self.dim, c.shape)
+        self.center = c
+        if state.orientation is not None:
+            self.orientation = rotation_matrix(state.orientation, self.dim)
+        v = np.zeros(self.dim) if state.velocity is None else np.asarray(state.velocity, float)
+        if v.shape != (self.dim,):
+            raise DimensionError("velocity", self.dim, v.shape)
+        self.linear_velocity = v.ravel().copy()
+        self.omega = skew_matrix(state.angular_velocity, self.dim)
+        self._moving = bool(np.any(self.linear_velocity) or np.any(self.omega))
+
+    def at_time(self, t: float) -> None:
+        """Move the obstacle to time ``t`` [s] with its motion (no-op without one)."""
+        if self.motion is not None:
+            self.set_state(self.motion(float(t)))
+
+    @property
+    def reference_point(self) -> np.ndarray:
+        """Reference point ``x_ref`` (d,) [m] (the centre)."""
+        return self.center
+
+    @property
+    def is_moving(self) -> bool:
+        """True when the current linear or angular velocity is not zero."""
+        return self._moving
+
+    # ------------------------------------------------------------------ shape
+    def _radial(self, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Γ₀(y) (N,) and ∇_y Γ₀ (N, d) in the scaled obstacle frame."""
+        raise NotImplementedError
+
+    def gamma_and_gradient(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Γ(x) (N,) and ∇Γ(x) (N, d) [1/m] in the world frame, for X (N, d)."""
+        return self._gamma_and_gradient(as_points(X, self.dim))
+
+    def _gamma_and_gradient(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        Y = ((X - self.center) @ self.orientation) * self._scale
+        g0, grad0 = self._radial(Y)
+        grad = (grad0 * self._scale) @ self.orientation.T
+        if self.boundary:
+            g0 = np.maximum(g0, _TINY)
+            return 1.0 / g0, grad * (-1.0 / (g0 * g0))[:, None]
+        return g0, grad
+
+    def gamma(self, X: np.ndarray) -> np.ndarray:
+        """Γ(x) (N,): 1 on the surface, > 1 in the free space."""
+        return self.gamma_and_gradient(X)[0]
+
+    def normal(self, X: np.ndarray) -> np.ndarray:
+        """Unit normal ``∇Γ/‖∇Γ‖`` (N, d), pointing into the free space."""
+        grad = self.gamma_and_gradient(X)[1]
+        return grad / np.maximum(np.linalg.norm(grad, axis=1), _TINY)[:, None]
+
+    def reference_direction(self, X: np.ndarray) -> np.ndarray:
+        """``r = (x − x_ref)/‖x − x_ref‖`` (N, d)."""
+        D = as_points(X, self.dim) - self.center
+        return D / np.maximum(np.sqrt(np.einsum("ij,ij->i", D, D)), _TINY)[:, None]
+
+    def point_velocity(self, X: np.ndarray) -> np.ndarray:
+        """Velocity of the obstacle's rigid-body motion at X, ``v + Ω (x − c)`` (N, d) [m/s]."""
+        X = as_points(X, self.dim)
+        return self.linear_velocity + (X - self.center) @ self.omega.T

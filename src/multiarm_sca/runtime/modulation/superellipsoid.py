@@ -1,0 +1,76 @@
+"""Superellipsoids: sphere, ellipsoid and the smooth cuboid of Khansari & Billard (2012).
+
+In the scaled obstacle frame ``y`` (see :mod:`.obstacle`), with half-axes ``a`` (d,) [m] and
+power ``p ≥ 1``, the original uses ``Σᵢ (yᵢ/aᵢ)^{2p}``; we use its degree-1 homogeneous root
+
+    Γ₀(y) = ( Σᵢ |yᵢ/aᵢ|^{2p} )^{1/(2p)},     ∂Γ₀/∂yᵢ = sign(yᵢ) (zᵢ/Γ₀)^{2p−1} / aᵢ,  zᵢ = |yᵢ|/aᵢ
+
+(same surface and normals; Γ grows linearly with the distance, the reactivity ρ sets how fast
+the modulation fades: the original's Γ^{2p} corresponds to ρ/(2p)). p = 1 is an ellipsoid;
+a large p (default 4 for :class:`Cuboid`) a box with rounded edges. Computed as
+``m · (Σ (zᵢ/m)^{2p})^{1/(2p)}``, ``m = maxᵢ zᵢ``, so large p does not overflow.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from multiarm_sca.runtime.modulation.errors import DimensionError, ObstacleSpecError
+from multiarm_sca.runtime.modulation.obstacle import _TINY, Obstacle
+
+
+class SuperEllipsoid(Obstacle):
+    """Superellipsoid with half-axes ``axes`` (d,) [m] and power ``power ≥ 1``.
+
+    Other keyword arguments: see :class:`~.obstacle.Obstacle`.
+    """
+
+    def __init__(self, center, axes, power: float = 1.0, **kwargs):
+        super().__init__(center, **kwargs)
+        a = np.broadcast_to(np.asarray(axes, dtype=float), (self.dim,)).copy()
+        if np.asarray(axes).ndim > 1 or np.asarray(axes).size not in (1, self.dim):
+            raise DimensionError("axes", self.dim, np.shape(axes))
+        if not np.all(np.isfinite(a)) or np.any(a <= 0):
+            raise ObstacleSpecError("axes", a.tolist(), "half-axes must be finite and > 0")
+        if not np.isfinite(power) or power < 1.0:
+            raise ObstacleSpecError("power", power, "must be >= 1")
+        self.axes = a
+        self.power = float(power)
+        self._inv_axes = 1.0 / a
+
+    def _radial(self, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        Z = np.abs(Y) * self._inv_axes
+        if self.power == 1.0:
+            g = np.sqrt(np.einsum("ij,ij->i", Z, Z))
+            g = np.maximum(g, _TINY)
+            return g, Y * (self._inv_axes * self._inv_axes) / g[:, None]
+        q = 2.0 * self.power
+        m = np.maximum(Z.max(axis=1), _TINY)
+        s = ((Z / m[:, None]) ** q).sum(axis=1)
+        g = np.maximum(m * s ** (1.0 / q), _TINY)
+        grad = np.sign(Y) * (Z / g[:, None]) ** (q - 1.0) * self._inv_axes
+        return g, grad
+
+
+class Ellipsoid(SuperEllipsoid):
+    """Ellipsoid with half-axes ``axes`` (d,) [m] and an ``orientation``."""
+
+    def __init__(self, center, axes, **kwargs):
+        super().__init__(center, axes, power=1.0, **kwargs)
+
+
+class Sphere(SuperEllipsoid):
+    """Sphere (a circle in 2-D) of radius ``radius`` [m]."""
+
+    def __init__(self, center, radius: float, **kwargs):
+        if not np.isfinite(radius) or radius <= 0:
+            raise ObstacleSpecError("radius", radius, "must be finite and > 0")
+        super().__init__(center, float(radius), power=1.0, **kwargs)
+        self.radius = float(radius)
+
+
+class Cuboid(SuperEllipsoid):
+    """Box with half-sizes ``half_sizes`` (d,) [m], edges rounded by the power ``p``."""
+
+    def __init__(self, center, half_sizes, power: float = 4.0, **kwargs):
+        super().__init__(center, half_sizes, power=power, **kwargs)
