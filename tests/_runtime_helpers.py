@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from multiarm_sca.runtime.model_file import ModelFile
 
 
@@ -28,3 +30,32 @@ def synthetic_model_file(scene, rng, n_sv: int = 50, arms=("left", "right"), **o
     )
     fields.update(overrides)
     return ModelFile(**fields)
+
+
+def bump_model(scene, q_center, q_start, gamma_far=3.0, gamma_center=0.5, start_kernel=0.05):
+    """Γ = gamma_far − (gamma_far − gamma_center)·exp(−γ‖φ − φ(q_center)‖²) on the features of
+    the first two arms [m], γ chosen so that the kernel is ``start_kernel`` at ``q_start``."""
+    from multiarm_sca.runtime import GammaModel
+
+    cols = scene.feature_columns([0, 1])
+    center = scene.features(q_center)[cols]
+    d2 = float(((scene.features(q_start)[cols] - center) ** 2).sum())
+    return GammaModel.from_arrays(
+        scene,
+        center[None],
+        np.array([gamma_center - gamma_far]),
+        rbf_gamma=-np.log(start_kernel) / d2,
+        bias=gamma_far - 1.0,
+    )
+
+
+def approach_velocity(scene, speed=0.2):
+    """Task velocities that drive the first two arms' task frames towards each other."""
+    kin = scene.kinematics()
+    kin.features_and_jacobian(scene.home)
+    p, _ = kin.task()
+    d = p[1] - p[0]
+    d /= np.linalg.norm(d)
+    xdot = np.zeros((len(scene.arms), 3))
+    xdot[0], xdot[1] = speed * d, -speed * d
+    return xdot

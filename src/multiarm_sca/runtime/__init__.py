@@ -2,17 +2,47 @@
 
 Imports numpy, pinocchio and proxsuite only (and :mod:`multiarm_sca.scene`): this is what a
 robot computer loads.
+
+```python
+model = load_model("models/m.npz", scene)      # GammaModel, checked against the scene
+ctrl = SelfCollisionController(scene, [model], dt=0.002)
+res = ctrl.step(q, xdot_des)                    # xdot_des (n_arms, 3); res.qdot, res.status
+```
 """
 
 from __future__ import annotations
 
+from multiarm_sca.runtime.barrier import BarrierSettings
+from multiarm_sca.runtime.controller import (
+    SelfCollisionController,
+    StepResult,
+    StepStatus,
+    StepTimings,
+)
 from multiarm_sca.runtime.errors import ControllerError, ModelFormatError
+from multiarm_sca.runtime.gamma import GammaModel, load_model
+from multiarm_sca.runtime.limits import VelocityBounds
 from multiarm_sca.runtime.model_file import ModelFile, read_model_file, save_model
+from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp
+from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
 
 __all__ = [
+    "BarrierSettings",
+    "ControlQP",
     "ControllerError",
+    "DenseQPSolver",
+    "GammaModel",
     "ModelFile",
     "ModelFormatError",
+    "SelfCollisionController",
+    "SolveResult",
+    "StepResult",
+    "StepStatus",
+    "StepTimings",
+    "VelocityBounds",
+    "build_fallback_qp",
+    "build_qp",
+    "load_model",
     "read_model_file",
     "save_model",
 ]

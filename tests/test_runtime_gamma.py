@@ -1,0 +1,153 @@
+"""Γ evaluator: value against the format's formula, exact gradient against finite differences,
+batch, pair-awareness, and every check of load_model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from _runtime_helpers import synthetic_model_file
+from multiarm_sca.runtime import GammaModel, ModelFormatError, load_model, save_model
+from multiarm_sca.scene import JointVectorError, load_scene
+
+
+def reference_gamma(scene, mf, q):
+    """Γ straight from MODEL_FORMAT (log-sum-exp so that it stays finite far from the data)."""
+    x = (scene.features(q)[mf.feature_columns] - mf.feature_mean) / mf.feature_scale
+    e = -mf.rbf_gamma * ((x - mf.support_vectors) ** 2).sum(axis=1)
+    return 1.0 + float(np.sum(mf.coef * np.exp(e))) + mf.bias - mf.offset
+
+
+def central_difference(f, q, h=1e-6):
+    return np.array([(f(q + h * e) - f(q - h * e)) / (2 * h) for e in np.eye(len(q))])
+
+
+def interior(scene, rng, n):
+    span = scene.upper - scene.lower
+    return rng.uniform(scene.lower + 1e-3 * span, scene.upper - 1e-3 * span, size=(n, len(span)))
+
+
+@pytest.fixture(scope="module")
+def pair_model(panda_pair):
+    mf = synthetic_model_file(panda_pair, np.random.default_rng(1), n_sv=300)
+    return mf, GammaModel.from_model_file(panda_pair, mf)
+
+
+def test_value_matches_the_format_formula(panda_pair, pair_model, rng):
+    mf, model = pair_model
+    Q = interior(panda_pair, rng, 20)
+    ref = np.array([reference_gamma(panda_pair, mf, q) for q in Q])
+    np.testing.assert_allclose([model.gamma(q) for q in Q], ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(model.gamma_batch(Q), ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose([model.gamma_and_grad(q)[0] for q in Q], ref, rtol=0, atol=1e-12)
+    assert ref.std() > 0.05  # a model that varies over the configurations
+
+
+def test_gradient_matches_finite_differences(panda_pair, pair_model, rng):
+    mf, model = pair_model
+    for q in interior(panda_pair, rng, 5):
+        _, grad = model.gamma_and_grad(q)
+        fd = central_difference(lambda p: reference_gamma(panda_pair, mf, p), q)
+        assert np.linalg.norm(grad) > 1e-2
+        np.testing.assert_allclose(grad, fd, rtol=0, atol=1e-7 * max(1.0, np.abs(fd).max()))
+
+
+def test_gradient_from_shared_features_equals_the_direct_call(panda_pair, pair_model, rng):
+    _, model = pair_model
+    kin = panda_pair.kinematics()
+    q = interior(panda_pair, rng, 1)[0]
+    phi, jac = kin.features_and_jacobian(q)
+    out = np.full(panda_pair.n_active, np.nan)
+    value, grad = model.gamma_and_grad_from_features(phi, jac, out=out)
+    assert grad is out
+    v2, g2 = model.gamma_and_grad(q)
+    assert value == pytest.approx(v2, abs=1e-14)
+    np.testing.assert_allclose(out, g2, atol=1e-14)
+
+
+def test_zero_coefficients_and_far_configurations(panda_pair, rng):
+    """Zero coefficients are dropped; tiny feature scales (γ‖x‖² ≫ 700) stay finite and exact."""
+    mf = synthetic_model_file(panda_pair, rng, n_sv=40)
+    mf.coef[::2] = 0.0
+    model = GammaModel.from_model_file(panda_pair, mf)
+    assert model.n_support == 20
+    q = interior(panda_pair, rng, 1)[0]
+    assert model.gamma(q) == pytest.approx(reference_gamma(panda_pair, mf, q), abs=1e-12)
+    # an SV at the scaled features of q with a tiny scale: ‖x‖² ~ 1e6 but ‖x − sv‖ = 0
+    scale = np.full(mf.n_features, 1e-3)
+    x = (panda_pair.features(q) - mf.feature_mean) / scale
+    far = GammaModel.from_arrays(
+        panda_pair, x[None], np.array([-2.0]), 0.5, bias=1.0,
+        feature_mean=mf.feature_mean, feature_scale=scale,
+    )  # fmt: skip
+    value, grad = far.gamma_and_grad(q)
+    # the expansion ‖x‖² − 2x·xᵢ + ‖xᵢ‖² loses ~eps·γ‖x‖² ≈ 1e-10 relative here
+    assert value == pytest.approx(0.0, abs=1e-8) and np.all(np.isfinite(grad))
+    np.testing.assert_allclose(grad, 0.0, atol=1e-6)  # at the centre of the kernel
+
+
+def test_pair_model_in_a_three_arm_scene_reads_only_its_arms():
+    trio = load_scene("panda-trio")
+    rng = np.random.default_rng(3)
+    arms = (trio.arms[0].name, trio.arms[2].name)
+    mf = synthetic_model_file(trio, rng, n_sv=100, arms=arms)
+    model = GammaModel.from_model_file(trio, mf)
+    assert model.pair == (0, 2)
+    q = interior(trio, rng, 1)[0]
+    value, grad = model.gamma_and_grad(q)
+    middle = trio.arms[1].index
+    np.testing.assert_array_equal(grad[middle], 0.0)
+    q2 = q.copy()
+    q2[middle] = trio.home[middle]
+    assert model.gamma(q2) == pytest.approx(value, abs=1e-14)  # other arm does not matter
+    fd = central_difference(lambda p: reference_gamma(trio, mf, p), q)
+    np.testing.assert_allclose(grad, fd, atol=1e-7 * max(1.0, np.abs(fd).max()))
+
+
+def test_file_round_trip(tmp_path, panda_pair, pair_model, rng):
+    mf, model = pair_model
+    loaded = load_model(save_model(tmp_path / "m.npz", mf), panda_pair)
+    Q = interior(panda_pair, rng, 5)
+    np.testing.assert_array_equal(loaded.gamma_batch(Q), model.gamma_batch(Q))
+    assert loaded.path == tmp_path / "m.npz" and loaded.arms == ("left", "right")
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ({"scene_fingerprint": "1a2b" * 16}, r"scene fingerprint 1a2b1a2b… does not match scene"),
+        ({"metadata": {}}, r"metadata has no 'feature_spec'"),
+        ({"metadata": {"feature_spec": {"frames": [["a"], ["b"]]}}}, r"feature_spec frames"),
+    ],
+)
+def test_load_model_checks_the_scene(tmp_path, panda_pair, rng, override, message):
+    mf = synthetic_model_file(panda_pair, rng, n_sv=10, **override)
+    path = save_model(tmp_path / "m.npz", mf)
+    with pytest.raises(ModelFormatError, match=f"^model file m.npz: {message}"):
+        load_model(path, panda_pair)
+
+
+def test_load_model_checks_arms_and_feature_columns(tmp_path, panda_pair, rng):
+    mf = synthetic_model_file(panda_pair, rng, n_sv=10)
+    mf.arms = ("left", "middle")
+    with pytest.raises(ModelFormatError, match="arm 'middle' is not in scene 'panda-pair'"):
+        load_model(save_model(tmp_path / "m.npz", mf), panda_pair)
+    mf.arms = ("left", "right")
+    mf.feature_columns = mf.feature_columns[::-1].copy()
+    with pytest.raises(ModelFormatError, match="feature columns do not match"):
+        load_model(save_model(tmp_path / "m.npz", mf), panda_pair)
+
+
+def test_joint_vectors_are_checked(panda_pair, pair_model):
+    _, model = pair_model
+    bad = panda_pair.home.copy()
+    bad[3] = np.nan
+    for call in (model.gamma, model.gamma_and_grad):
+        with pytest.raises(JointVectorError, match="not finite"):
+            call(bad)
+    far = panda_pair.home.copy()
+    far[0] = panda_pair.upper[0] + 0.1
+    with pytest.raises(JointVectorError, match="outside the joint limits"):
+        model.gamma_batch(far[None])
+    with pytest.raises(JointVectorError, match="shape"):
+        model.gamma(far[:5])
