@@ -1,0 +1,94 @@
+"""The self-collision constraint of one arm pair: ``−∇Γᵀ q̇ ≤ k·log(Γ − 1)``, clamped.
+
+Invariant (continuous time). Write ``u = Γ − 1``. The constraint is ``Γ̇ = ∇Γᵀq̇ ≥ −k·log u``:
+
+* where ``Γ ≥ 2`` (u ≥ 1) Γ may decrease, at most at rate ``k·log(Γ − 1)``, which goes to 0 at
+  ``Γ = 2``; where ``1 < Γ < 2`` the right-hand side is positive, so Γ must increase.
+* Hence, if the constraint holds at every instant, ``Γ(t) ≥ min(Γ(0), 2)`` for all t ≥ 0: the
+  level kept is **Γ = 2** (``h − offset = 1``, the SVM margin), and below it Γ never decreases.
+  (``u̇ ≥ −k log u`` is Lipschitz at u = 1, so solutions cannot cross u = 1 from above.)
+
+Clamping (the "push-out"). ``log u → −∞`` as Γ → 1, and Γ ≤ 1 (inside the learned collision
+region) has no logarithm. With ``δ = delta``, the bound ``r(Γ)`` is ``k·log(Γ − 1)`` for
+``Γ − 1 ≥ δ`` and its tangent continuation ``k·(log δ + (Γ − 1 − δ)/δ)`` below (C¹, finite for
+every Γ, more negative the deeper the collision). The required rate is further capped by what
+the velocity box can deliver, ``Γ̇_max = max_{l ≤ q̇ ≤ u} ∇Γᵀq̇ = Σⱼ max(∇Γⱼ lⱼ, ∇Γⱼ uⱼ) ≥ 0``,
+so that each constraint alone is feasible::
+
+    −∇Γᵀ q̇ ≤ b(Γ) = max(r(Γ), −η·Γ̇_max)          (η = push_fraction ∈ (0, 1])
+
+The cap only acts where ``r(Γ) < 0`` (Γ < 2), and ``−η·Γ̇_max ≤ 0``, so Γ̇ ≥ 0 is still required
+below the level: the invariant above is unchanged. At Γ ≤ 1 the controller pushes out with
+``Γ̇ ≥ min(−r(Γ), η·Γ̇_max) > 0`` (if ∇Γ ≠ 0 and the box allows motion along it).
+
+Discretisation. With ``q⁺ = q + dt·q̇`` and Γ linearised, the map ``u ↦ u − dt·k·log u`` is
+increasing for u > dt·k and fixes u = 1, so for ``dt·k < 1`` (checked by the controller)
+``Γ_{t+1} ≥ min(Γ_t, 2)`` to first order, without overshoot. The second-order remainder
+``½dt²·q̇ᵀ∇²Γ q̇`` is not covered: near the level it can accumulate to a deficit of about
+``ε ≈ dt·‖q̇‖²·L/(2k)`` (L a bound on ‖∇²Γ‖ along the path), i.e. in discrete time
+``Γ_t ≥ min(Γ_0, 2) − ε`` (plus the QP tolerance), with ε = O(dt).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class BarrierSettings:
+    """Parameters of the collision constraint.
+
+    Attributes:
+        k: barrier gain [1/s]; the controller requires ``k·dt < 1``.
+        delta: below ``Γ − 1 = delta`` the log is continued by its tangent (> 0).
+        push_fraction: η, the largest fraction of the velocity box's best rate ``Γ̇_max`` the
+            constraint may demand (0 < η ≤ 1).
+    """
+
+    k: float = 10.0
+    delta: float = 0.05
+    push_fraction: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.k) and self.k > 0):
+            raise ValueError(f"barrier gain k must be > 0, got {self.k}")
+        if not (math.isfinite(self.delta) and 0 < self.delta < 1):
+            raise ValueError(f"delta must be in (0, 1), got {self.delta}")
+        if not 0 < self.push_fraction <= 1:
+            raise ValueError(f"push_fraction must be in (0, 1], got {self.push_fraction}")
+
+    def log_bound(self, gamma: np.ndarray) -> np.ndarray:
+        """r(Γ): ``k·log(Γ − 1)``, continued by its tangent below ``Γ − 1 = delta`` [1/s]."""
+        u = np.asarray(gamma, dtype=float) - 1.0
+        d = self.delta
+        lin = self.k * (math.log(d) + (u - d) / d)
+        return np.where(u >= d, self.k * np.log(np.maximum(u, d)), lin)
+
+    def upper_bounds(
+        self,
+        gamma: np.ndarray,
+        grads: np.ndarray,
+        qdot_lower: np.ndarray,
+        qdot_upper: np.ndarray,
+        out: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """b(Γ) of every model: the right-hand sides of ``−∇Γᵢᵀq̇ ≤ bᵢ``.
+
+        Args:
+            gamma: (p,) values Γᵢ.
+            grads: (p, n) gradients ∇Γᵢ (scene order).
+            qdot_lower, qdot_upper: (n,) velocity box [rad/s], lower ≤ 0 ≤ upper.
+            out: optional (p,) output.
+
+        Returns:
+            (p,) ``max(r(Γᵢ), −η·Γ̇ᵢ_max)`` [1/s].
+        """
+        rate_max = np.maximum(grads * qdot_lower, grads * qdot_upper).sum(axis=1)
+        res = np.maximum(self.log_bound(gamma), -self.push_fraction * rate_max)
+        if out is None:
+            return res
+        out[:] = res
+        return out
