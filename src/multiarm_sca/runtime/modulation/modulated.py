@@ -2,15 +2,20 @@
 
 For each obstacle i at a point x: Γⁱ, normal nⁱ, reference direction rⁱ, weight wⁱ (see
 :mod:`.weights`) and the eigenvalues (``ρ`` reactivity, ``c`` repulsion of the obstacle,
-``Γ̂ = max(Γ, 1)``)
+``Γ̂ = max(Γ, 1/2)``)
 
     λ₀ = 1 − c wⁱ / Γ̂^{1/ρ}    (velocity towards the obstacle, nᵀv < 0)
     λ_t = 1 + wⁱ / Γ̂^{1/ρ}
 
 For a velocity moving away (nᵀv ≥ 0): with ``tail_effect=True`` (the original) the obstacle
-still modulates it, with ``λ₀ = 1 − wⁱ/Γ̂^{1/ρ} ≥ 0`` (the repulsion only ever acts on velocities
-towards the obstacle, so it never turns a velocity moving away into one moving towards); with
-``tail_effect=False`` the obstacle leaves it alone (``M = I``).
+still modulates it, with ``λ₀ = |1 − wⁱ/Γ̂^{1/ρ}|`` (the repulsion only ever acts on velocities
+towards the obstacle, and a velocity moving away is never turned into one moving towards);
+with ``tail_effect=False`` the obstacle leaves it alone (``M = I``).
+
+Inside an obstacle (Γ < 1, reached only through the error of a time discretisation) the same
+formulas hold without clamping at Γ = 1: λ₀ < 0 for velocities towards the obstacle, so the
+flow pushes the state back out instead of leaving it inside (the field stays continuous across
+the surface; ``Γ̂ ≥ 1/2`` only bounds it deep inside).
 
 The towards/away test is made on the velocity that this obstacle modulates, *before* its
 modulation, so a velocity towards the obstacle is always modulated, whatever ρ and c: the
@@ -45,6 +50,8 @@ from multiarm_sca.runtime.modulation.weights import inverse_distance_weights, pr
 VectorField = Callable[[np.ndarray], np.ndarray]
 
 BASES = ("reference", "normal")
+#: floor of Γ in the eigenvalues (bounds the field deep inside an obstacle)
+_GAMMA_MIN = 0.5
 COMBINATIONS = ("product", "directional")
 
 
@@ -175,10 +182,10 @@ class ModulatedDS:
         self, o: Obstacle, V: np.ndarray, gamma: np.ndarray, normal: np.ndarray, w: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
         """(λ₀, λ_t) (N,) of obstacle ``o`` for the velocities V it modulates (module doc)."""
-        inv = w / np.maximum(gamma, 1.0) ** (1.0 / o.reactivity)
+        inv = w / np.maximum(gamma, _GAMMA_MIN) ** (1.0 / o.reactivity)
         towards = np.einsum("ij,ij->i", normal, V) < 0.0
         if self.tail_effect:
-            lam0 = 1.0 - np.where(towards, o.repulsion, 1.0) * inv
+            lam0 = np.where(towards, 1.0 - o.repulsion * inv, np.abs(1.0 - inv))
             return lam0, 1.0 + inv
         lam0 = np.where(towards, 1.0 - o.repulsion * inv, 1.0)
         return lam0, np.where(towards, 1.0 + inv, 1.0)
