@@ -74,7 +74,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--chunk-size",
         type=int,
         default=None,
-        help="rows per chunk, the unit of work and of resuming (default 50000)",
+        help="rows per chunk, the unit of work and of resuming (default: about n/16, a multiple "
+        "of 1000 between 1000 and 50000)",
     )
     g.add_argument(
         "--scheduler",
@@ -108,7 +109,6 @@ def _parse_pair(text: str | None):
 
 def _generate(args: argparse.Namespace) -> int:
     from multiarm_sca.sampling import SamplingError, generate_dataset, make_sampler
-    from multiarm_sca.sampling.generate import DEFAULT_CHUNK_SIZE
     from multiarm_sca.scene import load_scene
 
     if args.n <= 0:
@@ -125,7 +125,7 @@ def _generate(args: argparse.Namespace) -> int:
         workers=args.workers,
         resume=args.resume,
         scheduler=args.scheduler,
-        chunk_size=args.chunk_size or DEFAULT_CHUNK_SIZE,
+        chunk_size=args.chunk_size,
         features=args.features,
         arm_pair=_parse_pair(args.pair),
         n_threads=args.threads,

@@ -29,7 +29,17 @@ from multiarm_sca.sampling.store import (
 )
 from multiarm_sca.scene import Scene, SceneSpec
 
+#: largest default chunk [rows]
 DEFAULT_CHUNK_SIZE = 50_000
+
+
+def default_chunk_size(n: int) -> int:
+    """Default rows per chunk for n rows: about n/16 (so small datasets still spread over
+    workers), a multiple of 1000, between 1000 and 50 000. Depends on n only, never on the
+    number of workers, so the data stay the same whatever the parallelism."""
+    per = -(-int(n) // 16)
+    return int(min(DEFAULT_CHUNK_SIZE, max(1000, -(-per // 1000) * 1000)))
+
 
 _scenes: dict[str, Scene] = {}
 _local = threading.local()
@@ -186,7 +196,7 @@ def generate_dataset(
     workers: int | None = None,
     resume: bool = False,
     scheduler: str | None = None,
-    chunk_size: int = DEFAULT_CHUNK_SIZE,
+    chunk_size: int | None = None,
     features: bool = False,
     arm_pair: Sequence[int | str] | None = None,
     n_threads: int = 1,
@@ -205,7 +215,8 @@ def generate_dataset(
             n, chunk size and features; a complete one is left as it is.
         scheduler: address of a Dask scheduler: run the chunks on that cluster (joblib's dask
             backend) instead of local processes.
-        chunk_size: rows per chunk (the unit of work, of writing and of resuming).
+        chunk_size: rows per chunk (the unit of work, of writing and of resuming; default
+            :func:`default_chunk_size` (n)).
         features: also store φ(q).
         arm_pair: label only this arm pair's geometry pairs.
         n_threads: labeller threads per worker.
@@ -218,6 +229,7 @@ def generate_dataset(
 
     if not isinstance(n, int | np.integer) or n <= 0:
         raise SamplingError(f"n must be a positive integer, got {n}")
+    chunk_size = default_chunk_size(n) if chunk_size is None else int(chunk_size)
     if chunk_size <= 0:
         raise SamplingError(f"chunk_size must be positive, got {chunk_size}")
     workers = int(workers or os.cpu_count() or 1)
