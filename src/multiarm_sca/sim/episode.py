@@ -67,6 +67,8 @@ class EpisodeRecord:
     collided: np.ndarray
     clearance_t: np.ndarray
     clearance: np.ndarray
+    obstacle_distance: np.ndarray | None = None  # (K + 1,) hand to obstacle surface [m]
+    obstacles: tuple = ()  # the episode's SphereSpec obstacles
     ground_truth_time: float = 0.0  # total wall time of the per-step collision checks [s]
     summary: dict = field(default_factory=dict)
 
@@ -99,6 +101,11 @@ def summarize(rec: EpisodeRecord) -> dict:
         "final_speed": speed,
         "min_clearance": float(np.nanmin(rec.clearance)) if rec.clearance.size else float("nan"),
         "min_gamma": float(np.nanmin(rec.gamma)) if np.isfinite(rec.gamma).any() else float("nan"),
+        "min_obstacle_distance": (
+            float(rec.obstacle_distance.min())
+            if rec.obstacle_distance is not None
+            else float("nan")
+        ),
         "latency": rec.latency,
         "status_counts": {str(s): int(c) for s, c in zip(statuses, counts, strict=True)},
     }
@@ -182,6 +189,11 @@ def run_episode(
     X, _ = kin.task()
     H[n_steps] = X
     TG[n_steps] = ds.targets(n_steps * dt)
+    obstacle_distance = None
+    if episode.obstacles:
+        # exact distance of each hand point to each sphere's true surface (not the margin)
+        d = [np.linalg.norm(H - o.centre, axis=2).min(axis=1) - o.radius for o in episode.obstacles]
+        obstacle_distance = np.min(d, axis=0)
     rec = EpisodeRecord(
         scenario=episode.scenario,
         seed=episode.seed,
@@ -198,6 +210,8 @@ def run_episode(
         collided=hit,
         clearance_t=np.asarray(ct),
         clearance=np.asarray(cv, dtype=float).reshape(-1, n_pairs),
+        obstacle_distance=obstacle_distance,
+        obstacles=tuple(episode.obstacles),
         ground_truth_time=gt_time,
     )
     rec.summary = summarize(rec)

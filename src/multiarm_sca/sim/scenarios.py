@@ -22,11 +22,16 @@ Scenarios (``duration`` is the episode's time limit [s]):
 * ``moving``: the targets travel on one horizontal circle around the middle in opposite
   directions, starting at its two ends and meeting on the way, for ``move_time`` [s], then
   stay where they are (half a turn: each ends on the other's side).
-* ``obstacle``: ``cross`` with a sphere obstacle of the scene at the crossing point; the hands'
-  DS are modulated around it (Khansari & Billard), so the hand points must never enter it.
+* ``obstacle``: ``cross`` with a sphere obstacle (radius 6 cm) on the middle of hand 0's
+  straight path; the hands' DS are modulated around it (Khansari & Billard, margin η = 1.25),
+  so the hand points must never enter it.
 
 Every episode's start configuration is collision-free with ground-truth clearance ≥
-``START_CLEARANCE`` and every target is reachable by each arm alone (position IK within 1 mm).
+``START_CLEARANCE``, every target is reachable by each arm alone (position IK within 1 mm) and,
+except in ``same-point``, one configuration reaches all final targets at once with clearance ≥
+``GOAL_CLEARANCE`` (swap: goals 10–18 cm to either side of the middle; cross, moving: final
+targets 10–18 cm above / below the start height), so the task is feasible without contact and
+the goal-reached rate measures what the constraint costs.
 """
 
 from __future__ import annotations
@@ -48,6 +53,10 @@ SCENARIOS = ("swap", "same-point", "cross", "random", "moving", "obstacle")
 ADVERSARIAL = ("swap", "same-point", "cross", "moving")
 #: minimum ground-truth clearance of a start configuration [m]
 START_CLEARANCE = 0.05
+#: minimum ground-truth clearance of a configuration reaching all final targets [m]
+GOAL_CLEARANCE = 0.02
+#: IK seeds tried for that configuration (q0, then perturbed ready postures)
+GOAL_SEEDS = 4
 #: a Panda "ready" posture, used (perturbed) as the IK seed of 7-joint arms
 READY_7 = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 #: default time limit of an episode [s]
@@ -155,14 +164,16 @@ class ScenarioBuilder:
     def _points(self, scenario: str, rng: np.random.Generator):
         """(start hand positions (2, 3), targets: list of 2 TargetTrajectory, obstacles)."""
         f = self.frame
-        h = rng.uniform(-0.05, 0.25)
+        h = rng.uniform(-0.02, 0.18)
+        dz = rng.uniform(0.10, 0.18)  # cross, moving: final targets dz above / below h
         if scenario == "swap":
             a = rng.uniform(0.15, 0.25)
-            b0, b1 = rng.uniform(-0.12, 0.12, 2)
-            starts = [f.p(-a, b0, h), f.p(a, b1, h + rng.uniform(-0.05, 0.05))]
+            b0, b1 = rng.uniform(-0.05, 0.05, 2)
+            bt = rng.uniform(0.10, 0.18) * rng.choice([-1.0, 1.0])  # lateral offset of the goals
+            starts = [f.p(-a, b0, h), f.p(a, b1, h + rng.uniform(-0.03, 0.03))]
             ends = [
-                f.p(a + rng.uniform(-0.03, 0.03), b1 + rng.uniform(-0.04, 0.04), h),
-                f.p(-a + rng.uniform(-0.03, 0.03), b0 + rng.uniform(-0.04, 0.04), h),
+                f.p(a + rng.uniform(-0.03, 0.03), bt, h + rng.uniform(-0.03, 0.03)),
+                f.p(-a + rng.uniform(-0.03, 0.03), -bt, h + rng.uniform(-0.03, 0.03)),
             ]
             return starts, [TargetTrajectory.constant(e) for e in ends], ()
         if scenario == "same-point":
@@ -173,12 +184,13 @@ class ScenarioBuilder:
         if scenario in ("cross", "obstacle"):
             a = rng.uniform(0.15, 0.22)
             b = rng.uniform(0.12, 0.22)
-            dh = rng.uniform(-0.04, 0.04)
+            dh = rng.uniform(-0.03, 0.03)
             starts = [f.p(-a, -b, h + dh), f.p(a, -b, h - dh)]
-            ends = [f.p(a, b, h - dh), f.p(-a, b, h + dh)]
+            ends = [f.p(a, b, h + dz), f.p(-a, b, h - dz)]
             obstacles: tuple[SphereSpec, ...] = ()
             if scenario == "obstacle":
-                obstacles = (SphereSpec(f.p(0.0, 0.0, h), 0.06 * f.D),)
+                # on the middle of hand 0's straight path (hand 1 passes below it)
+                obstacles = (SphereSpec(f.p(0.0, 0.0, h + 0.5 * (dh + dz)), 0.06 * f.D),)
             return starts, [TargetTrajectory.constant(e) for e in ends], obstacles
         if scenario == "moving":
             r = rng.uniform(0.17, 0.23)
@@ -186,18 +198,18 @@ class ScenarioBuilder:
             side = rng.choice([-1.0, 1.0])  # meet on the +v or the −v side of the circle
             T = self.move_time
 
-            def on_circle(theta: float) -> np.ndarray:
-                return f.p(r * np.cos(theta), b0 + r * np.sin(theta), h)
+            def on_circle(theta: float, z: float) -> np.ndarray:
+                return f.p(r * np.cos(theta), b0 + r * np.sin(theta), z)
 
             def sweep(t0: float, sign: float):
                 def target(t: float) -> np.ndarray:
                     s = min(max(t / T, 0.0), 1.0)
                     s = s * s * (3.0 - 2.0 * s)  # smoothstep: starts and stops at rest
-                    return on_circle(t0 + sign * side * np.pi * s)
+                    return on_circle(t0 + sign * side * np.pi * s, h - sign * dz * s)
 
                 return target
 
-            starts = [on_circle(np.pi), on_circle(0.0)]
+            starts = [on_circle(np.pi, h), on_circle(0.0, h)]
             targets = [
                 TargetTrajectory.from_function(sweep(np.pi, -1.0)),
                 TargetTrajectory.from_function(sweep(0.0, 1.0)),
@@ -234,6 +246,18 @@ class ScenarioBuilder:
                     return False
         return True
 
+    def _goal_free(self, q0: np.ndarray, targets: Sequence[TargetTrajectory]) -> bool:
+        """True when one configuration reaches every final target at once and is free with
+        clearance ≥ GOAL_CLEARANCE (joint IK from q0), so that the task is feasible."""
+        goal = np.stack([tr.position(self.duration) for tr in targets])
+        rng = np.random.default_rng(0)
+        for seed in [q0] + [_ik_seed(self.scene, rng, spread=0.5) for _ in range(GOAL_SEEDS - 1)]:
+            res = solve_ik(self.scene, seed, goal)
+            if res.converged and not self.gt.collided(res.q):
+                if self.gt.min_clearance(res.q) >= GOAL_CLEARANCE:
+                    return True
+        return False
+
     def _random_free(self, rng: np.random.Generator) -> np.ndarray:
         sc = self.scene
         for _ in range(1000):
@@ -264,6 +288,8 @@ class ScenarioBuilder:
             rest = [TargetTrajectory.constant(x) for x in X[2:].copy()]
             targets = (*targets2, *rest)
             if not self._reachable(q0, targets):
+                continue
+            if scenario != "same-point" and not self._goal_free(q0, targets):
                 continue
             return Episode(scenario, int(seed), q0, targets, self.duration, obstacles)
         raise ScenarioError(f"scenario '{scenario}', seed {seed}: no valid episode in 200 draws")

@@ -1,0 +1,115 @@
+"""``multiarm-sca simulate``: closed-loop episodes with exact ground-truth collision checks."""
+
+from __future__ import annotations
+
+import argparse
+
+DESCRIPTION = """\
+Run closed-loop episodes: a linear task-space DS per hand (gain 3/s, speed cap 0.3 m/s) feeds
+the self-collision QP controller at the control period; q is integrated (explicit Euler, clipped
+to the joint limits) and checked against the exact meshes after every step (minimum inter-arm
+distance every --clearance-every steps). Scenarios: swap, same-point, cross, random, moving,
+obstacle (a sphere between the hands, DS modulated around it); 'all' = the adversarial four
+(swap, same-point, cross, moving). Prints collision rate, goal-reached rate (all arms within
+2 cm), final distance, stalls (> 5 cm away with mean |qdot| < 0.05 rad/s over the last 0.5 s),
+minimum clearance and step latency, per scenario and mode."""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "simulate",
+        help="closed-loop episodes with ground-truth collision checks",
+        description=DESCRIPTION,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--scene", default="panda-pair", help="built-in scene name or TOML path")
+    p.add_argument(
+        "--model",
+        action="append",
+        default=[],
+        metavar="M",
+        help="Γ model file, one per arm pair (repeat the option)",
+    )
+    p.add_argument(
+        "--scenario",
+        default="all",
+        help="swap|same-point|cross|random|moving|obstacle, a comma list, 'all' (adversarial "
+        "four) or 'every'",
+    )
+    p.add_argument("--episodes", type=int, default=100, help="episodes per scenario")
+    p.add_argument("--seed", type=int, default=0, help="first seed (seeds seed..seed+N-1)")
+    mode = p.add_mutually_exclusive_group()
+    mode.add_argument(
+        "--no-sca", action="store_true", help="only the same QP without collision constraints"
+    )
+    mode.add_argument(
+        "--compare", action="store_true", help="run every episode with and without the constraint"
+    )
+    p.add_argument("--duration", type=float, default=4.0, help="episode time limit [s]")
+    p.add_argument("--dt", type=float, default=0.002, help="control period [s]")
+    p.add_argument("--clearance-every", type=int, default=25, help="exact clearance period [steps]")
+    p.add_argument("--jobs", type=int, default=2, help="worker processes")
+    p.add_argument("--plot", metavar="DIR", help="write PNGs of the first episode per scenario")
+    p.add_argument("--export", metavar="DIR", help="write the kept trajectories as npz")
+    p.add_argument("--csv", action="store_true", help="with --export, also write CSV files")
+    p.add_argument(
+        "--keep",
+        default="1",
+        help="records kept for --plot/--export: first K seeds, 'all', or 'collided'",
+    )
+    p.add_argument("--json", metavar="PATH", help="write the metrics table as JSON")
+    p.add_argument("--markdown", action="store_true", help="print the table as markdown")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    import json
+    from pathlib import Path
+
+    from multiarm_sca.sim.errors import SimulationError
+    from multiarm_sca.sim.metrics import format_table, metrics_table
+    from multiarm_sca.sim.runner import RunSettings, export_records, run_episodes
+    from multiarm_sca.sim.scenarios import scenario_names
+
+    if args.episodes < 1:
+        raise SimulationError(f"--episodes must be >= 1, got {args.episodes}")
+    if not args.model and not args.no_sca:
+        raise SimulationError("give --model (one per arm pair), or --no-sca")
+    for m in args.model:
+        if not Path(m).is_file():
+            raise SimulationError(f"model file '{m}' not found")
+    modes = (True, False) if args.compare else ((False,) if args.no_sca else (True,))
+    settings = RunSettings(
+        scene=args.scene,
+        models=tuple(args.model),
+        dt=args.dt,
+        duration=args.duration,
+        clearance_every=args.clearance_every,
+    )
+    keep = args.keep if args.keep in ("all", "collided") else int(args.keep)
+    summaries, records = run_episodes(
+        settings,
+        scenario_names(args.scenario),
+        args.episodes,
+        seed=args.seed,
+        modes=modes,
+        n_jobs=args.jobs,
+        keep=keep,
+    )
+    rows = metrics_table(summaries)
+    print(format_table(rows, markdown=args.markdown))
+    for r in rows:
+        if r["sca"] and r["collisions"] and r["scenario"] != "all":
+            print(f"collided with SCA: {r['scenario']} seeds {r['collided_seeds']}")
+    if args.plot:
+        from multiarm_sca.sim.plots import plot_records
+
+        for path in plot_records(records, Path(args.plot)):
+            print(f"plot {path}")
+    if args.export:
+        paths = export_records(records, Path(args.export), csv=args.csv)
+        print(f"exported {len(paths)} files to {args.export}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(rows, indent=1, default=str))
+    return 0

@@ -1,0 +1,126 @@
+"""Metrics over many episodes, and the comparison table (with / without the SCA constraint).
+
+Per group of episodes (one scenario, one controller setting):
+
+* ``collision_rate``: fraction of episodes with at least one step in ground-truth contact.
+* ``goal_reached_rate``: fraction of episodes where every arm ends within
+  :data:`~multiarm_sca.sim.episode.GOAL_TOLERANCE` (2 cm) of its final target; ``arm_reached``
+  the same per arm.
+* ``final_distance``: mean over arms and episodes of the final distance to target [m].
+* ``stalls``: episodes ending with an arm farther than 5 cm from its target while the mean
+  joint speed over the last 0.5 s is below 0.05 rad/s (a spurious equilibrium).
+* ``min_clearance``: smallest recorded exact clearance [m] over the group (and the median of
+  the per-episode minima).
+* ``min_obstacle_distance``: smallest distance [m] of a hand point to the true surface of an
+  external obstacle (``obstacle`` scenario; < 0 means the hand entered it).
+* ``latency``: median and p99 of the wall time of ``ctrl.step`` over all steps [µs].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+
+def aggregate(summaries: Sequence[dict]) -> dict:
+    """Metrics of a group of episode summaries (see module docstring)."""
+    n = len(summaries)
+    if n == 0:
+        return {"episodes": 0}
+    lat = np.concatenate([np.asarray(s["latency"]) for s in summaries]) * 1e6
+    arms = np.asarray([s["reached_arms"] for s in summaries], dtype=float)
+    clear = np.asarray([s["min_clearance"] for s in summaries], dtype=float)
+    status: dict[str, int] = {}
+    for s in summaries:
+        for k, v in s["status_counts"].items():
+            status[k] = status.get(k, 0) + v
+    collided = [s for s in summaries if s["collided"]]
+    return {
+        "episodes": n,
+        "collisions": len(collided),
+        "collision_rate": len(collided) / n,
+        "collided_seeds": [s["seed"] for s in collided],
+        "goal_reached": sum(s["reached"] for s in summaries),
+        "goal_reached_rate": float(np.mean([s["reached"] for s in summaries])),
+        "arm_reached_rate": float(arms.mean()),
+        "final_distance": float(np.mean([np.mean(s["final_distance"]) for s in summaries])),
+        "stalls": sum(s["stalled"] for s in summaries),
+        "min_clearance": _nanmin(clear),
+        "median_min_clearance": float(np.nanmedian(clear)),
+        "min_obstacle_distance": _nanmin([s["min_obstacle_distance"] for s in summaries]),
+        "latency_median_us": float(np.median(lat)),
+        "latency_p99_us": float(np.percentile(lat, 99)),
+        "steps": int(lat.size),
+        "status": status,
+    }
+
+
+def _nanmin(values) -> float:
+    v = np.asarray(values, dtype=float)
+    return float(np.nanmin(v)) if np.isfinite(v).any() else float("nan")
+
+
+def group(summaries: Iterable[dict]) -> dict[tuple[str, bool], list[dict]]:
+    """Summaries grouped by (scenario, sca), in first-seen order."""
+    out: dict[tuple[str, bool], list[dict]] = {}
+    for s in summaries:
+        out.setdefault((s["scenario"], bool(s["sca"])), []).append(s)
+    return out
+
+
+def metrics_table(summaries: Sequence[dict], total: bool = True) -> list[dict]:
+    """One metrics row per (scenario, sca), plus an ``all`` row per setting when several
+    scenarios are present."""
+    groups = group(summaries)
+    rows = [{"scenario": sc, "sca": sca, **aggregate(g)} for (sc, sca), g in groups.items()]
+    scenarios = {sc for sc, _ in groups}
+    if total and len(scenarios) > 1:
+        for sca in sorted({sca for _, sca in groups}, reverse=True):
+            every = [s for s in summaries if bool(s["sca"]) == sca]
+            rows.append({"scenario": "all", "sca": sca, **aggregate(every)})
+    return rows
+
+
+COLUMNS = (
+    ("scenario", "scenario", "{}"),
+    ("sca", "SCA", "{}"),
+    ("episodes", "episodes", "{}"),
+    ("collisions", "collided", "{}"),
+    ("collision_rate", "coll. rate", "{:.3f}"),
+    ("goal_reached_rate", "reached", "{:.3f}"),
+    ("arm_reached_rate", "arm reached", "{:.3f}"),
+    ("final_distance", "final dist [m]", "{:.3f}"),
+    ("stalls", "stalls", "{}"),
+    ("min_clearance", "min clear. [mm]", "{:.1f}"),
+    ("min_obstacle_distance", "hand-obst. [mm]", "{:.1f}"),
+    ("latency_median_us", "step p50 [µs]", "{:.0f}"),
+    ("latency_p99_us", "step p99 [µs]", "{:.0f}"),
+)
+
+
+def format_table(rows: Sequence[dict], markdown: bool = False) -> str:
+    """Text (or markdown) table of :func:`metrics_table` rows."""
+    head = [h for _, h, _ in COLUMNS]
+    body = []
+    for r in rows:
+        cells = []
+        for key, _, fmt in COLUMNS:
+            v = r.get(key, "")
+            if key == "sca":
+                v = "on" if v else "off"
+            elif key in ("min_clearance", "min_obstacle_distance"):
+                v = 1e3 * v
+            if isinstance(v, float) and not np.isfinite(v):
+                cells.append("-")
+            else:
+                cells.append(fmt.format(v) if v != "" else "")
+        body.append(cells)
+    if markdown:
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        lines += ["| " + " | ".join(c) + " |" for c in body]
+        return "\n".join(lines)
+    widths = [max(len(h), *(len(c[i]) for c in body)) for i, h in enumerate(head)]
+    lines = ["  ".join(h.rjust(w) for h, w in zip(head, widths, strict=True))]
+    lines += ["  ".join(c.rjust(w) for c, w in zip(cells, widths, strict=True)) for cells in body]
+    return "\n".join(lines)

@@ -1,0 +1,193 @@
+"""Many episodes, with and without the collision constraint, in parallel worker processes.
+
+Episodes are identified by ``(scenario, seed)``: each worker rebuilds the scene, the models,
+the controller and the episodes itself (cheap, deterministic), so nothing heavy is pickled and
+the runs with and without SCA see the very same episodes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from multiarm_sca.sim.episode import CLEARANCE_EVERY, EpisodeRecord, run_episode
+from multiarm_sca.sim.errors import SimulationError
+from multiarm_sca.sim.scenarios import DURATION, ScenarioBuilder
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """What every episode of a run shares.
+
+    Attributes:
+        scene: scene name or TOML path.
+        models: Γ model files, one per arm pair (may be empty only with ``sca=False``).
+        dt: control period [s].
+        duration: episode time limit [s].
+        clearance_every: clearance recording period [steps].
+        gain, max_speed: DS gain [1/s] and speed cap [m/s].
+        controller_options: extra keyword arguments of the controller.
+    """
+
+    scene: str
+    models: tuple[str, ...] = ()
+    dt: float = 0.002
+    duration: float = DURATION
+    clearance_every: int = CLEARANCE_EVERY
+    gain: float = 3.0
+    max_speed: float = 0.3
+    controller_options: dict = field(default_factory=dict)
+
+
+def build_controller(scene, models: Sequence, sca: bool, settings: RunSettings):
+    """The runtime controller: with the models' constraints (``sca``) or the same QP without
+    any collision constraint."""
+    from multiarm_sca.runtime import SelfCollisionController
+
+    opts = dict(settings.controller_options)
+    return SelfCollisionController(scene, list(models) if sca else [], dt=settings.dt, **opts)
+
+
+def load_models(scene, paths: Sequence[str]) -> list:
+    if not paths:
+        return []
+    from multiarm_sca.runtime import load_model
+
+    return [load_model(p, scene) for p in paths]
+
+
+def _run_chunk(
+    settings: RunSettings, jobs: Sequence[tuple[str, int, bool]], keep: set
+) -> list[tuple[dict, EpisodeRecord | None]]:
+    from multiarm_sca.scene import load_scene
+
+    scene = load_scene(settings.scene)
+    models = load_models(scene, settings.models)
+    builder = ScenarioBuilder(scene, duration=settings.duration)
+    ctrls: dict[bool, object] = {}
+    out = []
+    for scenario, seed, sca in jobs:
+        if sca not in ctrls:
+            ctrls[sca] = build_controller(scene, models, sca, settings)
+        reset = getattr(ctrls[sca], "reset", None)
+        if callable(reset):
+            reset()
+        rec = run_episode(
+            scene,
+            ctrls[sca],
+            builder.episode(scenario, seed),
+            dt=settings.dt,
+            sca=sca,
+            models=models,
+            clearance_every=settings.clearance_every,
+            ground_truth=builder.gt,
+            gain=settings.gain,
+            max_speed=settings.max_speed,
+        )
+        rec.summary["ground_truth_us"] = 1e6 * rec.ground_truth_time / max(len(rec.t), 1)
+        out.append((rec.summary, rec if (scenario, seed, sca) in keep else None))
+    return out
+
+
+def run_episodes(
+    settings: RunSettings,
+    scenarios: Sequence[str],
+    episodes: int,
+    seed: int = 0,
+    modes: Sequence[bool] = (True,),
+    n_jobs: int = 1,
+    keep: str | int = 1,
+    progress: bool = False,
+) -> tuple[list[dict], list[EpisodeRecord]]:
+    """Run ``episodes`` seeds (``seed, seed + 1, ...``) of each scenario in each mode
+    (``True``: with the SCA constraint, ``False``: without).
+
+    Args:
+        keep: which full records to return: an int ``k`` keeps the first ``k`` seeds of every
+            scenario and mode, ``"all"`` keeps all (memory: ≈ 0.5 MB per 4 s episode),
+            ``"collided"`` the first ``k=1`` plus every SCA episode that collided.
+        n_jobs: worker processes (joblib); 1 runs in this process.
+
+    Returns:
+        (summaries, records), both ordered by scenario, mode, seed.
+    """
+    if not settings.models and any(modes):
+        raise SimulationError("the SCA constraint needs at least one model (--model)")
+    jobs = [(sc, seed + i, sca) for sc in scenarios for sca in modes for i in range(episodes)]
+    if keep == "all":
+        kept = set(jobs)
+    else:
+        k = 1 if keep == "collided" else int(keep)
+        kept = {(sc, s, m) for sc, s, m in jobs if s - seed < k}
+    n_jobs = max(1, int(n_jobs))
+    if n_jobs == 1 or len(jobs) < 2:
+        results = _run_chunk(settings, jobs, kept)
+    else:
+        from joblib import Parallel, delayed
+
+        # interleave so every worker gets a mix of scenarios and modes (similar load)
+        n_chunks = min(len(jobs), n_jobs * 4)
+        chunks = [jobs[i::n_chunks] for i in range(n_chunks)]
+        parts = Parallel(n_jobs=n_jobs, verbose=10 if progress else 0)(
+            delayed(_run_chunk)(settings, c, kept) for c in chunks
+        )
+        by_job = {}
+        for chunk, part in zip(chunks, parts, strict=True):
+            for job, res in zip(chunk, part, strict=True):
+                by_job[job] = res
+        results = [by_job[j] for j in jobs]
+    summaries = [s for s, _ in results]
+    records = [r for _, r in results if r is not None]
+    if keep == "collided":
+        missing = [
+            (s["scenario"], s["seed"], True)
+            for s in summaries
+            if s["sca"] and s["collided"] and (s["scenario"], s["seed"], True) not in kept
+        ]
+        if missing:
+            records += [r for _, r in _run_chunk(settings, missing, set(missing)) if r]
+    return summaries, records
+
+
+def export_records(records: Sequence[EpisodeRecord], out: Path, csv: bool = False) -> list[Path]:
+    """Write each record as ``<scenario>-<seed>-<sca|nosca>.npz`` (and ``.csv``: time, q,
+    hands, Γ, collided per step) in ``out`` for replay."""
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for r in records:
+        stem = out / f"{r.scenario}-{r.seed}-{'sca' if r.sca else 'nosca'}"
+        np.savez_compressed(
+            stem.with_suffix(".npz"),
+            t=r.t,
+            q=r.q,
+            qdot=r.qdot,
+            hands=r.hands,
+            targets=r.targets,
+            gamma=r.gamma,
+            status=r.status.astype(str),
+            latency=r.latency,
+            collided=r.collided,
+            clearance_t=r.clearance_t,
+            clearance=r.clearance,
+            dt=r.dt,
+        )
+        paths.append(stem.with_suffix(".npz"))
+        if csv:
+            n_arms = r.hands.shape[1]
+            cols = [r.t[:, None], r.q[1:], r.hands[1:].reshape(len(r.t), 3 * n_arms), r.gamma]
+            head = (
+                ["t"]
+                + [f"q{i}" for i in range(r.q.shape[1])]
+                + [f"hand{a}_{c}" for a in range(n_arms) for c in "xyz"]
+                + [f"gamma{p}" for p in range(r.gamma.shape[1])]
+                + ["collided"]
+            )
+            data = np.hstack([*cols, r.collided[:, None].astype(float)])
+            np.savetxt(
+                stem.with_suffix(".csv"), data, delimiter=",", header=",".join(head), comments=""
+            )
+            paths.append(stem.with_suffix(".csv"))
+    return paths
