@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from _modulation_helpers import all_shapes, star2d, star_radius
+from _modulation_helpers import all_shapes, star2d, star3d, star_radius
 from multiarm_sca.runtime.modulation import (
     ConstantTwist,
     Cuboid,
@@ -172,6 +172,7 @@ def test_single_obstacle_modulation_values():
     ds = ModulatedDS(LinearDS([0.0, 0.0]), [Sphere([2.0, 0.0], 1.0)], basis="normal")
     # x = (4, 0): Γ = 2, f = (−4, 0) along −n: λ₀ = 1 − 1/2
     np.testing.assert_allclose(ds.velocity([4.0, 0.0]), [-2.0, 0.0])
+    assert ds.evaluate(np.empty((0, 2))).shape == (0, 2)
     x = np.array([3.0, 0.5])
     M = ds.modulation_matrix(x)
     np.testing.assert_allclose(M @ -x, ds.velocity(x))
@@ -278,12 +279,28 @@ def test_directional_single_obstacle_equals_product():
 
 
 @pytest.mark.parametrize("combination", ["product", "directional"])
-def test_batched_equals_single_point(combination):
-    obs = [*all_shapes(3)[:3], Sphere([2.0, 0, 0], 0.3, velocity=[0.1, 0, 0.2])]
-    ds = ModulatedDS(LinearDS([0.0, 0.0, 3.0], max_speed=1.0), obs, combination=combination)
+@pytest.mark.parametrize("basis", ["reference", "normal"])
+@pytest.mark.parametrize("tail_effect", [True, False])
+def test_batched_equals_single_point(combination, basis, tail_effect):
+    """Up to 8 points the product runs on Python floats: it must agree with the numpy path."""
+    obs = [
+        *all_shapes(3)[:3],
+        Sphere([2.0, 0, 0], 0.3, velocity=[0.1, 0, 0.2], repulsion=2.0, reactivity=2.0),
+        Cuboid([0, 2.0, 0], [0.3, 0.2, 0.4], angular_velocity=[0.0, 1.0, 0.5], power=3),
+        Sphere([0.0, 0.0, 0.0], 6.0, boundary=True),
+        star3d([0.0, -2.0, 0.0]),
+    ]
+    ds = ModulatedDS(
+        LinearDS([0.0, 0.0, 3.0], max_speed=1.0),
+        obs,
+        combination=combination,
+        basis=basis,
+        tail_effect=tail_effect,
+    )
     X = np.random.default_rng(4).normal(size=(50, 3)) * 2
     V = ds.evaluate(X)
     np.testing.assert_allclose(V, np.stack([ds.velocity(x) for x in X]), atol=1e-12)
+    np.testing.assert_allclose(V[:5], ds.evaluate(X[:5]), atol=1e-12)
     assert np.all(np.linalg.norm(V, axis=1) < 50)
 
 

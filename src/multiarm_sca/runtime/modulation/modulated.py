@@ -36,6 +36,7 @@ E = [r, e…] (Huber et al. 2019, no spurious fixed points on star-shaped surfac
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -43,8 +44,13 @@ import numpy as np
 from multiarm_sca.runtime.modulation.basis import build_modulation_matrix
 from multiarm_sca.runtime.modulation.directional import directional_weighted_sum
 from multiarm_sca.runtime.modulation.errors import DimensionError, ObstacleSpecError
+from multiarm_sca.runtime.modulation.geometry import gammas_and_normals, reference_directions
 from multiarm_sca.runtime.modulation.obstacle import _TINY, Obstacle, as_points
-from multiarm_sca.runtime.modulation.weights import inverse_distance_weights, product_weights
+from multiarm_sca.runtime.modulation.weights import (
+    _G_FLOOR,
+    inverse_distance_weights,
+    product_weights,
+)
 
 #: a nominal DS: (N, d) -> (N, d)
 VectorField = Callable[[np.ndarray], np.ndarray]
@@ -52,6 +58,8 @@ VectorField = Callable[[np.ndarray], np.ndarray]
 BASES = ("reference", "normal")
 #: floor of Γ in the eigenvalues (bounds the field deep inside an obstacle)
 _GAMMA_MIN = 0.5
+#: up to this many points the product combination runs on Python floats, point by point
+_SMALL_BATCH = 8
 COMBINATIONS = ("product", "directional")
 
 
@@ -110,10 +118,15 @@ class ModulatedDS:
         F = np.asarray(self.nominal(X), dtype=float)
         if not self.obstacles:
             return F
-        geo = self._geometry(X)
+        if X.shape[1] != self.obstacles[0].dim:
+            raise DimensionError("points", self.obstacles[0].dim, X.shape)
         if self.combination == "product":
-            return self._product(F, *geo)
-        return self._directional(F, *geo)
+            if X.shape[0] <= _SMALL_BATCH:
+                Fl = F.tolist()
+                out = [self._product_point(x, Fl[p]) for p, x in enumerate(X.tolist())]
+                return np.array(out, dtype=float).reshape(X.shape)
+            return self._product(F, X)
+        return self._directional(F, X)
 
     def velocity(self, x: np.ndarray, t: float | None = None) -> np.ndarray:
         """Modulated velocity (d,) at one point x (d,)."""
@@ -123,94 +136,127 @@ class ModulatedDS:
         """Γ of every obstacle at X: (N, K)."""
         if t is not None:
             self.set_time(t)
+        X = np.asarray(X, dtype=float).reshape(-1, np.shape(X)[-1])
         if not self.obstacles:
-            return np.empty((np.asarray(X).reshape(-1, np.shape(X)[-1]).shape[0], 0))
-        return np.stack([o.gamma(X) for o in self.obstacles], axis=1)
+            return np.empty((X.shape[0], 0))
+        return gammas_and_normals(self.obstacles, as_points(X, self.obstacles[0].dim))[0].T
 
     def modulation_matrix(self, x: np.ndarray, t: float | None = None) -> np.ndarray:
         """The matrix (d, d) applied to ``f(x) − ẋ̃_o`` at one point (product combination):
         ``Mᴷ ⋯ M¹``, each ``Mⁱ = E D E⁻¹`` built explicitly (for inspection and tests)."""
-        X = as_points(x, self.obstacles[0].dim if self.obstacles else np.size(x))[:1]
         if t is not None:
             self.set_time(t)
-        d = X.shape[1]
-        out = np.eye(d)
         if not self.obstacles:
-            return out
-        G, N, E0, W, vo = self._geometry(X)
-        V = np.asarray(self.nominal(X), dtype=float)
-        if vo is not None:
-            V = V - vo
-        for i, o in enumerate(self.obstacles):
-            lam0, lam_t = self._eigenvalues(o, V, G[:, i], N[i], W[:, i])
+            return np.eye(np.size(x))
+        X = as_points(x, self.obstacles[0].dim)[:1]
+        G, N, E0, _ = self._geometry(X)
+        W = product_weights(G.T).T
+        inv, rep = self._inverse_gamma(G, W)
+        V = np.asarray(self.nominal(X), dtype=float)[0] - self._weighted_velocity(X, W)[0]
+        out = np.eye(X.shape[1])
+        for i in range(len(self.obstacles)):
+            lam0, lam_t = self._eigenvalues(N[i, 0] @ V < 0.0, inv[i], rep[i])
             Mi = build_modulation_matrix(N[i], E0[i], lam0, lam_t)[0]
-            V = V @ Mi.T
+            V = Mi @ V
             out = Mi @ out
         return out
 
     # ---------------------------------------------------------------- internals
     def _geometry(self, X: np.ndarray):
-        """Γ (N, K), normals (K, N, d), first basis vectors (K, N, d), weights (N, K) and the
-        weighted obstacle velocity (N, d) (product) or the per-obstacle velocities (K, N, d)."""
-        k = len(self.obstacles)
-        G = np.empty((X.shape[0], k))
-        N = np.empty((k, *X.shape))
-        E0 = N if self.basis == "normal" else np.empty_like(N)
-        for i, o in enumerate(self.obstacles):
-            g, grad = o._gamma_and_gradient(X)
-            G[:, i] = g
-            norm = np.sqrt(np.einsum("ij,ij->i", grad, grad))
-            np.divide(grad, np.maximum(norm, _TINY)[:, None], out=N[i])
-            if E0 is not N:
-                D = X - o.center
-                norm = np.sqrt(np.einsum("ij,ij->i", D, D))
-                np.divide(D, np.maximum(norm, _TINY)[:, None], out=E0[i])
-        moving = [i for i, o in enumerate(self.obstacles) if o.is_moving]
-        if self.combination == "product":
-            W = product_weights(G)
-            vo = np.zeros_like(X) if moving else None
-            for i in moving:
-                vo += W[:, i : i + 1] * self.obstacles[i].point_velocity(X)
-            return G, N, E0, W, vo
-        W = inverse_distance_weights(G)
-        Vo: list[np.ndarray | None] = [None] * k
-        for i in moving:
-            Vo[i] = self.obstacles[i].point_velocity(X)
-        return G, N, E0, W, Vo
-
-    def _eigenvalues(
-        self, o: Obstacle, V: np.ndarray, gamma: np.ndarray, normal: np.ndarray, w: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(λ₀, λ_t) (N,) of obstacle ``o`` for the velocities V it modulates (module doc)."""
-        inv = w / np.maximum(gamma, _GAMMA_MIN) ** (1.0 / o.reactivity)
-        towards = np.einsum("ij,ij->i", normal, V) < 0.0
-        if self.tail_effect:
-            lam0 = np.where(towards, 1.0 - o.repulsion * inv, np.abs(1.0 - inv))
-            return lam0, 1.0 + inv
-        lam0 = np.where(towards, 1.0 - o.repulsion * inv, 1.0)
-        return lam0, np.where(towards, 1.0 + inv, 1.0)
-
-    def _modulate(self, i: int, V, G, N, E0, W) -> np.ndarray:
-        o = self.obstacles[i]
-        lam0, lam_t = self._eigenvalues(o, V, G[:, i], N[i], W)
-        den = np.einsum("ij,ij->i", N[i], E0[i])
+        """Γ (K, N), normals (K, N, d), first basis vectors e₀ (K, N, d) and nᵀe₀ (K, N)."""
+        G, N = gammas_and_normals(self.obstacles, X)
+        E0 = N if self.basis == "normal" else reference_directions(self.obstacles, X)
+        den = np.einsum("knd,knd->kn", N, E0)
         # nᵀe₀ = 0 only at the reference point of a boundary, where λ₀ = λ_t = 1: drop that term
         den[np.abs(den) < _TINY] = np.inf
-        a = np.einsum("ij,ij->i", N[i], V) / den
-        return lam_t[:, None] * V + ((lam0 - lam_t) * a)[:, None] * E0[i]
+        return G, N, E0, den
 
-    def _product(self, F, G, N, E0, W, vo) -> np.ndarray:
+    def _inverse_gamma(self, G: np.ndarray, W: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``w/Γ̂^{1/ρ}`` (K, N) and the repulsions (K, 1)."""
+        rho = np.array([[o.reactivity] for o in self.obstacles])
+        rep = np.array([[o.repulsion] for o in self.obstacles])
+        Gh = np.maximum(G, _GAMMA_MIN)
+        return W / (Gh if np.all(rho == 1.0) else Gh ** (1.0 / rho)), rep
+
+    def _eigenvalues(self, towards, inv, rep) -> tuple[np.ndarray, np.ndarray]:
+        """(λ₀, λ_t) from the towards mask, ``w/Γ̂^{1/ρ}`` and the repulsion (module doc)."""
+        if self.tail_effect:
+            return np.where(towards, 1.0 - rep * inv, np.abs(1.0 - inv)), 1.0 + inv
+        return np.where(towards, 1.0 - rep * inv, 1.0), np.where(towards, 1.0 + inv, 1.0)
+
+    def _weighted_velocity(self, X: np.ndarray, W: np.ndarray) -> np.ndarray:
+        """``ẋ̃_o = Σ wⁱ ẋ_oⁱ(x)`` (N, d) (zeros when nothing moves)."""
+        vo = np.zeros_like(X)
+        for i, o in enumerate(self.obstacles):
+            if o.is_moving:
+                vo += W[i][:, None] * o.point_velocity(X)
+        return vo
+
+    def _product(self, F: np.ndarray, X: np.ndarray) -> np.ndarray:
+        G, N, E0, den = self._geometry(X)
+        W = product_weights(G.T).T
+        inv, rep = self._inverse_gamma(G, W)
+        moving = any(o.is_moving for o in self.obstacles)
+        vo = self._weighted_velocity(X, W) if moving else None
         V = F if vo is None else F - vo
         for i in range(len(self.obstacles)):
-            V = self._modulate(i, V, G, N, E0, W[:, i])
+            s = np.einsum("nd,nd->n", N[i], V)
+            lam0, lam_t = self._eigenvalues(s < 0.0, inv[i], rep[i])
+            V = lam_t[:, None] * V + ((lam0 - lam_t) * s / den[i])[:, None] * E0[i]
         return V if vo is None else V + vo
 
-    def _directional(self, F, G, N, E0, W, Vo) -> np.ndarray:
-        ones = np.ones(F.shape[0])
-        Vs = np.empty((len(Vo), *F.shape))
-        for i, vo in enumerate(Vo):
-            if vo is None:
-                Vs[i] = self._modulate(i, F, G, N, E0, ones)
+    def _product_point(self, x: list[float], f: list[float]) -> list[float]:
+        """The product combination at one point on Python floats: for a few points this costs
+        less than the rounds of numpy calls of :meth:`_product` (same formulas)."""
+        obs = self.obstacles
+        geo = []
+        for o in obs:
+            g, grad = o._point_gamma_and_gradient(x)
+            nn = max(math.sqrt(sum(a * a for a in grad)), _TINY)
+            n = [a / nn for a in grad]
+            if self.basis == "normal":
+                e = n
             else:
-                Vs[i] = self._modulate(i, F - vo, G, N, E0, ones) + vo
-        return directional_weighted_sum(F, Vs, W)
+                d = [a - b for a, b in zip(x, o._c_list, strict=True)]
+                dn = max(math.sqrt(sum(a * a for a in d)), _TINY)
+                e = [a / dn for a in d]
+            den = sum(a * b for a, b in zip(n, e, strict=True))
+            geo.append((g, n, e, den if abs(den) >= _TINY else math.inf))
+        gm = [max(g - 1.0, _G_FLOOR) for g, *_ in geo]
+        k = len(obs)
+        w = [1.0] * k
+        for i in range(k):
+            for j in range(k):
+                if j != i:
+                    w[i] *= gm[j] / (gm[j] + gm[i])
+        vo = [0.0] * len(x)
+        for i, o in enumerate(obs):
+            if o.is_moving:
+                vo = [a + w[i] * b for a, b in zip(vo, o._point_velocity(x), strict=True)]
+        v = [a - b for a, b in zip(f, vo, strict=True)]
+        tail = self.tail_effect
+        for i, o in enumerate(obs):
+            g, n, e, den = geo[i]
+            inv = w[i] / max(g, _GAMMA_MIN) ** (1.0 / o.reactivity)
+            s = sum(a * b for a, b in zip(n, v, strict=True))
+            if s < 0.0:
+                lam0, lam_t = 1.0 - o.repulsion * inv, 1.0 + inv
+            elif tail:
+                lam0, lam_t = abs(1.0 - inv), 1.0 + inv
+            else:
+                continue  # moving away, no tail effect: M = I
+            c = (lam0 - lam_t) * s / den
+            v = [lam_t * a + c * b for a, b in zip(v, e, strict=True)]
+        return [a + b for a, b in zip(v, vo, strict=True)]
+
+    def _directional(self, F: np.ndarray, X: np.ndarray) -> np.ndarray:
+        G, N, E0, den = self._geometry(X)
+        inv, rep = self._inverse_gamma(G, np.ones_like(G))
+        Vo = np.stack(
+            [o.point_velocity(X) if o.is_moving else np.zeros_like(X) for o in self.obstacles]
+        )
+        Vrel = F[None] - Vo
+        s = np.einsum("knd,knd->kn", N, Vrel)
+        lam0, lam_t = self._eigenvalues(s < 0.0, inv, rep)
+        Vs = lam_t[..., None] * Vrel + ((lam0 - lam_t) * s / den)[..., None] * E0 + Vo
+        return directional_weighted_sum(F, Vs, inverse_distance_weights(G.T))

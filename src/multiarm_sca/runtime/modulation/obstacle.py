@@ -99,6 +99,7 @@ class Obstacle:
         self.repulsion = float(repulsion)
         self.boundary = bool(boundary)
         self._scale = np.broadcast_to(m if self.boundary else 1.0 / m, (self.dim,)).copy()
+        self._s_list = self._scale.tolist()
         self.motion = motion
         self.center = c
         self.orientation = rotation_matrix(orientation, self.dim)
@@ -121,6 +122,11 @@ class Obstacle:
         self.linear_velocity = v.ravel().copy()
         self.omega = skew_matrix(state.angular_velocity, self.dim)
         self._moving = bool(np.any(self.linear_velocity) or np.any(self.omega))
+        # Python-float copies for the single-point path
+        self._c_list = self.center.tolist()
+        self._r_list = self.orientation.tolist()
+        self._v_list = self.linear_velocity.tolist()
+        self._w_list = self.omega.tolist()
 
     def at_time(self, t: float) -> None:
         """Move the obstacle to time ``t`` [s] with its motion (no-op without one)."""
@@ -155,6 +161,34 @@ class Obstacle:
             return 1.0 / g0, grad * (-1.0 / (g0 * g0))[:, None]
         return g0, grad
 
+    def _radial_point(self, y: list[float]) -> tuple[float, list[float]]:
+        """:meth:`_radial` for one point on Python floats (subclasses may do it without numpy)."""
+        g, grad = self._radial(np.array([y]))
+        return float(g[0]), grad[0].tolist()
+
+    def _point_gamma_and_gradient(self, x: list[float]) -> tuple[float, list[float]]:
+        """Γ and ∇Γ at one point, on Python floats (same values as :meth:`gamma_and_gradient`)."""
+        c, R, sc = self._c_list, self._r_list, self._s_list
+        d = [a - b for a, b in zip(x, c, strict=True)]
+        rng = range(len(d))
+        y = [sc[j] * sum(d[i] * R[i][j] for i in rng) for j in rng]
+        g, gy = self._radial_point(y)
+        gs = [gy[j] * sc[j] for j in rng]
+        grad = [sum(R[i][j] * gs[j] for j in rng) for i in rng]
+        if self.boundary:
+            g = max(g, _TINY)
+            k = -1.0 / (g * g)
+            return 1.0 / g, [k * a for a in grad]
+        return g, grad
+
+    def _point_velocity(self, x: list[float]) -> list[float]:
+        """:meth:`point_velocity` at one point, on Python floats."""
+        d = [a - b for a, b in zip(x, self._c_list, strict=True)]
+        return [
+            v + sum(w * e for w, e in zip(row, d, strict=True))
+            for v, row in zip(self._v_list, self._w_list, strict=True)
+        ]
+
     def gamma(self, X: np.ndarray) -> np.ndarray:
         """Γ(x) (N,): 1 on the surface, > 1 in the free space."""
         return self.gamma_and_gradient(X)[0]
@@ -168,6 +202,15 @@ class Obstacle:
         """``r = (x − x_ref)/‖x − x_ref‖`` (N, d)."""
         D = as_points(X, self.dim) - self.center
         return D / np.maximum(np.sqrt(np.einsum("ij,ij->i", D, D)), _TINY)[:, None]
+
+    def surface_point(self, X: np.ndarray) -> np.ndarray:
+        """The surface point on the ray from the reference point through each x (N, d) [m].
+
+        Γ₀ is homogeneous of degree 1 in ``x − c``, so it is ``c + (x − c)/Γ₀(x)``."""
+        X = as_points(X, self.dim)
+        g = self.gamma(X)
+        g0 = 1.0 / g if self.boundary else g
+        return self.center + (X - self.center) / np.maximum(g0, _TINY)[:, None]
 
     def point_velocity(self, X: np.ndarray) -> np.ndarray:
         """Velocity of the obstacle's rigid-body motion at X, ``v + Ω (x − c)`` (N, d) [m/s]."""

@@ -13,6 +13,8 @@ a large p (default 4 for :class:`Cuboid`) a box with rounded edges. Computed as
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from multiarm_sca.runtime.modulation.errors import DimensionError, ObstacleSpecError
@@ -37,6 +39,7 @@ class SuperEllipsoid(Obstacle):
         self.axes = a
         self.power = float(power)
         self._inv_axes = 1.0 / a
+        self._ia_list = self._inv_axes.tolist()
 
     def _radial(self, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         Z = np.abs(Y) * self._inv_axes
@@ -50,6 +53,20 @@ class SuperEllipsoid(Obstacle):
         g = np.maximum(m * s ** (1.0 / q), _TINY)
         grad = np.sign(Y) * (Z / g[:, None]) ** (q - 1.0) * self._inv_axes
         return g, grad
+
+    def _radial_point(self, y: list[float]) -> tuple[float, list[float]]:
+        ia = self._ia_list
+        if self.power == 1.0:
+            g = max(math.sqrt(sum((a * b) ** 2 for a, b in zip(y, ia, strict=True))), _TINY)
+            return g, [a * b * b / g for a, b in zip(y, ia, strict=True)]
+        q = 2.0 * self.power
+        z = [abs(a) * b for a, b in zip(y, ia, strict=True)]
+        m = max(max(z), _TINY)
+        g = max(m * sum((zi / m) ** q for zi in z) ** (1.0 / q), _TINY)
+        return g, [
+            math.copysign((zi / g) ** (q - 1.0), yi) * b if yi != 0.0 else 0.0
+            for zi, yi, b in zip(z, y, ia, strict=True)
+        ]
 
 
 class Ellipsoid(SuperEllipsoid):
@@ -74,3 +91,28 @@ class Cuboid(SuperEllipsoid):
 
     def __init__(self, center, half_sizes, power: float = 4.0, **kwargs):
         super().__init__(center, half_sizes, power=power, **kwargs)
+
+
+def stacked_gamma_and_gradient(
+    obstacles: list[SuperEllipsoid], X: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Γ (K, N) and ∇Γ (K, N, d) of K superellipsoids at X (N, d) in one pass of numpy
+    calls (the same values as :meth:`Obstacle.gamma_and_gradient`, obstacle by obstacle)."""
+    C = np.array([o.center for o in obstacles])
+    R = np.array([o.orientation for o in obstacles])
+    S = np.array([o._scale for o in obstacles])[:, None, :]
+    A = np.array([o._inv_axes for o in obstacles])[:, None, :]
+    q = np.array([2.0 * o.power for o in obstacles])[:, None]
+    Y = np.matmul(X[None] - C[:, None, :], R) * S
+    Z = np.abs(Y) * A
+    m = np.maximum(Z.max(axis=2), _TINY)
+    Zm = Z / m[..., None]
+    g = np.maximum(m * ((Zm ** q[..., None]).sum(axis=2)) ** (1.0 / q), _TINY)
+    grad = np.sign(Y) * (Z / g[..., None]) ** (q[..., None] - 1.0) * A
+    grad = np.matmul(grad * S, R.transpose(0, 2, 1))
+    boundary = np.array([o.boundary for o in obstacles])
+    if np.any(boundary):
+        gb = 1.0 / g
+        grad = np.where(boundary[:, None, None], -grad * (gb * gb)[..., None], grad)
+        g = np.where(boundary[:, None], gb, g)
+    return g, grad
