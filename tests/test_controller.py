@@ -82,13 +82,16 @@ def test_barrier_bound_closed_form():
 def test_velocity_bounds_closed_form():
     vb = VelocityBounds(np.array([-1.0, -1.0]), np.array([1.0, 1.0]), np.array([2.0, 2.0]),
                         dt=0.01, margin=0.1, gain=0.5)  # fmt: skip
-    lo, hi = vb(np.array([0.0, 0.97]), np.empty(2), np.empty(2))
+    lo, hi = np.empty(2), np.empty(2)
+    assert vb(np.array([0.0, 0.97]), lo, hi)
     np.testing.assert_allclose(lo, [-2.0, -2.0])
     np.testing.assert_allclose(hi, [2.0, 20.0 * 0.03])  # κ = min(2/0.1, 0.5/0.01) = 20
-    lo, hi = vb(np.array([-1.0, 1.0 + 1e-10]), np.empty(2), np.empty(2))
+    assert vb(np.array([-1.0, 1.0 + 1e-10]), lo, hi)  # within the scene's 1e-9 tolerance
     assert lo[0] == 0.0 and hi[1] == 0.0 and hi[0] == 2.0 and lo[1] == -2.0
+    assert not vb(np.array([0.0, 1.0 + 1e-6]), lo, hi)  # outside: reported
+    assert not vb(np.array([np.nan, 0.0]), lo, hi)
     vb2 = VelocityBounds(-np.ones(1), np.ones(1), np.array([100.0]), dt=0.01, gain=0.5)
-    lo, hi = vb2(np.array([0.9]), np.empty(1), np.empty(1))
+    vb2(np.array([0.9]), lo[:1], hi[:1])
     assert 0.9 + 0.01 * hi[0] <= 1.0  # one step covers at most gain·(distance)
 
 
@@ -102,10 +105,10 @@ def test_qp_matrices(panda_pair, setup):
     kin = panda_pair.kinematics()
     kin.features_and_jacobian(q)
     _, jt = kin.task()
-    np.testing.assert_allclose(qp.A, np.hstack([jt.reshape(m, n), -np.eye(m)]))
+    np.testing.assert_allclose(qp.A, np.hstack([jt.reshape(m, n), -np.eye(m)]), atol=1e-15)
     np.testing.assert_allclose(qp.b, setup["xdot"].ravel())
     gamma, grad = setup["model"].gamma_and_grad(q)
-    lo, hi = ctrl.bounds(q, np.empty(n), np.empty(n))
+    lo, hi = ctrl.velocity_box(q)
     norm = np.linalg.norm(grad)
     np.testing.assert_allclose(qp.C[0], np.r_[-grad / norm, np.zeros(m)])
     expected_u = ctrl.barrier.upper_bounds(np.array([gamma]), grad[None], lo, hi)[0] / norm
@@ -116,7 +119,7 @@ def test_qp_matrices(panda_pair, setup):
     qp2 = build_qp(jt.reshape(m, n), setup["xdot"].ravel(), np.array([gamma]), grad[None], lo,
                    hi, weights=2e-3, rho=3.0, barrier=ctrl.barrier)  # fmt: skip
     for name in ("H", "A", "b", "C", "u", "l_box", "u_box"):
-        np.testing.assert_allclose(getattr(qp2, name), getattr(qp, name))
+        np.testing.assert_allclose(getattr(qp2, name), getattr(qp, name), atol=1e-15)
 
 
 @pytest.mark.parametrize("where", [0, 900, 1200])
@@ -134,7 +137,7 @@ def test_kkt_and_constraints_at_the_solution(panda_pair, setup, where):
     assert kkt["primal"] < 1e-8 and kkt["dual_sign"] < 1e-9
     assert kkt["compl_in"] < 1e-8 and kkt["compl_box"] < 1e-8
     # the returned velocity honours the box and the collision constraint
-    lo, hi = ctrl.bounds(q, np.empty_like(q), np.empty_like(q))
+    lo, hi = ctrl.velocity_box(q)
     assert np.all(res.qdot >= lo) and np.all(res.qdot <= hi)
     gamma, grad = setup["model"].gamma_and_grad(q)
     bound = ctrl.barrier.upper_bounds(np.array([gamma]), grad[None], lo, hi)[0]
@@ -199,7 +202,7 @@ def test_infeasible_problem_falls_back(panda_pair, setup, monkeypatch):
     res = ctrl.step(q, setup["xdot"])
     assert res.status == "fallback" and not res.ok
     assert "fallback PROXQP_SOLVED" in res.solver
-    lo, hi = ctrl.bounds(q, np.empty_like(q), np.empty_like(q))
+    lo, hi = ctrl.velocity_box(q)
     assert np.all(res.qdot >= lo) and np.all(res.qdot <= hi)
     # the fallback QP is solved to KKT and is least violating: with opposite (normalised)
     # rows the optimum splits the violation equally between the two constraints

@@ -60,12 +60,26 @@ class BarrierSettings:
         if not 0 < self.push_fraction <= 1:
             raise ValueError(f"push_fraction must be in (0, 1], got {self.push_fraction}")
 
-    def log_bound(self, gamma: np.ndarray) -> np.ndarray:
+    def log_bound(self, gamma: np.ndarray | float) -> np.ndarray:
         """r(Γ): ``k·log(Γ − 1)``, continued by its tangent below ``Γ − 1 = delta`` [1/s]."""
-        u = np.asarray(gamma, dtype=float) - 1.0
+        return np.array([self._log_bound(float(g)) for g in np.ravel(gamma)])
+
+    def _log_bound(self, gamma: float) -> float:
+        u = gamma - 1.0
         d = self.delta
-        lin = self.k * (math.log(d) + (u - d) / d)
-        return np.where(u >= d, self.k * np.log(np.maximum(u, d)), lin)
+        if u >= d:
+            return self.k * math.log(u)
+        return self.k * (math.log(d) + (u - d) / d)
+
+    def bound(self, gamma: float, rate_max: float) -> float:
+        """b(Γ) = max(r(Γ), −η·Γ̇_max) for one model, given its best rate Γ̇_max [1/s]."""
+        return max(self._log_bound(gamma), -self.push_fraction * rate_max)
+
+    @staticmethod
+    def best_rate(grad: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+        """Γ̇_max = Σⱼ max(∇Γⱼ lⱼ, ∇Γⱼ uⱼ) = max(∇Γ, 0)·u + min(∇Γ, 0)·l for a box
+        l ≤ 0 ≤ u [1/s]."""
+        return float(np.maximum(grad, 0.0) @ hi) + float(np.minimum(grad, 0.0) @ lo)
 
     def upper_bounds(
         self,
@@ -73,7 +87,6 @@ class BarrierSettings:
         grads: np.ndarray,
         qdot_lower: np.ndarray,
         qdot_upper: np.ndarray,
-        out: np.ndarray | None = None,
     ) -> np.ndarray:
         """b(Γ) of every model: the right-hand sides of ``−∇Γᵢᵀq̇ ≤ bᵢ``.
 
@@ -81,14 +94,13 @@ class BarrierSettings:
             gamma: (p,) values Γᵢ.
             grads: (p, n) gradients ∇Γᵢ (scene order).
             qdot_lower, qdot_upper: (n,) velocity box [rad/s], lower ≤ 0 ≤ upper.
-            out: optional (p,) output.
 
         Returns:
             (p,) ``max(r(Γᵢ), −η·Γ̇ᵢ_max)`` [1/s].
         """
-        rate_max = np.maximum(grads * qdot_lower, grads * qdot_upper).sum(axis=1)
-        res = np.maximum(self.log_bound(gamma), -self.push_fraction * rate_max)
-        if out is None:
-            return res
-        out[:] = res
-        return out
+        return np.array(
+            [
+                self.bound(float(g), self.best_rate(d, qdot_lower, qdot_upper))
+                for g, d in zip(gamma, grads, strict=True)
+            ]
+        )

@@ -32,6 +32,7 @@ from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.limits import VelocityBounds
 from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
+from multiarm_sca.runtime.task import TaskJacobians
 from multiarm_sca.scene import Scene
 
 
@@ -166,19 +167,21 @@ class SelfCollisionController:
         self._kin = scene.kinematics()
         self._gammas = np.zeros(p)
         self._grads = np.zeros((p, n))
-        self._lo = np.zeros(n)
-        self._hi = np.zeros(n)
         try:
             self._qp = build_qp(
                 np.zeros((self.n_task, n)), np.zeros(self.n_task), self._gammas, self._grads,
-                self._lo, self._hi, weights=weights, rho=rho, barrier=self.barrier,
+                np.zeros(n), np.zeros(n), weights=weights, rho=rho, barrier=self.barrier,
             )  # fmt: skip
             self._fallback = build_fallback_qp(
-                self._gammas, self._grads, self._lo, self._hi, weights=weights,
+                self._gammas, self._grads, np.zeros(n), np.zeros(n), weights=weights,
                 barrier=self.barrier,
             )  # fmt: skip
         except ValueError as exc:
             raise ControllerError(str(exc)) from None
+        self._lo = self._qp.l_box[:n]
+        self._hi = self._qp.u_box[:n]
+        self._task_jacobians = TaskJacobians(self._kin, twist, out=self._qp.A[:, :n])
+        self._xdot_shape = (n_arms, self.task_dim)
         H = self._qp.H[:n, :n]
         if not (np.allclose(H, H.T) and np.all(np.linalg.eigvalsh(H) > 0)):
             raise ControllerError("weights must be symmetric positive definite")
@@ -208,20 +211,29 @@ class SelfCollisionController:
         """One FK pass, then Γ/∇Γ of every model into the buffers; returns J_task (m, n)."""
         t0 = time.perf_counter()
         phi, jac = self._kin.features_and_jacobian(q)
-        _, jt = self._kin.task(self.twist)
+        jt = self._task_jacobians()
         t1 = time.perf_counter()
         for i, model in enumerate(self.models):
             self._gammas[i], _ = model.gamma_and_grad_from_features(phi, jac, out=self._grads[i])
         timings.kinematics = t1 - t0
         timings.gamma = time.perf_counter() - t1
-        return jt.reshape(self.n_task, -1)
+        return jt
+
+    def velocity_box(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q̇_min, q̇_max) at q [rad/s] (new arrays; checks q)."""
+        return self._box(self.scene.check_q(q))
+
+    def _box(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lo, hi = np.empty_like(q), np.empty_like(q)
+        self.bounds(q, lo, hi)
+        return lo, hi
 
     def build_qp(self, q: np.ndarray, xdot_des: np.ndarray) -> ControlQP:
         """The control QP at (q, ẋ_des) (a new object, for inspection; checks its inputs)."""
         q = self.scene.check_q(q)
         x = self._check_xdot(xdot_des)
-        jt = self._evaluate(q, StepTimings())
-        lo, hi = self.bounds(q, np.empty_like(q), np.empty_like(q))
+        jt = self._evaluate(q, StepTimings()).copy()
+        lo, hi = self._box(q)
         return build_qp(
             jt, x.ravel(), self._gammas.copy(), self._grads.copy(), lo, hi,
             weights=self.weights, rho=self.rho, barrier=self.barrier,
@@ -231,11 +243,16 @@ class SelfCollisionController:
         """The fallback QP at q (a new object, for inspection)."""
         q = self.scene.check_q(q)
         self._evaluate(q, StepTimings())
-        lo, hi = self.bounds(q, np.empty_like(q), np.empty_like(q))
+        lo, hi = self._box(q)
         return build_fallback_qp(
             self._gammas.copy(), self._grads.copy(), lo, hi, weights=self.weights,
             barrier=self.barrier,
         )  # fmt: skip
+
+    def _collision_ok(self, qp: ControlQP, qdot: np.ndarray) -> bool:
+        if not qp.n_in:
+            return True
+        return bool(np.all(qp.C[:, : len(qdot)] @ qdot <= qp.u + self._solver.tol))
 
     # ------------------------------------------------------------------ step
     def step(self, q: np.ndarray, xdot_des: np.ndarray) -> StepResult:
@@ -255,12 +272,17 @@ class SelfCollisionController:
             ControllerError: xdot_des has the wrong shape or is not finite.
         """
         t_start = time.perf_counter()
-        q = self.scene.check_q(q)
-        x = self._check_xdot(xdot_des)
+        q = np.asarray(q, dtype=float)
+        lo, hi = self._lo, self._hi  # views of the QP box
+        # the velocity box needs the distances to the limits: it also validates q
+        if q.shape != (self.scene.n_active,) or not self.bounds(q, lo, hi):
+            self.scene.check_q(q)  # raises JointVectorError naming the joint
+        x = np.asarray(xdot_des, dtype=float)
+        if x.shape != self._xdot_shape or not math.isfinite(float(x.sum())):
+            self._check_xdot(xdot_des)  # raises ControllerError
         timings = StepTimings()
         jt = self._evaluate(q, timings)
         t1 = time.perf_counter()
-        lo, hi = self.bounds(q, self._lo, self._hi)
         qp = build_qp(
             jt, x.ravel(), self._gammas, self._grads, lo, hi, barrier=self.barrier, out=self._qp
         )
@@ -269,9 +291,12 @@ class SelfCollisionController:
         res = self._solver.solve(qp)
         self.last_solve = res
         n = self.scene.n_active
+        qdot = np.minimum(np.maximum(res.x[:n], lo), hi)
+        if res.found and not self._collision_ok(qp, qdot):
+            res.found = False
+            res.status += " but the clipped velocity violates a collision row"
         if res.found:
             status = StepStatus.SOLVED
-            qdot = np.clip(res.x[:n], lo, hi)
             task_error = res.x[n:].reshape(-1, self.task_dim)
             solver = res.status
         else:
@@ -283,7 +308,7 @@ class SelfCollisionController:
             task_error = np.zeros((len(self.scene.arms), self.task_dim))
             if fres.found:
                 status = StepStatus.FALLBACK
-                qdot = np.clip(fres.x[:n], lo, hi)
+                qdot = np.minimum(np.maximum(fres.x[:n], lo), hi)
             else:
                 status = StepStatus.ZERO
                 qdot = np.zeros(n)

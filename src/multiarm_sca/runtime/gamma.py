@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from multiarm_sca.runtime.checks import JointChecker
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.model_file import ModelFile, read_model_file, validate_arrays
 from multiarm_sca.runtime.model_file import to_arrays as _to_arrays
@@ -95,6 +96,7 @@ class GammaModel:
         self._gphi = np.empty(self.n_features)
         self._grad = np.zeros(scene.n_active)
         self._kin = scene.kinematics()
+        self._check_q = JointChecker(scene)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -194,12 +196,12 @@ class GammaModel:
 
     def gamma(self, q: np.ndarray) -> float:
         """Γ(q) for a full scene joint vector q (n_active,) [rad or m] (checked)."""
-        q = self.scene.check_q(q)
+        q = self._check_q(q)
         return self.gamma_from_features(self._kin.positions(q))
 
     def gamma_and_grad(self, q: np.ndarray) -> tuple[float, np.ndarray]:
         """(Γ(q), ∇Γ(q)): the exact joint-space gradient (n_active,), not normalised (a copy)."""
-        q = self.scene.check_q(q)
+        q = self._check_q(q)
         phi, jac = self._kin.features_and_jacobian(q)
         value, grad = self.gamma_and_grad_from_features(phi, jac)
         return value, grad.copy()

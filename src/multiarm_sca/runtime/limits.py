@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from multiarm_sca.scene.scene import LIMIT_TOL
+
 
 class VelocityBounds:
     """Precomputed joint-velocity box shaping (see the module docstring).
@@ -49,19 +51,25 @@ class VelocityBounds:
         self.upper = np.asarray(upper, dtype=float)
         self.velocity_limit = v
         self.kappa = np.minimum(v / margin, gain / dt)
-        self._tmp = np.empty_like(v)
+        # rows [upper − q; q − lower] computed as U − S·q with U = [upper; −lower], S = [1; −1]
+        self._U = np.vstack([self.upper, -self.lower])
+        self._S = np.array([[1.0], [-1.0]])
+        self._t = np.empty((2, len(v)))
 
-    def __call__(
-        self, q: np.ndarray, lo_out: np.ndarray, hi_out: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Write the box of q̇ at q into ``lo_out`` and ``hi_out`` (n,); return them."""
-        t = self._tmp
-        v = self.velocity_limit
-        np.subtract(self.upper, q, out=t)
+    def __call__(self, q: np.ndarray, lo_out: np.ndarray, hi_out: np.ndarray) -> bool:
+        """Write the box of q̇ at q into ``lo_out`` and ``hi_out`` (n,).
+
+        Returns:
+            True if q is finite and inside the position limits (± ``LIMIT_TOL``, the scene's
+            rule); if False the outputs are meaningless.
+        """
+        t = self._t
+        np.multiply(self._S, q, out=t)
+        np.subtract(self._U, t, out=t)  # distances to the upper and lower limits
+        inside = bool(t.min() >= -LIMIT_TOL)  # NaN compares False
         t *= self.kappa
-        np.clip(t, 0.0, v, out=hi_out)
-        np.subtract(q, self.lower, out=t)
-        t *= self.kappa
-        np.clip(t, 0.0, v, out=lo_out)
-        np.negative(lo_out, out=lo_out)
-        return lo_out, hi_out
+        np.minimum(t, self.velocity_limit, out=t)
+        np.maximum(t, 0.0, out=t)
+        hi_out[:] = t[0]
+        np.negative(t[1], out=lo_out)
+        return inside

@@ -22,6 +22,7 @@ least (in the σ-weighted least-squares sense), with no task.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,13 +140,20 @@ def build_qp(
         out.H[:n, :n] = _weight_matrix(weights, n)
         out.H[n:, n:] = rho * np.eye(m)
         out.A[:, n:] = -np.eye(m)
-    out.A[:, :n] = task_jacobian
+    if task_jacobian.base is not out.A:  # the controller fills a view of A itself
+        out.A[:, :n] = task_jacobian
     out.b[:] = xdot_des
     if p:
         _collision_rows(gammas, gamma_grads, qdot_lower, qdot_upper, barrier, out)
-    out.l_box[:n] = qdot_lower
-    out.u_box[:n] = qdot_upper
+    _set_box(out, qdot_lower, qdot_upper)
     return out
+
+
+def _set_box(out: ControlQP, lo: np.ndarray, hi: np.ndarray) -> None:
+    if lo.base is not out.l_box:  # the controller passes views of the box itself
+        out.l_box[: out.n_qdot] = lo
+    if hi.base is not out.u_box:
+        out.u_box[: out.n_qdot] = hi
 
 
 def _collision_rows(
@@ -157,13 +165,18 @@ def _collision_rows(
     out: ControlQP,
 ) -> None:
     """Rows ``−∇Γᵢᵀ/‖∇Γᵢ‖`` and bounds ``bᵢ/‖∇Γᵢ‖`` (same feasible set as the unscaled
-    constraint, better conditioned); a zero gradient gives a zero row with bound ≥ 0."""
+    constraint, better conditioned); a zero gradient gives a zero row with bound ``bᵢ ≥ 0``."""
     n = len(lo)
-    barrier.upper_bounds(gammas, grads, lo, hi, out=out.u)
-    norms = np.sqrt(np.einsum("ij,ij->i", grads, grads))
-    scale = np.divide(1.0, norms, out=np.zeros_like(norms), where=norms > 0)
-    np.multiply(grads, -scale[:, None], out=out.C[:, :n])
-    out.u *= np.where(norms > 0, scale, 1.0)
+    for i in range(len(gammas)):
+        g = grads[i]
+        b = barrier.bound(float(gammas[i]), barrier.best_rate(g, lo, hi))
+        norm = math.sqrt(float(g @ g))
+        if norm > 0.0:
+            np.multiply(g, -1.0 / norm, out=out.C[i, :n])
+            out.u[i] = b / norm
+        else:
+            out.C[i, :n] = 0.0
+            out.u[i] = b
 
 
 def build_fallback_qp(
@@ -192,6 +205,5 @@ def build_fallback_qp(
         out.C[:, n:] = -np.eye(p)
         out.l_box[n:] = 0.0
     _collision_rows(gammas, gamma_grads, qdot_lower, qdot_upper, barrier, out)
-    out.l_box[:n] = qdot_lower
-    out.u_box[:n] = qdot_upper
+    _set_box(out, qdot_lower, qdot_upper)
     return out

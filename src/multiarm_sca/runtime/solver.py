@@ -1,9 +1,10 @@
 """Solve a :class:`~multiarm_sca.runtime.qp.ControlQP` with proxsuite's dense ProxQP, built once
 and updated in place each step (warm start from the previous solution, native box constraints).
 
-A solution is accepted only if proxsuite reports ``PROXQP_SOLVED``, x is finite and every
-constraint holds within ``tol`` when re-checked here; anything else is returned with
-``found = False`` (the caller decides the fallback). Never trust ``x`` without ``found``.
+A solution is accepted only if proxsuite reports ``PROXQP_SOLVED``, x is finite and the
+primal residual (every constraint, box included, infinity norm) is at most ``tol``; anything
+else is returned with ``found = False`` (the caller decides the fallback). Never trust ``x``
+without ``found``. (The controller re-checks the collision rows on the velocity it returns.)
 """
 
 from __future__ import annotations
@@ -15,6 +16,12 @@ import numpy as np
 from proxsuite import proxqp
 
 from multiarm_sca.runtime.qp import ControlQP
+
+_STATUS_NAMES = {
+    getattr(proxqp, name): name
+    for name in dir(proxqp)
+    if name.startswith("PROXQP_") and isinstance(getattr(proxqp, name), proxqp.QPSolverOutput)
+}
 
 
 @dataclass
@@ -28,7 +35,7 @@ class SolveResult:
             (proxsuite convention: ``Hx + g + Aᵀy + Cᵀz[:n_in] + z[n_in:] = 0``).
         status: proxsuite status name, or the reason the solution was refused.
         iterations: solver iterations.
-        violation: largest constraint violation of x.
+        violation: primal residual of x reported by proxsuite (inf if x is not finite).
     """
 
     found: bool
@@ -104,9 +111,9 @@ class DenseQPSolver:
         res = solver.results
         x = np.array(res.x)
         status = res.info.status
-        name = str(status).rsplit(".", 1)[-1]
+        name = _STATUS_NAMES.get(status) or str(status).rsplit(".", 1)[-1]
         found = status == proxqp.PROXQP_SOLVED
-        violation = qp.violation(x) if np.all(np.isfinite(x)) else math.inf
+        violation = float(res.info.pri_res) if np.all(np.isfinite(x)) else math.inf
         if found and not violation <= self.tol:
             found = False
             name = f"{name} but violation {violation:.2e} > {self.tol:.0e}"

@@ -1,0 +1,402 @@
+"""``multiarm-sca bench``: time the control step of a model, side by side with its peers.
+
+Per-step breakdown (φ and Jacobians, Γ + ∇Γ, QP update, solve, total; median, p99, max) of
+:class:`~multiarm_sca.runtime.SelfCollisionController` over a closed-loop trajectory, and in the
+same run: ``GammaModel.gamma_and_grad`` (Γ + ∇Γ from q: check, φ, ∂φ/∂q and chain rule), the
+exact coal distance between the arms for one configuration (meshes and convex hulls), a
+scikit-learn ``SVC.decision_function`` on one sample with the same number of support vectors,
+and one step of pink's ``SelfCollisionBarrier`` IK on the same scene (convex hulls). The peers
+are imported here, lazily (this module is not part of the runtime).
+
+The functions are shared with ``benchmarks/runtime.py`` (sweep over synthetic models).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import gc
+import json
+import os
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+STEP_FIELDS = ("kinematics", "gamma", "qp_update", "solve", "total")
+STEP_LABELS = {
+    "kinematics": "φ, J, task J",
+    "gamma": "Γ + ∇Γ",
+    "qp_update": "QP update",
+    "solve": "solve",
+    "total": "total step",
+}
+
+
+# ---------------------------------------------------------------------------- measurements
+def stats_us(samples: Sequence[float] | np.ndarray) -> dict[str, float]:
+    """Median, p99 and max of durations [s], in µs."""
+    a = np.asarray(samples, dtype=float) * 1e6
+    return {
+        "median": float(np.median(a)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+        "n": int(a.size),
+    }
+
+
+def time_calls(fn: Callable[[], object], repeats: int, warmup: int = 3) -> dict[str, float]:
+    """Time ``repeats`` calls of ``fn`` (after ``warmup`` calls); µs statistics."""
+    for _ in range(warmup):
+        fn()
+    out = np.empty(repeats)
+    for i in range(repeats):
+        t = time.perf_counter()
+        fn()
+        out[i] = time.perf_counter() - t
+    return stats_us(out)
+
+
+def synthetic_model(scene, n_sv: int, seed: int = 0):
+    """A Γ model of ``n_sv`` support vectors for the first two arms: the scaled features of
+    random configurations, random signed coefficients (timing only, not a collision model)."""
+    from multiarm_sca.runtime import GammaModel
+
+    rng = np.random.default_rng(seed)
+    cols = scene.feature_columns([0, 1])
+    Q = rng.uniform(scene.lower, scene.upper, size=(max(n_sv, 500), scene.n_active))
+    F = scene.features(Q)[:, cols]
+    mean, scale = F.mean(axis=0), F.std(axis=0)
+    X = (F[:n_sv] - mean) / scale
+    gamma = 1.0 / len(cols)
+    return GammaModel.from_arrays(
+        scene, X, rng.normal(size=n_sv) * (4.0 / np.sqrt(n_sv)), gamma, bias=1.5,
+        feature_mean=mean, feature_scale=scale,
+    )  # fmt: skip
+
+
+def command(scene, t: float) -> np.ndarray:
+    """Desired task velocities [m/s] at time t: a smooth figure per arm, 0.15 m/s scale."""
+    n_arms = len(scene.arms)
+    phase = np.arange(n_arms)[:, None] * 2.0
+    w = 2 * np.pi * 0.5
+    return 0.15 * np.hstack(
+        [np.sin(w * t + phase), np.cos(w * t + phase), 0.5 * np.sin(2 * w * t + phase)]
+    )
+
+
+def run_controller(scene, models, steps: int, dt: float = 0.002) -> dict[str, Any]:
+    """Closed loop of ``steps`` controller steps along :func:`command`; per-step timings,
+    status counts, Γ range, and the configurations visited."""
+    from multiarm_sca.runtime import SelfCollisionController
+
+    ctrl = SelfCollisionController(scene, models, dt=dt)
+    q = scene.home.copy()
+    times = {f: np.empty(steps) for f in STEP_FIELDS}
+    status: dict[str, int] = {}
+    gammas = np.empty((steps, len(models)))
+    Q = np.empty((steps, scene.n_active))
+    for _ in range(20):  # warm-up
+        ctrl.step(q, command(scene, 0.0))
+    gc_was = gc.isenabled()
+    gc.disable()
+    try:
+        for i in range(steps):
+            xdot = command(scene, i * dt)
+            res = ctrl.step(q, xdot)
+            for f in STEP_FIELDS:
+                times[f][i] = getattr(res.timings, f)
+            status[str(res.status)] = status.get(str(res.status), 0) + 1
+            gammas[i] = res.gamma
+            Q[i] = q
+            q = np.clip(q + dt * res.qdot, scene.lower, scene.upper)
+    finally:
+        if gc_was:
+            gc.enable()
+    return {
+        "step": {f: stats_us(times[f]) for f in STEP_FIELDS},
+        "status": status,
+        "gamma_min": float(gammas.min()) if len(models) else float("nan"),
+        "gamma_max": float(gammas.max()) if len(models) else float("nan"),
+        "Q": Q,
+    }
+
+
+def time_gamma_and_grad(model, Q: np.ndarray) -> dict[str, float]:
+    """``model.gamma_and_grad(q)`` (check, φ, ∂φ/∂q, Γ, ∇Γ) over the configurations Q."""
+    out = np.empty(len(Q))
+    for q in Q[:20]:
+        model.gamma_and_grad(q)
+    gc_was = gc.isenabled()
+    gc.disable()
+    try:
+        for i, q in enumerate(Q):
+            t = time.perf_counter()
+            model.gamma_and_grad(q)
+            out[i] = time.perf_counter() - t
+    finally:
+        if gc_was:
+            gc.enable()
+    return stats_us(out)
+
+
+def convex_scene(scene):
+    """The same scene with convex hulls of every collision mesh (a new Scene)."""
+    from multiarm_sca.scene import Scene
+
+    spec = dataclasses.replace(
+        scene.spec, geometry=dataclasses.replace(scene.spec.geometry, mode="convex")
+    )
+    return Scene(spec)
+
+
+def time_coal_distance(scene, q: np.ndarray, pair: tuple[int, int], repeats: int):
+    """Exact distances (coal via ``pin.computeDistances``) of every geometry pair between the
+    two arms of ``pair`` at q: placements update + distances."""
+    import pinocchio as pin
+
+    gm = scene.geom_model.copy()
+    gm.removeAllCollisionPairs()
+    for k in scene.pair_collision_indices[pair]:
+        i, j = scene.collision_pairs[k]
+        gm.addCollisionPair(pin.CollisionPair(i, j))
+    data = scene.model.createData()
+    gdata = pin.GeometryData(gm)
+    qp = scene.to_pinocchio(q)
+
+    def call() -> None:
+        pin.computeDistances(scene.model, data, gm, gdata, qp)
+
+    stats = time_calls(call, repeats)
+    call()
+    stats["min_distance"] = float(min(r.min_distance for r in gdata.distanceResults))
+    stats["pairs"] = len(gm.collisionPairs)
+    return stats
+
+
+def time_svc(n_sv: int, n_features: int, repeats: int, seed: int = 0) -> dict[str, float]:
+    """scikit-learn ``SVC.decision_function`` on one sample, for an RBF SVC with about
+    ``n_sv`` support vectors (fitted on random labels so that nearly every point is one)."""
+    from sklearn.svm import SVC
+
+    rng = np.random.default_rng(seed)
+    X = rng.normal(size=(n_sv, n_features))
+    y = np.where(rng.random(n_sv) < 0.5, -1, 1)
+    svc = SVC(C=1e3, gamma=1.0 / n_features).fit(X, y)
+    x = rng.normal(size=(1, n_features))
+    stats = time_calls(lambda: svc.decision_function(x), repeats)
+    stats["n_support"] = int(svc.support_vectors_.shape[0])
+    return stats
+
+
+def time_pink(scene_convex, q: np.ndarray, repeats: int, dt: float = 0.002) -> dict[str, Any]:
+    """One step of pink IK with ``SelfCollisionBarrier`` over every collision pair of the
+    (convex) scene and a position ``FrameTask`` per arm: ``Configuration.update`` (FK,
+    collisions, distances) + ``solve_ik``. Uses the QP backend that qpsolvers has."""
+    import pinocchio as pin
+    import qpsolvers
+    from pink import Configuration, solve_ik
+    from pink.barriers import SelfCollisionBarrier
+    from pink.tasks import FrameTask
+
+    solvers = qpsolvers.available_solvers
+    backend = "proxqp" if "proxqp" in solvers else solvers[0]
+    model = scene_convex.model
+    gm = scene_convex.geom_model
+    conf = Configuration(
+        model, model.createData(), scene_convex.to_pinocchio(q), collision_model=gm,
+        collision_data=pin.GeometryData(gm),
+    )  # fmt: skip
+    tasks = []
+    for arm in scene_convex.arms:
+        task = FrameTask(arm.task_frame, position_cost=1.0, orientation_cost=0.0)
+        target = conf.get_transform_frame_to_world(arm.task_frame).copy()
+        target.translation[2] += 0.05
+        task.set_target(target)
+        tasks.append(task)
+    barrier = SelfCollisionBarrier(n_collision_pairs=len(gm.collisionPairs), d_min=0.02)
+    qp = scene_convex.to_pinocchio(q)
+
+    def call() -> None:
+        conf.update(qp)
+        solve_ik(conf, tasks, dt, solver=backend, barriers=[barrier], safety_break=False)
+
+    stats: dict[str, Any] = dict(time_calls(call, repeats))
+    stats["backend"] = backend
+    stats["available"] = list(solvers)
+    stats["pairs"] = len(gm.collisionPairs)
+    return stats
+
+
+def free_configuration(scene_convex, clearance: float = 0.05, seed: int = 0) -> np.ndarray:
+    """The first random configuration (seeded) whose convex hulls are ``clearance`` [m] apart
+    (then the meshes are too): a collision-free point for the peers."""
+    import pinocchio as pin
+
+    rng = np.random.default_rng(seed)
+    model, gm = scene_convex.model, scene_convex.geom_model
+    data, gdata = model.createData(), pin.GeometryData(gm)
+    for _ in range(1000):
+        q = rng.uniform(scene_convex.lower, scene_convex.upper)
+        pin.computeDistances(model, data, gm, gdata, scene_convex.to_pinocchio(q))
+        if min(r.min_distance for r in gdata.distanceResults) > clearance:
+            return q
+    raise RuntimeError("no collision-free configuration found in 1000 samples")
+
+
+def time_peers(scene, n_svs: Sequence[int], repeats: int) -> dict[str, Any]:
+    """Every peer of the module docstring, at one collision-free configuration."""
+    pair = scene.arm_pairs[0]
+    convex = convex_scene(scene)
+    q = free_configuration(convex)
+    peers: dict[str, Any] = {
+        "coal_mesh": time_coal_distance(scene, q, pair, max(5, repeats // 20)),
+        "coal_convex": time_coal_distance(convex, q, pair, repeats),
+    }
+    n_feat = len(scene.feature_columns(list(pair)))
+    for n in n_svs:
+        peers[f"svc_{n}"] = time_svc(n, n_feat, max(repeats, 200))
+    peers["coal_mesh"]["repeats"] = max(5, repeats // 20)
+    try:
+        peers["pink"] = time_pink(convex, q, max(20, repeats // 4))
+    except ImportError as exc:
+        peers["pink"] = {"error": f"pink not installed ({exc}); pip install -e '.[bench]'"}
+    return peers
+
+
+# ---------------------------------------------------------------------------- report
+def _cell(s: dict[str, float]) -> str:
+    return f"{s['median']:.1f} / {s['p99']:.1f} / {s['max']:.0f}"
+
+
+def format_report(
+    scene, results: dict[int, dict[str, Any]], peers: dict[str, Any], reference: int
+) -> str:
+    """Markdown tables: the step breakdown per model size, then the peers with ratios to our
+    step and our Γ + ∇Γ at ``reference`` support vectors."""
+    steps = next(iter(results.values()))["step"]["total"]["n"]
+    lines = [
+        f"Control step, scene {scene.name}, {steps} closed-loop steps, dt 2 ms "
+        "[µs: median / p99 / max]",
+        "",
+        "| SVs | "
+        + " | ".join(STEP_LABELS[f] for f in STEP_FIELDS)
+        + " | gamma_and_grad(q) | statuses | Γ range |",
+        "|---:|" + "---|" * (len(STEP_FIELDS) + 3),
+    ]
+    for n, r in results.items():
+        st = ", ".join(f"{k} {v}" for k, v in sorted(r["status"].items()))
+        lines.append(
+            f"| {n} | "
+            + " | ".join(_cell(r["step"][f]) for f in STEP_FIELDS)
+            + f" | {_cell(r['gamma_and_grad'])} | {st} | "
+            f"{r['gamma_min']:.2f} … {r['gamma_max']:.2f} |"
+        )
+    ref = results[reference]
+    step_med = ref["step"]["total"]["median"]
+    gg_med = ref["gamma_and_grad"]["median"]
+    lines += [
+        "",
+        f"Peers, same run, one configuration [µs]; ratios to our step ({step_med:.1f} µs) and "
+        f"our gamma_and_grad ({gg_med:.1f} µs) at {reference} SVs",
+        "",
+        "| peer | median | p99 | peer / our step | peer / our Γ+∇Γ |",
+        "|---|---:|---:|---:|---:|",
+    ]
+
+    def row(name: str, s: dict[str, Any]) -> None:
+        lines.append(
+            f"| {name} | {s['median']:.1f} | {s['p99']:.1f} | {s['median'] / step_med:.1f}× "
+            f"| {s['median'] / gg_med:.1f}× |"
+        )
+
+    for key, label in (("coal_mesh", "meshes"), ("coal_convex", "convex hulls")):
+        if key in peers:
+            p = peers[key]
+            row(f"coal distance, {p['pairs']} pairs, {label} (d = {p['min_distance']:.3f} m)", p)
+    for key, p in peers.items():
+        if key.startswith("svc_"):
+            row(f"sklearn SVC.decision_function, 1 sample, {p['n_support']} SVs (Γ only)", p)
+    pink = peers.get("pink")
+    if pink is not None and "error" in pink:
+        lines.append(f"| pink SelfCollisionBarrier step | {pink['error']} | | | |")
+    elif pink is not None:
+        row(
+            f"pink SelfCollisionBarrier IK step, {pink['pairs']} convex pairs, "
+            f"qpsolvers '{pink['backend']}'", pink,
+        )  # fmt: skip
+    return "\n".join(lines)
+
+
+def machine_note() -> str:
+    load = os.getloadavg()
+    return (
+        f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores; "
+        "gc disabled during the timed loops"
+    )
+
+
+def benchmark_models(scene, models: dict[int, Any], steps: int, peer_repeats: int | None):
+    """Controller + gamma_and_grad for every model (keyed by its SV count), then the peers."""
+    results: dict[int, dict[str, Any]] = {}
+    for n, model in models.items():
+        r = run_controller(scene, [model], steps)
+        r["gamma_and_grad"] = time_gamma_and_grad(model, r.pop("Q"))
+        results[n] = r
+    peers = {}
+    if peer_repeats:
+        peers = time_peers(scene, list(models), peer_repeats)
+    return results, peers
+
+
+# ---------------------------------------------------------------------------- CLI
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "bench",
+        help="time the control step of a model against coal, scikit-learn and pink",
+        description=(
+            "Run the self-collision controller with MODEL in closed loop for --steps steps "
+            "and print the per-step breakdown (φ and Jacobians, Γ + ∇Γ, QP update, solve, "
+            "total: median / p99 / max in µs), then the peers in the same run: exact coal "
+            "distance between the arms (meshes, convex hulls), scikit-learn "
+            "SVC.decision_function with the same number of support vectors, and one pink "
+            "SelfCollisionBarrier IK step (needs the 'bench' extra: pin-pink, qpsolvers)."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("--model", required=True, type=Path, help="model file (.npz, format v1)")
+    p.add_argument(
+        "--scene",
+        default=None,
+        help="scene name or TOML file (default: the scene named in the model's metadata)",
+    )
+    p.add_argument("--steps", type=int, default=10000, help="closed-loop controller steps")
+    p.add_argument(
+        "--peer-repeats", type=int, default=200, help="timed calls per peer (0: skip peers)"
+    )
+    p.add_argument("--json", type=Path, default=None, help="also write the numbers as JSON")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from multiarm_sca.runtime import load_model, read_model_file
+    from multiarm_sca.runtime.errors import ControllerError
+    from multiarm_sca.scene import load_scene
+
+    if args.steps < 100:
+        raise ControllerError(f"--steps must be at least 100, got {args.steps}")
+    scene_name = args.scene or read_model_file(args.model).metadata.get("scene", "panda-pair")
+    scene = load_scene(scene_name)
+    model = load_model(args.model, scene)
+    results, peers = benchmark_models(
+        scene, {model.n_support: model}, args.steps, args.peer_repeats
+    )
+    print(f"model {args.model} ({model.n_support} SVs, arms {model.arms[0]}-{model.arms[1]})")
+    print(machine_note())
+    print()
+    print(format_report(scene, results, peers, model.n_support))
+    if args.json:
+        args.json.write_text(json.dumps({"results": results, "peers": peers}, indent=2))
+    return 0

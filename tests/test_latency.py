@@ -1,0 +1,27 @@
+"""Latency of the control step on the machine the tests run on (``pytest -m latency -s``).
+
+Not part of ``make test``: run it on the robot computer. The control period is 2 ms; the step
+must stay below it at p99 with a 4000-support-vector model.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from multiarm_sca.commands.bench import STEP_FIELDS, STEP_LABELS, run_controller, synthetic_model
+
+PERIOD_US = 2000.0
+
+
+@pytest.mark.latency
+def test_control_step_p99_below_the_period(panda_pair):
+    model = synthetic_model(panda_pair, 4000)
+    result = run_controller(panda_pair, [model], steps=10000)
+    print(f"\ncontrol step, panda-pair, 4000 SVs, {10000} steps [µs]")
+    for f in STEP_FIELDS:
+        s = result["step"][f]
+        print(f"  {STEP_LABELS[f]:<14} median {s['median']:8.1f}  p99 {s['p99']:8.1f}  "
+              f"max {s['max']:8.1f}")  # fmt: skip
+    print(f"  statuses {result['status']}")
+    assert result["step"]["total"]["p99"] < PERIOD_US
+    assert result["status"].get("solved", 0) == 10000

@@ -1,0 +1,36 @@
+"""``multiarm-sca bench``: runs on a model file and prints the breakdown and the peers."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from _runtime_helpers import synthetic_model_file
+from multiarm_sca.cli import main
+from multiarm_sca.commands.bench import stats_us
+from multiarm_sca.runtime import save_model
+
+
+def test_stats_are_in_microseconds():
+    s = stats_us(np.r_[np.full(99, 1e-6), 1e-3])
+    assert s["median"] == 1.0 and s["max"] == 1000.0 and s["n"] == 100
+    assert 1.0 <= s["p99"] <= 1000.0
+
+
+def test_bench_command_prints_the_tables(tmp_path, panda_pair, capsys):
+    path = save_model(tmp_path / "m.npz", synthetic_model_file(panda_pair, np.random.default_rng(0),
+                                                              n_sv=60))  # fmt: skip
+    out_json = tmp_path / "bench.json"
+    rc = main(["bench", "--model", str(path), "--steps", "200", "--peer-repeats", "3",
+               "--json", str(out_json)])  # fmt: skip
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "| 60 | " in out and "solved 200" in out
+    for peer in ("coal distance", "meshes", "convex hulls", "SVC.decision_function",
+                 "pink SelfCollisionBarrier"):  # fmt: skip
+        assert peer in out
+    assert out_json.exists()
+
+
+def test_bench_command_rejects_bad_input(tmp_path, capsys):
+    assert main(["bench", "--model", str(tmp_path / "absent.npz")]) == 2
+    assert "error: model file absent.npz: no such file" in capsys.readouterr().err
