@@ -90,3 +90,17 @@ def test_arm_pair_restricts_to_that_pair():
         any_pair |= got
     np.testing.assert_array_equal(any_pair, full)
     assert len(trio.geom_model.collisionPairs) == len(trio.collision_pairs)  # scene untouched
+
+
+def test_inflation_is_a_security_margin(rng):
+    from multiarm_sca.sampling import FclLabeller
+
+    scene = load_scene(DATA / "two_boxes_inflated.toml")  # inflation 0.05 m
+    Q = rng.uniform(0.0, 0.6, size=(3000, 2))
+    Q = Q[np.abs(Q.sum(axis=1) - 0.75) > 1e-6]
+    expected = np.where(Q.sum(axis=1) >= 0.75, -1, 1)
+    np.testing.assert_array_equal(CollisionLabeller(scene, n_threads=2).label(Q), expected)
+    np.testing.assert_array_equal(FclLabeller(scene).label(Q[:500]), expected[:500])
+    d = CollisionLabeller(scene, n_threads=1).distance(Q[:200])
+    gap = 0.75 - Q[:200].sum(axis=1)
+    np.testing.assert_allclose(d[gap > 0], gap[gap > 0], atol=1e-9)

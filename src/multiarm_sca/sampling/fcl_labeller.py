@@ -56,7 +56,8 @@ def build_fcl_geometry(geometry) -> tuple[object, np.ndarray, float]:
 class FclLabeller:
     """Collision labels from python-fcl (cross-check of :class:`CollisionLabeller`).
 
-    Same convention: +1 free, −1 collided (any checked pair in contact or penetrating).
+    Same convention: +1 free, −1 collided (any checked pair in contact or penetrating, or
+    closer than the scene's ``geometry.inflation``, checked with ``fcl.distance``).
     Single-threaded, one configuration at a time: a few thousand labels per second.
 
     Args:
@@ -78,7 +79,8 @@ class FclLabeller:
             centres.append(c)
             radii.append(r)
         self._centres = np.asarray(centres)
-        self._reach = np.asarray(radii)[self._pi] + np.asarray(radii)[self._pj]
+        self.inflation = float(scene.geometry.inflation)
+        self._reach = np.asarray(radii)[self._pi] + np.asarray(radii)[self._pj] + self.inflation
         self._data = scene.model.createData()
         self._geom_data = scene.geom_model.createData()
         self._request = fcl.CollisionRequest()
@@ -101,10 +103,14 @@ class FclLabeller:
                 if g not in placed:
                     self._objects[g].setTransform(fcl.Transform(R[g], t[g]))
                     placed.add(g)
-            result = fcl.CollisionResult()
-            if fcl.collide(self._objects[i], self._objects[j], self._request, result):
+            if self._pair_collided(self._objects[i], self._objects[j]):
                 return True
         return False
+
+    def _pair_collided(self, a, b) -> bool:
+        if fcl.collide(a, b, self._request, fcl.CollisionResult()):
+            return True
+        return self.inflation > 0.0 and fcl.distance(a, b) < self.inflation
 
     def collided(self, Q: np.ndarray, check: bool = True) -> np.ndarray:
         """Boolean (N,) array, True where collided, for Q (N, n_active) in scene order."""

@@ -54,8 +54,10 @@ class CollisionLabeller:
     """Exact collision labels of joint configurations (coal meshes, broad phase).
 
     A configuration is collided (label −1) when any checked geometry pair is in contact or
-    penetrating, free (+1) otherwise. The checked pairs are the scene's collision pairs
-    (``scene.collision_pairs``), or those of one arm pair. Labelling runs
+    penetrating, free (+1) otherwise; with the scene option ``geometry.inflation`` = m > 0, a
+    pair also counts as collided when its distance is below m (coal security margin). The
+    checked pairs are the scene's collision pairs (``scene.collision_pairs``), or those of one
+    arm pair. Labelling runs
     ``pin.computeCollisionsInParallel`` over batches of configurations with a pool of
     dynamic-AABB-tree broad-phase managers (one per thread); the broad phase only reports
     registered collision pairs, so the result equals a loop over ``pin.computeCollisions``.
@@ -84,6 +86,12 @@ class CollisionLabeller:
         self._pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(
             scene.model, self.geom_model, self.n_threads
         )
+        self.inflation = float(scene.geometry.inflation)
+        if self.inflation > 0.0:
+            n_geom = len(self.geom_model.geometryObjects)
+            margins = np.full((n_geom, n_geom), self.inflation)
+            for gd in self._pool.getGeometryDatas():  # references to the pool's data
+                gd.setSecurityMargins(self.geom_model, margins)
         self._data = scene.model.createData()
         self._geom_data = self.geom_model.createData()
 
@@ -109,10 +117,12 @@ class CollisionLabeller:
         return np.where(self.collided(Q, check=check), COLLIDED, FREE).astype(np.int8)
 
     def distance(self, Q: np.ndarray, check: bool = True) -> np.ndarray:
-        """Minimum distance [m] (N,) float64 between the checked geometry pairs (coal).
+        """Minimum distance [m] (N,) float64 between the checked geometry pairs (coal), minus
+        the scene's inflation.
 
-        The value is the exact separation for free configurations; for collided ones it is
-        ≤ 0 (coal's signed estimate, not a reliable penetration depth). Runs one
+        The value is the exact separation for free configurations (so > 0 exactly when the
+        label is free, up to coal's tolerances); for collided ones it is ≤ 0 (coal's signed
+        estimate, not a reliable penetration depth). Runs one
         ``pin.computeDistances`` per configuration (all checked pairs, no broad phase), so it is
         much slower than :meth:`label`; meant for boundary analysis on small sets.
         """
@@ -123,4 +133,4 @@ class CollisionLabeller:
         for n in range(Q.shape[0]):
             pin.computeDistances(model, data, gm, gd, Qp[n])
             out[n] = min(r.min_distance for r in gd.distanceResults)
-        return out
+        return out - self.inflation
