@@ -35,7 +35,7 @@ from sklearn.svm import SVC
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
 from sklearn.utils.multiclass import check_classification_targets
-from sklearn.utils.validation import check_is_fitted, validate_data
+from sklearn.utils.validation import validate_data
 from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
@@ -44,14 +44,14 @@ from multiarm_sca.learning.kernel import (
     RBFBasis,
     Standardizer,
     build_standardizer,
-    decision_exact,
     kernel_exact,
     map_chunks,
 )
+from multiarm_sca.learning.kernel_model import KernelExpansionMixin
 from multiarm_sca.learning.newton import solve_newton
 
 
-class BudgetedSVC(ClassifierMixin, BaseEstimator):
+class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
     """Binary RBF-kernel SVM with a hard budget of basis vectors (scikit-learn estimator).
 
     Parameters:
@@ -336,19 +336,6 @@ class BudgetedSVC(ClassifierMixin, BaseEstimator):
             n_w += k
         bar.close()
         return margin, w_idx[:n_w].copy(), w_margin[:n_w].copy(), n_w, p
-
-    # ------------------------------------------------------------------ predict
-    def decision_function(self, X) -> np.ndarray:
-        """h(x) of the module docstring, in float64, for raw features X (N, d)."""
-        check_is_fitted(self)
-        X = validate_data(self, X, reset=False, dtype=[np.float64, np.float32])
-        Xs = (np.asarray(X, dtype=np.float64) - self.mean_) / self.scale_
-        return decision_exact(Xs, self.basis_vectors_, self.coef_, self.gamma_, self.intercept_)
-
-    def predict(self, X) -> np.ndarray:
-        """``classes_[1]`` where h > 0, else ``classes_[0]``."""
-        h = self.decision_function(X)
-        return self.classes_[(h > 0).astype(int)]
 
 
 def _effective_jobs(n_jobs: int | None) -> int:

@@ -1,0 +1,55 @@
+"""``multiarm-sca evaluate``: metrics of Γ models on test datasets, JSON report and plots."""
+
+from __future__ import annotations
+
+import argparse
+
+DESCRIPTION = """\
+Evaluate exported Γ models (multiarm-sca train) on labelled datasets: missed_collision_rate
+(collided configurations with Γ > 1), false_alarm_rate (free ones with Γ ≤ 1) and accuracy,
+per dataset, with Γ computed by the runtime's evaluator (load_model checks the scene).
+
+Typical test sets: uniform (i.i.d. in the joint limits, ~99 % free), balanced and boundary
+band (dataset generate --sampler uniform|balanced|boundary, with seeds other than training).
+
+--plots DIR writes PNGs: gamma_slice.png (Γ over joint 1 of each arm, the other joints fixed,
+with the exact collided region), calibration_curve.png (missed collision and false alarm over
+the offset, on each dataset) and, with several --model, accuracy_vs_budget.png.
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "evaluate",
+        help="metrics of Γ models on test datasets (table, JSON, plots)",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--model",
+        action="append",
+        required=True,
+        help="model file (repeat to compare models, e.g. budgets)",
+    )
+    p.add_argument(
+        "--dataset", action="append", required=True, help="test dataset directory (repeatable)"
+    )
+    p.add_argument("--scene", help="scene name or TOML (default: the model's scene)")
+    p.add_argument("--json", dest="json_out", help="write the metrics to this JSON file")
+    p.add_argument("--plots", help="write PNG figures into this directory")
+    p.add_argument("--max-points", type=int, help="use only the first N rows of each dataset")
+    p.set_defaults(func=_evaluate)
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from multiarm_sca.learning.evaluation import evaluate_models, write_report
+
+    report = evaluate_models(args.model, args.dataset, args.scene, args.max_points)
+    print(report.table())
+    if args.json_out:
+        write_report(report, args.json_out)
+        print(f"\nmetrics written to {args.json_out}")
+    if args.plots:
+        for path in report.plot(args.plots):
+            print(f"plot {path}")
+    return 0

@@ -1,0 +1,138 @@
+"""``multiarm-sca train``: fit a budgeted sparse SVM Γ on a dataset, calibrate and export it."""
+
+from __future__ import annotations
+
+import argparse
+
+DESCRIPTION = """\
+Train the boundary function Γ(q) = 1 + h(φ(q)) − offset of one arm pair: a budgeted RBF SVM on
+the standardised key-point features of the dataset (all rows, streamed through float32 kernel
+blocks; at most --budget basis vectors), then a conservative calibration offset chosen on a
+held-out split so that at most --calibrate-target of its collided configurations are called
+free, then metrics on another held-out split, then export to a model file (format v1, read by
+the runtime's load_model).
+
+Splits: --calibration-fraction and --test-fraction of the rows are held out; the rest trains.
+"""
+
+
+def _pair(text: str) -> list[str]:
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 2 or not all(parts):
+        raise argparse.ArgumentTypeError(f"expected two arms 'a,b', got '{text}'")
+    return [p for p in parts]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "train",
+        help="train, calibrate and export a budgeted sparse SVM Γ model",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--dataset", required=True, help="training dataset directory (zarr)")
+    p.add_argument("--out", required=True, help="model file to write (e.g. models/m.npz)")
+    p.add_argument("--scene", help="scene name or TOML (default: the dataset's scene)")
+    p.add_argument(
+        "--pair",
+        type=_pair,
+        help="arm pair 'a,b' (names or indices); needed "
+        "for scenes with more than two arms (dataset labels must be for that pair)",
+    )
+    p.add_argument("--budget", type=int, default=3000, help="max basis vectors (default 3000)")
+    p.add_argument(
+        "--gamma",
+        type=float,
+        help="RBF γ in the standardised feature space (default 0.03, or the search's best)",
+    )
+    p.add_argument(
+        "--C", type=float, dest="C", help="squared-hinge weight (default 10, or the search's best)"
+    )
+    p.add_argument(
+        "--search",
+        action="store_true",
+        help="grid-search γ and C on a 20k/20k subsample first (parallel)",
+    )
+    p.add_argument(
+        "--calibrate-target",
+        type=float,
+        default=0.001,
+        help="max missed-collision rate on the calibration split (default 0.001); 'none' skips",
+    )
+    p.add_argument("--no-calibration", action="store_true", help="export with offset 0")
+    p.add_argument("--max-points", type=int, help="use only the first N rows of the dataset")
+    p.add_argument(
+        "--calibration-fraction",
+        type=float,
+        default=0.05,
+        help="rows held out for calibration (default 0.05)",
+    )
+    p.add_argument(
+        "--test-fraction",
+        type=float,
+        default=0.02,
+        help="rows held out for the closing metrics (default 0.02)",
+    )
+    p.add_argument("--jobs", type=int, default=2, help="threads/processes (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="seed of splits, subsample, draws")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=_train)
+
+
+def _train(args: argparse.Namespace) -> int:
+    from multiarm_sca.learning.data import load_pair_data
+    from multiarm_sca.learning.errors import TrainingDataError
+    from multiarm_sca.learning.metrics import format_metrics_table
+    from multiarm_sca.learning.workflow import train_pair_model
+
+    if args.budget < 1:
+        raise TrainingDataError(f"--budget must be >= 1, got {args.budget}")
+    if (args.gamma is not None and args.gamma <= 0) or (args.C is not None and args.C <= 0):
+        raise TrainingDataError("--gamma and --C must be > 0")
+    data = load_pair_data(args.dataset, args.scene, args.pair, args.max_points, n_jobs=args.jobs)
+    n_col = int((data.y < 0).sum())
+    print(
+        f"dataset {args.dataset}: {data.X.shape[0]} rows ({n_col} collided), "
+        f"{data.X.shape[1]} features, arms {data.arms[0]}-{data.arms[1]}, scene {data.scene.name}"
+    )
+    target = None if args.no_calibration else args.calibrate_target
+    o = train_pair_model(
+        data,
+        budget=args.budget,
+        gamma=args.gamma,
+        C=args.C,
+        search=args.search,
+        calibrate_target=target,
+        calibration_fraction=args.calibration_fraction,
+        test_fraction=args.test_fraction,
+        n_jobs=args.jobs,
+        seed=args.seed,
+        verbose=0 if args.quiet else 1,
+        out=args.out,
+    )
+    est = o.estimator
+    if o.search is not None:
+        print("\nsearch (validation accuracy, best first):")
+        for r in o.search.results:
+            print(
+                f"  gamma {r['gamma']:<7g} C {r['C']:<7g} accuracy {r['accuracy']:.4f}  "
+                f"missed {r['missed_collision_rate']:.4f}  false alarm "
+                f"{r['false_alarm_rate']:.4f}  ({r['fit_s']:.1f} s)"
+            )
+    print(
+        f"\nmodel {o.path}: {est.n_basis_} basis vectors (budget {args.budget}), "
+        f"gamma {est.gamma_:g}, C {est.C:g}, fit {o.fit_seconds:.1f} s on {o.n_train} rows "
+        f"(total {o.seconds:.1f} s), training accuracy {est.train_accuracy_:.4f}"
+    )
+    if o.calibration is not None:
+        c = o.calibration
+        print(
+            f"calibration on {o.n_calibration} rows: offset {c.offset:.4g} for target "
+            f"{c.target:g}: missed {c.before['missed_collision_rate']:.5f} -> "
+            f"{c.after['missed_collision_rate']:.5f}, false alarm "
+            f"{c.before['false_alarm_rate']:.5f} -> {c.after['false_alarm_rate']:.5f}"
+        )
+    if o.held_out:
+        print(f"\nheld-out split ({o.n_test} rows):")
+        print(format_metrics_table({f"held-out {k}": m for k, m in o.held_out.items()}))
+    return 0

@@ -1,0 +1,199 @@
+"""Training and evaluation data from the dataset store: features of one arm pair and labels.
+
+The features are the scene's key points φ(q) restricted to the columns of the pair's arms
+(``scene.feature_columns(arms)``), exactly the columns the exported model reads at runtime.
+If the dataset has no stored features, they are computed with ``scene.features`` in parallel
+processes (joblib).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from multiarm_sca.learning.errors import TrainingDataError
+from multiarm_sca.scene import load_scene
+from multiarm_sca.scene.errors import SceneError
+from multiarm_sca.scene.scene import Scene
+
+#: rows per joblib task when features must be computed
+FEATURE_TASK_ROWS = 100_000
+
+
+@dataclass
+class PairData:
+    """Features and labels of one arm pair.
+
+    Attributes:
+        X: (N, n_feat) float32 features of the pair's columns.
+        y: (N,) int8 labels, +1 free / −1 collided.
+        q: (N, n_active) float32 joint vectors (only if requested).
+        scene: the scene.
+        arms: names of the two arms.
+        feature_columns: columns of ``scene.features()`` in X.
+        source: dataset path.
+        attrs: dataset attributes.
+    """
+
+    X: np.ndarray
+    y: np.ndarray
+    q: np.ndarray | None
+    scene: Scene
+    arms: tuple[str, str]
+    feature_columns: np.ndarray
+    source: str
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+
+def resolve_pair(
+    scene: Scene, pair: Sequence[int | str] | None, dataset_pair: Sequence[int] | None, source=""
+) -> tuple[int, int]:
+    """The arm pair (a, b), a < b, to learn, checked against the pair the labels are for.
+
+    Args:
+        pair: requested arms (indices or names) or None.
+        dataset_pair: the dataset's ``arm_pair`` attribute (None: labels cover all pairs).
+    """
+    if pair is not None:
+        if len(pair) != 2:
+            raise TrainingDataError(f"an arm pair needs two arms, got {list(pair)}", source)
+        a, b = sorted(scene.arm_index(p) for p in pair)
+        if a == b:
+            raise TrainingDataError(f"an arm pair needs two different arms, got {list(pair)}")
+    elif dataset_pair is not None:
+        a, b = sorted(int(i) for i in dataset_pair)
+    elif len(scene.arms) == 2:
+        a, b = 0, 1
+    else:
+        raise TrainingDataError(
+            f"scene '{scene.name}' has {len(scene.arms)} arms: choose the pair (--pair a,b) and "
+            "use a dataset labelled for it (dataset generate --pair a,b)",
+            source,
+        )
+    if dataset_pair is not None and (a, b) != tuple(sorted(int(i) for i in dataset_pair)):
+        names = [scene.arms[int(i)].name for i in dataset_pair]
+        raise TrainingDataError(
+            f"labels are for arm pair {names[0]},{names[1]}, not "
+            f"{scene.arms[a].name},{scene.arms[b].name}",
+            source,
+        )
+    if dataset_pair is None and len(scene.arms) > 2:
+        raise TrainingDataError(
+            "labels cover all arm pairs of the scene; a pair model needs a dataset labelled "
+            "for that pair only (dataset generate --pair a,b)",
+            source,
+        )
+    return a, b
+
+
+def _features_in_worker(source: str, fingerprint: str, Q: np.ndarray) -> np.ndarray:
+    """φ(Q) with the worker process's own scene (loaded from its TOML, cached per process):
+    a pickled Scene carries its kinematics buffers, which are not safe to use after a copy."""
+    scene = load_scene(source)
+    if scene.fingerprint != fingerprint:
+        raise TrainingDataError(f"scene {source} changed on disk while computing features")
+    return scene.features(Q)
+
+
+def compute_features(scene: Scene, Q: np.ndarray, n_jobs: int = 1) -> np.ndarray:
+    """φ(Q) (N, n_features) float32, in ``n_jobs`` processes for large N (~20 µs/row)."""
+    Q = np.asarray(Q, dtype=np.float64)
+    if n_jobs == 1 or Q.shape[0] <= FEATURE_TASK_ROWS:
+        return scene.features(Q).astype(np.float32)
+    from joblib import Parallel, delayed
+
+    source = str(scene.spec.source)
+    parts = Parallel(n_jobs=n_jobs)(
+        delayed(_features_in_worker)(source, scene.fingerprint, Q[s : s + FEATURE_TASK_ROWS])
+        for s in range(0, Q.shape[0], FEATURE_TASK_ROWS)
+    )
+    return np.concatenate([p.astype(np.float32) for p in parts])
+
+
+def load_pair_data(
+    path: str | Path,
+    scene: Scene | str | None = None,
+    pair: Sequence[int | str] | None = None,
+    max_points: int | None = None,
+    with_q: bool = False,
+    n_jobs: int = 1,
+    all_columns: bool = False,
+) -> PairData:
+    """Read (the first ``max_points`` rows of) a complete dataset for one arm pair.
+
+    With ``all_columns`` X holds every column of ``scene.features()`` (what the runtime's
+    ``gamma_batch_from_features`` takes) instead of the pair's columns.
+
+    Raises:
+        DatasetError: missing, incomplete or corrupted dataset, or made for another scene.
+        TrainingDataError: wrong arm pair.
+    """
+    from multiarm_sca.sampling import open_dataset
+
+    ds = open_dataset(path)
+    src = str(path)
+    if scene is None or isinstance(scene, str):
+        name = str(scene or ds.attrs.get("scene"))
+        try:
+            scene = load_scene(name)
+        except SceneError as exc:
+            raise TrainingDataError(
+                f"cannot load its scene '{name}' ({exc}); pass --scene", src
+            ) from None
+    ds.check_scene(scene)
+    a, b = resolve_pair(scene, pair, ds.attrs.get("arm_pair"), src)
+    arms = (scene.arms[a].name, scene.arms[b].name)
+    cols = np.arange(scene.n_features) if all_columns else scene.feature_columns([a, b])
+    n = ds.n if max_points is None else min(ds.n, int(max_points))
+    all_cols = np.array_equal(cols, np.arange(scene.n_features))
+    has_features = ds.attrs.get("features")
+    X = np.empty((n, cols.size), dtype=np.float32) if has_features else None
+    y = np.empty(n, dtype=np.int8)
+    Q = np.empty((n, scene.n_active), dtype=np.float32) if (with_q or not has_features) else None
+    start = 0
+    for q, lab, feat in ds.iter_chunks():
+        k = min(len(lab), n - start)
+        if k <= 0:
+            break
+        y[start : start + k] = lab[:k]
+        if Q is not None:
+            Q[start : start + k] = q[:k]
+        if X is not None and feat is not None:
+            X[start : start + k] = feat[:k] if all_cols else feat[:k][:, cols]
+        start += k
+    if X is None:
+        assert Q is not None
+        F = compute_features(scene, Q, n_jobs)
+        X = F if all_cols else np.ascontiguousarray(F[:, cols])
+    return PairData(
+        X=X,
+        y=y,
+        q=Q if with_q else None,
+        scene=scene,
+        arms=arms,
+        feature_columns=cols,
+        source=src,
+        attrs=dict(ds.attrs),
+    )
+
+
+def split_indices(n: int, fractions: Sequence[float], seed: int = 0) -> list[np.ndarray]:
+    """Random disjoint index sets of ``range(n)``; ``fractions`` of n each, the rest first.
+
+    ``split_indices(n, [0.02, 0.02])`` → [train (96 %), calibration (2 %), test (2 %)].
+    """
+    perm = np.random.default_rng(seed).permutation(n)
+    sizes = [round(f * n) for f in fractions]
+    rest = n - sum(sizes)
+    if rest <= 0:
+        raise TrainingDataError(f"split fractions {list(fractions)} leave no training rows")
+    out = [np.sort(perm[:rest])]
+    start = rest
+    for s in sizes:
+        out.append(np.sort(perm[start : start + s]))
+        start += s
+    return out

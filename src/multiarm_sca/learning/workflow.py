@@ -1,0 +1,152 @@
+"""The training workflow behind ``multiarm-sca train``: split, (search), fit, calibrate,
+measure on the held-out split, export."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from multiarm_sca.learning.budgeted_svc import BudgetedSVC
+from multiarm_sca.learning.calibration import Calibration, calibrate_offset
+from multiarm_sca.learning.data import PairData, split_indices
+from multiarm_sca.learning.errors import TrainingDataError
+from multiarm_sca.learning.export import export_model
+from multiarm_sca.learning.metrics import classification_metrics
+from multiarm_sca.learning.search import SearchResult, search_hyperparameters
+
+#: defaults of the γ and C of the budgeted SVM (from the search on panda-pair, see README)
+DEFAULT_GAMMA = 0.03
+DEFAULT_C = 10.0
+
+
+@dataclass
+class TrainOutcome:
+    """What :func:`train_pair_model` produced.
+
+    Attributes:
+        estimator: the fitted BudgetedSVC.
+        calibration: offset and calibration-split metrics (None if not calibrated).
+        held_out: metrics on the held-out test split, ``uncalibrated`` and ``calibrated``.
+        fit_seconds: wall time of ``fit``; seconds: of the whole workflow.
+        search: the hyper-parameter search, if one ran.
+        n_train, n_calibration, n_test: split sizes.
+        path: the exported model file (if written).
+    """
+
+    estimator: BudgetedSVC
+    calibration: Calibration | None
+    held_out: dict[str, dict]
+    fit_seconds: float
+    seconds: float
+    search: SearchResult | None
+    n_train: int
+    n_calibration: int
+    n_test: int
+    path: Path | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def offset(self) -> float:
+        return self.calibration.offset if self.calibration else 0.0
+
+
+def train_pair_model(
+    data: PairData,
+    budget: int = 3000,
+    gamma: float | None = None,
+    C: float | None = None,
+    search: bool = False,
+    calibrate_target: float | None = 0.001,
+    calibration_fraction: float = 0.05,
+    test_fraction: float = 0.02,
+    n_jobs: int = 2,
+    seed: int = 0,
+    verbose: int = 0,
+    out: str | Path | None = None,
+    estimator_kwargs: dict | None = None,
+) -> TrainOutcome:
+    """Fit, calibrate, measure and (with ``out``) export a Γ model for one arm pair."""
+    t0 = time.perf_counter()
+    n = data.X.shape[0]
+    fractions = [calibration_fraction if calibrate_target is not None else 0.0, test_fraction]
+    tr, cal, te = split_indices(n, fractions, seed)
+    if np.unique(data.y[tr]).size < 2:
+        raise TrainingDataError("the training split has only one class", data.source)
+    found = None
+    if search:
+        found = search_hyperparameters(data.X[tr], data.y[tr], budget, n_jobs=n_jobs, seed=seed)
+        gamma = found.best["gamma"] if gamma is None else gamma
+        C = found.best["C"] if C is None else C
+    est = BudgetedSVC(
+        budget=budget,
+        gamma=DEFAULT_GAMMA if gamma is None else gamma,
+        C=DEFAULT_C if C is None else C,
+        n_jobs=n_jobs,
+        random_state=seed,
+        verbose=verbose,
+        **(estimator_kwargs or {}),
+    )
+    Xtr = data.X if tr.size == n else data.X[tr]
+    t1 = time.perf_counter()
+    est.fit(Xtr, data.y[tr] if tr.size != n else data.y)
+    fit_s = time.perf_counter() - t1
+    del Xtr
+    calib = None
+    if calibrate_target is not None:
+        calib = calibrate_offset(est.decision_function(data.X[cal]), data.y[cal], calibrate_target)
+    held: dict[str, dict] = {}
+    if te.size:
+        h = est.decision_function(data.X[te])
+        held["uncalibrated"] = classification_metrics(data.y[te], h)
+        if calib is not None:
+            held["calibrated"] = classification_metrics(data.y[te], h, calib.offset)
+    outcome = TrainOutcome(
+        estimator=est,
+        calibration=calib,
+        held_out=held,
+        fit_seconds=fit_s,
+        seconds=time.perf_counter() - t0,
+        search=found,
+        n_train=int(tr.size),
+        n_calibration=int(cal.size),
+        n_test=int(te.size),
+    )
+    if out is not None:
+        outcome.path = export_model(
+            out,
+            est,
+            data.scene,
+            data.arms,
+            offset=outcome.offset,
+            metadata=_metadata(outcome, data),
+        )
+    return outcome
+
+
+def _metadata(o: TrainOutcome, data: PairData) -> dict:
+    meta: dict[str, Any] = {
+        "dataset": data.source,
+        "dataset_sampler": data.attrs.get("sampler"),
+        "dataset_seed": data.attrs.get("seed"),
+        "n_train": o.n_train,
+        "n_calibration": o.n_calibration,
+        "n_test": o.n_test,
+        "fit_seconds": round(o.fit_seconds, 3),
+        "n_basis": o.estimator.n_basis_,
+        "train_accuracy": o.estimator.train_accuracy_,
+        "metrics": o.held_out,
+    }
+    if o.calibration is not None:
+        meta["calibration"] = {
+            "offset": o.calibration.offset,
+            "target": o.calibration.target,
+            "before": o.calibration.before,
+            "after": o.calibration.after,
+        }
+    if o.search is not None:
+        meta["search"] = o.search.results
+    return meta

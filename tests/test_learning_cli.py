@@ -1,0 +1,150 @@
+"""``multiarm-sca train`` and ``multiarm-sca evaluate`` end to end on small datasets."""
+
+import json
+
+import numpy as np
+import pytest
+
+from _learning_helpers import make_dataset
+from multiarm_sca.cli import main
+from multiarm_sca.learning.calibration import calibrate_offset, offset_curve
+from multiarm_sca.learning.metrics import classification_metrics
+from multiarm_sca.runtime import load_model
+from multiarm_sca.runtime.model_file import read_model_file
+from multiarm_sca.sampling import open_dataset
+
+
+@pytest.fixture(scope="module")
+def sets(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    return {
+        "train": make_dataset(d / "train.zarr", "balanced", 4000, seed=11),
+        "uniform": make_dataset(d / "uni.zarr", "uniform", 3000, seed=12, features=False),
+        "dir": d,
+    }
+
+
+def test_train_then_evaluate(sets, capsys):
+    d = sets["dir"]
+    model = d / "m.npz"
+    rc = main(
+        [
+            "train",
+            "--dataset",
+            str(sets["train"]),
+            "--budget",
+            "100",
+            "--out",
+            str(model),
+            "--quiet",
+            "--calibration-fraction",
+            "0.25",
+            "--calibrate-target",
+            "0.01",
+        ]
+    )
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "100 basis vectors" in out and "calibration on 1000 rows" in out
+    mf = read_model_file(model)
+    assert mf.n_support == 100 and mf.offset >= 0.0
+    cal = mf.metadata["calibration"]
+    assert cal["after"]["missed_collision_rate"] <= 0.01
+    assert mf.metadata["n_train"] + mf.metadata["n_calibration"] + mf.metadata["n_test"] == 4000
+
+    small = d / "m50.npz"
+    assert (
+        main(
+            [
+                "train",
+                "--dataset",
+                str(sets["train"]),
+                "--budget",
+                "50",
+                "--out",
+                str(small),
+                "--quiet",
+                "--gamma",
+                "0.05",
+                "--C",
+                "3",
+            ]
+        )
+        == 0
+    )
+    assert read_model_file(small).rbf_gamma == 0.05
+    report = d / "r.json"
+    plots = d / "plots"
+    rc = main(
+        [
+            "evaluate",
+            "--model",
+            str(small),
+            "--model",
+            str(model),
+            "--dataset",
+            str(sets["uniform"]),
+            "--dataset",
+            str(sets["train"]),
+            "--json",
+            str(report),
+            "--plots",
+            str(plots),
+        ]
+    )
+    assert rc == 0
+    table = capsys.readouterr().out
+    assert "missed_collision" in table and "uniform uni" in table
+    doc = json.loads(report.read_text())
+    ds = open_dataset(sets["uniform"])
+    gm = load_model(model, _scene())
+    expected = classification_metrics(ds.label, gm.gamma_batch(ds.q.astype(float)) - 1.0)
+    got = doc["models"][1]["metrics"]["uniform uni"]
+    for k in ("missed_collision_rate", "false_alarm_rate", "accuracy", "n_collided"):
+        assert got[k] == pytest.approx(expected[k], nan_ok=True)
+    for name in ("gamma_slice.png", "calibration_curve.png", "accuracy_vs_budget.png"):
+        assert (plots / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def _scene():
+    from multiarm_sca.scene import load_scene
+
+    return load_scene("panda-pair")
+
+
+def test_bad_inputs_give_one_line_errors(sets, capsys):
+    d = sets["dir"]
+    assert main(["train", "--dataset", str(d / "missing.zarr"), "--out", str(d / "x.npz")]) == 2
+    assert "error:" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "train",
+                "--dataset",
+                str(sets["train"]),
+                "--out",
+                str(d / "x.npz"),
+                "--pair",
+                "left,left",
+            ]
+        )
+        == 2
+    )
+    assert "two different arms" in capsys.readouterr().err
+    assert main(["evaluate", "--model", str(d / "none.npz"), "--dataset", str(sets["train"])]) == 2
+    assert "none.npz" in capsys.readouterr().err
+
+
+def test_calibration_offset_is_the_smallest_safe_one(rng):
+    y = np.where(rng.random(5000) < 0.5, -1, 1)
+    h = rng.normal(0, 1, 5000) + 1.5 * y
+    c = calibrate_offset(h, y, target=0.01)
+    hc = h[y < 0]
+    assert np.mean(hc > c.offset) <= 0.01
+    assert np.mean(hc > c.offset - 1e-9) > 0.01  # any smaller offset misses more
+    assert c.after["false_alarm_rate"] >= c.before["false_alarm_rate"]
+    curve = offset_curve(h, y, offsets=np.array([0.0, c.offset]))
+    assert curve["missed"][1] == pytest.approx(c.after["missed_collision_rate"])
+    assert curve["false_alarm"][0] == pytest.approx(c.before["false_alarm_rate"])
+    # a model that is already safe needs no offset
+    assert calibrate_offset(np.where(y < 0, -1.0, 1.0), y, 0.001).offset == 0.0
