@@ -132,3 +132,11 @@ def test_bad_arguments(boxes, tmp_path):
     with pytest.raises(SamplingError):
         _gen(boxes, tmp_path / "x.zarr", arm_pair=("a", "a"))
     assert not (tmp_path / "x.zarr").exists()
+
+
+def test_dataset_error_pickles():
+    import pickle
+
+    err = pickle.loads(pickle.dumps(DatasetError("/x/y.zarr", "broken")))
+    assert isinstance(err, DatasetError) and str(err) == "dataset /x/y.zarr: broken"
+    assert err.reason == "broken"

@@ -23,3 +23,6 @@ class DatasetError(MultiarmScaError):
         super().__init__(f"dataset {path}: {reason}")
         self.path = Path(path)
         self.reason = reason
+
+    def __reduce__(self):  # picklable, so that it crosses process boundaries (joblib, Dask)
+        return (type(self), (self.path, self.reason))

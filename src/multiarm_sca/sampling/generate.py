@@ -233,8 +233,8 @@ def generate_dataset(
     if chunk_size <= 0:
         raise SamplingError(f"chunk_size must be positive, got {chunk_size}")
     workers = int(workers or os.cpu_count() or 1)
-    if workers < 1:
-        raise SamplingError(f"workers must be >= 1, got {workers}")
+    if workers < 1 or n_threads < 1:
+        raise SamplingError(f"workers and threads must be >= 1, got {workers} and {n_threads}")
     pair = None if arm_pair is None else arm_pair_key(scene, arm_pair)
     out = Path(out)
     attrs = dataset_attributes(

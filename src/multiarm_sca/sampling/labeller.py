@@ -57,10 +57,10 @@ class CollisionLabeller:
     penetrating, free (+1) otherwise; with the scene option ``geometry.inflation`` = m > 0, a
     pair also counts as collided when its distance is below m (coal security margin). The
     checked pairs are the scene's collision pairs (``scene.collision_pairs``), or those of one
-    arm pair. Labelling runs
-    ``pin.computeCollisionsInParallel`` over batches of configurations with a pool of
-    dynamic-AABB-tree broad-phase managers (one per thread); the broad phase only reports
-    registered collision pairs, so the result equals a loop over ``pin.computeCollisions``.
+    arm pair. Labelling runs ``pin.computeCollisionsInParallel`` over batches of
+    configurations with a pool of dynamic-AABB-tree broad-phase managers (one per thread); the
+    broad phase only reports registered collision pairs, so the result equals a loop over
+    ``pin.computeCollisions``.
 
     Not thread-safe: use one labeller per thread or process.
 
@@ -78,7 +78,7 @@ class CollisionLabeller:
         arm_pair: Sequence[int | str] | None = None,
     ):
         self.scene = scene
-        self.n_threads = int(n_threads or os.cpu_count() or 1)
+        self.n_threads = int(os.cpu_count() or 1) if n_threads is None else int(n_threads)
         if self.n_threads < 1:
             raise SamplingError(f"n_threads must be >= 1, got {n_threads}")
         self.arm_pair = None if arm_pair is None else arm_pair_key(scene, arm_pair)
