@@ -9,7 +9,12 @@ from multiarm_sca.commands.modulation import FIGURES
 
 
 def test_demo_writes_all_figures(tmp_path, capsys):
-    assert main(["modulation", "demo", "--out", str(tmp_path), "--resolution", "24"]) == 0
+    assert (
+        main(
+            ["modulation", "demo", "--out", str(tmp_path), "--resolution", "24", "--density", "0.5"]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out.split()
     assert printed == [str(tmp_path / f"{name}.png") for name in FIGURES]
     import matplotlib.image as mpimg

@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--resolution", type=int, default=160, help="grid points per axis of the streamlines"
     )
     demo.add_argument(
+        "--density", type=float, default=1.4, help="streamline density (matplotlib streamplot)"
+    )
+    demo.add_argument(
         "--only", choices=FIGURES, nargs="+", default=list(FIGURES), help="figures to write"
     )
     demo.set_defaults(func=_demo)
@@ -45,11 +48,13 @@ def _demo(args: argparse.Namespace) -> int:
 
     if args.resolution < 10:
         raise ObstacleSpecError("--resolution", args.resolution, "must be >= 10")
+    if not 0 < args.density <= 10:
+        raise ObstacleSpecError("--density", args.density, "must be in (0, 10]")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for name in args.only:
         path = out / f"{name}.png"
-        _FIGURE_FUNCTIONS[name](path, args.resolution)
+        _FIGURE_FUNCTIONS[name](path, args.resolution, args.density)
         print(path)
     return 0
 
@@ -93,7 +98,7 @@ def _draw_obstacles(ax, obstacles, lim) -> None:
         ax.plot(*o.center, "+", color=OBSTACLE_EDGE, ms=7, zorder=4)
 
 
-def _streamlines(ax, ds, lim, res: int, t: float | None = None) -> None:
+def _streamlines(ax, ds, lim, res: int, density: float, t: float | None = None) -> None:
     xs, ys = np.linspace(lim[0], lim[1], res), np.linspace(lim[2], lim[3], res)
     XX, YY = np.meshgrid(xs, ys)
     P = np.stack([XX.ravel(), YY.ravel()], axis=1)
@@ -107,7 +112,7 @@ def _streamlines(ax, ds, lim, res: int, t: float | None = None) -> None:
         ys,
         U,
         W,
-        density=1.4,
+        density=density,
         color=np.log1p(speed),
         cmap="viridis_r",
         linewidth=0.8,
@@ -144,7 +149,7 @@ def _save(fig, path: Path) -> None:
     plt.close(fig)
 
 
-def figure_convex(path: Path, res: int) -> None:
+def figure_convex(path: Path, res: int, density: float) -> None:
     plt = _pyplot()
     m = _modulation()
     att = np.array([0.0, 0.0])
@@ -156,7 +161,7 @@ def figure_convex(path: Path, res: int) -> None:
     ds = m.ModulatedDS(m.LinearDS(att), obs)
     lim = (-4.0, 5.0, -4.0, 4.0)
     fig, ax = plt.subplots(figsize=(7, 6.2))
-    _streamlines(ax, ds, lim, res)
+    _streamlines(ax, ds, lim, res, density)
     _draw_obstacles(ax, obs, lim)
     X0 = np.array([[4.8, 0.9], [4.8, -0.6], [-2.5, 3.9], [1.5, -3.9], [-3.9, 1.0]])
     _trajectories(ax, m.ModulatedDS(m.LinearDS(att, max_speed=1.0), obs), X0, 0.02, 900)
@@ -176,7 +181,7 @@ def _star():
     )
 
 
-def figure_star(path: Path, res: int) -> None:
+def figure_star(path: Path, res: int, density: float) -> None:
     plt = _pyplot()
     m = _modulation()
     att = np.array([-4.0, 0.0])
@@ -194,7 +199,7 @@ def figure_star(path: Path, res: int) -> None:
     ):
         star = _star()
         ds = m.ModulatedDS(m.LinearDS(att), [star], basis=basis)
-        _streamlines(ax, ds, lim, res)
+        _streamlines(ax, ds, lim, res, density)
         _draw_obstacles(ax, [star], lim)
         X = _trajectories(ax, ds, X0, 0.02, 1500)
         stuck = np.linalg.norm(X[-1] - att, axis=1) > 1e-2
@@ -214,7 +219,7 @@ def figure_star(path: Path, res: int) -> None:
     _save(fig, path)
 
 
-def figure_moving(path: Path, res: int) -> None:
+def figure_moving(path: Path, res: int, density: float) -> None:
     plt = _pyplot()
     m = _modulation()
     att = np.array([0.0, 0.0])
@@ -228,7 +233,7 @@ def figure_moving(path: Path, res: int) -> None:
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     for ax, t in zip(axes, times, strict=True):
         k = round(t / dt)
-        _streamlines(ax, ds, lim, res, t)
+        _streamlines(ax, ds, lim, res, density, t)
         _draw_obstacles(ax, [sphere], lim)
         ax.arrow(*sphere.center, *(0.6 * sphere.linear_velocity), width=0.03, color="k", zorder=6)
         for j in range(X.shape[1]):
@@ -239,14 +244,14 @@ def figure_moving(path: Path, res: int) -> None:
     _save(fig, path)
 
 
-def figure_limit_cycle(path: Path, res: int) -> None:
+def figure_limit_cycle(path: Path, res: int, density: float) -> None:
     plt = _pyplot()
     m = _modulation()
     obs = [m.Sphere([2.0, 0.0], 0.4), m.Ellipsoid([-0.8, -2.55], [0.5, 0.3], orientation=0.4)]
     ds = m.ModulatedDS(m.LimitCycleDS(), obs)
     lim = (-3.2, 3.2, -3.4, 3.4)
     fig, ax = plt.subplots(figsize=(6.4, 6.4))
-    _streamlines(ax, ds, lim, res)
+    _streamlines(ax, ds, lim, res, density)
     _, Xn = m.integrate(lambda Y, t: m.LimitCycleDS()(Y), np.array([[0.1, 0.0]]), 0.01, 3000)
     ax.plot(
         Xn[1500:, 0, 0],
@@ -272,7 +277,7 @@ def figure_limit_cycle(path: Path, res: int) -> None:
     _save(fig, path)
 
 
-def figure_boundary(path: Path, res: int) -> None:
+def figure_boundary(path: Path, res: int, density: float) -> None:
     plt = _pyplot()
     m = _modulation()
     room = m.Ellipsoid([0.0, 0.0], [3.0, 2.0], boundary=True)
@@ -281,7 +286,7 @@ def figure_boundary(path: Path, res: int) -> None:
     ds = m.ModulatedDS(m.LinearDS(att), [room, pillar])
     lim = (-3.6, 3.6, -2.6, 2.6)
     fig, ax = plt.subplots(figsize=(7, 5.2))
-    _streamlines(ax, ds, lim, res)
+    _streamlines(ax, ds, lim, res, density)
     _draw_obstacles(ax, [room, pillar], lim)
     X0 = np.array([[2.8, 0.3], [1.5, 1.6], [2.0, -1.2]])
     _trajectories(ax, m.ModulatedDS(m.LinearDS(att, max_speed=1.0), [room, pillar]), X0, 0.02, 800)

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from operator import add, mul, sub
 
 import numpy as np
 
@@ -58,8 +59,9 @@ VectorField = Callable[[np.ndarray], np.ndarray]
 BASES = ("reference", "normal")
 #: floor of Γ in the eigenvalues (bounds the field deep inside an obstacle)
 _GAMMA_MIN = 0.5
-#: up to this many points the product combination runs on Python floats, point by point
-_SMALL_BATCH = 8
+#: the product combination runs on Python floats, point by point, for one point or when
+#: points × obstacles is at most this (measured: below it the numpy call overhead dominates)
+_SMALL_WORK = 6
 COMBINATIONS = ("product", "directional")
 
 
@@ -121,7 +123,8 @@ class ModulatedDS:
         if X.shape[1] != self.obstacles[0].dim:
             raise DimensionError("points", self.obstacles[0].dim, X.shape)
         if self.combination == "product":
-            if X.shape[0] <= _SMALL_BATCH:
+            n = X.shape[0]
+            if n == 1 or n * len(self.obstacles) <= _SMALL_WORK:
                 Fl = F.tolist()
                 out = [self._product_point(x, Fl[p]) for p, x in enumerate(X.tolist())]
                 return np.array(out, dtype=float).reshape(X.shape)
@@ -212,15 +215,15 @@ class ModulatedDS:
         geo = []
         for o in obs:
             g, grad = o._point_gamma_and_gradient(x)
-            nn = max(math.sqrt(sum(a * a for a in grad)), _TINY)
+            nn = max(math.sqrt(sum(map(mul, grad, grad))), _TINY)
             n = [a / nn for a in grad]
             if self.basis == "normal":
                 e = n
             else:
-                d = [a - b for a, b in zip(x, o._c_list, strict=True)]
-                dn = max(math.sqrt(sum(a * a for a in d)), _TINY)
+                d = list(map(sub, x, o._c_list))
+                dn = max(math.sqrt(sum(map(mul, d, d))), _TINY)
                 e = [a / dn for a in d]
-            den = sum(a * b for a, b in zip(n, e, strict=True))
+            den = sum(map(mul, n, e))
             geo.append((g, n, e, den if abs(den) >= _TINY else math.inf))
         gm = [max(g - 1.0, _G_FLOOR) for g, *_ in geo]
         k = len(obs)
@@ -233,12 +236,12 @@ class ModulatedDS:
         for i, o in enumerate(obs):
             if o.is_moving:
                 vo = [a + w[i] * b for a, b in zip(vo, o._point_velocity(x), strict=True)]
-        v = [a - b for a, b in zip(f, vo, strict=True)]
+        v = list(map(sub, f, vo))
         tail = self.tail_effect
         for i, o in enumerate(obs):
             g, n, e, den = geo[i]
             inv = w[i] / max(g, _GAMMA_MIN) ** (1.0 / o.reactivity)
-            s = sum(a * b for a, b in zip(n, v, strict=True))
+            s = sum(map(mul, n, v))
             if s < 0.0:
                 lam0, lam_t = 1.0 - o.repulsion * inv, 1.0 + inv
             elif tail:
@@ -247,7 +250,7 @@ class ModulatedDS:
                 continue  # moving away, no tail effect: M = I
             c = (lam0 - lam_t) * s / den
             v = [lam_t * a + c * b for a, b in zip(v, e, strict=True)]
-        return [a + b for a, b in zip(v, vo, strict=True)]
+        return list(map(add, v, vo))
 
     def _directional(self, F: np.ndarray, X: np.ndarray) -> np.ndarray:
         G, N, E0, den = self._geometry(X)

@@ -24,6 +24,8 @@ for velocities towards the obstacle: ``c > 1`` pushes away near the surface).
 
 from __future__ import annotations
 
+from operator import mul, sub
+
 import numpy as np
 
 from multiarm_sca.runtime.modulation.errors import DimensionError, ObstacleSpecError
@@ -125,6 +127,7 @@ class Obstacle:
         # Python-float copies for the single-point path
         self._c_list = self.center.tolist()
         self._r_list = self.orientation.tolist()
+        self._rt_list = self.orientation.T.tolist()
         self._v_list = self.linear_velocity.tolist()
         self._w_list = self.omega.tolist()
 
@@ -168,13 +171,11 @@ class Obstacle:
 
     def _point_gamma_and_gradient(self, x: list[float]) -> tuple[float, list[float]]:
         """Γ and ∇Γ at one point, on Python floats (same values as :meth:`gamma_and_gradient`)."""
-        c, R, sc = self._c_list, self._r_list, self._s_list
-        d = [a - b for a, b in zip(x, c, strict=True)]
-        rng = range(len(d))
-        y = [sc[j] * sum(d[i] * R[i][j] for i in rng) for j in rng]
+        d = list(map(sub, x, self._c_list))
+        y = [s * sum(map(mul, col, d)) for s, col in zip(self._s_list, self._rt_list, strict=True)]
         g, gy = self._radial_point(y)
-        gs = [gy[j] * sc[j] for j in rng]
-        grad = [sum(R[i][j] * gs[j] for j in rng) for i in rng]
+        gs = list(map(mul, gy, self._s_list))
+        grad = [sum(map(mul, row, gs)) for row in self._r_list]
         if self.boundary:
             g = max(g, _TINY)
             k = -1.0 / (g * g)
@@ -183,10 +184,9 @@ class Obstacle:
 
     def _point_velocity(self, x: list[float]) -> list[float]:
         """:meth:`point_velocity` at one point, on Python floats."""
-        d = [a - b for a, b in zip(x, self._c_list, strict=True)]
+        d = list(map(sub, x, self._c_list))
         return [
-            v + sum(w * e for w, e in zip(row, d, strict=True))
-            for v, row in zip(self._v_list, self._w_list, strict=True)
+            v + sum(map(mul, row, d)) for v, row in zip(self._v_list, self._w_list, strict=True)
         ]
 
     def gamma(self, X: np.ndarray) -> np.ndarray:

@@ -14,6 +14,7 @@ a large p (default 4 for :class:`Cuboid`) a box with rounded edges. Computed as
 from __future__ import annotations
 
 import math
+from operator import mul
 
 import numpy as np
 
@@ -57,8 +58,9 @@ class SuperEllipsoid(Obstacle):
     def _radial_point(self, y: list[float]) -> tuple[float, list[float]]:
         ia = self._ia_list
         if self.power == 1.0:
-            g = max(math.sqrt(sum((a * b) ** 2 for a, b in zip(y, ia, strict=True))), _TINY)
-            return g, [a * b * b / g for a, b in zip(y, ia, strict=True)]
+            z = list(map(mul, y, ia))
+            g = max(math.sqrt(sum(map(mul, z, z))), _TINY)
+            return g, [zi * b / g for zi, b in zip(z, ia, strict=True)]
         q = 2.0 * self.power
         z = [abs(a) * b for a, b in zip(y, ia, strict=True)]
         m = max(max(z), _TINY)
