@@ -155,6 +155,18 @@ def test_kkt_and_constraints_at_the_solution(panda_pair, setup, where):
         np.testing.assert_allclose(res0.qdot, dls, atol=1e-7)
 
 
+def test_reset_gives_the_same_solution_from_scratch(panda_pair, setup):
+    ctrl = SelfCollisionController(panda_pair, [setup["model"]])
+    q = setup["free_path"][900]
+    first = ctrl.step(q, setup["xdot"])
+    ctrl.step(setup["free_path"][0], setup["xdot"])
+    ctrl.reset()
+    assert ctrl.last_solve is None
+    again = ctrl.step(q, setup["xdot"])
+    assert again.status == "solved"
+    np.testing.assert_allclose(again.qdot, first.qdot, atol=1e-7)
+
+
 def test_closed_loop_keeps_gamma_above_two(panda_pair, setup):
     """The invariant: Γ(t) ≥ min(Γ(0), 2) − ε. Without the model the same command reaches
     Γ = 0.5 (collided)."""
@@ -271,3 +283,17 @@ def test_inputs_are_checked(panda_pair, setup):
     baxter = load_scene("baxter")
     with pytest.raises(ControllerError, match="belongs to scene 'panda-pair'"):
         SelfCollisionController(baxter, [setup["model"]])
+
+
+def test_non_finite_gamma_stops_the_arms(panda_pair, setup, monkeypatch):
+    model = setup["model"]
+    ctrl = SelfCollisionController(panda_pair, [model])
+
+    def broken(phi, jac, out=None):
+        out[:] = np.nan
+        return np.nan, out
+
+    monkeypatch.setattr(model, "gamma_and_grad_from_features", broken)
+    res = ctrl.step(panda_pair.home, setup["xdot"])
+    assert res.status == "zero" and res.solver == "non-finite Γ"
+    assert np.all(res.qdot == 0.0) and np.isnan(res.gamma[0])

@@ -191,6 +191,12 @@ class SelfCollisionController:
         )
         self.last_solve: SolveResult | None = None
 
+    def reset(self) -> None:
+        """Drop the warm start (call between episodes): the next step solves from scratch."""
+        self._solver.reset()
+        self._fallback_solver.reset()
+        self.last_solve = None
+
     # ------------------------------------------------------------------ inputs
     def _check_xdot(self, xdot_des) -> np.ndarray:
         x = np.asarray(xdot_des, dtype=float)
@@ -249,6 +255,22 @@ class SelfCollisionController:
             barrier=self.barrier,
         )  # fmt: skip
 
+    def _fallback_velocity(
+        self, lo: np.ndarray, hi: np.ndarray
+    ) -> tuple[StepStatus, np.ndarray, str]:
+        """The least collision-violating velocity (fallback QP), or zero if that fails too."""
+        fb = build_fallback_qp(
+            self._gammas, self._grads, lo, hi, barrier=self.barrier, out=self._fallback
+        )
+        fres = self._fallback_solver.solve(fb)
+        if fres.found:
+            return (
+                StepStatus.FALLBACK,
+                np.minimum(np.maximum(fres.x[: len(lo)], lo), hi),
+                fres.status,
+            )
+        return StepStatus.ZERO, np.zeros(len(lo)), fres.status
+
     def _collision_ok(self, qp: ControlQP, qdot: np.ndarray) -> bool:
         if not qp.n_in:
             return True
@@ -283,35 +305,33 @@ class SelfCollisionController:
         timings = StepTimings()
         jt = self._evaluate(q, timings)
         t1 = time.perf_counter()
-        qp = build_qp(
-            jt, x.ravel(), self._gammas, self._grads, lo, hi, barrier=self.barrier, out=self._qp
-        )
-        t2 = time.perf_counter()
-        timings.qp_update = t2 - t1
-        res = self._solver.solve(qp)
-        self.last_solve = res
         n = self.scene.n_active
-        qdot = np.minimum(np.maximum(res.x[:n], lo), hi)
-        if res.found and not self._collision_ok(qp, qdot):
-            res.found = False
-            res.status += " but the clipped velocity violates a collision row"
-        if res.found:
-            status = StepStatus.SOLVED
-            task_error = res.x[n:].reshape(-1, self.task_dim)
-            solver = res.status
+        if not math.isfinite(float(self._gammas.sum() + self._grads.sum())):
+            t2 = t1  # a model produced NaN/inf: no QP can be trusted, stop
+            status, qdot, solver, iterations = StepStatus.ZERO, np.zeros(n), "non-finite Γ", 0
+            task_error = np.zeros(self._xdot_shape)
         else:
-            fb = build_fallback_qp(
-                self._gammas, self._grads, lo, hi, barrier=self.barrier, out=self._fallback
-            )
-            fres = self._fallback_solver.solve(fb)
-            solver = f"{res.status}; fallback {fres.status}"
-            task_error = np.zeros((len(self.scene.arms), self.task_dim))
-            if fres.found:
-                status = StepStatus.FALLBACK
-                qdot = np.minimum(np.maximum(fres.x[:n], lo), hi)
+            qp = build_qp(
+                jt, x.ravel(), self._gammas, self._grads, lo, hi, barrier=self.barrier,
+                out=self._qp,
+            )  # fmt: skip
+            t2 = time.perf_counter()
+            timings.qp_update = t2 - t1
+            res = self._solver.solve(qp)
+            self.last_solve = res
+            iterations = res.iterations
+            qdot = np.minimum(np.maximum(res.x[:n], lo), hi)
+            if res.found and not self._collision_ok(qp, qdot):
+                res.found = False
+                res.status += " but the clipped velocity violates a collision row"
+            if res.found:
+                status = StepStatus.SOLVED
+                task_error = res.x[n:].reshape(self._xdot_shape)
+                solver = res.status
             else:
-                status = StepStatus.ZERO
-                qdot = np.zeros(n)
+                status, qdot, fb_status = self._fallback_velocity(lo, hi)
+                solver = f"{res.status}; fallback {fb_status}"
+                task_error = np.zeros(self._xdot_shape)
         t3 = time.perf_counter()
         timings.solve = t3 - t2
         timings.total = t3 - t_start
@@ -322,5 +342,5 @@ class SelfCollisionController:
             timings=timings,
             task_error=task_error,
             solver=solver,
-            iterations=res.iterations,
+            iterations=iterations,
         )

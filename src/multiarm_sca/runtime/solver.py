@@ -80,6 +80,10 @@ class DenseQPSolver:
         s.initial_guess = proxqp.WARM_START_WITH_PREVIOUS_RESULT
         self._ready = False
 
+    def reset(self) -> None:
+        """Forget the previous solution: the next solve initialises from scratch."""
+        self._ready = False
+
     def solve(self, qp: ControlQP, update_hessian: bool = False) -> SolveResult:
         """Solve ``qp`` (same sizes as at construction). The first call, the first after a
         refused solution, and ``update_hessian`` (re)initialise with H and g; other calls
