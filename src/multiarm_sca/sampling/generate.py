@@ -132,12 +132,11 @@ def _parallel_results(
     calls = [delayed(make_chunk)(ref, sampler, seed, k, r, **kw) for k, r in tasks]
     if scheduler is None:
         return Parallel(n_jobs=workers, return_as="generator_unordered")(calls)
-    return _dask_results(scheduler, calls)
+    return _dask_results(calls)
 
 
-def _dask_results(scheduler: str, calls: list) -> Iterable:
-    import joblib
-
+def connect_scheduler(address: str):
+    """A ``distributed.Client`` for the Dask scheduler at ``address`` (10 s timeout)."""
     try:
         from distributed import Client
     except ImportError:
@@ -145,14 +144,17 @@ def _dask_results(scheduler: str, calls: list) -> Iterable:
             "--scheduler needs dask.distributed: pip install 'dask[distributed]'"
         ) from None
     try:
-        client = Client(scheduler, timeout="10s")
+        return Client(address, timeout="10s")
     except (OSError, TimeoutError, ValueError) as exc:
-        raise SamplingError(f"cannot connect to the Dask scheduler at {scheduler}: {exc}") from None
-    try:
-        with joblib.parallel_config(backend="dask"):
-            yield from joblib.Parallel(n_jobs=-1, return_as="generator_unordered")(calls)
-    finally:
-        client.close()
+        raise SamplingError(f"cannot connect to the Dask scheduler at {address}: {exc}") from None
+
+
+def _dask_results(calls: list) -> Iterable:
+    """Run the calls on the current Dask client through joblib's dask backend."""
+    import joblib
+
+    with joblib.parallel_config(backend="dask"):
+        yield from joblib.Parallel(n_jobs=-1, return_as="generator_unordered")(calls)
 
 
 def dataset_attributes(
@@ -246,30 +248,60 @@ def generate_dataset(
         features=features,
         arm_pair=pair,
     )
-    if resume and out.exists():
-        writer = DatasetWriter.resume(out, attrs)
-    else:
-        writer = DatasetWriter.create(out, attrs)
-    if writer.attrs.get("complete"):
-        return open_dataset(out)
+    client = connect_scheduler(scheduler) if scheduler is not None else None
+    try:
+        if resume and out.exists():
+            writer = DatasetWriter.resume(out, attrs)
+        else:
+            writer = DatasetWriter.create(out, attrs)
+        if not writer.attrs.get("complete"):
+            _fill(
+                writer,
+                scene,
+                sampler,
+                workers=workers,
+                scheduler=scheduler,
+                n_threads=n_threads,
+                progress=progress,
+            )
+    finally:
+        if client is not None:
+            client.close()
+    return open_dataset(out)
+
+
+def _fill(
+    writer: DatasetWriter,
+    scene: Scene,
+    sampler: Sampler,
+    *,
+    workers: int,
+    scheduler: str | None,
+    n_threads: int,
+    progress: bool,
+) -> None:
+    """Make and write the chunks the dataset does not have yet, then mark it complete."""
+    a = writer.attrs
+    n, chunk_size, seed = a["n"], a["chunk_size"], a["seed"]
+    pair = None if a["arm_pair"] is None else tuple(a["arm_pair"])
     done = writer.completed
-    tasks = [
-        (k, chunk_rows(int(n), chunk_size, k).stop - k * chunk_size)
-        for k in range(attrs["n_chunks"])
-        if k not in done
-    ]
+
+    def size(k: int) -> int:
+        return chunk_rows(n, chunk_size, k).stop - k * chunk_size
+
+    tasks = [(k, size(k)) for k in range(a["n_chunks"]) if k not in done]
     t0 = time.perf_counter()
-    previous = float(writer.attrs.get("generation_seconds") or 0.0)
+    previous = float(a.get("generation_seconds") or 0.0)
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(
-            total=int(n),
-            initial=sum(chunk_rows(int(n), chunk_size, k).stop - k * chunk_size for k in done),
+            total=n,
+            initial=sum(size(k) for k in done),
             unit="cfg",
             unit_scale=True,
-            desc=f"{sampler.name} {out.name}",
+            desc=f"{sampler.name} {writer.path.name}",
             mininterval=1.0,
         )
     try:
@@ -281,7 +313,7 @@ def generate_dataset(
             workers=workers,
             scheduler=scheduler,
             arm_pair=pair,
-            features=features,
+            features=a["features"],
             n_threads=n_threads,
         )
         for k, q, label, feats, stats in results:
@@ -293,4 +325,3 @@ def generate_dataset(
         if bar is not None:
             bar.close()
     writer.finish({"generation_seconds": previous + time.perf_counter() - t0})
-    return open_dataset(out)
