@@ -1,0 +1,259 @@
+"""``multiarm-sca pipeline``: generate → train → evaluate → simulate → bench, with a report."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+DESCRIPTION = """\
+Run the whole chain on one scene through the same commands a user calls, and write
+OUT/report.md (step table, every step's output, the closed-loop table and plots).
+
+presets:
+  quick  balanced training set of 20 k points, budget 500, test sets 20 k uniform / 10 k
+         balanced / 2 k boundary, 5 closed-loop episodes per adversarial scenario with and
+         without SCA (a few minutes on 2 cores; what `make demo` runs)
+  paper  the original's scale: 5.4 M balanced points (reuses datasets/paper-balanced.zarr if it
+         exists and matches the scene, n and sampler), budget 3000, test sets reused from
+         datasets/test-{uniform,balanced,boundary}.zarr when they match, 100 episodes per
+         scenario (hours)
+  smoke  tiny sizes and 1 s episodes: checks that the chain runs (seconds), nothing more"""
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Sizes of one pipeline run (n: rows; episodes: per adversarial scenario)."""
+
+    train_n: int
+    budget: int
+    test_n: dict[str, int]
+    episodes: int
+    jobs: int = 2
+    duration: float = 4.0  # episode time limit [s]
+    bench_args: list[str] = field(default_factory=list)
+    shared_train: str | None = None  # reuse this dataset if it matches
+    shared_tests: dict[str, str] = field(default_factory=dict)
+
+
+PRESETS = {
+    "quick": Preset(
+        train_n=20_000,
+        budget=500,
+        test_n={"uniform": 20_000, "balanced": 10_000, "boundary": 2_000},
+        episodes=5,
+        bench_args=["--steps", "2000", "--peer-repeats", "50"],
+    ),
+    # a seconds-long end-to-end check of the chain (used by the tests), not a meaningful model
+    "smoke": Preset(
+        train_n=2_000,
+        budget=100,
+        test_n={"uniform": 2_000, "balanced": 1_000, "boundary": 200},
+        episodes=1,
+        duration=1.0,
+        bench_args=["--steps", "200", "--peer-repeats", "0"],
+    ),
+    "paper": Preset(
+        train_n=5_400_000,
+        budget=3000,
+        test_n={"uniform": 200_000, "balanced": 200_000, "boundary": 50_000},
+        episodes=100,
+        shared_train="datasets/paper-balanced.zarr",
+        shared_tests={k: f"datasets/test-{k}.zarr" for k in ("uniform", "balanced", "boundary")},
+    ),
+}
+TEST_SEEDS = {"uniform": 101, "balanced": 102, "boundary": 103}
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "pipeline",
+        help="generate, train, evaluate, simulate, bench; writes a markdown report",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--scene", default="panda-pair", help="scene (default panda-pair)")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="quick", help="default quick")
+    p.add_argument("--out", default="pipeline-out", help="output folder (default pipeline-out)")
+    p.add_argument("--seed", type=int, default=0, help="training-set seed (default 0)")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default 2)")
+    p.set_defaults(func=run)
+
+
+class _Tee(io.TextIOBase):
+    """Writes to the real stdout and keeps a copy."""
+
+    def __init__(self, stream):
+        self.stream = stream
+        self.buffer_ = io.StringIO()
+
+    def write(self, s: str) -> int:
+        self.stream.write(s)
+        self.buffer_.write(s)
+        return len(s)
+
+    def flush(self) -> None:
+        self.stream.flush()
+
+
+@dataclass
+class StepRecord:
+    name: str
+    argv: list[str]
+    seconds: float = 0.0
+    rc: int = 0
+    output: str = ""
+    note: str = ""
+
+
+def _matches(path: Path, scene, n: int | None, sampler: str) -> str:
+    """Empty string if ``path`` is a complete dataset of ``scene`` from ``sampler`` with ``n``
+    rows (any number if None) and stored features, else why not."""
+    from multiarm_sca.sampling.errors import DatasetError
+    from multiarm_sca.sampling.store import open_dataset
+
+    if not path.exists():
+        return "absent"
+    try:
+        ds = open_dataset(path)
+    except DatasetError as exc:
+        return str(exc)
+    a = ds.attrs
+    if a.get("scene_fingerprint") != scene.fingerprint:
+        return "other scene fingerprint"
+    if a.get("sampler") != sampler or (n is not None and int(a.get("n", -1)) != n):
+        return f"sampler {a.get('sampler')} n {a.get('n')}, not {sampler} n {n}"
+    if not a.get("features"):
+        return "no stored features"
+    return ""
+
+
+def _run_step(step: StepRecord) -> StepRecord:
+    from multiarm_sca.cli import main
+
+    print(f"\n$ multiarm-sca {' '.join(step.argv)}", flush=True)
+    tee = _Tee(sys.stdout)
+    t0 = time.perf_counter()
+    with contextlib.redirect_stdout(tee):
+        step.rc = main(step.argv)
+    step.seconds = time.perf_counter() - t0
+    step.output = tee.buffer_.getvalue()
+    return step
+
+
+def _dataset_step(name, scene_name, sampler, n, seed, out: Path) -> StepRecord:
+    argv = ["dataset", "generate", "--scene", scene_name, "--sampler", sampler, "--n", str(n)]
+    argv += ["--seed", str(seed), "--features", "--out", str(out), "--quiet"]
+    if out.exists():
+        argv.append("--resume")
+    return StepRecord(name, argv)
+
+
+def run(args) -> int:
+    from multiarm_sca.cli import build_parser
+    from multiarm_sca.scene import load_scene
+    from multiarm_sca.sim.errors import SimulationError
+
+    preset = PRESETS[args.preset]
+    jobs = args.jobs or preset.jobs
+    scene = load_scene(args.scene)
+    sub = next(a for a in build_parser()._actions if a.dest == "command")
+    needed = ("dataset", "train", "evaluate", "simulate", "bench")
+    missing = [c for c in needed if c not in (sub.choices or {})]
+    if missing:
+        raise SimulationError(f"pipeline needs the commands {', '.join(missing)}")
+    out = Path(args.out)
+    (out / "datasets").mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    steps: list[StepRecord] = []
+
+    def do(step: StepRecord) -> StepRecord:
+        steps.append(_run_step(step))
+        if step.rc:
+            _write_report(out, args, preset, steps, time.perf_counter() - t_start)
+            raise SimulationError(f"pipeline step '{step.name}' failed (exit {step.rc})")
+        return step
+
+    # ---- data
+    train = out / "datasets" / "train.zarr"
+    why = "no shared dataset"
+    if preset.shared_train:
+        why = _matches(Path(preset.shared_train), scene, preset.train_n, "balanced")
+        if why:
+            print(f"not reusing {preset.shared_train}: {why}")
+    if preset.shared_train and not why:
+        train = Path(preset.shared_train)
+        steps.append(StepRecord("dataset (train)", [], note=f"reused {train}"))
+    else:
+        n = preset.train_n
+        do(_dataset_step("dataset (train)", args.scene, "balanced", n, args.seed, train))
+    tests: dict[str, Path] = {}
+    for kind, n in preset.test_n.items():
+        shared = preset.shared_tests.get(kind)
+        if shared and not _matches(Path(shared), scene, None, kind):
+            tests[kind] = Path(shared)
+            steps.append(StepRecord(f"dataset (test {kind})", [], note=f"reused {shared}"))
+            continue
+        tests[kind] = out / "datasets" / f"test-{kind}.zarr"
+        name = f"dataset (test {kind})"
+        do(_dataset_step(name, args.scene, kind, n, TEST_SEEDS[kind], tests[kind]))
+    # ---- model
+    model = out / "models" / f"{args.preset}-b{preset.budget}.npz"
+    train_argv = ["train", "--dataset", str(train), "--budget", str(preset.budget)]
+    train_argv += ["--out", str(model), "--jobs", str(jobs), "--seed", str(args.seed), "--quiet"]
+    do(StepRecord("train", train_argv))
+    ev = ["evaluate", "--model", str(model)]
+    for path in tests.values():
+        ev += ["--dataset", str(path)]
+    ev += ["--plots", str(out / "evaluate"), "--json", str(out / "evaluate.json")]
+    do(StepRecord("evaluate", ev))
+    # ---- closed loop and latency
+    sim = ["simulate", "--scene", args.scene, "--model", str(model), "--scenario", "all"]
+    sim += ["--episodes", str(preset.episodes), "--duration", str(preset.duration)]
+    sim += ["--compare", "--jobs", str(jobs)]
+    sim += ["--plot", str(out / "plots"), "--json", str(out / "closed_loop.json"), "--markdown"]
+    do(StepRecord("simulate", sim))
+    bench = ["bench", "--model", str(model), "--json", str(out / "bench.json")]
+    do(StepRecord("bench", bench + preset.bench_args))
+    path = _write_report(out, args, preset, steps, time.perf_counter() - t_start)
+    print(f"\npipeline finished in {time.perf_counter() - t_start:.1f} s; report {path}")
+    return 0
+
+
+def _write_report(out: Path, args, preset: Preset, steps: list[StepRecord], total: float) -> Path:
+    lines = [
+        f"# multiarm-sca pipeline report: {args.scene}, preset {args.preset}",
+        "",
+        f"Generated {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}; total wall time "
+        f"{total:.1f} s. Training set {preset.train_n} balanced points, budget {preset.budget}, "
+        f"{preset.episodes} closed-loop episodes of {preset.duration:g} s per adversarial "
+        "scenario (swap, same-point, cross, moving), each with and without the self-collision "
+        "constraint.",
+        "",
+        "| step | command | wall time [s] | exit |",
+        "|---|---|---|---|",
+    ]
+    for s in steps:
+        cmd = f"`multiarm-sca {' '.join(s.argv)}`" if s.argv else s.note
+        lines.append(f"| {s.name} | {cmd} | {s.seconds:.1f} | {s.rc} |")
+    for s in steps:
+        if not s.argv:
+            continue
+        lines += ["", f"## {s.name}", ""]
+        if s.name == "simulate":
+            lines.append(s.output.strip())
+            plots = sorted((out / "plots").glob("*.png"))
+            lines += [""] + [f"![{p.stem}](plots/{p.name})" for p in plots]
+        elif s.name == "evaluate":
+            lines += ["```", s.output.strip(), "```"]
+            plots = sorted((out / "evaluate").glob("*.png"))
+            lines += [""] + [f"![{p.stem}](evaluate/{p.name})" for p in plots]
+        else:
+            lines += ["```", s.output.strip(), "```"]
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path

@@ -1,0 +1,22 @@
+"""The pipeline command runs the whole chain (smoke preset) and writes its report."""
+
+from __future__ import annotations
+
+import json
+
+from multiarm_sca.cli import main
+
+
+def test_pipeline_smoke_writes_report_model_and_closed_loop(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["pipeline", "--preset", "smoke", "--out", str(out)]) == 0
+    report = (out / "report.md").read_text()
+    for step in ("dataset (train)", "train", "evaluate", "simulate", "bench"):
+        assert f"| {step} |" in report
+    assert "| all | on |" in report and "![swap-0](plots/swap-0.png)" in report
+    assert (out / "models" / "smoke-b100.npz").stat().st_size > 1000
+    rows = json.loads((out / "closed_loop.json").read_text())
+    by = {(r["scenario"], r["sca"]): r for r in rows}
+    assert by[("all", True)]["episodes"] == 4 and by[("all", False)]["episodes"] == 4
+    assert (out / "plots" / "moving-0.png").exists()
+    assert "pipeline finished" in capsys.readouterr().out
