@@ -141,22 +141,25 @@ def run(quick: bool) -> int:
                 return 1
             rows.append((dim, k, len(X), t_batch, t_single, t_loop))
     anchor = REFERENCE_MS[0] * 1e-3
-    print(f"DS modulation, time per point (N = {n_batch} batched, best of repeats)")
+    print(
+        f"DS modulation, time per point (N of {n_batch} uniform points in the free space, "
+        "best of repeats)"
+    )
     print(
         f"reference anchor: {REFERENCE_MS[0]}-{REFERENCE_MS[1]} ms per point, 1 obstacle "
         "(dynamic_obstacle_avoidance: not installable from PyPI)"
     )
     print()
     head = (
-        "| d | obstacles | batched µs/pt | single µs/call | per-point loop µs/pt | "
+        "| d | obstacles | N | batched µs/pt | single µs/call | per-point loop µs/pt | "
         "anchor / batched | anchor / single | loop / batched |"
     )
     print(head)
-    print("|" + "---|" * 8)
+    print("|" + "---|" * 9)
     ok = True
-    for dim, k, _n, tb, ts, tl in rows:
+    for dim, k, n, tb, ts, tl in rows:
         print(
-            f"| {dim} | {k} | {tb * 1e6:.3f} | {ts * 1e6:.1f} | {tl * 1e6:.1f} | "
+            f"| {dim} | {k} | {n} | {tb * 1e6:.3f} | {ts * 1e6:.1f} | {tl * 1e6:.1f} | "
             f"{anchor / tb:.0f}× | {anchor / ts:.1f}× | {tl / tb:.0f}× |"
         )
         if k == 1:

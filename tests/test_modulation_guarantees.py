@@ -103,11 +103,12 @@ def test_reference_basis_removes_the_spurious_attractors_of_a_star():
             assert (zeros, stable) == (5, 2)  # 2 stable valleys, 3 saddles at the tips
         else:
             assert (zeros, stable) == (1, 0)  # the single saddle on the ray from the attractor
-    assert len(stuck["normal"]) >= 90
-    valleys = np.unique(np.round(stuck["normal"], 2), axis=0)
-    assert len(valleys) == 2 and np.allclose(
-        np.abs(valleys[:, 1]), valleys[0, 1] * np.sign(valleys[0, 1])
-    )
+    assert len(stuck["normal"]) == 100  # every one of them, 50 per valley
+    valleys, counts = np.unique(np.round(stuck["normal"], 2), axis=0, return_counts=True)
+    assert counts.tolist() == [50, 50]
+    np.testing.assert_allclose(valleys[0], valleys[1] * [1, -1])  # mirror images
+    # at the bottom of two valleys of the star (R = 1 − 0.35 = 0.65 there)
+    np.testing.assert_allclose(np.linalg.norm(valleys, axis=1), 0.65, atol=0.02)
     assert len(stuck["reference"]) == 0
     # the saddle trajectory: from the symmetry axis the flow stops at the tip facing it
     ds = ModulatedDS(LinearDS(att), [star])
