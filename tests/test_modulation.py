@@ -21,6 +21,7 @@ from multiarm_sca.runtime.modulation import (
     apply_modulation,
     build_basis,
     build_modulation_matrix,
+    build_obstacle,
     directional_weighted_sum,
     inverse_distance_weights,
     product_weights,
@@ -313,3 +314,28 @@ def test_nominal_systems():
     np.testing.assert_allclose(LinearDS([1.0, 1.0], gain=np.diag([1.0, 3.0]))(X[1:]), [[0.5, 6.0]])
     with pytest.raises(ObstacleSpecError):
         LinearDS([0, 0], gain=-np.eye(2))
+
+
+def test_build_obstacle_from_plain_data():
+    box = build_obstacle(
+        {"type": "box", "center": [0.5, 0.0, 0.4], "half_sizes": [0.1, 0.2, 0.3], "margin": 1.5}
+    )
+    assert isinstance(box, Cuboid) and box.power == 4.0
+    np.testing.assert_allclose(box.gamma(np.array([[0.65, 0.0, 0.4]])), [1.0])
+    ball = build_obstacle(
+        {"type": "sphere", "center": [0.0, 0.0], "radius": 0.5, "velocity": [1.0, 0.0]}
+    )
+    assert ball.is_moving
+    ball.at_time(2.0)
+    np.testing.assert_allclose(ball.center, [2.0, 0.0])
+    room = build_obstacle({"type": "ellipsoid", "center": [0, 0], "axes": [2, 1], "boundary": True})
+    assert room.boundary and room.gamma(np.zeros((1, 2)))[0] > 1e6
+    for bad in (
+        {"type": "cone", "center": [0, 0]},
+        {"type": "sphere", "center": [0, 0]},
+        {"type": "sphere", "center": [0, 0], "radius": 1.0, "colour": "red"},
+        {"type": "sphere", "center": [0, 0], "radius": 1.0, "power": 3},
+        {"type": "box", "center": [0, 0], "half_sizes": [1, -1]},
+    ):
+        with pytest.raises(ObstacleSpecError):
+            build_obstacle(bad)

@@ -30,6 +30,7 @@ from multiarm_sca.runtime.modulation.modulated import ModulatedDS
 from multiarm_sca.runtime.modulation.motion import ConstantTwist, ObstacleState
 from multiarm_sca.runtime.modulation.nominal import LimitCycleDS, LinearDS
 from multiarm_sca.runtime.modulation.obstacle import Obstacle
+from multiarm_sca.runtime.modulation.spec import build_obstacle
 from multiarm_sca.runtime.modulation.star import StarShaped
 from multiarm_sca.runtime.modulation.superellipsoid import (
     Cuboid,
@@ -57,6 +58,7 @@ __all__ = [
     "apply_modulation",
     "build_basis",
     "build_modulation_matrix",
+    "build_obstacle",
     "directional_weighted_sum",
     "integrate",
     "inverse_distance_weights",

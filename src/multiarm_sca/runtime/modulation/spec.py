@@ -1,0 +1,68 @@
+"""Obstacles from plain data (a TOML table, a JSON object), for scenario files.
+
+    {"type": "sphere", "center": [0.5, 0.0, 0.4], "radius": 0.1}
+    {"type": "box", "center": [...], "half_sizes": [...], "power": 4, "orientation": [[...]]}
+    {"type": "ellipsoid", "center": [...], "axes": [...]}
+    {"type": "superellipsoid", "center": [...], "axes": [...], "power": 2}
+
+Optional keys of every type: ``margin``, ``reactivity``, ``repulsion``, ``boundary``,
+``orientation`` (rotation matrix, or an angle [rad] in 2-D), ``velocity``, ``angular_velocity``
+(a constant twist from the given pose at t = 0 becomes a :class:`.ConstantTwist` motion).
+Lengths in metres, velocities in m/s and rad/s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from multiarm_sca.runtime.modulation.errors import ObstacleSpecError
+from multiarm_sca.runtime.modulation.motion import ConstantTwist
+from multiarm_sca.runtime.modulation.obstacle import Obstacle
+from multiarm_sca.runtime.modulation.superellipsoid import (
+    Cuboid,
+    Ellipsoid,
+    Sphere,
+    SuperEllipsoid,
+)
+
+_SHAPES: dict[str, tuple[type[SuperEllipsoid], tuple[str, ...]]] = {
+    "sphere": (Sphere, ("radius",)),
+    "ellipsoid": (Ellipsoid, ("axes",)),
+    "box": (Cuboid, ("half_sizes",)),
+    "cuboid": (Cuboid, ("half_sizes",)),
+    "superellipsoid": (SuperEllipsoid, ("axes",)),
+}
+_OPTIONAL = ("margin", "reactivity", "repulsion", "boundary", "orientation", "power")
+
+
+def build_obstacle(spec: Mapping[str, Any]) -> Obstacle:
+    """One obstacle from a mapping (see the module doc).
+
+    Raises:
+        ObstacleSpecError: unknown type, missing or unknown key, or an invalid value.
+    """
+    kind = str(spec.get("type", "")).lower()
+    if kind not in _SHAPES:
+        raise ObstacleSpecError("type", spec.get("type"), f"choose one of {sorted(_SHAPES)}")
+    cls, required = _SHAPES[kind]
+    allowed = {"type", "center", *required, *_OPTIONAL, "velocity", "angular_velocity"}
+    unknown = sorted(set(spec) - allowed)
+    if unknown:
+        raise ObstacleSpecError(kind, unknown, f"unknown keys; allowed: {sorted(allowed)}")
+    missing = [k for k in ("center", *required) if k not in spec]
+    if missing:
+        raise ObstacleSpecError(kind, missing, "missing keys")
+    kwargs = {k: spec[k] for k in _OPTIONAL if k in spec}
+    if kind == "sphere" and "power" in kwargs:
+        raise ObstacleSpecError("power", kwargs["power"], "a sphere has no power")
+    if "velocity" in spec or "angular_velocity" in spec:
+        kwargs["motion"] = ConstantTwist(
+            spec["center"],
+            spec.get("velocity"),
+            spec.get("orientation"),
+            spec.get("angular_velocity"),
+        )
+    obstacle = cls(spec["center"], *(spec[k] for k in required), **kwargs)
+    obstacle.at_time(0.0)
+    return obstacle
