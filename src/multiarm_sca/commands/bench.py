@@ -72,28 +72,45 @@ def synthetic_model(scene, n_sv: int, seed: int = 0):
     X = (F[:n_sv] - mean) / scale
     gamma = 1.0 / len(cols)
     return GammaModel.from_arrays(
-        scene, X, rng.normal(size=n_sv) * (4.0 / np.sqrt(n_sv)), gamma, bias=1.5,
+        scene, X, rng.normal(size=n_sv) * (8.0 / np.sqrt(n_sv)), gamma, bias=1.5,
         feature_mean=mean, feature_scale=scale,
     )  # fmt: skip
 
 
 def command(scene, t: float) -> np.ndarray:
-    """Desired task velocities [m/s] at time t: a smooth figure per arm, 0.15 m/s scale."""
+    """Desired task velocities [m/s] at time t: a figure per arm (0.3 m/s, 0.25 Hz)."""
     n_arms = len(scene.arms)
     phase = np.arange(n_arms)[:, None] * 2.0
-    w = 2 * np.pi * 0.5
-    return 0.15 * np.hstack(
+    w = 2 * np.pi * 0.25
+    return 0.3 * np.hstack(
         [np.sin(w * t + phase), np.cos(w * t + phase), 0.5 * np.sin(2 * w * t + phase)]
     )
 
 
+def start_configuration(
+    scene, models, n: int = 256, seed: int = 0, level: float = 2.3
+) -> np.ndarray:
+    """Of ``n`` seeded random configurations, the one whose min Γᵢ is closest above
+    ``level`` (free, near the constraint level 2, so that the constraint becomes active on the
+    way); the scene's home without models."""
+    if not models:
+        return scene.home.copy()
+    span = scene.upper - scene.lower
+    rng = np.random.default_rng(seed)
+    Q = rng.uniform(scene.lower + 0.1 * span, scene.upper - 0.1 * span, (n, scene.n_active))
+    score = np.min([m.gamma_batch(Q) for m in models], axis=0)
+    above = np.where(score > level, score, np.inf)
+    return Q[int(np.argmin(above))] if np.isfinite(above).any() else Q[int(np.argmax(score))]
+
+
 def run_controller(scene, models, steps: int, dt: float = 0.002) -> dict[str, Any]:
-    """Closed loop of ``steps`` controller steps along :func:`command`; per-step timings,
-    status counts, Γ range, and the configurations visited."""
+    """Closed loop of ``steps`` controller steps along :func:`command` from
+    :func:`start_configuration`; per-step timings, status counts, Γ range, and the
+    configurations visited."""
     from multiarm_sca.runtime import SelfCollisionController
 
     ctrl = SelfCollisionController(scene, models, dt=dt)
-    q = scene.home.copy()
+    q = start_configuration(scene, models)
     times = {f: np.empty(steps) for f in STEP_FIELDS}
     status: dict[str, int] = {}
     gammas = np.empty((steps, len(models)))
