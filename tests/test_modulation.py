@@ -183,6 +183,20 @@ def test_single_obstacle_modulation_values():
     np.testing.assert_allclose(M, (1 - 1 / g) * np.outer(n, n) + (1 + 1 / g) * np.outer(e, e))
 
 
+@pytest.mark.parametrize("tail_effect", [True, False])
+def test_explicit_product_matrix_matches_evaluate(tail_effect):
+    obs = all_shapes(3)
+    nominal = LinearDS([4.0, 4.0, 4.0])
+    ds = ModulatedDS(nominal, obs, tail_effect=tail_effect)
+    rng = np.random.default_rng(8)
+    X = rng.normal(size=(40, 3)) * 2.0
+    X = X[ds.gammas(X).min(axis=1) > 1.0][:20]
+    assert len(X) == 20
+    for x in X:
+        M = ds.modulation_matrix(x)
+        np.testing.assert_allclose(M @ nominal(x), ds.velocity(x), atol=1e-11)
+
+
 @pytest.mark.parametrize("basis", ["normal", "reference"])
 def test_modulation_vanishes_far_away(basis):
     obs = [

@@ -57,12 +57,14 @@ from multiarm_sca.runtime.modulation.weights import (
 VectorField = Callable[[np.ndarray], np.ndarray]
 
 BASES = ("reference", "normal")
+COMBINATIONS = ("product", "directional")
 #: floor of Γ in the eigenvalues (bounds the field deep inside an obstacle)
 _GAMMA_MIN = 0.5
 #: the product combination runs on Python floats, point by point, for one point or when
 #: points × obstacles is at most this (measured: below it the numpy call overhead dominates)
 _SMALL_WORK = 6
-COMBINATIONS = ("product", "directional")
+#: ... and for a single point up to this many obstacles (the weights cost K² on floats)
+_SMALL_SINGLE = 12
 
 
 class ModulatedDS:
@@ -76,6 +78,11 @@ class ModulatedDS:
         combination: ``"product"`` (default) or ``"directional"``.
         tail_effect: True (default) keeps the original tail effect; False: no modulation once
             moving away from an obstacle.
+
+    ``evaluate(X, t)`` is the batched call; with the product combination, a single point (or
+    a few points with few obstacles) is evaluated on Python floats instead, which costs about
+    a third of the numpy path there (same formulas; the tests check both agree to 1e-12).
+    Obstacle states can be changed between calls (``set_state``, attributes) at no cost.
     """
 
     def __init__(
@@ -124,7 +131,8 @@ class ModulatedDS:
             raise DimensionError("points", self.obstacles[0].dim, X.shape)
         if self.combination == "product":
             n = X.shape[0]
-            if n == 1 or n * len(self.obstacles) <= _SMALL_WORK:
+            k = len(self.obstacles)
+            if n * k <= _SMALL_WORK or (n == 1 and k <= _SMALL_SINGLE):
                 Fl = F.tolist()
                 out = [self._product_point(x, Fl[p]) for p, x in enumerate(X.tolist())]
                 return np.array(out, dtype=float).reshape(X.shape)
