@@ -17,6 +17,7 @@ from multiarm_sca.runtime.modulation import (
     LimitCycleDS,
     LinearDS,
     ModulatedDS,
+    ObstacleState,
     Sphere,
     integrate,
 )
@@ -149,6 +150,37 @@ def test_moving_and_rotating_obstacles_are_not_penetrated():
     plain = ModulatedDS(LinearDS(att, max_speed=0.5), [])
     T, X = integrate(lambda Y, t: plain.evaluate(Y), X0, 0.01, 800)
     assert _gamma_along(obs, T, X) < 0.5
+
+
+def test_moving_and_rotating_obstacles_3d_hand_points():
+    """Task-space case: hand points at ≤ 0.3 m/s towards targets, a ball crossing their paths
+    and a box next to them that spins about z for 2.5 s and then stops, with safety margins;
+    once the obstacles are gone or at rest, the hands converge to their targets."""
+    ball = Sphere(
+        [0.5, 0.25, 0.4],
+        0.08,
+        margin=1.25,
+        motion=ConstantTwist([0.5, 0.25, 0.4], velocity=[0.0, -0.25, 0.0]),
+    )
+    spin = ConstantTwist([0.5, -0.25, 0.3], angular_velocity=[0.0, 0.0, 2.0])
+
+    def spin_then_stop(t: float) -> ObstacleState:
+        s = spin(min(t, 2.5))
+        return s if t < 2.5 else ObstacleState(s.position, orientation=s.orientation)
+
+    box = Cuboid([0.5, -0.25, 0.3], [0.12, 0.04, 0.1], margin=1.1, motion=spin_then_stop)
+    obs = [ball, box]
+    rng = np.random.default_rng(6)
+    hands = np.array([0.25, 0.0, 0.4]) + rng.uniform(-0.1, 0.1, (30, 3))
+    targets = np.array([0.75, 0.0, 0.35]) + rng.uniform(-0.1, 0.1, (30, 3))
+    ds = ModulatedDS(LinearDS(targets, gain=2.0, max_speed=0.3), obs)
+    T, X = integrate(ds, hands, 0.005, 1000)
+    assert _gamma_along(obs, T, X) > 1.0
+    assert np.max(np.linalg.norm(X[-1] - targets, axis=1)) < 1e-2
+    # the ball crossed the straight paths: without modulation some hands are hit
+    plain = ModulatedDS(LinearDS(targets, gain=2.0, max_speed=0.3), [])
+    T, Xp = integrate(lambda Y, t: plain.evaluate(Y), hands, 0.005, 1000)
+    assert _gamma_along(obs, T, Xp) < 1.0
 
 
 def test_enclosed_trajectories_never_leave_their_boundary():

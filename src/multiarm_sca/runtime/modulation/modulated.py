@@ -25,10 +25,16 @@ c = 1 and > 0 (pushed away) for c > 1.
 Combinations (``combination=``):
 
 * ``"product"`` (Khansari & Billard 2012): ``ẋ = Mᴷ ⋯ M¹ (f − ẋ̃_o) + ẋ̃_o``, with the
-  weighted obstacle velocity ``ẋ̃_o = Σ wⁱ ẋ_oⁱ(x)``.
+  weighted obstacle velocity ``ẋ̃_o = Σ wⁱ φⁱ ẋ_oⁱ(x)``.
 * ``"directional"`` (Huber et al. 2019): each obstacle modulates alone (weight 1),
-  ``vⁱ = Mⁱ (f − ẋ_oⁱ) + ẋ_oⁱ``, and the vⁱ are blended by :func:`.directional_weighted_sum`
-  with inverse-distance weights.
+  ``vⁱ = Mⁱ (f − φⁱ ẋ_oⁱ) + φⁱ ẋ_oⁱ``, and the vⁱ are blended by
+  :func:`.directional_weighted_sum` with inverse-distance weights.
+
+``ẋ_oⁱ(x) = v + Ω (x − c)`` is the rigid-body velocity of obstacle i at x, faded by
+``φⁱ = min(1, 1/Γⁱ^{1/ρ})``: φ = 1 on the surface, so the relative normal velocity there is
+still ``λ₀ nᵀ(f − ẋ_oⁱ) = 0`` (impenetrable), and φ → 0 far away, so that an obstacle moving
+or spinning far from the robot does not shift its attractor (without the fade, the residual
+``(M − I) ẋ_o`` of a rotating obstacle grows with the distance).
 
 Bases (``basis=``): ``"normal"`` E = [n, e…] (Khansari & Billard 2012) or ``"reference"``
 E = [r, e…] (Huber et al. 2019, no spurious fixed points on star-shaped surfaces).
@@ -163,7 +169,7 @@ class ModulatedDS:
         G, N, E0, _ = self._geometry(X)
         W = product_weights(G.T).T
         inv, rep = self._inverse_gamma(G, W)
-        V = np.asarray(self.nominal(X), dtype=float)[0] - self._weighted_velocity(X, W)[0]
+        V = np.asarray(self.nominal(X), dtype=float)[0] - self._weighted_velocity(X, G, W)[0]
         out = np.eye(X.shape[1])
         for i in range(len(self.obstacles)):
             lam0, lam_t = self._eigenvalues(N[i, 0] @ V < 0.0, inv[i], rep[i])
@@ -195,12 +201,13 @@ class ModulatedDS:
             return np.where(towards, 1.0 - rep * inv, np.abs(1.0 - inv)), 1.0 + inv
         return np.where(towards, 1.0 - rep * inv, 1.0), np.where(towards, 1.0 + inv, 1.0)
 
-    def _weighted_velocity(self, X: np.ndarray, W: np.ndarray) -> np.ndarray:
-        """``ẋ̃_o = Σ wⁱ ẋ_oⁱ(x)`` (N, d) (zeros when nothing moves)."""
+    def _weighted_velocity(self, X: np.ndarray, G: np.ndarray, W: np.ndarray) -> np.ndarray:
+        """``ẋ̃_o = Σ wⁱ φⁱ ẋ_oⁱ(x)`` (N, d), ``φ = min(1, Γ^{−1/ρ})`` (zeros when nothing moves)."""
         vo = np.zeros_like(X)
         for i, o in enumerate(self.obstacles):
             if o.is_moving:
-                vo += W[i][:, None] * o.point_velocity(X)
+                fade = np.minimum(1.0, G[i] ** (-1.0 / o.reactivity))
+                vo += (W[i] * fade)[:, None] * o.point_velocity(X)
         return vo
 
     def _product(self, F: np.ndarray, X: np.ndarray) -> np.ndarray:
@@ -208,7 +215,7 @@ class ModulatedDS:
         W = product_weights(G.T).T
         inv, rep = self._inverse_gamma(G, W)
         moving = any(o.is_moving for o in self.obstacles)
-        vo = self._weighted_velocity(X, W) if moving else None
+        vo = self._weighted_velocity(X, G, W) if moving else None
         V = F if vo is None else F - vo
         for i in range(len(self.obstacles)):
             s = np.einsum("nd,nd->n", N[i], V)
@@ -243,7 +250,8 @@ class ModulatedDS:
         vo = [0.0] * len(x)
         for i, o in enumerate(obs):
             if o.is_moving:
-                vo = [a + w[i] * b for a, b in zip(vo, o._point_velocity(x), strict=True)]
+                wf = w[i] * min(1.0, geo[i][0] ** (-1.0 / o.reactivity))
+                vo = [a + wf * b for a, b in zip(vo, o._point_velocity(x), strict=True)]
         v = list(map(sub, f, vo))
         tail = self.tail_effect
         for i, o in enumerate(obs):
@@ -263,9 +271,12 @@ class ModulatedDS:
     def _directional(self, F: np.ndarray, X: np.ndarray) -> np.ndarray:
         G, N, E0, den = self._geometry(X)
         inv, rep = self._inverse_gamma(G, np.ones_like(G))
-        Vo = np.stack(
-            [o.point_velocity(X) if o.is_moving else np.zeros_like(X) for o in self.obstacles]
-        )
+        Vo = np.zeros((len(self.obstacles), *X.shape))
+        for i, o in enumerate(self.obstacles):
+            if o.is_moving:
+                Vo[i] = np.minimum(1.0, G[i] ** (-1.0 / o.reactivity))[:, None] * o.point_velocity(
+                    X
+                )
         Vrel = F[None] - Vo
         s = np.einsum("knd,knd->kn", N, Vrel)
         lam0, lam_t = self._eigenvalues(s < 0.0, inv, rep)
