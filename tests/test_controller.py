@@ -125,7 +125,7 @@ def test_qp_matrices(panda_pair, setup):
 @pytest.mark.parametrize("where", [0, 900, 1200])
 def test_kkt_and_constraints_at_the_solution(panda_pair, setup, where):
     """Far from (0), at (900: Γ≈1.5 without control) and inside the bump region (1200)."""
-    ctrl = SelfCollisionController(panda_pair, [setup["model"]])
+    ctrl = SelfCollisionController(panda_pair, [setup["model"]], keep_duals=True)
     q = setup["free_path"][where]
     xdot = 5.0 * setup["xdot"]  # fast enough that velocity bounds become active
     res = ctrl.step(q, xdot)
@@ -210,7 +210,7 @@ def test_infeasible_problem_falls_back(panda_pair, setup, monkeypatch):
     q = setup["free_path"][1000]
     g1, g2 = m1.gamma(q), m2.gamma(q)
     assert 1 < g1 < 2 and 1 < g2 < 2 and g1 + g2 == pytest.approx(3.0)
-    ctrl = SelfCollisionController(panda_pair, [m1, m2])
+    ctrl = SelfCollisionController(panda_pair, [m1, m2], keep_duals=True)
     res = ctrl.step(q, setup["xdot"])
     assert res.status == "fallback" and not res.ok
     assert "fallback PROXQP_SOLVED" in res.solver

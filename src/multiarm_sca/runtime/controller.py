@@ -105,7 +105,8 @@ class SelfCollisionController:
         limit_margin: distance [rad] to a position limit where the box starts shrinking.
         limit_gain: fraction of the remaining distance to a limit one step may cover.
         eps_abs: proxsuite absolute tolerance.
-        tol: accepted constraint violation of a solution.
+        tol: accepted primal residual of a solution.
+        keep_duals: keep the QP multipliers in ``last_solve`` (KKT checks; slightly slower).
     """
 
     def __init__(
@@ -125,6 +126,7 @@ class SelfCollisionController:
         limit_gain: float = 0.5,
         eps_abs: float = 1e-9,
         tol: float = 1e-6,
+        keep_duals: bool = False,
     ):
         if not (math.isfinite(dt) and dt > 0):
             raise ControllerError(f"dt must be > 0 [s], got {dt}", dt)
@@ -185,9 +187,11 @@ class SelfCollisionController:
         H = self._qp.H[:n, :n]
         if not (np.allclose(H, H.T) and np.all(np.linalg.eigvalsh(H) > 0)):
             raise ControllerError("weights must be symmetric positive definite")
-        self._solver = DenseQPSolver(self._qp.n, self._qp.n_eq, self._qp.n_in, eps_abs, tol=tol)
+        self._solver = DenseQPSolver(
+            self._qp.n, self._qp.n_eq, self._qp.n_in, eps_abs, tol=tol, keep_duals=keep_duals
+        )
         self._fallback_solver = DenseQPSolver(
-            self._fallback.n, 0, self._fallback.n_in, eps_abs, tol=tol
+            self._fallback.n, 0, self._fallback.n_in, eps_abs, tol=tol, keep_duals=keep_duals
         )
         self.last_solve: SolveResult | None = None
 
@@ -274,7 +278,7 @@ class SelfCollisionController:
     def _collision_ok(self, qp: ControlQP, qdot: np.ndarray) -> bool:
         if not qp.n_in:
             return True
-        return bool(np.all(qp.C[:, : len(qdot)] @ qdot <= qp.u + self._solver.tol))
+        return float((qp.C[:, : len(qdot)] @ qdot - qp.u).max()) <= self._solver.tol
 
     # ------------------------------------------------------------------ step
     def step(self, q: np.ndarray, xdot_des: np.ndarray) -> StepResult:

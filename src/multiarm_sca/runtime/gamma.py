@@ -87,6 +87,7 @@ class GammaModel:
         # [A | a] acting on [φ_c; 1]: the exponent offsets come with the mat-vec
         self._Aa = np.ascontiguousarray(np.hstack([A, a[:, None]]))
         self._B = np.ascontiguousarray(self._sign[:, None] * A)
+        self._BT = self._B.T
         self._const = 1.0 + float(mf.bias) - float(mf.offset)
         # buffers
         self._phi1 = np.ones(self.n_features + 1)
@@ -187,7 +188,7 @@ class GammaModel:
         """
         f, S = self._weights(self._select(phi))
         g = self._gphi
-        np.dot(self._B.T, self._w, out=g)  # Σ σᵢ wᵢ Aᵢ
+        np.dot(self._BT, self._w, out=g)  # Σ σᵢ wᵢ Aᵢ
         g -= (2.0 * self._rbf_gamma * S) * self._v
         grad = self._grad if out is None else out
         np.dot(g, jac if self._all_columns else jac[self.columns], out=grad)

@@ -24,6 +24,9 @@ _STATUS_NAMES = {
 }
 
 
+_EMPTY = np.zeros(0)
+
+
 @dataclass
 class SolveResult:
     """Outcome of one solve.
@@ -32,7 +35,8 @@ class SolveResult:
         found: the solution is accepted (solved and verified).
         x: primal solution (a copy; meaningful only if ``found``).
         y: equality multipliers; z: inequality multipliers followed by box multipliers
-            (proxsuite convention: ``Hx + g + Aᵀy + Cᵀz[:n_in] + z[n_in:] = 0``).
+            (proxsuite convention: ``Hx + g + Aᵀy + Cᵀz[:n_in] + z[n_in:] = 0``); empty
+            unless the solver keeps duals.
         status: proxsuite status name, or the reason the solution was refused.
         iterations: solver iterations.
         violation: primal residual of x reported by proxsuite (inf if x is not finite).
@@ -54,7 +58,8 @@ class DenseQPSolver:
         n, n_eq, n_in: sizes of the QP.
         eps_abs: proxsuite absolute tolerance.
         max_iter: proxsuite iteration limit.
-        tol: largest constraint violation accepted when re-checking the solution.
+        tol: largest primal residual accepted.
+        keep_duals: copy the multipliers into each :class:`SolveResult` (for KKT checks).
     """
 
     def __init__(
@@ -65,9 +70,11 @@ class DenseQPSolver:
         eps_abs: float = 1e-9,
         max_iter: int = 100,
         tol: float = 1e-6,
+        keep_duals: bool = True,
     ):
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
         self.tol = tol
+        self.keep_duals = keep_duals
         self._qp = proxqp.dense.QP(
             n, n_eq, n_in, True, proxqp.dense.HessianType.Dense,
             proxqp.dense.DenseBackend.PrimalDualLDLT,
@@ -113,16 +120,19 @@ class DenseQPSolver:
             nan = np.full(self.n, np.nan)
             return SolveResult(False, nan, np.zeros(0), np.zeros(0), f"error: {exc}", 0, math.inf)
         res = solver.results
+        info = res.info
         x = np.array(res.x)
-        status = res.info.status
+        status = info.status
         name = _STATUS_NAMES.get(status) or str(status).rsplit(".", 1)[-1]
         found = status == proxqp.PROXQP_SOLVED
-        violation = float(res.info.pri_res) if np.all(np.isfinite(x)) else math.inf
+        violation = float(info.pri_res) if math.isfinite(float(x.sum())) else math.inf
         if found and not violation <= self.tol:
             found = False
             name = f"{name} but violation {violation:.2e} > {self.tol:.0e}"
         if not found:
             self._ready = False  # do not warm start from a refused solution
-        return SolveResult(
-            found, x, np.array(res.y), np.array(res.z), name, int(res.info.iter), violation
-        )
+        if self.keep_duals:
+            y, z = np.array(res.y), np.array(res.z)
+        else:
+            y = z = _EMPTY
+        return SolveResult(found, x, y, z, name, int(info.iter), violation)
