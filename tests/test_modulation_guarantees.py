@@ -127,7 +127,8 @@ def _gamma_along(obstacles, T, X):
     return out
 
 
-def test_moving_and_rotating_obstacles_are_not_penetrated():
+@pytest.mark.parametrize("combination", ["product", "directional"])
+def test_moving_and_rotating_obstacles_are_not_penetrated(combination):
     sweep = Sphere([3.0, 0.0], 0.6, motion=ConstantTwist([3.0, 0.2], velocity=[-1.0, 0.0]))
     bar = Ellipsoid([0.0, 2.5], [1.2, 0.25], motion=ConstantTwist([0.0, 2.5], angular_velocity=1.5))
     obs = [sweep, bar]
@@ -139,7 +140,7 @@ def test_moving_and_rotating_obstacles_are_not_penetrated():
     for o in obs:
         o.at_time(0.0)
     X0 = X0[np.stack([o.gamma(X0) for o in obs]).min(0) > 1.05]
-    ds = ModulatedDS(LinearDS(att, max_speed=0.5), obs)
+    ds = ModulatedDS(LinearDS(att, max_speed=0.5), obs, combination=combination)
     T, X = integrate(ds, X0, 0.01, 800)
     assert len(X0) > 60
     assert _gamma_along(obs, T, X) > 1.0
