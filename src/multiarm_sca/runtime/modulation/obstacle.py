@@ -69,7 +69,8 @@ class Obstacle:
         repulsion: ``c ≥ 1`` (1 is the original modulation).
         boundary: True for an inverted obstacle enclosing the robot.
         velocity, angular_velocity: current twist (see :mod:`.motion`).
-        motion: optional callable ``t -> ObstacleState`` used by :meth:`at_time`.
+        motion: optional callable ``t -> ObstacleState`` used by :meth:`at_time` (the
+            obstacle starts in the state ``motion(0)``).
     """
 
     dim: int
@@ -108,6 +109,7 @@ class Obstacle:
         self.linear_velocity = np.zeros(self.dim)
         self.omega = np.zeros((self.dim, self.dim))
         self.set_state(ObstacleState(c, velocity, orientation, angular_velocity))
+        self.at_time(0.0)  # with a motion, start from its state at t = 0
 
     # ------------------------------------------------------------------ state
     def set_state(self, state: ObstacleState) -> None:

@@ -63,6 +63,4 @@ def build_obstacle(spec: Mapping[str, Any]) -> Obstacle:
             spec.get("orientation"),
             spec.get("angular_velocity"),
         )
-    obstacle = cls(spec["center"], *(spec[k] for k in required), **kwargs)
-    obstacle.at_time(0.0)
-    return obstacle
+    return cls(spec["center"], *(spec[k] for k in required), **kwargs)
