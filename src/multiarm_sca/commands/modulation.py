@@ -164,7 +164,7 @@ def figure_convex(path: Path, res: int, density: float) -> None:
     _streamlines(ax, ds, lim, res, density)
     _draw_obstacles(ax, obs, lim)
     X0 = np.array([[4.8, 0.9], [4.8, -0.6], [-2.5, 3.9], [1.5, -3.9], [-3.9, 1.0]])
-    _trajectories(ax, m.ModulatedDS(m.LinearDS(att, max_speed=1.0), obs), X0, 0.02, 900)
+    _trajectories(ax, m.ModulatedDS(m.LinearDS(att, max_speed=1.0), obs), X0, 0.04, 450)
     _attractor(ax, att)
     _frame(
         ax,
@@ -227,7 +227,7 @@ def figure_moving(path: Path, res: int, density: float) -> None:
     sphere = m.Sphere([3.0, 0.3], 0.8, motion=motion)
     ds = m.ModulatedDS(m.LinearDS(att, max_speed=0.5), [sphere])
     X0 = np.array([[0.0, 0.0], [-0.8, 0.9], [0.9, -0.6], [-1.5, -0.8], [1.2, 1.1]])
-    dt, times = 0.01, (1.5, 3.0, 4.5)
+    dt, times = 0.02, (1.5, 3.0, 4.5)
     T, X = m.integrate(ds, X0, dt, int(times[-1] / dt))
     lim = (-3.5, 3.5, -2.5, 2.5)
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
@@ -252,10 +252,10 @@ def figure_limit_cycle(path: Path, res: int, density: float) -> None:
     lim = (-3.2, 3.2, -3.4, 3.4)
     fig, ax = plt.subplots(figsize=(6.4, 6.4))
     _streamlines(ax, ds, lim, res, density)
-    _, Xn = m.integrate(lambda Y, t: m.LimitCycleDS()(Y), np.array([[0.1, 0.0]]), 0.01, 3000)
+    _, Xn = m.integrate(lambda Y, t: m.LimitCycleDS()(Y), np.array([[0.1, 0.0]]), 0.02, 1500)
     ax.plot(
-        Xn[1500:, 0, 0],
-        Xn[1500:, 0, 1],
+        Xn[750:, 0, 0],
+        Xn[750:, 0, 1],
         "--",
         color="k",
         lw=1.2,
@@ -263,10 +263,10 @@ def figure_limit_cycle(path: Path, res: int, density: float) -> None:
         label="nominal limit cycle",
     )
     _draw_obstacles(ax, obs, lim)
-    _, X = m.integrate(ds, np.array([[0.1, 0.0]]), 0.01, 3000)
+    _, X = m.integrate(ds, np.array([[0.1, 0.0]]), 0.02, 1500)
     ax.plot(
-        X[1500:, 0, 0],
-        X[1500:, 0, 1],
+        X[750:, 0, 0],
+        X[750:, 0, 1],
         color="#d1495b",
         lw=2.0,
         zorder=5,
@@ -289,7 +289,7 @@ def figure_boundary(path: Path, res: int, density: float) -> None:
     _streamlines(ax, ds, lim, res, density)
     _draw_obstacles(ax, [room, pillar], lim)
     X0 = np.array([[2.8, 0.3], [1.5, 1.6], [2.0, -1.2]])
-    _trajectories(ax, m.ModulatedDS(m.LinearDS(att, max_speed=1.0), [room, pillar]), X0, 0.02, 800)
+    _trajectories(ax, m.ModulatedDS(m.LinearDS(att, max_speed=1.0), [room, pillar]), X0, 0.04, 400)
     _attractor(ax, att)
     _frame(ax, lim, "boundary obstacle (an elliptic room) with a pillar")
     _save(fig, path)
