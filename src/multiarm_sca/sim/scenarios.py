@@ -54,9 +54,9 @@ ADVERSARIAL = ("swap", "same-point", "cross", "moving")
 #: minimum ground-truth clearance of a start configuration [m]
 START_CLEARANCE = 0.05
 #: minimum ground-truth clearance of a configuration reaching all final targets [m]
-GOAL_CLEARANCE = 0.02
+GOAL_CLEARANCE = 0.05
 #: IK seeds tried for that configuration (q0, then perturbed ready postures)
-GOAL_SEEDS = 4
+GOAL_SEEDS = 6
 #: a Panda "ready" posture, used (perturbed) as the IK seed of 7-joint arms
 READY_7 = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 #: default time limit of an episode [s]
