@@ -67,6 +67,8 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
         cache_size: memory [MB] for the kernel rows of the working set.
         max_newton: Newton steps per round.
         tol: relative decrease of the objective that stops Newton.
+        hessian_rows: Newton Hessians are estimated from at most this many margin violators
+            (None: all); the gradient always uses all of them.
         chunk_rows: rows per kernel block.
         n_jobs: threads for the kernel passes (None: 1, -1: all cores).
         random_state: seed of the subsample and of the greedy draws.
@@ -96,6 +98,7 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
         "cache_size": [Interval(Real, 0, None, closed="neither")],
         "max_newton": [Interval(Integral, 1, None, closed="left")],
         "tol": [Interval(Real, 0, None, closed="left")],
+        "hessian_rows": [Interval(Integral, 1, None, closed="left"), None],
         "chunk_rows": [Interval(Integral, 1, None, closed="left")],
         "n_jobs": [Integral, None],
         "random_state": ["random_state"],
@@ -113,8 +116,9 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
         n_refine: int = 1,
         margin_keep: float = 1.5,
         cache_size: float = 3000.0,
-        max_newton: int = 30,
-        tol: float = 1e-6,
+        max_newton: int = 15,
+        tol: float = 1e-4,
+        hessian_rows: int | None = 50000,
         chunk_rows: int = CHUNK_ROWS,
         n_jobs: int | None = None,
         random_state=None,
@@ -131,6 +135,7 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
         self.cache_size = cache_size
         self.max_newton = max_newton
         self.tol = tol
+        self.hessian_rows = hessian_rows
         self.chunk_rows = chunk_rows
         self.n_jobs = n_jobs
         self.random_state = random_state
@@ -225,6 +230,8 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
                 max_iter=self.max_newton,
                 tol=self.tol,
                 n_jobs=n_jobs,
+                hessian_rows=self.hessian_rows,
+                seed=int(rng.randint(2**31)),
             )
             beta, bias = res.beta, res.bias
             rec.update(

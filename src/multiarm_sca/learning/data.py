@@ -122,11 +122,14 @@ def load_pair_data(
     with_q: bool = False,
     n_jobs: int = 1,
     all_columns: bool = False,
+    allow_incomplete: bool = False,
 ) -> PairData:
     """Read (the first ``max_points`` rows of) a complete dataset for one arm pair.
 
     With ``all_columns`` X holds every column of ``scene.features()`` (what the runtime's
-    ``gamma_batch_from_features`` takes) instead of the pair's columns.
+    ``gamma_batch_from_features`` takes) instead of the pair's columns. With
+    ``allow_incomplete`` a dataset still being generated is read too: only its finished
+    chunks (``attrs['completed_chunks']``).
 
     Raises:
         DatasetError: missing, incomplete or corrupted dataset, or made for another scene.
@@ -134,8 +137,11 @@ def load_pair_data(
     """
     from multiarm_sca.sampling import open_dataset
 
-    ds = open_dataset(path)
+    ds = open_dataset(path, allow_incomplete=allow_incomplete)
     src = str(path)
+    chunk = int(ds.attrs["chunk_size"])
+    done = set(range(-(-ds.n // chunk))) if ds.complete else set(ds.attrs["completed_chunks"])
+    n_done = sum(min(chunk, ds.n - k * chunk) for k in done)
     if scene is None or isinstance(scene, str):
         name = str(scene or ds.attrs.get("scene"))
         try:
@@ -148,14 +154,16 @@ def load_pair_data(
     a, b = resolve_pair(scene, pair, ds.attrs.get("arm_pair"), src)
     arms = (scene.arms[a].name, scene.arms[b].name)
     cols = np.arange(scene.n_features) if all_columns else scene.feature_columns([a, b])
-    n = ds.n if max_points is None else min(ds.n, int(max_points))
+    n = n_done if max_points is None else min(n_done, int(max_points))
     all_cols = np.array_equal(cols, np.arange(scene.n_features))
     has_features = ds.attrs.get("features")
     X = np.empty((n, cols.size), dtype=np.float32) if has_features else None
     y = np.empty(n, dtype=np.int8)
     Q = np.empty((n, scene.n_active), dtype=np.float32) if (with_q or not has_features) else None
     start = 0
-    for q, lab, feat in ds.iter_chunks():
+    for c, (q, lab, feat) in enumerate(ds.iter_chunks(chunk)):
+        if c not in done:
+            continue
         k = min(len(lab), n - start)
         if k <= 0:
             break

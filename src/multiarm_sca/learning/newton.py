@@ -69,48 +69,63 @@ def build_newton_system(
     beta: np.ndarray,
     f: np.ndarray,
     n_jobs: int = 1,
+    hessian_rows: int | None = None,
+    rng: np.random.Generator | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Hessian H ((B+1)×(B+1)), gradient g (B+1,) and the active mask at (β, f = Kβ + b).
 
-    ``K_Aᵀ K_A`` is accumulated over blocks of active rows (float32 products summed in
-    float64) on ``n_jobs`` threads.
+    The gradient is exact. ``K_Aᵀ K_A`` (|A|·B² flops, the dominant cost) is accumulated over
+    blocks of active rows (float32 products summed in float64) on ``n_jobs`` threads; when
+    |A| > ``hessian_rows`` it is estimated from a uniform sample of that many active rows,
+    scaled by |A|/m (sub-sampled Newton: the step stays a descent direction and the exact line
+    search on the full objective keeps the method monotone).
     """
     B = Kbb.shape[0]
     active = y * f < 1.0
     idx = np.flatnonzero(active)
-    r = (f - y)[idx].astype(np.float32)
+    r = (f - y)[idx]
+    R = np.stack([np.ones(idx.size), r], axis=1).astype(np.float32)
 
-    def block(sl: slice):
-        KA = K[idx[sl]]
-        return KA.T @ KA, KA.sum(axis=0, dtype=np.float64), KA.T @ r[sl]
+    def grad_block(sl: slice):
+        return K[idx[sl]].T @ R[sl]
+
+    sg = np.zeros((B, 2))
+    for part in map_chunks(grad_block, idx.size, n_jobs, _HESS_ROWS):
+        sg += part
+    hidx, weight = idx, 1.0
+    if hessian_rows is not None and idx.size > hessian_rows:
+        rng = rng if rng is not None else np.random.default_rng(0)
+        hidx = np.sort(rng.choice(idx, hessian_rows, replace=False))
+        weight = idx.size / hessian_rows
+
+    def hess_block(sl: slice):
+        KA = K[hidx[sl]]
+        return KA.T @ KA
 
     H = np.zeros((B + 1, B + 1))
-    s = np.zeros(B)
-    gk = np.zeros(B)
-    for hb, sb, gb in map_chunks(block, idx.size, n_jobs, _HESS_ROWS):
-        H[:B, :B] += hb
-        s += sb
-        gk += gb
-    H[:B, :B] *= 2.0 * C
+    for part in map_chunks(hess_block, hidx.size, n_jobs, _HESS_ROWS):
+        H[:B, :B] += part
+    H[:B, :B] *= 2.0 * C * weight
     H[:B, :B] += Kbb
-    H[:B, B] = H[B, :B] = 2.0 * C * s
+    H[:B, B] = H[B, :B] = 2.0 * C * sg[:, 0]
     H[B, B] = 2.0 * C * idx.size
     g = np.empty(B + 1)
-    g[:B] = Kbb @ beta + 2.0 * C * gk
-    g[B] = 2.0 * C * float(r.sum(dtype=np.float64))
+    g[:B] = Kbb @ beta + 2.0 * C * sg[:, 1]
+    g[B] = 2.0 * C * float(r.sum())
     return H, g, active
 
 
 def _solve_spd(H: np.ndarray, g: np.ndarray) -> np.ndarray:
     """−H⁻¹ g by Cholesky with a diagonal jitter.
 
-    H is accumulated from float32 kernel rows, so eigenvalues below ~1e-6·max are round-off;
-    the jitter starts there and grows until the factorisation succeeds. The result stays a
+    H is accumulated from float32 kernel rows, so eigenvalues below ~1e-6·max are round-off
+    (on panda-pair data smaller jitters fail); the jitter starts there and grows until the
+    factorisation succeeds. The result stays a
     descent direction (H + εI is positive definite) and the line search takes care of the rest.
     """
     n = H.shape[0]
     diag = np.arange(n)
-    jitter = 1e-7 * max(1.0, float(np.max(np.diag(H))))
+    jitter = 1e-6 * max(1.0, float(np.max(np.diag(H))))
     for _ in range(10):
         Hj = H.copy()
         Hj[diag, diag] += jitter
@@ -183,6 +198,8 @@ def solve_newton(
     max_iter: int = 30,
     tol: float = 1e-7,
     n_jobs: int = 1,
+    hessian_rows: int | None = None,
+    seed: int = 0,
 ) -> NewtonResult:
     """Minimise J(β, b) (module docstring) over the rows of ``K`` by Newton's method.
 
@@ -195,8 +212,11 @@ def solve_newton(
         max_iter: maximum number of Newton steps.
         tol: stop when a step lowers J by less than ``tol·J``.
         n_jobs: threads for the Hessian.
+        hessian_rows: estimate ``K_Aᵀ K_A`` from this many active rows at most (None: all).
+        seed: seed of that sample.
     """
     y = np.asarray(y, dtype=np.float64)
+    rng = np.random.default_rng(seed)
     B = Kbb.shape[0]
     beta = np.zeros(B) if beta0 is None else np.array(beta0, dtype=np.float64)
     bias = float(bias0)
@@ -207,7 +227,7 @@ def solve_newton(
     n_iter = 0
     while n_iter < max_iter:
         n_iter += 1
-        H, g, active = build_newton_system(K, y, Kbb, C, beta, f, n_jobs)
+        H, g, active = build_newton_system(K, y, Kbb, C, beta, f, n_jobs, hessian_rows, rng)
         step = _solve_spd(H, g)
         dbeta, db = step[:B], float(step[B])
         df = (K @ dbeta.astype(np.float32)).astype(np.float64) + db

@@ -37,7 +37,7 @@ class TrainOutcome:
         path: the exported model file (if written).
     """
 
-    estimator: BudgetedSVC
+    estimator: Any
     calibration: Calibration | None
     held_out: dict[str, dict]
     fit_seconds: float
@@ -68,8 +68,13 @@ def train_pair_model(
     verbose: int = 0,
     out: str | Path | None = None,
     estimator_kwargs: dict | None = None,
+    estimator=None,
 ) -> TrainOutcome:
-    """Fit, calibrate, measure and (with ``out``) export a Γ model for one arm pair."""
+    """Fit, calibrate, measure and (with ``out``) export a Γ model for one arm pair.
+
+    ``estimator``: an unfitted classifier to use instead of the BudgetedSVC built from the
+    arguments (e.g. the :class:`~multiarm_sca.learning.baseline.SubsampleSVC` baseline).
+    """
     t0 = time.perf_counter()
     n = data.X.shape[0]
     fractions = [calibration_fraction if calibrate_target is not None else 0.0, test_fraction]
@@ -81,7 +86,7 @@ def train_pair_model(
         found = search_hyperparameters(data.X[tr], data.y[tr], budget, n_jobs=n_jobs, seed=seed)
         gamma = found.best["gamma"] if gamma is None else gamma
         C = found.best["C"] if C is None else C
-    est = BudgetedSVC(
+    est = estimator or BudgetedSVC(
         budget=budget,
         gamma=DEFAULT_GAMMA if gamma is None else gamma,
         C=DEFAULT_C if C is None else C,
@@ -137,7 +142,7 @@ def _metadata(o: TrainOutcome, data: PairData) -> dict:
         "n_test": o.n_test,
         "fit_seconds": round(o.fit_seconds, 3),
         "n_basis": o.estimator.n_basis_,
-        "train_accuracy": o.estimator.train_accuracy_,
+        "train_accuracy": getattr(o.estimator, "train_accuracy_", None),
         "metrics": o.held_out,
     }
     if o.calibration is not None:
