@@ -112,6 +112,7 @@ def run_controller(scene, models, steps: int, dt: float = 0.002) -> dict[str, An
     ctrl = SelfCollisionController(scene, models, dt=dt)
     q = start_configuration(scene, models)
     times = {f: np.empty(steps) for f in STEP_FIELDS}
+    cpu = np.empty(steps)  # thread CPU time of the step call: excludes time preempted
     status: dict[str, int] = {}
     gammas = np.empty((steps, len(models)))
     Q = np.empty((steps, scene.n_active))
@@ -122,7 +123,9 @@ def run_controller(scene, models, steps: int, dt: float = 0.002) -> dict[str, An
     try:
         for i in range(steps):
             xdot = command(scene, i * dt)
+            c0 = time.thread_time()
             res = ctrl.step(q, xdot)
+            cpu[i] = time.thread_time() - c0
             for f in STEP_FIELDS:
                 times[f][i] = getattr(res.timings, f)
             status[str(res.status)] = status.get(str(res.status), 0) + 1
@@ -134,6 +137,7 @@ def run_controller(scene, models, steps: int, dt: float = 0.002) -> dict[str, An
             gc.enable()
     return {
         "step": {f: stats_us(times[f]) for f in STEP_FIELDS},
+        "cpu": stats_us(cpu),
         "status": status,
         "gamma_min": float(gammas.min()) if len(models) else float("nan"),
         "gamma_max": float(gammas.max()) if len(models) else float("nan"),
@@ -300,15 +304,15 @@ def format_report(
         "",
         "| SVs | "
         + " | ".join(STEP_LABELS[f] for f in STEP_FIELDS)
-        + " | gamma_and_grad(q) | statuses | Γ range |",
-        "|---:|" + "---|" * (len(STEP_FIELDS) + 3),
+        + " | step CPU time | gamma_and_grad(q) | statuses | Γ range |",
+        "|---:|" + "---|" * (len(STEP_FIELDS) + 4),
     ]
     for n, r in results.items():
         st = ", ".join(f"{k} {v}" for k, v in sorted(r["status"].items()))
         lines.append(
             f"| {n} | "
             + " | ".join(_cell(r["step"][f]) for f in STEP_FIELDS)
-            + f" | {_cell(r['gamma_and_grad'])} | {st} | "
+            + f" | {_cell(r['cpu'])} | {_cell(r['gamma_and_grad'])} | {st} | "
             f"{r['gamma_min']:.2f} … {r['gamma_max']:.2f} |"
         )
     ref = results[reference]
@@ -317,16 +321,18 @@ def format_report(
     lines += [
         "",
         f"Peers, same run, one configuration [µs]; ratios to our step ({step_med:.1f} µs) and "
-        f"our gamma_and_grad ({gg_med:.1f} µs) at {reference} SVs",
+        f"our gamma_and_grad ({gg_med:.1f} µs) at {reference} SVs (SVC rows: ours at the same "
+        "size)",
         "",
         "| peer | median | p99 | peer / our step | peer / our Γ+∇Γ |",
         "|---|---:|---:|---:|---:|",
     ]
 
-    def row(name: str, s: dict[str, Any]) -> None:
+    def row(name: str, s: dict[str, Any], ours: dict[str, Any] = ref) -> None:
+        step, gg = ours["step"]["total"]["median"], ours["gamma_and_grad"]["median"]
         lines.append(
-            f"| {name} | {s['median']:.1f} | {s['p99']:.1f} | {s['median'] / step_med:.1f}× "
-            f"| {s['median'] / gg_med:.1f}× |"
+            f"| {name} | {s['median']:.1f} | {s['p99']:.1f} | {s['median'] / step:.1f}× "
+            f"| {s['median'] / gg:.1f}× |"
         )
 
     for key, label in (("coal_mesh", "meshes"), ("coal_convex", "convex hulls")):
@@ -335,7 +341,8 @@ def format_report(
             row(f"coal distance, {p['pairs']} pairs, {label} (d = {p['min_distance']:.3f} m)", p)
     for key, p in peers.items():
         if key.startswith("svc_"):
-            row(f"sklearn SVC.decision_function, 1 sample, {p['n_support']} SVs (Γ only)", p)
+            ours = results.get(int(key[4:]), ref)
+            row(f"sklearn SVC.decision_function, 1 sample, {p['n_support']} SVs (Γ only)", p, ours)
     pink = peers.get("pink")
     if pink is not None and "error" in pink:
         lines.append(f"| pink SelfCollisionBarrier step | {pink['error']} | | | |")

@@ -8,12 +8,15 @@ collision constraint of each model, ``−∇Γᵢᵀq̇ ≤ max(r(Γᵢ), −η�
 
     **Γᵢ(t) ≥ min(Γᵢ(0), 2)** for every model i, and Γᵢ non-decreasing while Γᵢ < 2,
 
-and pushes out of Γᵢ ≤ 1 at a positive rate; in discrete time (``k·dt < 1``) this holds to
-first order in dt, the curvature of Γ adding a deficit O(dt) (see :mod:`.barrier`).
+and pushes out of Γᵢ ≤ 1 at a positive rate (where ∇Γᵢ ≠ 0 and the velocity box allows
+motion along it); in discrete time (``k·dt < 1``) this holds to first order in dt, the
+curvature of Γ adding a deficit O(dt) (see :mod:`.barrier`). The invariant holds while the
+control QP is solved (status ``solved``).
 
 Statuses: ``solved`` (the control QP, verified); ``fallback`` (the control QP failed or was
-infeasible: the velocity of the fallback QP, which violates the collision constraints least and
-ignores the task); ``zero`` (both failed: q̇ = 0, which is always inside the velocity box).
+infeasible, e.g. two models demanding opposite motions: the velocity of the fallback QP, which
+violates the collision constraints least and ignores the task); ``zero`` (the fallback failed
+too, or a model returned a non-finite Γ: q̇ = 0, which is always inside the velocity box).
 """
 
 from __future__ import annotations
