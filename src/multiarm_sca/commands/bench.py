@@ -388,7 +388,6 @@ def register(sub: argparse._SubParsersAction) -> None:
             "SVC.decision_function with the same number of support vectors, and one pink "
             "SelfCollisionBarrier IK step (needs the 'bench' extra: pin-pink, qpsolvers)."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--model", required=True, type=Path, help="model file (.npz, format v1)")
     p.add_argument(
@@ -396,11 +395,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="scene name or TOML file (default: the scene named in the model's metadata)",
     )
-    p.add_argument("--steps", type=int, default=10000, help="closed-loop controller steps")
     p.add_argument(
-        "--peer-repeats", type=int, default=200, help="timed calls per peer (0: skip peers)"
+        "--steps", type=int, default=10000, help="closed-loop controller steps (default: 10000)"
     )
-    p.add_argument("--json", type=Path, default=None, help="also write the numbers as JSON")
+    p.add_argument(
+        "--peer-repeats",
+        type=int,
+        default=200,
+        help="timed calls per peer, 0 skips the peers (default: 200)",
+    )
+    p.add_argument(
+        "--json", type=Path, default=None, help="also write the numbers to this JSON file"
+    )
     p.set_defaults(func=_run)
 
 
