@@ -1,0 +1,82 @@
+"""Runtime helpers on every built-in scene: task Jacobians equal the scene's ``task()``, the
+fast joint check follows ``scene.check_q`` exactly, and a three-arm controller with one model
+per arm pair."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from _runtime_helpers import synthetic_model_file
+from multiarm_sca.runtime import GammaModel, SelfCollisionController
+from multiarm_sca.runtime.checks import JointChecker
+from multiarm_sca.runtime.task import TaskJacobians
+from multiarm_sca.scene import JointVectorError, load_scene
+from multiarm_sca.scene.scene import LIMIT_TOL
+
+
+@pytest.mark.parametrize("name", ["panda-pair", "baxter", "panda-trio"])
+@pytest.mark.parametrize("twist", [False, True])
+def test_task_jacobians_equal_the_scene(name, twist):
+    scene = load_scene(name)
+    kin = scene.kinematics()
+    tj = TaskJacobians(kin, twist)
+    rng = np.random.default_rng(0)
+    for q in rng.uniform(scene.lower, scene.upper, size=(3, scene.n_active)):
+        kin.features_and_jacobian(q)
+        _, expected = kin.task(twist)
+        np.testing.assert_allclose(tj(), expected.reshape(-1, scene.n_active), atol=1e-14)
+
+
+def test_task_jacobian_is_the_derivative_of_the_task_position(panda_pair, rng):
+    kin = panda_pair.kinematics()
+    tj = TaskJacobians(kin)
+    q = rng.uniform(panda_pair.lower + 0.1, panda_pair.upper - 0.1)
+    kin.features_and_jacobian(q)
+    J = tj().copy()
+    h = 1e-6
+    fd = np.empty_like(J)
+    for j in range(panda_pair.n_active):
+        e = np.zeros(panda_pair.n_active)
+        e[j] = h
+        kin.features_and_jacobian(q + e)
+        plus = kin.task()[0].ravel().copy()
+        kin.features_and_jacobian(q - e)
+        fd[:, j] = (plus - kin.task()[0].ravel()) / (2 * h)
+    np.testing.assert_allclose(J, fd, atol=1e-8)
+
+
+def test_joint_checker_follows_the_scene_rule(panda_pair):
+    check = JointChecker(panda_pair)
+    lo, hi = panda_pair.lower, panda_pair.upper
+    for q in (panda_pair.home, lo.copy(), hi.copy(), hi + 0.5 * LIMIT_TOL):
+        np.testing.assert_array_equal(check(q), q)
+    bad = [hi + 2 * LIMIT_TOL, lo - 1e-3, np.r_[np.nan, panda_pair.home[1:]], panda_pair.home[:3]]
+    for q in bad:
+        with pytest.raises(JointVectorError) as ours:
+            check(q)
+        with pytest.raises(JointVectorError) as theirs:
+            panda_pair.check_q(q)
+        assert str(ours.value) == str(theirs.value)
+
+
+def test_three_arms_with_one_model_per_pair():
+    trio = load_scene("panda-trio")
+    rng = np.random.default_rng(4)
+    names = [(trio.arms[a].name, trio.arms[b].name) for a, b in trio.arm_pairs]
+    models = [
+        GammaModel.from_model_file(trio, synthetic_model_file(trio, rng, n_sv=80, arms=arms))
+        for arms in names
+    ]
+    ctrl = SelfCollisionController(trio, models, keep_duals=True)
+    q = trio.home + 0.05
+    xdot = 0.05 * rng.normal(size=(3, 3))
+    res = ctrl.step(q, xdot)
+    assert res.status == "solved" and res.gamma.shape == (3,)
+    qp = ctrl.build_qp(q, xdot)
+    for row, (a, b) in zip(qp.C, trio.arm_pairs, strict=True):
+        others = next(k for k in range(3) if k not in (a, b))
+        np.testing.assert_array_equal(row[trio.arms[others].index], 0.0)
+        assert np.abs(row[: trio.n_active]).sum() > 0
+    np.testing.assert_allclose(res.gamma, [m.gamma(q) for m in models], atol=1e-12)
+    assert qp.violation(ctrl.last_solve.x) < 1e-8
