@@ -14,12 +14,13 @@ The functions are shared with ``benchmarks/runtime.py`` (sweep over synthetic mo
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import gc
 import json
 import os
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,18 @@ def stats_us(samples: Sequence[float] | np.ndarray) -> dict[str, float]:
         "max": float(a.max()),
         "n": int(a.size),
     }
+
+
+@contextlib.contextmanager
+def gc_paused() -> Iterator[None]:
+    """Disable Python's garbage collector inside the block (as a control loop should)."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def time_calls(fn: Callable[[], object], repeats: int, warmup: int = 3) -> dict[str, float]:
@@ -118,9 +131,7 @@ def run_controller(scene, models, steps: int, dt: float = 0.002) -> dict[str, An
     Q = np.empty((steps, scene.n_active))
     for _ in range(20):  # warm-up
         ctrl.step(q, command(scene, 0.0))
-    gc_was = gc.isenabled()
-    gc.disable()
-    try:
+    with gc_paused():
         for i in range(steps):
             xdot = command(scene, i * dt)
             c0 = time.thread_time()
@@ -132,9 +143,6 @@ def run_controller(scene, models, steps: int, dt: float = 0.002) -> dict[str, An
             gammas[i] = res.gamma
             Q[i] = q
             q = np.clip(q + dt * res.qdot, scene.lower, scene.upper)
-    finally:
-        if gc_was:
-            gc.enable()
     return {
         "step": {f: stats_us(times[f]) for f in STEP_FIELDS},
         "cpu": stats_us(cpu),
@@ -150,16 +158,11 @@ def time_gamma_and_grad(model, Q: np.ndarray) -> dict[str, float]:
     out = np.empty(len(Q))
     for q in Q[:20]:
         model.gamma_and_grad(q)
-    gc_was = gc.isenabled()
-    gc.disable()
-    try:
+    with gc_paused():
         for i, q in enumerate(Q):
             t = time.perf_counter()
             model.gamma_and_grad(q)
             out[i] = time.perf_counter() - t
-    finally:
-        if gc_was:
-            gc.enable()
     return stats_us(out)
 
 
