@@ -22,6 +22,11 @@ def test_control_step_p99_below_the_period(panda_pair):
         s = result["step"][f]
         print(f"  {STEP_LABELS[f]:<14} median {s['median']:8.1f}  p99 {s['p99']:8.1f}  "
               f"max {s['max']:8.1f}")  # fmt: skip
+    c = result["cpu"]
+    print(f"  {'step CPU time':<14} median {c['median']:8.1f}  p99 {c['p99']:8.1f}  "
+          f"max {c['max']:8.1f}")  # fmt: skip
+    if result["step"]["total"]["p99"] > 2 * c["p99"]:
+        print("  wall-clock p99 ≫ CPU-time p99: other processes preempted the loop")
     print(f"  statuses {result['status']}")
     assert result["step"]["total"]["p99"] < PERIOD_US
     assert result["status"].get("solved", 0) == 10000
