@@ -90,6 +90,31 @@ def diagnose(rec) -> str:
     )
 
 
+def replay(scene_name: str, model_paths, spec: str, duration: float) -> list[str]:
+    """Re-run the SCA episodes ``scenario:seed,seed,...`` and diagnose each contact (with the
+    Γ and exact clearance at the first contact configuration)."""
+    from multiarm_sca.sim import run_episode
+
+    scenario, seeds = spec.split(":")
+    scene = load_scene(scene_name)
+    models = [load_model(p, scene) for p in model_paths]
+    builder = ScenarioBuilder(scene, duration=duration)
+    ctrl = SelfCollisionController(scene, models)
+    out = []
+    for seed in (int(s) for s in seeds.split(",")):
+        ctrl.reset()
+        rec = run_episode(
+            scene, ctrl, builder.episode(scenario, seed), models=models, ground_truth=builder.gt
+        )
+        if not rec.collided.any():
+            out.append(f"{scenario} seed {seed}: no contact")
+            continue
+        q = rec.q[int(np.flatnonzero(rec.collided)[0]) + 1]
+        depth = builder.gt.min_clearance(q)
+        out.append(f"{diagnose(rec)}; clearance there {1e6 * depth:.1f} µm")
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--model", action="append", required=True, help="Γ model, one per arm pair")
@@ -100,7 +125,16 @@ def main(argv=None) -> int:
     p.add_argument("--jobs", type=int, default=2)
     p.add_argument("--quick", action="store_true", help="3 episodes per scenario")
     p.add_argument("--json", help="write the rows, costs and diagnoses as JSON")
+    p.add_argument(
+        "--replay",
+        metavar="SCENARIO:SEEDS",
+        help="only re-run these SCA episodes (e.g. same-point:0,4) and diagnose their contacts",
+    )
     args = p.parse_args(argv)
+    if args.replay:
+        for line in replay(args.scene, args.model, args.replay, args.duration):
+            print(line)
+        return 0
     episodes = 3 if args.quick else args.episodes
 
     costs = step_costs(args.scene, args.model[0])
