@@ -60,6 +60,7 @@ def run_one(cfg: dict) -> dict:
         "offset": o.offset,
         "raw": {},
         "calibrated": {},
+        "history": getattr(o.estimator, "history_", None),
     }
     del data
     for name, path in cfg["tests"].items():
@@ -108,6 +109,24 @@ def _table(rows: list[dict], kind: str) -> str:
     return "\n".join(lines)
 
 
+def plot_budget_curves(rows: list[dict], out_dir: str) -> list[Path]:
+    """accuracy_vs_budget-N<n>.png for every training size with several budgets."""
+    from multiarm_sca.learning.plots import plot_accuracy_vs_budget
+
+    paths = []
+    for n in sorted({r["n"] for r in rows}):
+        rs = [r for r in rows if r["n"] == n and r["method"] == "BudgetedSVC"]
+        if len(rs) > 1:
+            paths.append(
+                plot_accuracy_vs_budget(
+                    Path(out_dir) / f"accuracy_vs_budget-N{n}.png",
+                    [r["n_basis"] for r in rs],
+                    {s: [r["raw"][s] for r in rs] for s in TESTS if s != "boundary"},
+                )
+            )
+    return paths
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--quick", action="store_true", help="small sizes and budgets")
@@ -121,7 +140,7 @@ def main() -> int:
         help="above this N only the largest budget runs (default 1M)",
     )
     p.add_argument("--svc-max", type=int, default=100_000, help="largest N for SVC")
-    p.add_argument("--gamma", type=float, default=0.03)
+    p.add_argument("--gamma", type=float, default=0.06)
     p.add_argument("--C", type=float, default=10.0)
     p.add_argument("--target", type=float, default=0.001, help="calibration target")
     p.add_argument("--jobs", type=int, default=2)
@@ -130,11 +149,18 @@ def main() -> int:
         action="store_true",
         help="read only the finished chunks of a dataset still being generated",
     )
-    p.add_argument("--json", default="benchmarks/training-results.json")
+    p.add_argument("--json", default="benchmarks/out/training-results.json")
+    p.add_argument("--models", default="models", help="folder for the fitted models")
+    p.add_argument("--plots", help="write accuracy-vs-budget PNGs into this folder")
+    p.add_argument("--replot", metavar="JSON", help="only redo the tables and plots of a run")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     args = p.parse_args()
     if args.worker:
         print(json.dumps(run_one(json.loads(args.worker))))
+        return 0
+    if args.replot:
+        rows = [r for f in args.replot.split(",") for r in json.loads(Path(f).read_text())]
+        _report(rows, args)
         return 0
     sizes = [
         int(float(s))
@@ -161,7 +187,13 @@ def main() -> int:
         bl = budgets if n <= args.full_budgets_max_n else budgets[-1:]
         plan += [("BudgetedSVC", b) for b in bl]
         for method, b in plan:
-            cfg = {**base, "method": method, "n": n, "budget": b}
+            cfg = {
+                **base,
+                "method": method,
+                "n": n,
+                "budget": b,
+                "model": f"{args.models}/bench-{method.lower()}-{n}-{b}.npz",
+            }
             print(f"running {method} N={n} budget={b or '-'} ...", flush=True)
             r = _spawn(cfg)
             print(
@@ -170,13 +202,21 @@ def main() -> int:
                 flush=True,
             )
             rows.append(r)
+            Path(args.json).parent.mkdir(parents=True, exist_ok=True)
             Path(args.json).write_text(json.dumps(rows, indent=1))
+    _report(rows, args)
+    print(f"\nresults in {args.json}")
+    return 0
+
+
+def _report(rows: list[dict], args) -> None:
     print("\nuncalibrated (offset 0): accuracy / missed_collision_rate / false_alarm_rate")
     print(_table(rows, "raw"))
     print(f"\ncalibrated (offset on a 5 % calibration split, target {args.target}):")
     print(_table(rows, "calibrated"))
-    print(f"\nresults in {args.json}")
-    return 0
+    if args.plots:
+        for path in plot_budget_curves(rows, args.plots):
+            print(f"plot {path}")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
-"""Small datasets and models shared by the learning tests."""
+"""Small datasets shared by the learning tests (session fixtures: generated once)."""
 
 from pathlib import Path
+
+import pytest
 
 from multiarm_sca.cli import main
 
@@ -10,3 +12,9 @@ def make_dataset(path: Path, sampler: str, n: int, seed: int, features: bool = T
     args += ["--seed", str(seed), "--workers", "1", "--quiet"]
     assert main([*args, "--features"] if features else args) == 0
     return path
+
+
+@pytest.fixture(scope="session")
+def balanced_4k(tmp_path_factory) -> Path:
+    """4000 balanced panda-pair rows with features."""
+    return make_dataset(tmp_path_factory.mktemp("learn") / "b4k.zarr", "balanced", 4000, 11)

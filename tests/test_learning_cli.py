@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from _learning_helpers import make_dataset
+from _learning_helpers import balanced_4k, make_dataset  # noqa: F401 (fixture)
 from multiarm_sca.cli import main
 from multiarm_sca.learning.calibration import calibrate_offset, offset_curve
 from multiarm_sca.learning.metrics import classification_metrics
@@ -15,10 +15,10 @@ from multiarm_sca.sampling import open_dataset
 
 
 @pytest.fixture(scope="module")
-def sets(tmp_path_factory):
+def sets(tmp_path_factory, balanced_4k):  # noqa: F811
     d = tmp_path_factory.mktemp("cli")
     return {
-        "train": make_dataset(d / "train.zarr", "balanced", 4000, seed=11),
+        "train": balanced_4k,
         "uniform": make_dataset(d / "uni.zarr", "uniform", 3000, seed=12, features=False),
         "dir": d,
     }

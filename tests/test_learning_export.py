@@ -6,7 +6,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from _learning_helpers import make_dataset
+from _learning_helpers import balanced_4k  # noqa: F401 (fixture)
 from multiarm_sca.learning import BudgetedSVC
 from multiarm_sca.learning.baseline import SubsampleSVC
 from multiarm_sca.learning.data import compute_features, load_pair_data, resolve_pair
@@ -19,9 +19,8 @@ from multiarm_sca.scene import load_scene
 
 
 @pytest.fixture(scope="module")
-def pair_data(tmp_path_factory):
-    path = make_dataset(tmp_path_factory.mktemp("ds") / "b.zarr", "balanced", 3000, seed=3)
-    return load_pair_data(path, with_q=True)
+def pair_data(balanced_4k):  # noqa: F811
+    return load_pair_data(balanced_4k, with_q=True)
 
 
 @pytest.fixture(scope="module")
@@ -52,11 +51,11 @@ def test_baseline_svc_exports_like_libsvm(pair_data, tmp_path):
     assert svc.n_train_ == 1000
     ref = SVC(gamma=0.03, C=10.0).fit(
         (
-            pair_data.X[np.sort(np.random.RandomState(0).choice(3000, 1000, replace=False))]
+            pair_data.X[np.sort(np.random.RandomState(0).choice(4000, 1000, replace=False))]
             - svc.mean_
         )
         / svc.scale_,
-        pair_data.y[np.sort(np.random.RandomState(0).choice(3000, 1000, replace=False))],
+        pair_data.y[np.sort(np.random.RandomState(0).choice(4000, 1000, replace=False))],
     )
     Xs = (pair_data.X[:200] - svc.mean_) / svc.scale_
     np.testing.assert_allclose(

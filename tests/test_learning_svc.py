@@ -45,8 +45,8 @@ def test_standardizer_chunked_equals_numpy(rng):
 
 
 def _problem(rng):
-    X, y = _rings(1500, rng, noise=0.1)
-    Z = X[:80]
+    X, y = _rings(800, rng, noise=0.1)
+    Z = X[:50]
     return RBFBasis(Z, 0.8).block(X.astype(np.float32)), y.astype(float), kernel_exact(Z, Z, 0.8)
 
 
@@ -65,8 +65,8 @@ def test_newton_reaches_stationary_point_and_beats_lbfgs(rng):
         return 0.5 * z[:-1] @ Kbb @ z[:-1] + C * loss @ loss, g
 
     j, g = fun(np.r_[res.beta, res.bias])
-    assert np.linalg.norm(g) < 1e-3 * np.linalg.norm(fun(np.zeros(81))[1])
-    ref = minimize(fun, np.zeros(81), jac=True, method="L-BFGS-B", options={"maxiter": 5000})
+    assert np.linalg.norm(g) < 1e-3 * np.linalg.norm(fun(np.zeros(51))[1])
+    ref = minimize(fun, np.zeros(51), jac=True, method="L-BFGS-B", options={"maxiter": 5000})
     assert j <= ref.fun * (1 + 1e-6)
     assert abs(objective(K, y, Kbb, C, res.beta, res.bias) - j) < 1e-5 * j
     assert np.all(np.diff(res.history) <= 1e-9 * abs(res.history[0]))  # monotone descent

@@ -43,7 +43,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--gamma",
         type=float,
-        help="RBF γ in the standardised feature space (default 0.03, or the search's best)",
+        help="RBF γ in the standardised feature space (default 0.06, or the search's best)",
     )
     p.add_argument(
         "--C", type=float, dest="C", help="squared-hinge weight (default 10, or the search's best)"

@@ -12,10 +12,7 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.svm import SVC
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.multiclass import check_classification_targets
-from sklearn.utils.validation import validate_data
 
-from multiarm_sca.learning.kernel import build_standardizer
 from multiarm_sca.learning.kernel_model import KernelExpansionMixin
 
 
@@ -58,25 +55,14 @@ class SubsampleSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
 
     def fit(self, X, y):
         """Fit libSVM on a random subsample of (X, y)."""
-        self._validate_params()
-        X, y = validate_data(self, X, y, dtype=[np.float32, np.float64])
-        check_classification_targets(y)
-        self.classes_ = np.unique(y)
-        if self.classes_.size != 2:
-            raise ValueError(
-                "Only binary classification is supported. "
-                f"SubsampleSVC got {self.classes_.size} class(es)."
-            )
-        n, d = X.shape
+        X, y, _, std = self._prepare_fit(X, y)
+        n = X.shape[0]
         rng = check_random_state(self.random_state)
         idx = (
             np.sort(rng.choice(n, self.max_samples, replace=False))
             if n > self.max_samples
             else (np.arange(n))
         )
-        std = build_standardizer(X)
-        self.mean_, self.scale_ = std.mean, std.scale
-        self.gamma_ = 1.0 / d if self.gamma == "scale" else float(self.gamma)
         t0 = time.perf_counter()
         svc = SVC(C=float(self.C), gamma=self.gamma_, cache_size=float(self.cache_size))
         svc.fit(std.transform(X[idx], np.float64), y[idx])

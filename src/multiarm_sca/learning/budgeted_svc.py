@@ -34,8 +34,6 @@ from sklearn.base import BaseEstimator, ClassifierMixin
 from sklearn.svm import SVC
 from sklearn.utils import check_random_state
 from sklearn.utils._param_validation import Interval, StrOptions
-from sklearn.utils.multiclass import check_classification_targets
-from sklearn.utils.validation import validate_data
 from threadpoolctl import threadpool_limits
 from tqdm.auto import tqdm
 
@@ -43,7 +41,6 @@ from multiarm_sca.learning.kernel import (
     CHUNK_ROWS,
     RBFBasis,
     Standardizer,
-    build_standardizer,
     kernel_exact,
     map_chunks,
 )
@@ -156,20 +153,9 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
             return self._fit(X, y)
 
     def _fit(self, X, y):
-        self._validate_params()
-        X, y = validate_data(self, X, y, dtype=[np.float32, np.float64], order="C")
-        check_classification_targets(y)
-        self.classes_, y_idx = np.unique(y, return_inverse=True)
-        if self.classes_.size != 2:
-            raise ValueError(
-                "Only binary classification is supported. "
-                f"BudgetedSVC got {self.classes_.size} class(es)."
-            )
+        X, y, y_idx, std = self._prepare_fit(X, y)
         ybin = np.where(y_idx == 1, 1.0, -1.0).astype(np.float32)
-        n, d = X.shape
-        std = build_standardizer(X)
-        self.mean_, self.scale_ = std.mean, std.scale
-        self.gamma_ = 1.0 / d if self.gamma == "scale" else float(self.gamma)
+        n = X.shape[0]
         rng = check_random_state(self.random_state)
         n_jobs = _effective_jobs(self.n_jobs)
         budget = min(int(self.budget), n)

@@ -18,8 +18,8 @@ from multiarm_sca.learning.export import export_model
 from multiarm_sca.learning.metrics import classification_metrics
 from multiarm_sca.learning.search import SearchResult, search_hyperparameters
 
-#: defaults of the γ and C of the budgeted SVM (from the search on panda-pair, see README)
-DEFAULT_GAMMA = 0.03
+#: defaults of the γ and C of the budgeted SVM (panda-pair, 300k balanced points, see README)
+DEFAULT_GAMMA = 0.06
 DEFAULT_C = 10.0
 
 
