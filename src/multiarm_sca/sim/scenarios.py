@@ -20,8 +20,9 @@ Scenarios (``duration`` is the episode's time limit [s]):
 * ``random``: start and targets from the task positions of random collision-free
   configurations (not adversarial: most pairs never meet).
 * ``moving``: the targets travel on one horizontal circle around the middle in opposite
-  directions, starting at its two ends and meeting on the way, for ``move_time`` [s], then
-  stay where they are (half a turn: each ends on the other's side).
+  directions, starting at its two ends and meeting on the way, for ``move_time`` [s] (2 s, at
+  most half the episode), then stay where they are (half a turn: each ends on the other's
+  side, 10–18 cm above / below the other).
 * ``obstacle``: ``cross`` with a sphere obstacle (radius 6 cm) on the middle of hand 0's
   straight path; the hands' DS are modulated around it (Khansari & Billard, margin η = 1.25),
   so the hand points must never enter it.
@@ -158,7 +159,8 @@ class ScenarioBuilder:
         self.frame = _Frame(scene)
         self.gt = GroundTruth(scene)
         self.duration = float(duration)
-        self.move_time = float(move_time)
+        # the targets travel during at most the first half of the episode, then hold
+        self.move_time = min(float(move_time), 0.5 * self.duration)
 
     # -------------------------------------------------------------- geometry of each scenario
     def _points(self, scenario: str, rng: np.random.Generator):
