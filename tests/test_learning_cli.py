@@ -131,6 +131,9 @@ def test_bad_inputs_give_one_line_errors(sets, capsys):
         == 2
     )
     assert "two different arms" in capsys.readouterr().err
+    args = ["train", "--dataset", str(sets["train"]), "--out", str(d / "x.npz"), "--pair", "0,2"]
+    assert main(args) == 2
+    assert "no arm 2" in capsys.readouterr().err
     assert main(["evaluate", "--model", str(d / "none.npz"), "--dataset", str(sets["train"])]) == 2
     assert "none.npz" in capsys.readouterr().err
 

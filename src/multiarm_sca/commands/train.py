@@ -16,11 +16,11 @@ Splits: --calibration-fraction and --test-fraction of the rows are held out; the
 """
 
 
-def _pair(text: str) -> list[str]:
+def _pair(text: str) -> list[str | int]:
     parts = [p.strip() for p in text.split(",")]
     if len(parts) != 2 or not all(parts):
         raise argparse.ArgumentTypeError(f"expected two arms 'a,b', got '{text}'")
-    return [p for p in parts]
+    return [int(p) if p.isdigit() else p for p in parts]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -57,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--calibrate-target",
         type=float,
         default=0.001,
-        help="max missed-collision rate on the calibration split (default 0.001); 'none' skips",
+        help="max missed-collision rate on the calibration split (default 0.001)",
     )
     p.add_argument("--no-calibration", action="store_true", help="export with offset 0")
     p.add_argument("--max-points", type=int, help="use only the first N rows of the dataset")
