@@ -171,3 +171,18 @@ def test_cli_scene_show(capsys):
     assert "fingerprint" in out and "289 collision pairs" in out
     assert main(["scene", "show", "nope"]) == 2
     assert "unknown scene 'nope'" in capsys.readouterr().err
+
+
+def test_scene_and_kinematics_survive_pickling(panda_pair):
+    import pickle
+
+    s = panda_pair
+    s.features(s.home)  # populate the cached evaluator first
+    s2 = pickle.loads(pickle.dumps(s))
+    assert s2.fingerprint == s.fingerprint
+    Q = np.random.default_rng(0).uniform(s.lower, s.upper, (5, s.n_active))
+    np.testing.assert_array_equal(s2.features(Q), s.features(Q))
+    kin = pickle.loads(pickle.dumps(s.kinematics()))
+    phi, jac = kin.features_and_jacobian(Q[1])
+    np.testing.assert_array_equal(phi, s.features(Q[1]))
+    np.testing.assert_allclose(jac, s.feature_jacobian(Q[1]), atol=1e-12)

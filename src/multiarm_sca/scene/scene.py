@@ -239,6 +239,11 @@ class Scene:
         self._setup_points()
         self.fingerprint = self._compute_fingerprint()
 
+    def __reduce__(self):
+        # Pinocchio data and the cached evaluator hold views that do not survive pickling:
+        # a scene travels (e.g. to joblib workers) as its spec and is rebuilt there.
+        return (Scene, (self.spec,))
+
     # ------------------------------------------------------------------ geometry
     def _make_convex(self) -> None:
         for g in self.geom_model.geometryObjects:
@@ -520,6 +525,9 @@ class Kinematics:
     frame): for a point p attached to the chain, ``J_p = J_v − [p]× J_ω`` over its supporting
     joints. Not thread-safe: create one per thread with :meth:`Scene.kinematics`.
     """
+
+    def __reduce__(self):
+        return (Kinematics, (self.scene,))
 
     def __init__(self, scene: Scene):
         self.scene = scene
