@@ -15,7 +15,7 @@ Run the whole chain on one scene through the same commands a user calls, and wri
 OUT/report.md (step table, every step's output, the closed-loop table and plots).
 
 presets:
-  quick  balanced training set of 20 k points, budget 500, test sets 20 k uniform / 10 k
+  quick  balanced training set of 60 k points, budget 1000, test sets 20 k uniform / 10 k
          balanced / 2 k boundary, 5 closed-loop episodes per adversarial scenario with and
          without SCA (a few minutes on 2 cores; what `make demo` runs)
   paper  the original's scale: 5.4 M balanced points (reuses datasets/paper-balanced.zarr if it
@@ -42,8 +42,8 @@ class Preset:
 
 PRESETS = {
     "quick": Preset(
-        train_n=20_000,
-        budget=500,
+        train_n=60_000,
+        budget=1000,
         test_n={"uniform": 20_000, "balanced": 10_000, "boundary": 2_000},
         episodes=5,
         bench_args=["--steps", "2000", "--peer-repeats", "50"],
