@@ -90,25 +90,18 @@ def resolve_pair(
     return a, b
 
 
-def _features_in_worker(source: str, fingerprint: str, Q: np.ndarray) -> np.ndarray:
-    """φ(Q) with the worker process's own scene (loaded from its TOML, cached per process):
-    a pickled Scene carries its kinematics buffers, which are not safe to use after a copy."""
-    scene = load_scene(source)
-    if scene.fingerprint != fingerprint:
-        raise TrainingDataError(f"scene {source} changed on disk while computing features")
-    return scene.features(Q)
-
-
 def compute_features(scene: Scene, Q: np.ndarray, n_jobs: int = 1) -> np.ndarray:
-    """φ(Q) (N, n_features) float32, in ``n_jobs`` processes for large N (~20 µs/row)."""
+    """φ(Q) (N, n_features) float32, in ``n_jobs`` processes for large N (~20 µs/row).
+
+    The scene travels to the workers pickled as its spec and is rebuilt there (~30 ms a task).
+    """
     Q = np.asarray(Q, dtype=np.float64)
     if n_jobs == 1 or Q.shape[0] <= FEATURE_TASK_ROWS:
         return scene.features(Q).astype(np.float32)
     from joblib import Parallel, delayed
 
-    source = str(scene.spec.source)
     parts = Parallel(n_jobs=n_jobs)(
-        delayed(_features_in_worker)(source, scene.fingerprint, Q[s : s + FEATURE_TASK_ROWS])
+        delayed(scene.features)(Q[s : s + FEATURE_TASK_ROWS])
         for s in range(0, Q.shape[0], FEATURE_TASK_ROWS)
     )
     return np.concatenate([p.astype(np.float32) for p in parts])
