@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import threading
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -302,20 +303,14 @@ class Scene:
                 if s > 0:
                     mask[k, model.joints[s].idx_v] = 1.0
         self._point_mask = mask
-        tmask = np.zeros((len(self.arms), model.nv))
         self._task_frames = []
-        for a, arm in enumerate(self.arms):
+        for arm in self.arms:
             if not model.existFrame(arm.task_frame):
                 raise SceneError(
                     f"scene '{self.name}': arm '{arm.name}' has no task frame "
                     f"'{arm.task_frame.split(SEP, 1)[1]}'"
                 )
-            fid = model.getFrameId(arm.task_frame)
-            self._task_frames.append(fid)
-            for s in model.supports[model.frames[fid].parentJoint]:
-                if s > 0:
-                    tmask[a, model.joints[s].idx_v] = 1.0
-        self._task_mask = tmask
+            self._task_frames.append(model.getFrameId(arm.task_frame))
         # base frame of the first arm: the features are expressed in it
         first = self.spec.arms[0]
         base_name = (
@@ -356,16 +351,22 @@ class Scene:
         """A fresh evaluator of φ, its Jacobian and the task frames (owns its Pinocchio data)."""
         return Kinematics(self)
 
-    @cached_property
+    @property
     def _kin(self) -> Kinematics:
-        return Kinematics(self)
+        """This thread's evaluator (Pinocchio data are not shareable between threads)."""
+        local = self.__dict__.setdefault("_local", threading.local())
+        kin = getattr(local, "kin", None)
+        if kin is None:
+            kin = local.kin = Kinematics(self)
+        return kin
 
-    def features(self, Q: np.ndarray, check: bool = True) -> np.ndarray:
-        """Key-point features φ(q) of a batch.
+    def features(self, Q: np.ndarray, check: bool = True, dtype=np.float64) -> np.ndarray:
+        """Key-point features φ(q) of a batch (thread-safe).
 
         Args:
             Q: (N, n_active) or (n_active,) joint vectors in scene order [rad or m].
             check: validate shape, finiteness and limits first.
+            dtype: dtype of the result (e.g. float32 for datasets).
 
         Returns:
             (N, n_features) (or (n_features,)) positions [m] of the key points, stacked
@@ -376,10 +377,10 @@ class Scene:
         Q2 = Q[None] if single else Q
         if check:
             self.check_batch(Q2)
-        out = np.empty((Q2.shape[0], self.n_features))
+        out = np.empty((Q2.shape[0], self.n_features), dtype=dtype)
         kin = self._kin
         for n in range(Q2.shape[0]):
-            out[n] = kin.positions(Q2[n])
+            kin.positions(Q2[n], out=out[n])
         return out[0] if single else out
 
     def feature_jacobian(self, q: np.ndarray) -> np.ndarray:
@@ -551,18 +552,19 @@ class Kinematics:
         self._mask = np.repeat(scene._point_mask, 3, axis=0)  # (3n, nv)
         n_arms = len(scene.arms)
         self._T = np.empty((n_arms, 3))
-        TS = np.zeros((n_arms, 6, 6))
-        TS[:, :3, :3] = np.eye(3)
-        TS[:, 3:, 3:] = np.eye(3)
-        self._TS = TS
+        self._TJ = np.empty((n_arms, 6, scene.n_active))
         self.phi = np.empty(scene.n_features)
         self.jac = np.empty((scene.n_features, scene.n_active))
 
-    def positions(self, q: np.ndarray) -> np.ndarray:
-        """φ(q) without Jacobian (q in scene order, unchecked)."""
+    def positions(self, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """φ(q) without Jacobian (q in scene order, unchecked), into ``out`` if given."""
         pin.framesForwardKinematics(self.model, self.data, self.scene.to_pinocchio(q))
         self._fill_points()
-        return self._express(self._P).ravel().copy()
+        phi = self._express(self._P).ravel()
+        if out is None:
+            return phi.copy()
+        out[:] = phi
+        return out
 
     def _fill_points(self) -> None:
         P = self._P
@@ -597,18 +599,14 @@ class Kinematics:
 
     def task(self, twist: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Task frames after :meth:`features_and_jacobian` (same q): positions (n_arms, 3)
-        [m, world] and Jacobians (n_arms, 3 or 6, n_active) (linear velocity of the frame
-        origin; with ``twist`` also the angular velocity, world frame). Buffers are reused."""
+        [m, world] and Jacobians (n_arms, 3 or 6, n_active) (Pinocchio's
+        ``LOCAL_WORLD_ALIGNED`` frame Jacobian: linear velocity of the frame origin; with
+        ``twist`` also the angular velocity, world axes). Buffers are reused."""
         sc = self.scene
-        oMf = self._oMf
-        T = self._T
+        model, data, oMf = self.model, self.data, self._oMf
+        T, TJ = self._T, self._TJ
         for a, fid in enumerate(self._task_frames):
             T[a] = oMf[fid].translation
-        S = self._TS
-        S[:, self._skew_rows, self._skew_cols] = T[:, self._skew_src] * self._skew_sign
-        rows = 6 if twist else 3
-        jac = (S[:, :rows].reshape(-1, 6) @ self.data.J).reshape(len(sc.arms), rows, -1)
-        jac *= sc._task_mask[:, None, :]
-        if not sc._identity:
-            jac = jac[:, :, sc._perm]
-        return T, jac
+            J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+            TJ[a] = J if sc._identity else J[:, sc._perm]
+        return T, TJ if twist else TJ[:, :3]
