@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 
 from multiarm_sca.sampling.errors import SamplingError
-from multiarm_sca.sampling.labeller import COLLIDED, FREE, arm_pair_key
+from multiarm_sca.sampling.labeller import arm_pair_key, labels_of
 from multiarm_sca.scene import Scene
 
 
@@ -120,4 +120,4 @@ class FclLabeller:
 
     def label(self, Q: np.ndarray, check: bool = True) -> np.ndarray:
         """Labels (N,) int8: +1 free, −1 collided."""
-        return np.where(self.collided(Q, check=check), COLLIDED, FREE).astype(np.int8)
+        return labels_of(self.collided(Q, check=check))

@@ -18,6 +18,11 @@ FREE = 1
 COLLIDED = -1
 
 
+def labels_of(collided: np.ndarray) -> np.ndarray:
+    """Labels (N,) int8 from a boolean collided mask: −1 where True, +1 elsewhere."""
+    return np.where(collided, np.int8(COLLIDED), np.int8(FREE))
+
+
 def pair_geometry_model(scene: Scene, arm_pair: Sequence[int | str] | None) -> pin.GeometryModel:
     """The scene's geometry model, restricted to the collision pairs of one arm pair.
 
@@ -114,7 +119,7 @@ class CollisionLabeller:
 
     def label(self, Q: np.ndarray, check: bool = True) -> np.ndarray:
         """Labels (N,) int8: +1 free, −1 collided, for Q (N, n_active) in scene order."""
-        return np.where(self.collided(Q, check=check), COLLIDED, FREE).astype(np.int8)
+        return labels_of(self.collided(Q, check=check))
 
     def distance(self, Q: np.ndarray, check: bool = True) -> np.ndarray:
         """Minimum distance [m] (N,) float64 between the checked geometry pairs (coal), minus

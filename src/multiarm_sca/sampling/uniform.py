@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from multiarm_sca.sampling.labeller import COLLIDED, FREE
+from multiarm_sca.sampling.labeller import labels_of
 from multiarm_sca.sampling.sampler import ChunkSample, Sampler, float32_limits, uniform_draw
 from multiarm_sca.scene import Scene
 
@@ -22,5 +22,4 @@ class UniformSampler(Sampler):
     ) -> ChunkSample:
         Q = uniform_draw(scene, rng, rows, float32_limits(scene))
         hit = labeller.collided(Q, check=False)
-        label = np.where(hit, COLLIDED, FREE).astype(np.int8)
-        return ChunkSample(Q.astype(np.float32), label, rows, int(hit.sum()))
+        return ChunkSample(Q.astype(np.float32), labels_of(hit), rows, int(hit.sum()))
