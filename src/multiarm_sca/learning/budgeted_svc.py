@@ -41,6 +41,7 @@ from multiarm_sca.learning.kernel import (
     CHUNK_ROWS,
     RBFBasis,
     Standardizer,
+    chunk_slices,
     kernel_exact,
     map_chunks,
 )
@@ -197,7 +198,7 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
                     Znew = std.transform(X[new])
                     B0 = len(basis_idx)
                     nb = RBFBasis(Znew, self.gamma_)
-                    for sl in _slices(n_w, self.chunk_rows):
+                    for sl in chunk_slices(n_w, self.chunk_rows):
                         xw = std.transform(X[w_idx[sl]])
                         nb.block(xw, out=cache[sl, B0 : B0 + new.size])
                     Kx = kernel_exact(Znew, Z, self.gamma_)
@@ -339,11 +340,6 @@ def _effective_jobs(n_jobs: int | None) -> int:
     if n_jobs < 0:
         return max(1, (os.cpu_count() or 1) + 1 + n_jobs)
     return max(1, n_jobs)
-
-
-def _slices(n: int, rows: int):
-    for s in range(0, n, rows):
-        yield slice(s, min(s + rows, n))
 
 
 def _draw_violators(w_idx, w_margin, k: int, exclude: set, rng) -> np.ndarray:
