@@ -76,6 +76,18 @@ def _open_group(path: Path, mode: str):
         raise DatasetError(path, f"not a zarr dataset directory ({exc})") from None
 
 
+def _array_specs(attrs: dict[str, Any]) -> dict[str, tuple[tuple[int, ...], str]]:
+    """Shape and dtype of each array of a dataset with these attributes."""
+    n = attrs["n"]
+    specs: dict[str, tuple[tuple[int, ...], str]] = {
+        "q": ((n, attrs["n_active"]), "float32"),
+        "label": ((n,), "int8"),
+    }
+    if attrs["features"]:
+        specs["features"] = ((n, attrs["n_features"]), "float32")
+    return specs
+
+
 def _check_layout(path: Path, group) -> dict[str, Any]:
     attrs = dict(group.attrs)
     if attrs.get("format") != FORMAT:
@@ -86,15 +98,8 @@ def _check_layout(path: Path, group) -> dict[str, Any]:
             f"format version {attrs.get('format_version')} is not supported "
             f"(this version reads {FORMAT_VERSION})",
         )
-    n, n_active = attrs["n"], attrs["n_active"]
-    expected: dict[str, tuple[tuple[int, ...], str]] = {
-        "q": ((n, n_active), "float32"),
-        "label": ((n,), "int8"),
-    }
-    if attrs["features"]:
-        expected["features"] = ((n, attrs["n_features"]), "float32")
     arrays = set(group.array_keys())
-    for name, (shape, dtype) in expected.items():
+    for name, (shape, dtype) in _array_specs(attrs).items():
         if name not in arrays:
             raise DatasetError(path, f"corrupted: array '{name}' is missing")
         arr = group[name]
@@ -282,13 +287,9 @@ class DatasetWriter:
         return writer
 
     def _ensure_arrays(self) -> None:
-        a = self.attrs
-        n, cs = a["n"], a["chunk_size"]
-        shapes = {"q": ((n, a["n_active"]), "float32"), "label": ((n,), "int8")}
-        if a["features"]:
-            shapes["features"] = ((n, a["n_features"]), "float32")
+        cs = self.attrs["chunk_size"]
         existing = set(self.group.array_keys())
-        for name, (shape, dtype) in shapes.items():
+        for name, (shape, dtype) in _array_specs(self.attrs).items():
             if name not in existing:
                 self.group.create_array(
                     name, shape=shape, chunks=(cs, *shape[1:]), dtype=dtype, fill_value=0
