@@ -2,7 +2,8 @@
 
 At each control period ``k`` (``t = k·dt``):
 
-1. task positions ``X(q)`` (forward kinematics), ``ẋ_des = f(X, t)`` from the episode's DS;
+1. task positions ``X(q)`` (one forward-kinematics pass, no Jacobian), ``ẋ_des = f(X, t)``
+   from the episode's DS;
 2. ``q̇ = ctrl.step(q, ẋ_des).qdot`` (wall time of the call recorded as the step latency);
 3. explicit Euler ``q ← clip(q + dt·q̇, lower, upper)`` — the clip to the position limits is
    applied after every integration step (the controller already bounds q̇ so that the limits
@@ -78,6 +79,13 @@ def _status_name(status: object) -> str:
     return str(name if name is not None else status).lower()
 
 
+def _hands(kin, task_frames: Sequence[int]) -> np.ndarray:
+    """Task-frame positions (n_arms, 3) [m, world] after ``kin.positions(q)`` (its FK pass
+    updates the frame placements; no Jacobian is needed for the DS)."""
+    oMf = kin.data.oMf
+    return np.array([oMf[f].translation for f in task_frames])
+
+
 def summarize(rec: EpisodeRecord) -> dict:
     """Per-episode metrics: collision, reach and stall per arm, clearance, latency."""
     final = np.linalg.norm(rec.hands[-1] - rec.targets[-1], axis=1)
@@ -141,6 +149,7 @@ def run_episode(
     gt = ground_truth or GroundTruth(scene)
     ds = episode.make_ds(gain=gain, max_speed=max_speed)
     kin = scene.kinematics()
+    task_frames = [scene.model.getFrameId(a.task_frame) for a in scene.arms]
     n_steps = round(episode.duration / dt)
     n, n_arms, n_pairs = scene.n_active, len(scene.arms), len(scene.arm_pairs)
     Q = np.empty((n_steps + 1, n))
@@ -160,9 +169,8 @@ def run_episode(
     gt_time = 0.0
     for k in range(n_steps):
         t = k * dt
-        kin.features_and_jacobian(q)
-        X, _ = kin.task()
-        H[k] = X
+        phi = kin.positions(q)
+        X = H[k] = _hands(kin, task_frames)
         TG[k] = ds.targets(t)
         xdot = ds(X, t)
         t0 = time.perf_counter()
@@ -172,8 +180,8 @@ def run_episode(
         gamma = np.atleast_1d(np.asarray(getattr(res, "gamma", []), dtype=float)).ravel()
         if gamma.size == n_pairs:
             G[k] = gamma
-        elif models:
-            G[k] = [m.gamma(q) for m in models]
+        elif models:  # Γ from the features of the FK pass above (same q)
+            G[k] = [m.gamma_from_features(phi) for m in models]
         status.append(_status_name(res.status))
         Qd[k] = qdot
         q = np.clip(q + dt * qdot, lower, upper)
@@ -185,9 +193,8 @@ def run_episode(
             c = gt.clearance(q)
             ct.append((k + 1) * dt)
             cv.append([c[p] for p in pairs])
-    kin.features_and_jacobian(q)
-    X, _ = kin.task()
-    H[n_steps] = X
+    kin.positions(q)
+    H[n_steps] = _hands(kin, task_frames)
     TG[n_steps] = ds.targets(n_steps * dt)
     obstacle_distance = None
     if episode.obstacles:
