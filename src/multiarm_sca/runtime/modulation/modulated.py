@@ -201,14 +201,18 @@ class ModulatedDS:
             return np.where(towards, 1.0 - rep * inv, np.abs(1.0 - inv)), 1.0 + inv
         return np.where(towards, 1.0 - rep * inv, 1.0), np.where(towards, 1.0 + inv, 1.0)
 
-    def _weighted_velocity(self, X: np.ndarray, G: np.ndarray, W: np.ndarray) -> np.ndarray:
-        """``ẋ̃_o = Σ wⁱ φⁱ ẋ_oⁱ(x)`` (N, d), ``φ = min(1, Γ^{−1/ρ})`` (zeros when nothing moves)."""
-        vo = np.zeros_like(X)
+    def _faded_velocities(self, X: np.ndarray, G: np.ndarray) -> np.ndarray:
+        """``φⁱ ẋ_oⁱ(x)`` (K, N, d), ``φ = min(1, Γ^{−1/ρ})`` (zeros for an obstacle at rest)."""
+        Vo = np.zeros((len(self.obstacles), *X.shape))
         for i, o in enumerate(self.obstacles):
             if o.is_moving:
                 fade = np.minimum(1.0, G[i] ** (-1.0 / o.reactivity))
-                vo += (W[i] * fade)[:, None] * o.point_velocity(X)
-        return vo
+                Vo[i] = fade[:, None] * o.point_velocity(X)
+        return Vo
+
+    def _weighted_velocity(self, X: np.ndarray, G: np.ndarray, W: np.ndarray) -> np.ndarray:
+        """``ẋ̃_o = Σ wⁱ φⁱ ẋ_oⁱ(x)`` (N, d) (zeros when nothing moves)."""
+        return np.einsum("kn,knd->nd", W, self._faded_velocities(X, G))
 
     def _product(self, F: np.ndarray, X: np.ndarray) -> np.ndarray:
         G, N, E0, den = self._geometry(X)
@@ -271,12 +275,7 @@ class ModulatedDS:
     def _directional(self, F: np.ndarray, X: np.ndarray) -> np.ndarray:
         G, N, E0, den = self._geometry(X)
         inv, rep = self._inverse_gamma(G, np.ones_like(G))
-        Vo = np.zeros((len(self.obstacles), *X.shape))
-        for i, o in enumerate(self.obstacles):
-            if o.is_moving:
-                Vo[i] = np.minimum(1.0, G[i] ** (-1.0 / o.reactivity))[:, None] * o.point_velocity(
-                    X
-                )
+        Vo = self._faded_velocities(X, G)
         Vrel = F[None] - Vo
         s = np.einsum("knd,knd->kn", N, Vrel)
         lam0, lam_t = self._eigenvalues(s < 0.0, inv, rep)
