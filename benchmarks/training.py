@@ -29,6 +29,7 @@ def run_one(cfg: dict) -> dict:
     """One fit + calibration + test-set metrics (runs in the worker process)."""
     from multiarm_sca.learning.baseline import SubsampleSVC
     from multiarm_sca.learning.data import load_pair_data
+    from multiarm_sca.learning.evaluation import evaluate_models
     from multiarm_sca.learning.metrics import classification_metrics
     from multiarm_sca.learning.workflow import train_pair_model
 
@@ -48,7 +49,7 @@ def run_one(cfg: dict) -> dict:
         calibrate_target=cfg["target"],
         n_jobs=cfg["jobs"],
         estimator=est,
-        out=cfg.get("model"),
+        out=cfg["model"],
     )
     res = {
         **cfg,
@@ -62,12 +63,13 @@ def run_one(cfg: dict) -> dict:
         "calibrated": {},
         "history": getattr(o.estimator, "history_", None),
     }
+    scene = data.scene
     del data
-    for name, path in cfg["tests"].items():
-        t = load_pair_data(path)
-        h = o.estimator.decision_function(t.X)
-        res["raw"][name] = classification_metrics(t.y, h)
-        res["calibrated"][name] = classification_metrics(t.y, h, o.offset)
+    # the test metrics of the exported model, with Γ from the runtime (h − offset = Γ − 1)
+    report = evaluate_models([cfg["model"]], list(cfg["tests"].values()), scene)
+    for name, (h, y) in zip(cfg["tests"], report.results[0].h_values.values(), strict=True):
+        res["raw"][name] = classification_metrics(y, h + o.offset)
+        res["calibrated"][name] = classification_metrics(y, h)
     res["peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return res
 
