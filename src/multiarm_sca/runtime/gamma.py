@@ -24,8 +24,7 @@ import numpy as np
 
 from multiarm_sca.runtime.checks import JointChecker
 from multiarm_sca.runtime.errors import ModelFormatError
-from multiarm_sca.runtime.model_file import ModelFile, read_model_file, validate_arrays
-from multiarm_sca.runtime.model_file import to_arrays as _to_arrays
+from multiarm_sca.runtime.model_file import ModelFile, read_model_file, to_arrays
 from multiarm_sca.scene import Scene
 
 #: rows of the batch evaluated at once in :meth:`GammaModel.gamma_batch`
@@ -104,7 +103,7 @@ class GammaModel:
     def from_model_file(cls, scene: Scene, model_file: ModelFile) -> GammaModel:
         """Build from a :class:`ModelFile` in memory (validated like a file, then checked
         against the scene)."""
-        validate_arrays(_to_arrays(model_file), None)
+        to_arrays(model_file)  # validates every field (the checksum it adds is its own)
         return cls(scene, model_file)
 
     @classmethod
