@@ -1,4 +1,4 @@
-"""Helpers shared by the dataset tests."""
+"""Helpers shared by the sampling and dataset tests."""
 
 from pathlib import Path
 

@@ -1,18 +1,15 @@
 """python-fcl cross-check labeller against the default coal labeller."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from _dataset_helpers import BOXES
 from multiarm_sca.sampling import BoundarySampler, CollisionLabeller, FclLabeller, make_chunk
 from multiarm_sca.scene import load_scene
 
-DATA = Path(__file__).parent / "data"
-
 
 def test_fcl_closed_form_boxes(rng):
-    scene = load_scene(DATA / "two_boxes.toml")
+    scene = load_scene(BOXES)
     Q = rng.uniform(0.0, 0.6, size=(2000, 2))
     Q = Q[np.abs(Q.sum(axis=1) - 0.8) > 1e-6]
     np.testing.assert_array_equal(FclLabeller(scene).label(Q), np.where(Q.sum(1) >= 0.8, -1, 1))

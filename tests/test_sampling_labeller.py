@@ -1,21 +1,18 @@
 """Collision labeller: closed-form answers on a hand-written scene, agreement with a plain
 ``pin.computeCollisions`` loop on panda-pair."""
 
-from pathlib import Path
-
 import numpy as np
 import pinocchio as pin
 import pytest
 
+from _dataset_helpers import BOXES, DATA
 from multiarm_sca.sampling import CollisionLabeller, SamplingError
 from multiarm_sca.scene import JointVectorError, load_scene
-
-DATA = Path(__file__).parent / "data"
 
 
 @pytest.fixture(scope="module")
 def boxes():
-    return load_scene(DATA / "two_boxes.toml")
+    return load_scene(BOXES)
 
 
 def _closed_form_grid(rng, n=4000):

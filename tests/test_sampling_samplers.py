@@ -1,10 +1,9 @@
 """Samplers: reproducibility per chunk, class ratios, boundary pairs, float32 exactness."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
+from _dataset_helpers import BOXES
 from multiarm_sca.sampling import (
     BalancedSampler,
     BoundarySampler,
@@ -19,12 +18,10 @@ from multiarm_sca.sampling import (
 from multiarm_sca.sampling.sampler import float32_limits
 from multiarm_sca.scene import load_scene
 
-DATA = Path(__file__).parent / "data"
-
 
 @pytest.fixture(scope="module")
 def boxes():
-    return load_scene(DATA / "two_boxes.toml")
+    return load_scene(BOXES)
 
 
 def test_chunk_rng_is_the_spawned_child():
