@@ -104,10 +104,7 @@ class Obstacle:
         self._scale = np.broadcast_to(m if self.boundary else 1.0 / m, (self.dim,)).copy()
         self._s_list = self._scale.tolist()
         self.motion = motion
-        self.center = c
-        self.orientation = rotation_matrix(orientation, self.dim)
-        self.linear_velocity = np.zeros(self.dim)
-        self.omega = np.zeros((self.dim, self.dim))
+        self.orientation = np.eye(self.dim)  # set_state sets the rest (and a given orientation)
         self.set_state(ObstacleState(c, velocity, orientation, angular_velocity))
         self.at_time(0.0)  # with a motion, start from its state at t = 0
 
