@@ -24,7 +24,7 @@ def sets(tmp_path_factory, balanced_4k):  # noqa: F811
     }
 
 
-def test_train_then_evaluate(sets, capsys):
+def test_train_then_evaluate(sets, capsys, panda_pair):
     d = sets["dir"]
     model = d / "m.npz"
     rc = main(
@@ -97,19 +97,13 @@ def test_train_then_evaluate(sets, capsys):
     assert "missed_collision" in table and "uniform uni" in table
     doc = json.loads(report.read_text())
     ds = open_dataset(sets["uniform"])
-    gm = load_model(model, _scene())
+    gm = load_model(model, panda_pair)
     expected = classification_metrics(ds.label, gm.gamma_batch(ds.q.astype(float)) - 1.0)
     got = doc["models"][1]["metrics"]["uniform uni"]
     for k in ("missed_collision_rate", "false_alarm_rate", "accuracy", "n_collided"):
         assert got[k] == pytest.approx(expected[k], nan_ok=True)
     for name in ("gamma_slice.png", "calibration_curve.png", "accuracy_vs_budget.png"):
         assert (plots / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-
-
-def _scene():
-    from multiarm_sca.scene import load_scene
-
-    return load_scene("panda-pair")
 
 
 def test_bad_inputs_give_one_line_errors(sets, capsys):
