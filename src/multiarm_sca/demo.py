@@ -1,9 +1,10 @@
 """``make demo``: the quick pipeline on the default scene.
 
 Runs ``multiarm-sca pipeline --scene panda-pair --preset quick --out demo-out`` (generate a
-20 k-point balanced dataset and small test sets, train a 500-vector model, evaluate it, run
+60 k-point balanced dataset and small test sets, train a 1000-vector model, evaluate it, run
 5 adversarial closed-loop episodes per scenario with and without the constraint, time the
-controller), through the same CLI a user calls; about two minutes on 2 cores. The report is
+controller), through the same CLI a user calls; a few minutes on 2 cores (the sizes are the
+``quick`` preset of :mod:`multiarm_sca.commands.pipeline`). The report is
 ``demo-out/report.md``.
 """
 
