@@ -57,7 +57,14 @@ def objective(
 ) -> float:
     """J(β, b) of the module docstring (float64 accumulation)."""
     f = K @ beta.astype(np.float32) + bias
-    loss = np.maximum(0.0, 1.0 - y * f.astype(np.float64))
+    return _objective_at(f.astype(np.float64), y, Kbb, C, beta)
+
+
+def _objective_at(
+    f: np.ndarray, y: np.ndarray, Kbb: np.ndarray, C: float, beta: np.ndarray
+) -> float:
+    """J(β, b) from the decision values ``f = Kβ + b`` (float64)."""
+    loss = np.maximum(0.0, 1.0 - y * f)
     return float(0.5 * beta @ Kbb @ beta + C * np.dot(loss, loss))
 
 
@@ -236,8 +243,7 @@ def solve_newton(
         beta_new = beta + t * dbeta
         bias_new = bias + t * db
         f_new = (K @ beta_new.astype(np.float32)).astype(np.float64) + bias_new  # no drift
-        loss = np.maximum(0.0, 1.0 - y * f_new)
-        j = float(0.5 * beta_new @ Kbb @ beta_new + C * np.dot(loss, loss))
+        j = _objective_at(f_new, y, Kbb, C, beta_new)
         if j >= j_prev:  # float32 round-off level reached: keep the previous iterate
             converged = True
             break
