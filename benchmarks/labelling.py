@@ -28,7 +28,6 @@ from multiarm_sca.sampling import (
     make_chunk,
     open_dataset,
 )
-from multiarm_sca.sampling.generate import compute_features
 from multiarm_sca.scene import load_scene
 
 PAPER_N = 5_400_000
@@ -108,7 +107,7 @@ def main() -> None:
     p = project[2][0].mean()
     rate2 = project[2][1]
     n_feat = 2000
-    _, t_feat = timed(compute_features, scene, Q[:n_feat])
+    _, t_feat = timed(scene.features, Q[:n_feat], False, np.float32)
     draws = 0.5 * PAPER_N / p
     t_label = draws / rate2
     t_phi = PAPER_N * t_feat / n_feat / 2  # two worker processes

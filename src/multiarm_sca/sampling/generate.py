@@ -71,16 +71,6 @@ def _worker_labeller(scene: Scene, arm_pair, n_threads: int) -> CollisionLabelle
     return cache[key]
 
 
-def compute_features(scene: Scene, Q: np.ndarray) -> np.ndarray:
-    """φ(Q) (N, n_features) float32 with a private evaluator (safe in threads)."""
-    kin = scene.kinematics()
-    Q = np.asarray(Q, dtype=float)
-    out = np.empty((len(Q), scene.n_features), dtype=np.float32)
-    for n in range(len(Q)):
-        out[n] = kin.positions(Q[n])
-    return out
-
-
 def make_chunk(
     scene: Scene | tuple[SceneSpec, str],
     sampler: Sampler,
@@ -107,7 +97,7 @@ def make_chunk(
     sc = _worker_scene(*scene) if isinstance(scene, tuple) else scene
     labeller = _worker_labeller(sc, arm_pair, n_threads)
     out = sampler.sample_chunk(sc, labeller, chunk_rng(seed, k), rows)
-    feats = compute_features(sc, out.q) if features else None
+    feats = sc.features(out.q, check=False, dtype=np.float32) if features else None
     return k, out.q, out.label, feats, (out.n_seen, out.n_seen_collided)
 
 
