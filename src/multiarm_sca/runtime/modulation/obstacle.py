@@ -50,6 +50,12 @@ def as_points(X: np.ndarray, dim: int) -> np.ndarray:
     return A
 
 
+def invert_gamma(g0: np.ndarray, grad0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Γ and ∇Γ of a boundary from Γ₀ (...) and ∇Γ₀ (..., d): ``1/Γ₀`` and ``−∇Γ₀/Γ₀²``."""
+    gb = 1.0 / np.maximum(g0, _TINY)
+    return gb, grad0 * (-(gb * gb))[..., None]
+
+
 def _positive(name: str, value) -> np.ndarray:
     v = np.asarray(value, dtype=float)
     if not np.all(np.isfinite(v)) or np.any(v <= 0):
@@ -158,10 +164,7 @@ class Obstacle:
         Y = ((X - self.center) @ self.orientation) * self._scale
         g0, grad0 = self._radial(Y)
         grad = (grad0 * self._scale) @ self.orientation.T
-        if self.boundary:
-            g0 = np.maximum(g0, _TINY)
-            return 1.0 / g0, grad * (-1.0 / (g0 * g0))[:, None]
-        return g0, grad
+        return invert_gamma(g0, grad) if self.boundary else (g0, grad)
 
     def _radial_point(self, y: list[float]) -> tuple[float, list[float]]:
         """:meth:`_radial` for one point on Python floats (subclasses may do it without numpy)."""

@@ -19,7 +19,7 @@ from operator import mul
 import numpy as np
 
 from multiarm_sca.runtime.modulation.errors import DimensionError, ObstacleSpecError
-from multiarm_sca.runtime.modulation.obstacle import _TINY, Obstacle
+from multiarm_sca.runtime.modulation.obstacle import _TINY, Obstacle, invert_gamma
 
 
 class SuperEllipsoid(Obstacle):
@@ -43,17 +43,11 @@ class SuperEllipsoid(Obstacle):
         self._ia_list = self._inv_axes.tolist()
 
     def _radial(self, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        Z = np.abs(Y) * self._inv_axes
-        if self.power == 1.0:
-            g = np.sqrt(np.einsum("ij,ij->i", Z, Z))
-            g = np.maximum(g, _TINY)
+        if self.power == 1.0:  # ellipsoid: a plain norm, fewer numpy calls
+            Z = Y * self._inv_axes
+            g = np.maximum(np.sqrt(np.einsum("ij,ij->i", Z, Z)), _TINY)
             return g, Y * (self._inv_axes * self._inv_axes) / g[:, None]
-        q = 2.0 * self.power
-        m = np.maximum(Z.max(axis=1), _TINY)
-        s = ((Z / m[:, None]) ** q).sum(axis=1)
-        g = np.maximum(m * s ** (1.0 / q), _TINY)
-        grad = np.sign(Y) * (Z / g[:, None]) ** (q - 1.0) * self._inv_axes
-        return g, grad
+        return superellipsoid_radial(Y, self._inv_axes, np.asarray(2.0 * self.power))
 
     def _radial_point(self, y: list[float]) -> tuple[float, list[float]]:
         ia = self._ia_list
@@ -106,15 +100,23 @@ def stacked_gamma_and_gradient(
     A = np.array([o._inv_axes for o in obstacles])[:, None, :]
     q = np.array([2.0 * o.power for o in obstacles])[:, None]
     Y = np.matmul(X[None] - C[:, None, :], R) * S
-    Z = np.abs(Y) * A
-    m = np.maximum(Z.max(axis=2), _TINY)
-    Zm = Z / m[..., None]
-    g = np.maximum(m * ((Zm ** q[..., None]).sum(axis=2)) ** (1.0 / q), _TINY)
-    grad = np.sign(Y) * (Z / g[..., None]) ** (q[..., None] - 1.0) * A
+    g, grad = superellipsoid_radial(Y, A, q)
     grad = np.matmul(grad * S, R.transpose(0, 2, 1))
     boundary = np.array([o.boundary for o in obstacles])
     if np.any(boundary):
-        gb = 1.0 / g
-        grad = np.where(boundary[:, None, None], -grad * (gb * gb)[..., None], grad)
+        gb, grad_b = invert_gamma(g, grad)
+        grad = np.where(boundary[:, None, None], grad_b, grad)
         g = np.where(boundary[:, None], gb, g)
+    return g, grad
+
+
+def superellipsoid_radial(
+    Y: np.ndarray, inv_axes: np.ndarray, q: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Γ₀ (..., N) and ∇_y Γ₀ (..., N, d) at Y (..., N, d) (module doc), ``1/a`` broadcast
+    against Y and ``q = 2p`` against Γ₀ (one obstacle, or a (K, N, d) stack of them)."""
+    Z = np.abs(Y) * inv_axes
+    m = np.maximum(Z.max(axis=-1), _TINY)
+    g = np.maximum(m * ((Z / m[..., None]) ** q[..., None]).sum(axis=-1) ** (1.0 / q), _TINY)
+    grad = np.sign(Y) * (Z / g[..., None]) ** (q[..., None] - 1.0) * inv_axes
     return g, grad
