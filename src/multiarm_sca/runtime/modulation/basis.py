@@ -57,5 +57,18 @@ def apply_modulation(
     F: np.ndarray, normals: np.ndarray, first: np.ndarray, lam0: np.ndarray, lam_t: np.ndarray
 ) -> np.ndarray:
     """``M f`` in closed form (N, d): ``λ_t f + (λ₀ − λ_t)(nᵀf / nᵀe₀) e₀``."""
-    a = np.einsum("ij,ij->i", normals, F) / np.einsum("ij,ij->i", normals, first)
-    return lam_t[:, None] * F + ((lam0 - lam_t) * a)[:, None] * first
+    s = np.einsum("ij,ij->i", normals, F)
+    return modulate(F, s, np.einsum("ij,ij->i", normals, first), first, lam0, lam_t)
+
+
+def modulate(
+    F: np.ndarray,
+    s: np.ndarray,
+    den: np.ndarray,
+    first: np.ndarray,
+    lam0: np.ndarray,
+    lam_t: np.ndarray,
+) -> np.ndarray:
+    """``λ_t f + (λ₀ − λ_t)(s / den) e₀`` from ``s = nᵀf`` and ``den = nᵀe₀`` already at hand
+    (any leading shape: F, first (..., d); s, den, λ (...))."""
+    return lam_t[..., None] * F + ((lam0 - lam_t) * s / den)[..., None] * first

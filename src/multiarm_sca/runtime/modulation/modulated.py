@@ -48,7 +48,7 @@ from operator import add, mul, sub
 
 import numpy as np
 
-from multiarm_sca.runtime.modulation.basis import build_modulation_matrix
+from multiarm_sca.runtime.modulation.basis import build_modulation_matrix, modulate
 from multiarm_sca.runtime.modulation.directional import directional_weighted_sum
 from multiarm_sca.runtime.modulation.errors import DimensionError, ObstacleSpecError
 from multiarm_sca.runtime.modulation.geometry import gammas_and_normals, reference_directions
@@ -224,7 +224,7 @@ class ModulatedDS:
         for i in range(len(self.obstacles)):
             s = np.einsum("nd,nd->n", N[i], V)
             lam0, lam_t = self._eigenvalues(s < 0.0, inv[i], rep[i])
-            V = lam_t[:, None] * V + ((lam0 - lam_t) * s / den[i])[:, None] * E0[i]
+            V = modulate(V, s, den[i], E0[i], lam0, lam_t)
         return V if vo is None else V + vo
 
     def _product_point(self, x: list[float], f: list[float]) -> list[float]:
@@ -279,5 +279,5 @@ class ModulatedDS:
         Vrel = F[None] - Vo
         s = np.einsum("knd,knd->kn", N, Vrel)
         lam0, lam_t = self._eigenvalues(s < 0.0, inv, rep)
-        Vs = lam_t[..., None] * Vrel + ((lam0 - lam_t) * s / den)[..., None] * E0 + Vo
+        Vs = modulate(Vrel, s, den, E0, lam0, lam_t) + Vo
         return directional_weighted_sum(F, Vs, inverse_distance_weights(G.T))
