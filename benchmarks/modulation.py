@@ -28,6 +28,7 @@ from multiarm_sca.runtime.modulation import (
     Ellipsoid,
     LinearDS,
     ModulatedDS,
+    Obstacle,
     Sphere,
     StarShaped,
     build_basis,
@@ -47,12 +48,12 @@ def _star_radius_gradient(U: np.ndarray) -> np.ndarray:
     return G
 
 
-def make_obstacles(dim: int, k: int, rng: np.random.Generator) -> list:
+def make_obstacles(dim: int, k: int, rng: np.random.Generator) -> list[Obstacle]:
     """k obstacles cycling sphere, rotated ellipsoid, smooth box, star, on a ring."""
     q, _ = np.linalg.qr(rng.normal(size=(dim, dim)))
     if np.linalg.det(q) < 0:
         q[:, 0] *= -1
-    out = []
+    out: list[Obstacle] = []
     for i in range(k):
         c = np.zeros(dim)
         ang = 2 * np.pi * i / max(k, 1)
@@ -117,7 +118,7 @@ def run(quick: bool) -> int:
             obs = make_obstacles(dim, k, rng)
             ds = ModulatedDS(LinearDS(np.zeros(dim)), obs)
             X = rng.uniform(-6, 6, size=(n_batch, dim))
-            X = X[np.stack([o.gamma(X) for o in obs]).min(axis=0) > 1.0]
+            X = X[ds.gammas(X).min(axis=1) > 1.0]
             ds.evaluate(X[:10])
             t_batch = _best(lambda ds=ds, X=X: ds.evaluate(X), 3 if quick else 5) / len(X)
             xs = X[:n_single]
