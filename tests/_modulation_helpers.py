@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from multiarm_sca.runtime.modulation import Cuboid, Ellipsoid, Sphere, StarShaped
+from multiarm_sca.runtime.modulation import Cuboid, Ellipsoid, Obstacle, Sphere, StarShaped
 
 STAR_AMPLITUDE = 0.35
 STAR_LOBES = 5
@@ -32,7 +32,7 @@ def star3d(center=(0.0, 0.0, 0.0), **kwargs) -> StarShaped:
     return StarShaped(center, radius, **kwargs)
 
 
-def all_shapes(dim: int, boundary: bool = False) -> list:
+def all_shapes(dim: int, boundary: bool = False) -> list[Obstacle]:
     """One obstacle of each kind in dimension ``dim``, rotated, with margins."""
     rng = np.random.default_rng(7)
     q, _ = np.linalg.qr(rng.normal(size=(dim, dim)))
@@ -40,7 +40,7 @@ def all_shapes(dim: int, boundary: bool = False) -> list:
         q[:, 0] *= -1
     c = rng.normal(size=dim)
     kw = {"boundary": boundary}
-    shapes = [
+    shapes: list[Obstacle] = [
         Sphere(c, 0.8, margin=1.2, **kw),
         Ellipsoid(c, np.linspace(0.5, 1.5, dim), orientation=q, **kw),
         Cuboid(c, np.linspace(0.6, 1.0, dim), orientation=q, margin=np.linspace(1, 1.3, dim), **kw),
@@ -52,7 +52,11 @@ def all_shapes(dim: int, boundary: bool = False) -> list:
     return shapes
 
 
+def point_min_gamma(obstacles, X) -> np.ndarray:
+    """Smallest Γ over the obstacles at each point of X (N, d) -> (N,)."""
+    return np.stack([o.gamma(X) for o in obstacles]).min(axis=0)
+
+
 def min_gamma(obstacles, X) -> float:
     """Smallest Γ over obstacles and points X (..., d)."""
-    P = X.reshape(-1, X.shape[-1])
-    return float(min(o.gamma(P).min() for o in obstacles))
+    return float(point_min_gamma(obstacles, X.reshape(-1, X.shape[-1])).min())

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from _modulation_helpers import min_gamma, star2d, star3d
+from _modulation_helpers import min_gamma, point_min_gamma, star2d, star3d
 from multiarm_sca.runtime.modulation import (
     ConstantTwist,
     Cuboid,
@@ -25,8 +25,7 @@ from multiarm_sca.runtime.modulation import (
 
 def _starts(obstacles, rng, n, low, high, dim):
     X = rng.uniform(low, high, size=(4 * n, dim))
-    free = np.stack([o.gamma(X) for o in obstacles]).min(axis=0) > 1.05
-    return X[free][:n]
+    return X[point_min_gamma(obstacles, X) > 1.05][:n]
 
 
 CONVEX_2D = [
@@ -139,7 +138,7 @@ def test_moving_and_rotating_obstacles_are_not_penetrated(combination):
     )
     for o in obs:
         o.at_time(0.0)
-    X0 = X0[np.stack([o.gamma(X0) for o in obs]).min(0) > 1.05]
+    X0 = X0[point_min_gamma(obs, X0) > 1.05]
     ds = ModulatedDS(LinearDS(att, max_speed=0.5), obs, combination=combination)
     T, X = integrate(ds, X0, 0.01, 800)
     assert len(X0) > 60
