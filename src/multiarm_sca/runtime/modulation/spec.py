@@ -5,9 +5,10 @@
     {"type": "ellipsoid", "center": [...], "axes": [...]}
     {"type": "superellipsoid", "center": [...], "axes": [...], "power": 2}
 
-Optional keys of every type: ``margin``, ``reactivity``, ``repulsion``, ``boundary``,
-``orientation`` (rotation matrix, or an angle [rad] in 2-D), ``velocity``, ``angular_velocity``
-(a constant twist from the given pose at t = 0 becomes a :class:`.ConstantTwist` motion).
+``power`` only for box and superellipsoid. Optional keys of every type: ``margin``,
+``reactivity``, ``repulsion``, ``boundary``, ``orientation`` (rotation matrix, or an angle [rad]
+in 2-D), ``velocity``, ``angular_velocity`` (a constant twist from the given pose at t = 0
+becomes a :class:`.ConstantTwist` motion).
 Lengths in metres, velocities in m/s and rad/s.
 """
 
@@ -26,14 +27,15 @@ from multiarm_sca.runtime.modulation.superellipsoid import (
     SuperEllipsoid,
 )
 
-_SHAPES: dict[str, tuple[type[SuperEllipsoid], tuple[str, ...]]] = {
-    "sphere": (Sphere, ("radius",)),
-    "ellipsoid": (Ellipsoid, ("axes",)),
-    "box": (Cuboid, ("half_sizes",)),
-    "cuboid": (Cuboid, ("half_sizes",)),
-    "superellipsoid": (SuperEllipsoid, ("axes",)),
+#: type -> (class, required keys, keys of its own besides the common ones)
+_SHAPES: dict[str, tuple[type[SuperEllipsoid], tuple[str, ...], tuple[str, ...]]] = {
+    "sphere": (Sphere, ("radius",), ()),
+    "ellipsoid": (Ellipsoid, ("axes",), ()),
+    "box": (Cuboid, ("half_sizes",), ("power",)),
+    "cuboid": (Cuboid, ("half_sizes",), ("power",)),
+    "superellipsoid": (SuperEllipsoid, ("axes",), ("power",)),
 }
-_OPTIONAL = ("margin", "reactivity", "repulsion", "boundary", "orientation", "power")
+_OPTIONAL = ("margin", "reactivity", "repulsion", "boundary", "orientation")
 
 
 def build_obstacle(spec: Mapping[str, Any]) -> Obstacle:
@@ -45,17 +47,16 @@ def build_obstacle(spec: Mapping[str, Any]) -> Obstacle:
     kind = str(spec.get("type", "")).lower()
     if kind not in _SHAPES:
         raise ObstacleSpecError("type", spec.get("type"), f"choose one of {sorted(_SHAPES)}")
-    cls, required = _SHAPES[kind]
-    allowed = {"type", "center", *required, *_OPTIONAL, "velocity", "angular_velocity"}
+    cls, required, own = _SHAPES[kind]
+    optional = (*_OPTIONAL, *own)
+    allowed = {"type", "center", *required, *optional, "velocity", "angular_velocity"}
     unknown = sorted(set(spec) - allowed)
     if unknown:
         raise ObstacleSpecError(kind, unknown, f"unknown keys; allowed: {sorted(allowed)}")
     missing = [k for k in ("center", *required) if k not in spec]
     if missing:
         raise ObstacleSpecError(kind, missing, "missing keys")
-    kwargs = {k: spec[k] for k in _OPTIONAL if k in spec}
-    if kind == "sphere" and "power" in kwargs:
-        raise ObstacleSpecError("power", kwargs["power"], "a sphere has no power")
+    kwargs = {k: spec[k] for k in optional if k in spec}
     if "velocity" in spec or "angular_velocity" in spec:
         kwargs["motion"] = ConstantTwist(
             spec["center"],
