@@ -11,15 +11,11 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from multiarm_sca.runtime.modulation.obstacle import _TINY, Obstacle
+from multiarm_sca.runtime.modulation.obstacle import Obstacle, unit
 from multiarm_sca.runtime.modulation.superellipsoid import (
     SuperEllipsoid,
     stacked_gamma_and_gradient,
 )
-
-
-def _unit(V: np.ndarray) -> np.ndarray:
-    return V / np.maximum(np.sqrt(np.einsum("...i,...i->...", V, V)), _TINY)[..., None]
 
 
 def gammas_and_normals(
@@ -30,7 +26,7 @@ def gammas_and_normals(
     supers = [o for o in obstacles if isinstance(o, SuperEllipsoid)]
     if len(supers) == k:
         G, grad = stacked_gamma_and_gradient(supers, X)
-        return G, _unit(grad)
+        return G, unit(grad)
     G = np.empty((k, X.shape[0]))
     grad = np.empty((k, *X.shape))
     stack = [i for i, o in enumerate(obstacles) if isinstance(o, SuperEllipsoid)]
@@ -39,10 +35,10 @@ def gammas_and_normals(
     for i, o in enumerate(obstacles):
         if not isinstance(o, SuperEllipsoid):
             G[i], grad[i] = o._gamma_and_gradient(X)
-    return G, _unit(grad)
+    return G, unit(grad)
 
 
 def reference_directions(obstacles: Sequence[Obstacle], X: np.ndarray) -> np.ndarray:
     """r = (x − x_ref)/‖x − x_ref‖ (K, N, d) at X (N, d)."""
     C = np.array([o.reference_point for o in obstacles])
-    return _unit(X[None] - C[:, None, :])
+    return unit(X[None] - C[:, None, :])

@@ -50,6 +50,11 @@ def as_points(X: np.ndarray, dim: int) -> np.ndarray:
     return A
 
 
+def unit(V: np.ndarray) -> np.ndarray:
+    """Rows of V (..., d) scaled to unit length (a zero row stays zero)."""
+    return V / np.maximum(np.sqrt(np.einsum("...i,...i->...", V, V)), _TINY)[..., None]
+
+
 def invert_gamma(g0: np.ndarray, grad0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Γ and ∇Γ of a boundary from Γ₀ (...) and ∇Γ₀ (..., d): ``1/Γ₀`` and ``−∇Γ₀/Γ₀²``."""
     gb = 1.0 / np.maximum(g0, _TINY)
@@ -197,13 +202,11 @@ class Obstacle:
 
     def normal(self, X: np.ndarray) -> np.ndarray:
         """Unit normal ``∇Γ/‖∇Γ‖`` (N, d), pointing into the free space."""
-        grad = self.gamma_and_gradient(X)[1]
-        return grad / np.maximum(np.linalg.norm(grad, axis=1), _TINY)[:, None]
+        return unit(self.gamma_and_gradient(X)[1])
 
     def reference_direction(self, X: np.ndarray) -> np.ndarray:
         """``r = (x − x_ref)/‖x − x_ref‖`` (N, d)."""
-        D = as_points(X, self.dim) - self.center
-        return D / np.maximum(np.sqrt(np.einsum("ij,ij->i", D, D)), _TINY)[:, None]
+        return unit(as_points(X, self.dim) - self.center)
 
     def surface_point(self, X: np.ndarray) -> np.ndarray:
         """The surface point on the ray from the reference point through each x (N, d) [m].
