@@ -48,21 +48,42 @@ def test_feature_jacobian_matches_finite_differences(name):
         np.testing.assert_allclose(jac, fd, atol=1e-7)
 
 
-def test_task_jacobian_matches_pinocchio(panda_pair):
+@pytest.mark.parametrize("name", ["panda-pair", "baxter", "panda-trio"])
+def test_task_jacobian_matches_pinocchio(name):
     import pinocchio as pin
 
-    s = panda_pair
+    s = load_scene(name)
     q = np.random.default_rng(0).uniform(s.lower, s.upper)
     kin = s.kinematics()
     kin.features_and_jacobian(q)
     pos, jac = kin.task(twist=True)
     m, d = s.model, s.model.createData()
-    pin.computeJointJacobians(m, d, q)
+    pin.computeJointJacobians(m, d, s.to_pinocchio(q))
     pin.updateFramePlacements(m, d)
     for a, fid in enumerate(s._task_frames):
         np.testing.assert_allclose(pos[a], d.oMf[fid].translation, atol=1e-12)
         ref = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
-        np.testing.assert_allclose(jac[a], ref, atol=1e-12)
+        np.testing.assert_allclose(jac[a], s.from_pinocchio(ref), atol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["panda-pair", "baxter"])
+def test_strided_frame_reads_equal_one_by_one_reads(name):
+    """The one-view read of the frame placements gives what one call per frame gives (the
+    fallback path), for φ, ∂φ/∂q and the task frames, over several configurations."""
+    s = load_scene(name)
+    fast, slow = s.kinematics(), s.kinematics()
+    assert fast._translations is not None  # Pinocchio's layout is the strided one here
+    slow._translations = None
+    rng = np.random.default_rng(3)
+    for q in rng.uniform(s.lower, s.upper, (5, s.n_active)):
+        for kin in (fast, slow):
+            kin.features_and_jacobian(q)
+        np.testing.assert_array_equal(fast.phi, slow.phi)
+        np.testing.assert_array_equal(fast.jac, slow.jac)
+        for a, b in zip(fast.task(twist=True), slow.task(twist=True), strict=True):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(fast.positions(q), slow.positions(q))
+        np.testing.assert_array_equal(fast.positions(q), fast.phi)
 
 
 def test_features_batched_equals_single(panda_pair):

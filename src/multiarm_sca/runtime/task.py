@@ -1,16 +1,15 @@
 """Task-frame Jacobians of every arm from the forward-kinematics pass of the features.
 
-After ``scene.kinematics().features_and_jacobian(q)`` (which runs Pinocchio's
-``computeJointJacobians`` and ``updateFramePlacements``), the Jacobian of each task frame is
-read with ``getFrameJacobian(..., LOCAL_WORLD_ALIGNED)``: rows 0–2 map q̇ to the linear velocity
-of the frame origin [m/s], rows 3–5 to the angular velocity [rad/s], both in world axes — the
-same quantity as ``Kinematics.task()``, written straight into a preallocated block.
+After ``scene.kinematics().features_and_jacobian(q)`` the task-frame origins have been
+computed with the key points (one pass, see :class:`~multiarm_sca.scene.Kinematics`):
+rows 0–2 of each arm's block map q̇ to the linear velocity of the frame origin [m/s], rows 3–5
+(twists) to the angular velocity [rad/s], both in world axes — Pinocchio's
+``LOCAL_WORLD_ALIGNED`` frame Jacobian — written straight into a preallocated block.
 """
 
 from __future__ import annotations
 
 import numpy as np
-import pinocchio as pin
 
 from multiarm_sca.scene import Kinematics
 
@@ -27,21 +26,19 @@ class TaskJacobians:
     def __init__(self, kin: Kinematics, twist: bool = False, out: np.ndarray | None = None):
         scene = kin.scene
         self.kin = kin
+        self.twist = bool(twist)
         self.rows = 6 if twist else 3
-        self._frames = [scene.model.getFrameId(a.task_frame) for a in scene.arms]
-        self._perm = None if np.array_equal(
-            scene.to_pinocchio(np.arange(scene.n_active)), np.arange(scene.n_active)
-        ) else scene.from_pinocchio(np.arange(scene.n_active))  # fmt: skip
-        shape = (len(self._frames) * self.rows, scene.n_active)
+        self.n_arms = len(scene.arms)
+        shape = (self.n_arms * self.rows, scene.n_active)
         if out is not None and out.shape != shape:
             raise ValueError(f"out has shape {out.shape}, expected {shape}")
         self.out = np.zeros(shape) if out is None else out
+        r = self.rows
+        self._blocks = [self.out[a * r : (a + 1) * r] for a in range(self.n_arms)]
 
     def __call__(self) -> np.ndarray:
         """The stacked Jacobian for the q of the last FK pass (buffer reused)."""
-        model, data, r = self.kin.model, self.kin.data, self.rows
-        out = self.out
-        for a, fid in enumerate(self._frames):
-            J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
-            out[a * r : (a + 1) * r] = J[:r] if self._perm is None else J[:r, self._perm]
-        return out
+        _, TJ = self.kin.task(self.twist)
+        for a, block in enumerate(self._blocks):
+            block[:] = TJ[a]
+        return self.out

@@ -299,9 +299,7 @@ class Scene:
         self.n_features = 3 * self.n_points
         mask = np.zeros((self.n_points, model.nv))
         for k, jid in enumerate(parents):
-            for s in model.supports[jid]:
-                if s > 0:
-                    mask[k, model.joints[s].idx_v] = 1.0
+            mask[k] = _support_mask(model, jid)
         self._point_mask = mask
         self._task_frames = []
         for arm in self.arms:
@@ -524,7 +522,10 @@ class Kinematics:
     The same code computes features for training (:meth:`Scene.features`) and at run time.
     Jacobians are derived from Pinocchio's joint Jacobians (``computeJointJacobians``, world
     frame): for a point p attached to the chain, ``J_p = J_v − [p]× J_ω`` over its supporting
-    joints. Not thread-safe: create one per thread with :meth:`Scene.kinematics`.
+    joints. The key points and the task-frame origins are computed together in one pass, and
+    their positions are read from Pinocchio's frame placements through one strided view (see
+    :func:`frame_translations`). Not thread-safe: create one per thread with
+    :meth:`Scene.kinematics`.
     """
 
     def __reduce__(self):
@@ -532,45 +533,57 @@ class Kinematics:
 
     def __init__(self, scene: Scene):
         self.scene = scene
-        self.model = scene.model
-        self.data = scene.model.createData()
-        n = scene.n_points
-        self._fids = [int(f) for f in scene._point_frames]
-        self._task_frames = [int(f) for f in scene._task_frames]
-        self._oMf = self.data.oMf
-        self._P = np.empty((n, 3))
-        # S (3n × 6) maps the world-frame joint Jacobian (6 × nv) to the point Jacobians:
-        # rows [I₃, −[p]×] per point, so that J_p = S_k J = J_v − [p]× J_ω.
-        S = np.zeros((n, 3, 6))
-        S[:, :, :3] = np.eye(3)
-        self._S = S
-        # −[p]× = [[0, z, −y], [−z, 0, x], [y, −x, 0]]
-        self._skew_rows = np.array([0, 0, 1, 1, 2, 2])
-        self._skew_cols = np.array([4, 5, 3, 5, 3, 4])
-        self._skew_src = np.array([2, 1, 2, 0, 1, 0])
-        self._skew_sign = np.array([1.0, -1.0, -1.0, 1.0, 1.0, -1.0])
-        self._mask = np.repeat(scene._point_mask, 3, axis=0)  # (3n, nv)
-        n_arms = len(scene.arms)
+        self.model = model = scene.model
+        self.data = data = model.createData()
+        n, n_arms = scene.n_points, len(scene.arms)
+        self._n = n
+        # key points first, then the task-frame origins
+        self._fids = np.concatenate(
+            [scene._point_frames, np.asarray(scene._task_frames, dtype=np.intp)]
+        )
+        task_mask = np.zeros((n_arms, model.nv))
+        for a, fid in enumerate(scene._task_frames):
+            task_mask[a] = _support_mask(model, model.frames[fid].parentJoint)
+        self._task_angular_mask = task_mask
+        mask = np.vstack([scene._point_mask, task_mask])  # (n + n_arms, nv)
+        self._mask = np.repeat(mask, 3, axis=0)  # (3(n + n_arms), nv)
+        self._oMf = data.oMf
+        self._translations = frame_translations(model, data)
+        m = n + n_arms
+        self._P = np.empty((m, 3))
+        # −[p]× = Σ_c p_c G_c: the (m, 9) product P @ G reshaped to (3m, 3) stacks −[p_k]×
+        G = np.zeros((3, 3, 3))
+        for c in range(3):
+            e = np.zeros(3)
+            e[c] = 1.0
+            G[c] = -_skew(e)
+        self._G = G.reshape(3, 9)
+        self._Px = np.empty((m, 9))
+        self._Jp = np.empty((m, 3, model.nv))
         self._T = np.empty((n_arms, 3))
         self._TJ = np.empty((n_arms, 6, scene.n_active))
         self.phi = np.empty(scene.n_features)
         self.jac = np.empty((scene.n_features, scene.n_active))
 
+    def _fill_points(self) -> np.ndarray:
+        """Positions (world) of the key points and task-frame origins after an FK pass."""
+        P = self._P
+        if self._translations is not None:
+            np.take(self._translations, self._fids, axis=0, out=P)
+        else:  # the placements are not one strided block: read them one by one
+            oMf = self._oMf
+            for k, f in enumerate(self._fids.tolist()):
+                P[k] = oMf[f].translation
+        return P
+
     def positions(self, q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """φ(q) without Jacobian (q in scene order, unchecked), into ``out`` if given."""
         pin.framesForwardKinematics(self.model, self.data, self.scene.to_pinocchio(q))
-        self._fill_points()
-        phi = self._express(self._P).ravel()
+        phi = self._express(self._fill_points()[: self._n]).ravel()
         if out is None:
             return phi.copy()
         out[:] = phi
         return out
-
-    def _fill_points(self) -> None:
-        P = self._P
-        oMf = self._oMf
-        for k, f in enumerate(self._fids):
-            P[k] = oMf[f].translation
 
     def _express(self, P: np.ndarray) -> np.ndarray:
         sc = self.scene
@@ -581,32 +594,90 @@ class Kinematics:
     def features_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(φ(q) (n_features,), ∂φ/∂q (n_features, n_active)); buffers are reused per call."""
         sc = self.scene
-        pin.computeJointJacobians(self.model, self.data, sc.to_pinocchio(q))
-        pin.updateFramePlacements(self.model, self.data)
-        self._fill_points()
-        P = self._P
-        S = self._S
-        S[:, self._skew_rows, self._skew_cols] = P[:, self._skew_src] * self._skew_sign
-        jac = (S.reshape(-1, 6) @ self.data.J) * self._mask
+        model, data = self.model, self.data
+        pin.computeJointJacobians(model, data, sc.to_pinocchio(q))
+        pin.updateFramePlacements(model, data)
+        P = self._fill_points()
+        J = data.J
+        # J_p = J_v − [p]× J_ω for every point: (3m, 3) @ (3, nv), then J_v and the supports
+        np.dot(P, self._G, out=self._Px)
+        Jp = self._Jp
+        np.dot(self._Px.reshape(-1, 3), J[3:], out=Jp.reshape(-1, model.nv))
+        Jp += J[:3]
+        flat = Jp.reshape(-1, model.nv)
+        flat *= self._mask
+        nf = sc.n_features
+        jac = flat[:nf]
         if not sc._base_identity:
             R = sc.base_rotation
-            jac = (R.T @ jac.reshape(sc.n_points, 3, -1)).reshape(sc.n_features, -1)
-        if not sc._identity:
-            jac = jac[:, sc._perm]
-        self.phi[:] = self._express(P).ravel()
-        self.jac[:] = jac
+            jac = (R.T @ jac.reshape(sc.n_points, 3, -1)).reshape(nf, -1)
+        if sc._identity:
+            self.jac[:] = jac
+        else:
+            self.jac[:] = jac[:, sc._perm]
+        self.phi[:] = self._express(P[: self._n]).ravel()
         return self.phi, self.jac
 
     def task(self, twist: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Task frames after :meth:`features_and_jacobian` (same q): positions (n_arms, 3)
-        [m, world] and Jacobians (n_arms, 3 or 6, n_active) (Pinocchio's
-        ``LOCAL_WORLD_ALIGNED`` frame Jacobian: linear velocity of the frame origin; with
-        ``twist`` also the angular velocity, world axes). Buffers are reused."""
+        [m, world] and Jacobians (n_arms, 3 or 6, n_active): rows 0–2 map q̇ to the linear
+        velocity of the frame origin [m/s], rows 3–5 (with ``twist``) to the angular velocity
+        [rad/s], world axes (Pinocchio's ``LOCAL_WORLD_ALIGNED`` frame Jacobian). Buffers are
+        reused."""
         sc = self.scene
-        model, data, oMf = self.model, self.data, self._oMf
         T, TJ = self._T, self._TJ
-        for a, fid in enumerate(self._task_frames):
-            T[a] = oMf[fid].translation
-            J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
-            TJ[a] = J if sc._identity else J[:, sc._perm]
+        T[:] = self._P[self._n :]
+        lin = self._Jp[self._n :]
+        if sc._identity:
+            TJ[:, :3] = lin
+        else:
+            TJ[:, :3] = lin[:, :, sc._perm]
+        if twist:
+            ang = self.data.J[3:][None] * self._task_angular_mask[:, None, :]
+            TJ[:, 3:] = ang if sc._identity else ang[:, :, sc._perm]
         return T, TJ if twist else TJ[:, :3]
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """[v]×: the matrix of v × ·."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def _support_mask(model, joint_id: int) -> np.ndarray:
+    """(nv,) 1 on the velocity indices of the joints that move ``joint_id``, else 0."""
+    mask = np.zeros(model.nv)
+    for s in model.supports[joint_id]:
+        if s > 0:
+            j = model.joints[s]
+            mask[j.idx_v : j.idx_v + j.nv] = 1.0
+    return mask
+
+
+def frame_translations(model, data) -> np.ndarray | None:
+    """A read-only (n_frames, 3) view of the translations of ``data.oMf``, or None.
+
+    Pinocchio keeps the frame placements in one contiguous vector and exposes each
+    translation as a view into it; when the views are evenly strided (checked here for every
+    frame, and their values against the one-by-one reads after a forward-kinematics pass),
+    one strided view reads all of them at once instead of one Python call per frame. The view
+    is valid while ``data`` lives (Pinocchio never reallocates the vector of a Data object).
+    """
+    oMf = data.oMf
+    nf = model.nframes
+    views = [oMf[i].translation for i in range(nf)]
+    addr = np.array([v.__array_interface__["data"][0] for v in views], dtype=np.int64)
+    first = views[0]
+    if first.strides != (8,) or first.dtype != np.float64:
+        return None
+    stride = int(addr[1] - addr[0]) if nf > 1 else 24
+    if stride < 24 or stride % 8 or np.any(addr != addr[0] + stride * np.arange(nf)):
+        return None
+    view = np.lib.stride_tricks.as_strided(
+        first, shape=(nf, 3), strides=(stride, 8), writeable=False
+    )
+    q = 0.5 * (model.lowerPositionLimit + model.upperPositionLimit)
+    q = np.where(np.isfinite(q), q, 0.0)
+    pin.framesForwardKinematics(model, data, q)
+    if not np.array_equal(view, np.array([oMf[i].translation for i in range(nf)])):
+        return None
+    return view
