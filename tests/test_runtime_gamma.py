@@ -45,11 +45,14 @@ def test_value_matches_the_format_formula(panda_pair, pair_model, rng):
 
 def test_gradient_matches_finite_differences(panda_pair, pair_model, rng):
     mf, model = pair_model
+    assert model._f32_ok  # standardised data: the float32 gradient path
     for q in interior(panda_pair, rng, 5):
         _, grad = model.gamma_and_grad(q)
         fd = central_difference(lambda p: reference_gamma(panda_pair, mf, p), q)
         assert np.linalg.norm(grad) > 1e-2
-        np.testing.assert_allclose(grad, fd, rtol=0, atol=1e-7 * max(1.0, np.abs(fd).max()))
+        # the gradient mat-vec runs in float32: a relative ~1e-6 of the largest component
+        scale = max(1.0, np.abs(fd).max())
+        np.testing.assert_allclose(grad, fd, rtol=0, atol=1e-5 * scale)
 
 
 def test_gradient_from_shared_features_equals_the_direct_call(panda_pair, pair_model, rng):
@@ -80,6 +83,7 @@ def test_zero_coefficients_and_far_configurations(panda_pair, rng):
         panda_pair, x[None], np.array([-2.0]), 0.5, bias=1.0,
         feature_mean=mf.feature_mean, feature_scale=scale,
     )  # fmt: skip
+    assert not far._f32_ok  # γ‖xᵢ‖² ≫ F32_GX2_MAX: the float64 gradient path
     value, grad = far.gamma_and_grad(q)
     # the expansion ‖x‖² − 2x·xᵢ + ‖xᵢ‖² loses ~eps·γ‖x‖² ≈ 1e-10 relative here
     assert value == pytest.approx(0.0, abs=1e-8) and np.all(np.isfinite(grad))

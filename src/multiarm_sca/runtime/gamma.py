@@ -13,6 +13,13 @@ construction: with ``A = 2γ X / s`` (rows scaled, columns divided by s) and
 ``wᵢ = |cᵢ| kᵢ = exp(A φ_c + a − γ‖x‖²)``; then ``h = σ·w + bias`` (σ = sign c) and
 ``∂h/∂φ_c = Bᵀw − 2γ (σ·w) x / s`` with ``B = σ ⊙ A``. One mat-vec for the distances, one for
 the gradient, no Python loop over support vectors; buffers are preallocated.
+
+Precision. Γ is computed in float64 everywhere (``gamma``, ``gamma_and_grad`` and
+``gamma_batch`` agree to rounding). The gradient mat-vec ``Bᵀw`` runs in float32 (B stored
+transposed, ``(n_feat, n_sv)``): it shrinks the memory one step streams through the cache by a
+third and changes ∇Γ by ~1e-6 of its largest component (tested against finite differences),
+far below what the constraint direction needs. Where γ‖x‖² of the query or of a support vector
+exceeds ``F32_GX2_MAX`` (far outside standardised data) the gradient is computed in float64.
 """
 
 from __future__ import annotations
@@ -31,6 +38,10 @@ from multiarm_sca.scene import Scene
 BATCH_CHUNK = 2048
 #: above this value of γ‖x‖² the factor exp(−γ‖x‖²) is applied before the exponential
 _SHIFT_MAX = 300.0
+#: the float32 gradient is used while γ‖x‖² of the query and of every support vector stay below
+#: this (standardised data: γ‖x‖² ≈ γ·n_feat ≈ 2); beyond it float64 avoids the cancellation
+#: of the two ~γ‖x‖-sized terms of ∂h/∂x
+F32_GX2_MAX = 100.0
 
 
 class GammaModel:
@@ -83,14 +94,19 @@ class GammaModel:
         self._sign = np.sign(coef)
         A = (2.0 * gamma) * X * self._inv_scale  # (n_sv, n_feat)
         a = np.log(np.abs(coef)) - gamma * np.einsum("ij,ij->i", X, X) - A @ mu
-        # [A | a] acting on [φ_c; 1]: the exponent offsets come with the mat-vec
-        self._Aa = np.ascontiguousarray(np.hstack([A, a[:, None]]))
-        self._B = np.ascontiguousarray(self._sign[:, None] * A)
-        self._BT = self._B.T
+        # [A | a]ᵀ acting on [φ_c; 1] from the left: the exponent offsets come with the mat-vec
+        self._Ta = np.ascontiguousarray(np.vstack([A.T, a[None, :]]))  # (n_feat + 1, n_sv)
+        BT = np.ascontiguousarray((self._sign[:, None] * A).T)  # (n_feat, n_sv)
+        self._BT = BT
+        self._BT32 = BT.astype(np.float32)
+        sv_gx2 = gamma * np.einsum("ij,ij->i", X, X)
+        self._f32_ok = bool(len(sv_gx2) == 0 or sv_gx2.max() <= F32_GX2_MAX)
         self._const = 1.0 + float(mf.bias) - float(mf.offset)
         # buffers
         self._phi1 = np.ones(self.n_features + 1)
         self._w = np.empty(self.n_support)
+        self._w32 = np.empty(self.n_support, dtype=np.float32)
+        self._g32 = np.empty(self.n_features, dtype=np.float32)
         self._d = np.empty(self.n_features)
         self._v = np.empty(self.n_features)
         self._gphi = np.empty(self.n_features)
@@ -140,10 +156,10 @@ class GammaModel:
         return cls.from_model_file(scene, mf)
 
     # ------------------------------------------------------------------ evaluation
-    def _weights(self, phi_c: np.ndarray) -> tuple[float, float]:
+    def _weights(self, phi_c: np.ndarray) -> tuple[float, float, float]:
         """Fill ``_w`` with ``exp(A φ_c + a)`` and ``_v`` with ``(φ_c − μ)/s²`` (= x/s).
 
-        Returns ``(f, S)`` with ``f = exp(−γ‖x‖²)`` and ``S = σ·w``, so that
+        Returns ``(f, S, γ‖x‖²)`` with ``f = exp(−γ‖x‖²)`` and ``S = σ·w``, so that
         ``h − bias = f·S`` (the factor f is applied to scalars only, not to the n_sv vector).
         """
         d = self._d
@@ -153,21 +169,21 @@ class GammaModel:
         gx2 = self._rbf_gamma * float(d @ v)
         w = self._w
         self._phi1[:-1] = phi_c
-        np.dot(self._Aa, self._phi1, out=w)
+        np.dot(self._phi1, self._Ta, out=w)
         if gx2 < _SHIFT_MAX:
             f = math.exp(-gx2)
         else:  # far from the data: apply the factor before exp to avoid overflow
             w -= gx2
             f = 1.0
         np.exp(w, out=w)
-        return f, float(self._sign @ w)
+        return f, float(self._sign @ w), gx2
 
     def _select(self, phi: np.ndarray) -> np.ndarray:
         return phi if self._all_columns else phi[self.columns]
 
     def gamma_from_features(self, phi: np.ndarray) -> float:
         """Γ from the full scene feature vector φ (n_features of the scene,)."""
-        f, S = self._weights(self._select(phi))
+        f, S, _ = self._weights(self._select(phi))
         return self._const + f * S
 
     def gamma_and_grad_from_features(
@@ -185,13 +201,19 @@ class GammaModel:
             (Γ, ∇Γ) with ∇Γ = ∂Γ/∂q in scene order [1/rad or 1/m], zero on the joints of arms
             the model does not cover.
         """
-        f, S = self._weights(self._select(phi))
+        f, S, gx2 = self._weights(self._select(phi))
         g = self._gphi
-        np.dot(self._BT, self._w, out=g)  # Σ σᵢ wᵢ Aᵢ
-        g -= (2.0 * self._rbf_gamma * S) * self._v
+        if self._f32_ok and gx2 <= F32_GX2_MAX:
+            w32 = self._w32
+            np.multiply(self._w, f, out=w32, casting="same_kind")  # |cᵢ| kᵢ ≤ |cᵢ|: no overflow
+            np.dot(self._BT32, w32, out=self._g32)  # Σ σᵢ |cᵢ| kᵢ Aᵢ
+            g[:] = self._g32
+        else:
+            np.dot(self._BT, self._w, out=g)
+            g *= f
+        g -= (2.0 * self._rbf_gamma * f * S) * self._v
         grad = self._grad if out is None else out
         np.dot(g, jac if self._all_columns else jac[self.columns], out=grad)
-        grad *= f
         return self._const + f * S, grad
 
     def gamma(self, q: np.ndarray) -> float:
@@ -220,8 +242,8 @@ class GammaModel:
             Fc = F[start : start + BATCH_CHUNK]
             Fc = Fc if self._all_columns else Fc[:, self.columns]
             D = Fc - self._mean
-            E = Fc @ self._Aa[:, :-1].T
-            E += self._Aa[:, -1]
+            E = Fc @ self._Ta[:-1]
+            E += self._Ta[-1]
             E -= (self._rbf_gamma * np.einsum("ij,ij,j->i", D, D, self._inv_scale2))[:, None]
             np.exp(E, out=E)
             out[start : start + len(Fc)] = E @ self._sign
