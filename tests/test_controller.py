@@ -77,6 +77,10 @@ def test_barrier_bound_closed_form():
     rate_max = 1.0 * 2.0 + 2.0 * 0.5
     assert b.upper_bounds(np.array([0.5]), g, lo, hi)[0] == pytest.approx(-0.5 * rate_max)
     assert b.upper_bounds(np.array([3.0]), g, lo, hi)[0] == pytest.approx(10 * math.log(2))
+    # Γ̇_max is the largest ∇Γᵀq̇ over the box: its corners, for random gradients
+    corners = np.array(np.meshgrid(*zip(lo, hi, strict=True))).reshape(3, -1).T
+    for grad in np.random.default_rng(4).normal(size=(20, 3)):
+        assert b.best_rate(grad, lo, hi) == pytest.approx(float((corners @ grad).max()))
 
 
 def test_velocity_bounds_closed_form():

@@ -77,9 +77,9 @@ class BarrierSettings:
 
     @staticmethod
     def best_rate(grad: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
-        """Γ̇_max = Σⱼ max(∇Γⱼ lⱼ, ∇Γⱼ uⱼ) = max(∇Γ, 0)·u + min(∇Γ, 0)·l for a box
+        """Γ̇_max = Σⱼ max(∇Γⱼ lⱼ, ∇Γⱼ uⱼ) = Σⱼ ∇Γⱼ·(uⱼ if ∇Γⱼ > 0 else lⱼ) for a box
         l ≤ 0 ≤ u [1/s]."""
-        return float(np.maximum(grad, 0.0) @ hi) + float(np.minimum(grad, 0.0) @ lo)
+        return float(np.where(grad > 0.0, hi, lo) @ grad)
 
     def upper_bounds(
         self,

@@ -281,7 +281,9 @@ class SelfCollisionController:
     def _collision_ok(self, qp: ControlQP, qdot: np.ndarray) -> bool:
         if not qp.n_in:
             return True
-        return float((qp.C[:, : len(qdot)] @ qdot - qp.u).max()) <= self._solver.tol
+        rows = qp.C[:, : len(qdot)] @ qdot
+        rows -= qp.u
+        return max(rows.tolist()) <= self._solver.tol  # (a short list: faster than ndarray.max)
 
     # ------------------------------------------------------------------ step
     def step(self, q: np.ndarray, xdot_des: np.ndarray) -> StepResult:
