@@ -207,3 +207,50 @@ def test_scene_and_kinematics_survive_pickling(panda_pair):
     phi, jac = kin.features_and_jacobian(Q[1])
     np.testing.assert_array_equal(phi, s.features(Q[1]))
     np.testing.assert_allclose(jac, s.feature_jacobian(Q[1]), atol=1e-12)
+
+
+def test_inter_arm_distances_and_their_pullback(panda_pair):
+    """ψ's distances equal the pairwise norms, and the pullback is the transposed Jacobian
+    (finite differences on φ_c)."""
+    from multiarm_sca.scene.distances import (
+        DistanceMap,
+        check_pairs,
+        inter_arm_pairs,
+        point_distances,
+        with_distances,
+    )
+
+    s = panda_pair
+    pairs = s.distance_pairs(["right", "left"])  # order of the names does not matter
+    np.testing.assert_array_equal(pairs, inter_arm_pairs(6, 6))
+    assert pairs[:3].tolist() == [[0, 6], [0, 7], [0, 8]] and len(pairs) == 36
+    assert check_pairs(pairs, 12) is None and "outside" in check_pairs(pairs, 11)
+    with pytest.raises(SceneError, match="two different arms"):
+        s.distance_pairs(["left", "left"])
+    rng = np.random.default_rng(5)
+    Q = rng.uniform(s.lower, s.upper, (4, s.n_active))
+    F = s.features(Q)
+    P = F.reshape(4, 12, 3)
+    ref = np.linalg.norm(P[:, pairs[:, 0]] - P[:, pairs[:, 1]], axis=-1)
+    np.testing.assert_allclose(point_distances(F, pairs), ref, atol=1e-15)
+    psi = with_distances(F.astype(np.float32), pairs)
+    assert psi.dtype == np.float32 and psi.shape == (4, 72)
+    np.testing.assert_allclose(psi[:, 36:], ref, atol=1e-6)
+    dm = DistanceMap(pairs, 36)
+    d = np.empty(36)
+    phi = F[0]
+    dm.values(phi, d)
+    np.testing.assert_allclose(d, ref[0], atol=1e-15)
+    g_d = rng.normal(size=36)
+    g = dm.pullback(g_d, np.zeros(36))
+    eps = 1e-7
+    fd = np.empty(36)
+    for k in range(36):
+        e = np.zeros(36)
+        e[k] = eps
+        fd[k] = (
+            g_d
+            @ (point_distances((phi + e)[None], pairs) - point_distances((phi - e)[None], pairs))[0]
+            / (2 * eps)
+        )
+    np.testing.assert_allclose(g, fd, atol=1e-6)

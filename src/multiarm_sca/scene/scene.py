@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from multiarm_sca.scene.distances import inter_arm_pairs
 from multiarm_sca.scene.errors import JointVectorError, SceneError
 from multiarm_sca.scene.spec import SceneSpec
 from multiarm_sca.scene.urdf import SEP, merge_urdfs, prefixed, srdf_disabled_pairs
@@ -332,6 +333,16 @@ class Scene:
         idx = sorted(self.arm_index(a) for a in arms)
         pts = np.flatnonzero(np.isin(self.point_arm, idx))
         return (3 * pts[:, None] + np.arange(3)[None, :]).ravel()
+
+    def distance_pairs(self, arms) -> np.ndarray:
+        """(k, 2) point-index pairs into the points of ``feature_columns(arms)`` of two arms:
+        every key point of the first arm with every key point of the second (see
+        :mod:`multiarm_sca.scene.distances`)."""
+        idx = sorted(self.arm_index(a) for a in arms)
+        if len(idx) != 2 or idx[0] == idx[1]:
+            raise SceneError(f"distance pairs need two different arms, got {list(arms)}")
+        n_a, n_b = (int(np.count_nonzero(self.point_arm == a)) for a in idx)
+        return inter_arm_pairs(n_a, n_b)
 
     def arm_index(self, arm) -> int:
         if isinstance(arm, int | np.integer):
