@@ -40,7 +40,39 @@ def test_round_trip_exact(tmp_path, mf):
     assert back.arms == ("left", "right")
     assert back.scene_fingerprint == mf.scene_fingerprint
     assert back.metadata == json.loads(json.dumps(mf.metadata))
-    assert back.format_version == 1 and back.n_support == 30 and back.n_features == 36
+    assert back.format_version == 2 and back.n_support == 30 and back.n_features == 36
+    assert back.distance_pairs.shape == (0, 2)
+
+
+def test_version_1_files_are_read_as_key_points_only(tmp_path, mf):
+    path = save_model(tmp_path / "m.npz", mf)
+    raw = _raw(path)
+    raw.pop("distance_pairs")
+    raw["format_version"] = np.array(1, dtype=np.int64)
+    _rewrite(path, raw, fix_checksum=True)
+    back = read_model_file(path)
+    assert back.format_version == 1 and back.distance_pairs.shape == (0, 2)
+    np.testing.assert_array_equal(back.support_vectors, mf.support_vectors)
+    raw["distance_pairs"] = np.zeros((0, 2), np.int64)  # a v1 file has no such key
+    _rewrite(path, raw, fix_checksum=True)
+    with pytest.raises(ModelFormatError, match=r"unexpected key.*distance_pairs"):
+        read_model_file(path)
+
+
+def test_distance_pairs_must_match_the_feature_count(tmp_path, mf):
+    pairs = np.array([[0, 6], [1, 7]], dtype=np.int64)
+    mf.distance_pairs = pairs
+    with pytest.raises(ModelFormatError, match=r"make 38 features, the support vectors have 36"):
+        save_model(tmp_path / "m.npz", mf)
+    mf.support_vectors = np.hstack([mf.support_vectors, np.ones((30, 2))])
+    mf.feature_mean = np.append(mf.feature_mean, [0.5, 0.5])
+    mf.feature_scale = np.append(mf.feature_scale, [1.0, 1.0])
+    back = read_model_file(save_model(tmp_path / "m.npz", mf))
+    np.testing.assert_array_equal(back.distance_pairs, pairs)
+    for bad, message in (([[0, 12], [1, 7]], "outside 0…11"), ([[3, 3], [1, 7]], "itself")):
+        mf.distance_pairs = np.array(bad, dtype=np.int64)
+        with pytest.raises(ModelFormatError, match=message):
+            save_model(tmp_path / "m.npz", mf)
 
 
 def test_stored_keys_dtypes_and_checksum_follow_the_spec(tmp_path, mf):
@@ -48,7 +80,8 @@ def test_stored_keys_dtypes_and_checksum_follow_the_spec(tmp_path, mf):
     raw = _raw(path)
     assert sorted(raw) == sorted(KEYS)
     assert str(raw["format"]) == "multiarm-sca-gamma"
-    assert raw["format_version"].dtype == np.int64 and int(raw["format_version"]) == 1
+    assert raw["format_version"].dtype == np.int64 and int(raw["format_version"]) == 2
+    assert raw["distance_pairs"].dtype == np.int64 and raw["distance_pairs"].shape == (0, 2)
     assert raw["support_vectors"].dtype == np.float64
     assert raw["feature_columns"].dtype == np.int64
     assert raw["arms"].tolist() == ["left", "right"]
@@ -81,7 +114,7 @@ def test_corrupted_content_fails_the_checksum(tmp_path, mf):
         (lambda a: a.pop("coef"), "missing key"),
         (lambda a: a.update(extra=np.zeros(2)), "unexpected key"),
         (lambda a: a.update(format=np.array("other")), "format is 'other'"),
-        (lambda a: a.update(format_version=np.array(2, dtype=np.int64)), "format version 2"),
+        (lambda a: a.update(format_version=np.array(3, dtype=np.int64)), "format version 3"),
         (lambda a: a.update(coef=a["coef"].astype(np.float32)), "'coef' has dtype float32"),
         (lambda a: a.update(coef=a["coef"][:-1]), "'coef' has shape"),
         (lambda a: a.update(feature_mean=a["feature_mean"][:-1]), "'feature_mean' has shape"),

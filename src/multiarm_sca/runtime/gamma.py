@@ -1,11 +1,13 @@
 """The boundary function Γ of one arm pair and its exact joint-space gradient.
 
-For a model covering arms (a, b) of a scene, with ``φ(q)`` the scene's key-point features::
+For a model covering arms (a, b) of a scene, with ``φ(q)`` the scene's key-point features and
+ψ the model's input map (the pair's key points, then the distances of its ``distance_pairs``,
+see :mod:`multiarm_sca.scene.distances`; the key points alone if there are none)::
 
-    x(q)  = (φ(q)[cols] − μ) / s                                       (n_feat,)
+    φ_c   = φ(q)[cols],   x(q) = (ψ(φ_c) − μ) / s                          (n_feat,)
     h(x)  = Σᵢ cᵢ exp(−γ ‖x − xᵢ‖²) + bias
     Γ(q)  = 1 + h(x(q)) − offset                (Γ < 1 collided, Γ = 1 boundary, Γ > 1 free)
-    ∇Γ(q) = (∂φ[cols]/∂q)ᵀ ((∂h/∂x) / s),   ∂h/∂x = −2γ Σᵢ cᵢ kᵢ (x − xᵢ)
+    ∇Γ(q) = (∂φ_c/∂q)ᵀ (∂ψ/∂φ_c)ᵀ ((∂h/∂x) / s),   ∂h/∂x = −2γ Σᵢ cᵢ kᵢ (x − xᵢ)
 
 Evaluation uses ``‖x − xᵢ‖² = ‖x‖² − 2 xᵢ·x + ‖xᵢ‖²`` with the constants folded in at
 construction: with ``A = 2γ X / s`` (rows scaled, columns divided by s) and
@@ -33,6 +35,7 @@ from multiarm_sca.runtime.checks import JointChecker
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.model_file import ModelFile, read_model_file, to_arrays
 from multiarm_sca.scene import Scene
+from multiarm_sca.scene.distances import DistanceMap, with_distances
 
 #: rows of the batch evaluated at once in :meth:`GammaModel.gamma_batch`
 BATCH_CHUNK = 2048
@@ -56,6 +59,7 @@ class GammaModel:
         model_file: the model content.
         arms: names of the two arms; ``pair``: their indices (a < b).
         columns: feature columns of ``scene.features()`` the model reads.
+        distance_pairs: (k, 2) point pairs of those columns whose distances ψ appends.
         joint_index: scene joint indices of the two arms (∇Γ is zero elsewhere).
         n_support, n_features: sizes.
         path: the file it was loaded from (``None`` for arrays).
@@ -74,6 +78,11 @@ class GammaModel:
         self._all_columns = bool(
             len(self.columns) == scene.n_features
             and np.array_equal(self.columns, np.arange(scene.n_features))
+        )
+        self.distance_pairs = np.asarray(mf.distance_pairs, dtype=np.intp).reshape(-1, 2)
+        self._n_in = len(self.columns)
+        self._dist = (
+            DistanceMap(self.distance_pairs, self._n_in) if len(self.distance_pairs) else None
         )
         self.joint_index = np.concatenate(
             [np.arange(scene.n_active)[scene.arms[a].index] for a in self.pair]
@@ -104,6 +113,7 @@ class GammaModel:
         self._const = 1.0 + float(mf.bias) - float(mf.offset)
         # buffers
         self._phi1 = np.ones(self.n_features + 1)
+        self._psi = np.empty(self.n_features)
         self._w = np.empty(self.n_support)
         self._w32 = np.empty(self.n_support, dtype=np.float32)
         self._g32 = np.empty(self.n_features, dtype=np.float32)
@@ -134,12 +144,15 @@ class GammaModel:
         feature_mean: np.ndarray | None = None,
         feature_scale: np.ndarray | None = None,
         arms: tuple[str, str] | None = None,
+        distances: bool = False,
     ) -> GammaModel:
         """Build from plain arrays: ``arms`` defaults to the first two arms of the scene, the
-        feature columns to ``scene.feature_columns(arms)``, mean to 0 and scale to 1."""
+        feature columns to ``scene.feature_columns(arms)``, mean to 0 and scale to 1; with
+        ``distances`` ψ appends the inter-arm key-point distances (``scene.distance_pairs``)."""
         arms = arms or (scene.arms[0].name, scene.arms[1].name)
         cols = scene.feature_columns(list(arms))
-        n = len(cols)
+        pairs = scene.distance_pairs(list(arms)) if distances else np.zeros((0, 2), np.int64)
+        n = len(cols) + len(pairs)
         mf = ModelFile(
             support_vectors=np.asarray(support_vectors, dtype=float),
             coef=np.asarray(coef, dtype=float),
@@ -149,6 +162,7 @@ class GammaModel:
             feature_mean=np.zeros(n) if feature_mean is None else feature_mean,
             feature_scale=np.ones(n) if feature_scale is None else feature_scale,
             feature_columns=cols,
+            distance_pairs=pairs,
             arms=(str(arms[0]), str(arms[1])),
             scene_fingerprint=scene.fingerprint,
             metadata={"scene": scene.name, "feature_spec": scene.feature_spec()},
@@ -178,12 +192,19 @@ class GammaModel:
         np.exp(w, out=w)
         return f, float(self._sign @ w), gx2
 
-    def _select(self, phi: np.ndarray) -> np.ndarray:
-        return phi if self._all_columns else phi[self.columns]
+    def _input(self, phi: np.ndarray) -> np.ndarray:
+        """ψ(φ_c) (n_feat,) from the scene's φ (a buffer when distances are appended)."""
+        phi_c = phi if self._all_columns else phi[self.columns]
+        if self._dist is None:
+            return phi_c
+        psi = self._psi
+        psi[: self._n_in] = phi_c
+        self._dist.values(phi_c, psi[self._n_in :])
+        return psi
 
     def gamma_from_features(self, phi: np.ndarray) -> float:
         """Γ from the full scene feature vector φ (n_features of the scene,)."""
-        f, S, _ = self._weights(self._select(phi))
+        f, S, _ = self._weights(self._input(phi))
         return self._const + f * S
 
     def gamma_and_grad_from_features(
@@ -201,7 +222,7 @@ class GammaModel:
             (Γ, ∇Γ) with ∇Γ = ∂Γ/∂q in scene order [1/rad or 1/m], zero on the joints of arms
             the model does not cover.
         """
-        f, S, gx2 = self._weights(self._select(phi))
+        f, S, gx2 = self._weights(self._input(phi))
         g = self._gphi
         if self._f32_ok and gx2 <= F32_GX2_MAX:
             w32 = self._w32
@@ -212,6 +233,8 @@ class GammaModel:
             np.dot(self._BT, self._w, out=g)
             g *= f
         g -= (2.0 * self._rbf_gamma * f * S) * self._v
+        if self._dist is not None:  # chain rule through the distances: ∂h/∂φ_c
+            g = self._dist.pullback(g[self._n_in :], g[: self._n_in])
         grad = self._grad if out is None else out
         np.dot(g, jac if self._all_columns else jac[self.columns], out=grad)
         return self._const + f * S, grad
@@ -241,6 +264,8 @@ class GammaModel:
         for start in range(0, F.shape[0], BATCH_CHUNK):
             Fc = F[start : start + BATCH_CHUNK]
             Fc = Fc if self._all_columns else Fc[:, self.columns]
+            if self._dist is not None:
+                Fc = with_distances(Fc, self.distance_pairs)
             D = Fc - self._mean
             E = Fc @ self._Ta[:-1]
             E += self._Ta[-1]

@@ -1,18 +1,24 @@
-"""The Γ model file, format v1: one ``.npz`` per arm-pair model, plain arrays, no pickle.
+"""The Γ model file, format v2: one ``.npz`` per arm-pair model, plain arrays, no pickle.
 
 Decision function (float64)::
 
-    x    = (φ(q)[feature_columns] − feature_mean) / feature_scale        (n_feat,)
+    φ_c  = φ(q)[feature_columns]                         key points of the two arms (3m,)
+    ψ    = [φ_c ; ‖p_i − p_j‖ for (i, j) in distance_pairs]   (n_feat = 3m + k,)
+    x    = (ψ − feature_mean) / feature_scale
     h(x) = Σᵢ coef[i] · exp(−rbf_gamma · ‖x − support_vectors[i]‖²) + bias
     Γ(q) = 1 + h(x) − offset
 
-``Γ < 1`` collided, ``Γ = 1`` boundary, ``Γ > 1`` free. Keys (exact names, see
-``MODEL_FORMAT``): ``format`` (``"multiarm-sca-gamma"``), ``format_version`` (int64, 1),
+(p_i: point i of φ_c; see :mod:`multiarm_sca.scene.distances`). ``Γ < 1`` collided, ``Γ = 1``
+boundary, ``Γ > 1`` free. Keys (exact names, see ``MODEL_FORMAT``): ``format``
+(``"multiarm-sca-gamma"``), ``format_version`` (int64, 2),
 ``support_vectors`` (float64 (n_sv, n_feat)), ``coef`` (float64 (n_sv,)), ``rbf_gamma``,
 ``bias``, ``offset`` (float64 scalars), ``feature_mean``, ``feature_scale`` (float64 (n_feat,)),
-``feature_columns`` (int64 (n_feat,)), ``arms`` (str (2,)), ``scene_fingerprint`` (str),
-``metadata`` (str, JSON object) and ``checksum``: the hex SHA-256 over every other key, sorted
-by name, of ``name.encode() + array.tobytes() + str(dtype).encode() + str(shape).encode()``.
+``feature_columns`` (int64 (3m,)), ``distance_pairs`` (int64 (k, 2), k may be 0),
+``arms`` (str (2,)), ``scene_fingerprint`` (str), ``metadata`` (str, JSON object) and
+``checksum``: the hex SHA-256 over every other key, sorted by name, of
+``name.encode() + array.tobytes() + str(dtype).encode() + str(shape).encode()``.
+Version 1 files (no ``distance_pairs``: x from the key points alone) are read as well; files
+are always written as version 2.
 
 The writer (:func:`save_model`) validates before writing and writes atomically; the reader
 (:func:`read_model_file`) validates keys, dtypes, shapes, finiteness, ``feature_scale > 0`` and
@@ -34,9 +40,12 @@ from typing import Any
 import numpy as np
 
 from multiarm_sca.runtime.errors import ModelFormatError
+from multiarm_sca.scene.distances import check_pairs
 
 FORMAT = "multiarm-sca-gamma"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: versions this package reads
+READ_VERSIONS = (1, 2)
 
 #: key -> (dtype kind, ndim) of the stored arrays ("U": unicode string)
 _SCHEMA: dict[str, tuple[str, int]] = {
@@ -50,11 +59,18 @@ _SCHEMA: dict[str, tuple[str, int]] = {
     "feature_mean": ("f", 1),
     "feature_scale": ("f", 1),
     "feature_columns": ("i", 1),
+    "distance_pairs": ("i", 2),
     "arms": ("U", 1),
     "scene_fingerprint": ("U", 0),
     "metadata": ("U", 0),
 }
 KEYS = (*_SCHEMA, "checksum")
+#: keys a version-1 file does not have
+_NEW_IN_V2 = ("distance_pairs",)
+
+
+def _no_pairs() -> np.ndarray:
+    return np.zeros((0, 2), dtype=np.int64)
 
 
 @dataclass
@@ -67,13 +83,15 @@ class ModelFile:
         rbf_gamma: RBF kernel parameter (scaled space), > 0.
         bias: bias of h.
         offset: calibration offset ≥ 0 subtracted from Γ (0 if uncalibrated).
-        feature_mean, feature_scale: (n_feat,) feature standardisation, scale > 0.
-        feature_columns: (n_feat,) columns of ``scene.features()`` the model reads.
+        feature_mean, feature_scale: (n_feat,) standardisation of ψ, scale > 0.
+        feature_columns: (3m,) columns of ``scene.features()`` the model reads (m key points).
+        distance_pairs: (k, 2) pairs of those points whose distances follow them in ψ
+            (n_feat = 3m + k; empty: the key points alone).
         arms: names of the two arms the model covers.
         scene_fingerprint: ``scene.fingerprint`` at training time.
         metadata: JSON-serialisable dict (scene name, feature_spec, training settings,
             metrics, package version, created).
-        format_version: format version of the file (1).
+        format_version: format version of the file it was read from (written: 2).
     """
 
     support_vectors: np.ndarray
@@ -87,6 +105,7 @@ class ModelFile:
     arms: tuple[str, str]
     scene_fingerprint: str
     metadata: dict[str, Any] = field(default_factory=dict)
+    distance_pairs: np.ndarray = field(default_factory=_no_pairs)
     format_version: int = FORMAT_VERSION
 
     @property
@@ -130,7 +149,7 @@ def to_arrays(model: ModelFile, path: str | Path | None = None) -> dict[str, np.
     try:
         arrays: dict[str, np.ndarray] = {
             "format": np.array(FORMAT),
-            "format_version": np.array(model.format_version, dtype=np.int64),
+            "format_version": np.array(FORMAT_VERSION, dtype=np.int64),
             "support_vectors": np.asarray(model.support_vectors, dtype=np.float64),
             "coef": np.asarray(model.coef, dtype=np.float64),
             "rbf_gamma": np.array(model.rbf_gamma, dtype=np.float64),
@@ -139,6 +158,7 @@ def to_arrays(model: ModelFile, path: str | Path | None = None) -> dict[str, np.
             "feature_mean": np.asarray(model.feature_mean, dtype=np.float64),
             "feature_scale": np.asarray(model.feature_scale, dtype=np.float64),
             "feature_columns": np.asarray(model.feature_columns, dtype=np.int64),
+            "distance_pairs": np.asarray(model.distance_pairs, dtype=np.int64).reshape(-1, 2),
             "arms": np.asarray([str(a) for a in model.arms]),
             "scene_fingerprint": np.array(str(model.scene_fingerprint)),
             "metadata": np.array(metadata),
@@ -159,7 +179,12 @@ def validate_arrays(
     def fail(problem: str) -> None:
         raise ModelFormatError(path, problem)
 
-    expected = set(_SCHEMA) | ({"checksum"} if check_sum else set())
+    a_version = arrays.get("format_version")
+    version = FORMAT_VERSION
+    if a_version is not None and a_version.dtype.kind in "iu" and a_version.ndim == 0:
+        version = int(a_version)
+    schema = {k: v for k, v in _SCHEMA.items() if version >= 2 or k not in _NEW_IN_V2}
+    expected = set(schema) | ({"checksum"} if check_sum else set())
     missing = sorted(expected - set(arrays))
     if missing:
         fail(f"missing key(s) {', '.join(missing)}")
@@ -169,13 +194,12 @@ def validate_arrays(
     if arrays["format"].dtype.kind == "U" and arrays["format"].ndim == 0:
         if str(arrays["format"]) != FORMAT:
             fail(f"format is '{arrays['format']}', expected '{FORMAT}'")
-    a_version = arrays["format_version"]
-    if a_version.dtype.kind in "iu" and a_version.ndim == 0 and int(a_version) != FORMAT_VERSION:
+    if version not in READ_VERSIONS:
         fail(
-            f"format version {int(a_version)} is not supported "
-            f"(this package reads version {FORMAT_VERSION})"
+            f"format version {version} is not supported "
+            f"(this package reads versions {', '.join(map(str, READ_VERSIONS))})"
         )
-    for name, (kind, ndim) in _SCHEMA.items():
+    for name, (kind, ndim) in schema.items():
         a = arrays[name]
         if a.dtype.kind != kind or (kind != "U" and a.dtype.itemsize != 8):
             want = {"f": "float64", "i": "int64", "U": "str"}[kind]
@@ -190,9 +214,22 @@ def validate_arrays(
         fail(f"'support_vectors' has shape {sv.shape}: it needs at least one vector and feature")
     if arrays["coef"].shape != (n_sv,):
         fail(f"'coef' has shape {arrays['coef'].shape}, expected ({n_sv},) like support_vectors")
-    for name in ("feature_mean", "feature_scale", "feature_columns"):
+    for name in ("feature_mean", "feature_scale"):
         if arrays[name].shape != (n_feat,):
             fail(f"'{name}' has shape {arrays[name].shape}, expected ({n_feat},)")
+    pairs = arrays["distance_pairs"] if "distance_pairs" in arrays else _no_pairs()
+    n_cols = arrays["feature_columns"].shape[0]
+    if n_cols + len(pairs) != n_feat:
+        fail(
+            f"'feature_columns' ({n_cols}) and 'distance_pairs' ({len(pairs)}) make "
+            f"{n_cols + len(pairs)} features, the support vectors have {n_feat}"
+        )
+    if len(pairs):
+        if n_cols % 3:
+            fail(f"'feature_columns' has {n_cols} entries: distances need whole points (3 each)")
+        problem = check_pairs(pairs, n_cols // 3)
+        if problem:
+            fail(f"'distance_pairs': {problem}")
     if np.any(arrays["feature_scale"] <= 0):
         fail("'feature_scale' must be > 0")
     if float(arrays["rbf_gamma"]) <= 0:
@@ -238,12 +275,15 @@ def from_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = None
         arms=(str(arms[0]), str(arms[1])),
         scene_fingerprint=str(arrays["scene_fingerprint"]),
         metadata=json.loads(str(arrays["metadata"])),
+        distance_pairs=np.array(arrays["distance_pairs"])
+        if "distance_pairs" in arrays
+        else _no_pairs(),
         format_version=int(arrays["format_version"]),
     )
 
 
 def save_model(path: str | Path, model: ModelFile) -> Path:
-    """Validate ``model`` and write it to ``path`` (format v1, written atomically: a temporary
+    """Validate ``model`` and write it to ``path`` (format v2, written atomically: a temporary
     file in the same folder, then renamed). Returns the path."""
     path = Path(path)
     arrays = to_arrays(model, path)
