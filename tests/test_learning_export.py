@@ -43,6 +43,41 @@ def test_loaded_model_gamma_equals_estimator(fitted, pair_data, tmp_path, rng):
     assert meta["training"]["budget"] == 80
 
 
+def test_distance_input_model_round_trips_to_1e9(balanced_4k, tmp_path, rng):  # noqa: F811
+    """ψ = key points + inter-arm distances: the runtime computes the distances itself from q
+    and gives the estimator's Γ to 1e-9, with a gradient that matches finite differences."""
+    data = load_pair_data(balanced_4k, with_q=True, distances=True)
+    scene = data.scene
+    assert data.X.shape[1] == 36 + 36 and data.distance_pairs.shape == (36, 2)
+    est = BudgetedSVC(budget=80, gamma=0.015, C=10.0, n_init=1500, random_state=0)
+    est.fit(data.X, data.y)
+    path = export_model(
+        tmp_path / "d.npz", est, scene, data.arms, offset=0.1, distance_pairs=data.distance_pairs
+    )
+    model = load_model(path, scene)
+    np.testing.assert_array_equal(model.distance_pairs, scene.distance_pairs(["left", "right"]))
+    Q = np.concatenate([data.q[:200], rng.uniform(scene.lower, scene.upper, (200, 14))])
+    F = scene.features(Q)
+    X = np.hstack(
+        [
+            F,
+            np.linalg.norm(
+                F[:, :18].reshape(-1, 6, 1, 3) - F[:, 18:].reshape(-1, 1, 6, 3), axis=-1
+            ).reshape(-1, 36),
+        ]
+    )
+    expected = 1.0 + est.decision_function(X) - 0.1
+    np.testing.assert_allclose(model.gamma_batch(Q), expected, rtol=0, atol=1e-9)
+    q = Q[0]
+    value, grad = model.gamma_and_grad(q)
+    assert abs(value - expected[0]) < 1e-9
+    eps = 1e-6
+    fd = [(model.gamma(q + eps * e) - model.gamma(q - eps * e)) / (2 * eps) for e in np.eye(14)]
+    np.testing.assert_allclose(grad, fd, rtol=0, atol=1e-5 * max(1.0, np.abs(fd).max()))
+    with pytest.raises(LearningError, match=r"72 features.*36 key-point columns"):
+        export_model(tmp_path / "x.npz", est, scene, data.arms)  # the pairs are needed
+
+
 def test_baseline_svc_exports_like_libsvm(pair_data, tmp_path):
     from sklearn.svm import SVC
 
@@ -108,13 +143,13 @@ def test_edited_file_is_refused(fitted, pair_data, tmp_path):
 def test_wrong_version_is_refused(fitted, pair_data, tmp_path):
     path = export_model(tmp_path / "m.npz", fitted, pair_data.scene, pair_data.arms)
 
-    def v2(a):
-        a["format_version"] = np.array(2, dtype=np.int64)
+    def v3(a):
+        a["format_version"] = np.array(3, dtype=np.int64)
 
-    _rewrite(path, tmp_path / "v2.npz", v2, fix_checksum=True)
-    with pytest.raises(ModelFormatError, match="version 2"):
-        load_model(tmp_path / "v2.npz", pair_data.scene)
-    assert zipfile.is_zipfile(tmp_path / "v2.npz")
+    _rewrite(path, tmp_path / "v3.npz", v3, fix_checksum=True)
+    with pytest.raises(ModelFormatError, match="version 3"):
+        load_model(tmp_path / "v3.npz", pair_data.scene)
+    assert zipfile.is_zipfile(tmp_path / "v3.npz")
 
 
 def test_export_checks_classes_and_features(pair_data, tmp_path):
@@ -123,7 +158,7 @@ def test_export_checks_classes_and_features(pair_data, tmp_path):
     with pytest.raises(LearningError, match="classes"):
         export_model(tmp_path / "x.npz", est, pair_data.scene, pair_data.arms)
     est.fit(pair_data.X[:400, :30], pair_data.y[:400])
-    with pytest.raises(LearningError, match="30 features"):
+    with pytest.raises(LearningError, match=r"30 features.* 36 key-point columns"):
         export_model(tmp_path / "x.npz", est, pair_data.scene, pair_data.arms)
 
 

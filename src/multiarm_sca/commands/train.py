@@ -5,12 +5,17 @@ from __future__ import annotations
 import argparse
 
 DESCRIPTION = """\
-Train the boundary function Γ(q) = 1 + h(φ(q)) − offset of one arm pair: a budgeted RBF SVM on
-the standardised key-point features of the dataset (all rows, streamed through float32 kernel
-blocks; at most --budget basis vectors), then a conservative calibration offset chosen on a
-held-out split so that at most --calibrate-target of its collided configurations are called
-free, then metrics on another held-out split, then export to a model file (format v1, read by
-the runtime's load_model).
+Train the boundary function Γ(q) = 1 + h(ψ(φ(q))) − offset of one arm pair: a budgeted RBF SVM
+on the standardised model input ψ (all rows, streamed through float32 kernel blocks; at most
+--budget basis vectors), then a conservative calibration offset chosen on a held-out split so
+that at most --calibrate-target of its collided configurations are called free, then metrics
+on another held-out split, then export to a model file (format v2, read by the runtime's
+load_model).
+
+Input ψ (--input): 'points+distances' (default) is the pair's key points followed by the
+distances between every key point of one arm and every key point of the other (panda-pair:
+36 + 36 = 72 values; more accurate, about twice the Γ evaluation cost per basis vector);
+'points' is the key points alone (36 values).
 
 Splits: --calibration-fraction and --test-fraction of the rows are held out; the rest trains.
 """
@@ -41,9 +46,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--budget", type=int, default=3000, help="max basis vectors (default 3000)")
     p.add_argument(
+        "--input",
+        choices=("points+distances", "points"),
+        default="points+distances",
+        help="model input: key points and inter-arm distances (default), or key points only",
+    )
+    p.add_argument(
         "--gamma",
         type=float,
-        help="RBF γ in the standardised feature space (default 0.06, or the search's best)",
+        help="RBF γ in the standardised input space (default 2.16/n_inputs: 0.03 with "
+        "distances, 0.06 without; or the search's best)",
     )
     p.add_argument(
         "--C", type=float, dest="C", help="squared-hinge weight (default 10, or the search's best)"
@@ -89,11 +101,19 @@ def _train(args: argparse.Namespace) -> int:
         raise TrainingDataError(f"--budget must be >= 1, got {args.budget}")
     if (args.gamma is not None and args.gamma <= 0) or (args.C is not None and args.C <= 0):
         raise TrainingDataError("--gamma and --C must be > 0")
-    data = load_pair_data(args.dataset, args.scene, args.pair, args.max_points, n_jobs=args.jobs)
+    data = load_pair_data(
+        args.dataset,
+        args.scene,
+        args.pair,
+        args.max_points,
+        n_jobs=args.jobs,
+        distances=args.input == "points+distances",
+    )
     n_col = int((data.y < 0).sum())
     print(
         f"dataset {args.dataset}: {data.X.shape[0]} rows ({n_col} collided), "
-        f"{data.X.shape[1]} features, arms {data.arms[0]}-{data.arms[1]}, scene {data.scene.name}"
+        f"{data.X.shape[1]} inputs ({args.input}), arms {data.arms[0]}-{data.arms[1]}, "
+        f"scene {data.scene.name}"
     )
     target = None if args.no_calibration else args.calibrate_target
     o = train_pair_model(

@@ -1,7 +1,8 @@
 """Training and evaluation data from the dataset store: features of one arm pair and labels.
 
 The features are the scene's key points φ(q) restricted to the columns of the pair's arms
-(``scene.feature_columns(arms)``), exactly the columns the exported model reads at runtime.
+(``scene.feature_columns(arms)``), exactly the columns the exported model reads at runtime,
+optionally followed by the inter-arm key-point distances (the model input ψ).
 If the dataset has no stored features, they are computed with ``scene.features`` in parallel
 processes (joblib).
 """
@@ -17,6 +18,7 @@ import numpy as np
 
 from multiarm_sca.learning.errors import TrainingDataError
 from multiarm_sca.scene import load_scene
+from multiarm_sca.scene.distances import with_distances
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.scene import Scene
 
@@ -35,6 +37,8 @@ class PairData:
         scene: the scene.
         arms: names of the two arms.
         feature_columns: columns of ``scene.features()`` in X.
+        distance_pairs: (k, 2) point pairs of those columns whose distances follow them in X
+            (empty: X is the key points alone).
         source: dataset path.
         attrs: dataset attributes.
     """
@@ -47,6 +51,7 @@ class PairData:
     feature_columns: np.ndarray
     source: str
     attrs: dict[str, Any] = field(default_factory=dict)
+    distance_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
 
 
 def resolve_pair(
@@ -116,13 +121,16 @@ def load_pair_data(
     n_jobs: int = 1,
     all_columns: bool = False,
     allow_incomplete: bool = False,
+    distances: bool = False,
 ) -> PairData:
     """Read (the first ``max_points`` rows of) a complete dataset for one arm pair.
 
     With ``all_columns`` X holds every column of ``scene.features()`` (what the runtime's
     ``gamma_batch_from_features`` takes) instead of the pair's columns. With
     ``allow_incomplete`` a dataset still being generated is read too: only its finished
-    chunks (``attrs['completed_chunks']``).
+    chunks (``attrs['completed_chunks']``). With ``distances`` (pair columns only) X is the
+    model input ψ: the pair's key points, then the distances between every key point of one
+    arm and every key point of the other (``scene.distance_pairs``, computed in float64).
 
     Raises:
         DatasetError: missing, incomplete or corrupted dataset, or made for another scene.
@@ -170,6 +178,12 @@ def load_pair_data(
         assert Q is not None
         F = compute_features(scene, Q, n_jobs)
         X = F if all_cols else np.ascontiguousarray(F[:, cols])
+    pairs = np.zeros((0, 2), np.int64)
+    if distances:
+        if all_columns:
+            raise TrainingDataError("distances are computed for the pair's columns only", src)
+        pairs = scene.distance_pairs([a, b])
+        X = with_distances(X, pairs)
     return PairData(
         X=X,
         y=y,
@@ -179,6 +193,7 @@ def load_pair_data(
         feature_columns=cols,
         source=src,
         attrs=dict(ds.attrs),
+        distance_pairs=pairs,
     )
 
 

@@ -24,8 +24,11 @@ def to_model_file(
     arms: tuple[str, str],
     offset: float = 0.0,
     metadata: dict[str, Any] | None = None,
+    distance_pairs: np.ndarray | None = None,
 ) -> ModelFile:
-    """The :class:`ModelFile` of a fitted estimator for the arm pair ``arms`` of ``scene``.
+    """The :class:`ModelFile` of a fitted estimator for the arm pair ``arms`` of ``scene``,
+    trained on the pair's key points followed by the distances of ``distance_pairs`` (as
+    ``PairData.distance_pairs``; None or empty: the key points alone).
 
     Raises:
         LearningError: the estimator's classes are not {−1, +1}, or its feature count does
@@ -39,10 +42,12 @@ def to_model_file(
     if not ok:
         raise LearningError(f"the classifier's classes are {classes}; the model file needs [-1, 1]")
     cols = scene.feature_columns(list(arms))
-    if cols.size != estimator.n_features_in_:
+    pairs = np.zeros((0, 2), np.int64) if distance_pairs is None else np.asarray(distance_pairs)
+    if cols.size + len(pairs) != estimator.n_features_in_:
         raise LearningError(
             f"the classifier reads {estimator.n_features_in_} features, arms {arms[0]}-{arms[1]}"
-            f" of scene '{scene.name}' have {cols.size}"
+            f" of scene '{scene.name}' have {cols.size} key-point columns"
+            + (f" and {len(pairs)} distances" if len(pairs) else "")
         )
     from multiarm_sca import __version__
 
@@ -64,6 +69,7 @@ def to_model_file(
         feature_mean=np.asarray(estimator.mean_, dtype=np.float64),
         feature_scale=np.asarray(estimator.scale_, dtype=np.float64),
         feature_columns=cols.astype(np.int64),
+        distance_pairs=pairs.astype(np.int64).reshape(-1, 2),
         arms=(arms[0], arms[1]),
         scene_fingerprint=scene.fingerprint,
         metadata=meta,
@@ -77,9 +83,10 @@ def export_model(
     arms: tuple[str, str],
     offset: float = 0.0,
     metadata: dict[str, Any] | None = None,
+    distance_pairs: np.ndarray | None = None,
 ) -> Path:
     """Write the model file of a fitted estimator (see :func:`to_model_file`); returns the path."""
-    return save_model(path, to_model_file(estimator, scene, arms, offset, metadata))
+    return save_model(path, to_model_file(estimator, scene, arms, offset, metadata, distance_pairs))
 
 
 def _plain(v: Any) -> Any:

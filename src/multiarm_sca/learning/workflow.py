@@ -18,9 +18,16 @@ from multiarm_sca.learning.export import export_model
 from multiarm_sca.learning.metrics import classification_metrics
 from multiarm_sca.learning.search import SearchResult, search_hyperparameters
 
-#: defaults of the γ and C of the budgeted SVM (panda-pair, 300k balanced points, see README)
-DEFAULT_GAMMA = 0.06
+#: defaults of the γ and C of the budgeted SVM (panda-pair, 300k balanced points, see README):
+#: γ = DEFAULT_GAMMA_X_INPUTS / n_inputs (0.06 for the 36 key-point coordinates, 0.03 with the
+#: 36 distances), i.e. a fixed γ·E‖x − x'‖² for standardised inputs
+DEFAULT_GAMMA_X_INPUTS = 2.16
 DEFAULT_C = 10.0
+
+
+def default_gamma(n_inputs: int) -> float:
+    """The default RBF γ for ``n_inputs`` standardised inputs."""
+    return DEFAULT_GAMMA_X_INPUTS / n_inputs
 
 
 @dataclass
@@ -88,7 +95,7 @@ def train_pair_model(
         C = found.best["C"] if C is None else C
     est = estimator or BudgetedSVC(
         budget=budget,
-        gamma=DEFAULT_GAMMA if gamma is None else gamma,
+        gamma=default_gamma(data.X.shape[1]) if gamma is None else gamma,
         C=DEFAULT_C if C is None else C,
         n_jobs=n_jobs,
         random_state=seed,
@@ -128,6 +135,7 @@ def train_pair_model(
             data.arms,
             offset=outcome.offset,
             metadata=_metadata(outcome, data),
+            distance_pairs=data.distance_pairs,
         )
     return outcome
 
@@ -142,6 +150,7 @@ def _metadata(o: TrainOutcome, data: PairData) -> dict:
         "n_test": o.n_test,
         "fit_seconds": round(o.fit_seconds, 3),
         "n_basis": o.estimator.n_basis_,
+        "input": "points+distances" if len(data.distance_pairs) else "points",
         "train_accuracy": getattr(o.estimator, "train_accuracy_", None),
         "metrics": o.held_out,
     }
