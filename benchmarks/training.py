@@ -35,7 +35,10 @@ def run_one(cfg: dict) -> dict:
 
     t0 = time.perf_counter()
     data = load_pair_data(
-        cfg["dataset"], max_points=cfg["n"], allow_incomplete=cfg["allow_incomplete"]
+        cfg["dataset"],
+        max_points=cfg["n"],
+        allow_incomplete=cfg["allow_incomplete"],
+        distances=cfg.get("input", "points") == "points+distances",
     )
     load_s = time.perf_counter() - t0
     est = None
@@ -88,15 +91,16 @@ def _spawn(cfg: dict) -> dict:
 
 def _table(rows: list[dict], kind: str) -> str:
     head = (
-        f"{'method':<12}{'N':>9}{'budget':>7}{'SVs':>6}{'fit s':>8}{'×SVC':>7}{'peak MB':>9}"
-        + "".join(f"  {s + ' acc/miss/fa':>24}" for s in TESTS)
+        f"{'method':<12}{'input':>7}{'N':>9}{'budget':>7}{'SVs':>6}{'fit s':>8}{'×SVC':>7}"
+        f"{'peak MB':>9}" + "".join(f"  {s + ' acc/miss/fa':>24}" for s in TESTS)
     )
     lines = [head, "-" * len(head)]
     svc_time = {r["n"]: r["fit_s"] for r in rows if r["method"] == "SVC"}
     for r in rows:
         ratio = r["fit_s"] / svc_time[r["n"]] if r["n"] in svc_time else float("nan")
         line = (
-            f"{r['method']:<12}{r['n_train']:>9}{r['budget'] if r['method'] != 'SVC' else '-':>7}"
+            f"{r['method']:<12}{'p+d' if r.get('input') == 'points+distances' else 'p':>7}"
+            f"{r['n_train']:>9}{r['budget'] if r['method'] != 'SVC' else '-':>7}"
             f"{r['n_basis']:>6}{r['fit_s']:>8.1f}{ratio:>7.2f}{r['peak_mb']:>9.0f}"
         )
         for s in TESTS:
@@ -142,7 +146,15 @@ def main() -> int:
         help="above this N only the largest budget runs (default 1M)",
     )
     p.add_argument("--svc-max", type=int, default=100_000, help="largest N for SVC")
-    p.add_argument("--gamma", type=float, default=0.06)
+    p.add_argument(
+        "--input",
+        choices=("points+distances", "points"),
+        default="points+distances",
+        help="model input: key points and inter-arm distances (default), or key points only",
+    )
+    p.add_argument(
+        "--gamma", type=float, help="RBF γ (default 2.16 / n_inputs: 0.03 with distances, 0.06)"
+    )
     p.add_argument("--C", type=float, default=10.0)
     p.add_argument("--target", type=float, default=0.001, help="calibration target")
     p.add_argument("--jobs", type=int, default=2)
@@ -177,12 +189,14 @@ def main() -> int:
     base = {
         "dataset": args.dataset,
         "gamma": args.gamma,
+        "input": args.input,
         "C": args.C,
         "target": args.target,
         "jobs": args.jobs,
         "allow_incomplete": args.allow_incomplete,
         "tests": TESTS,
     }
+    tag = "dist-" if args.input == "points+distances" else ""
     rows = []
     for n in sizes:
         plan = [("SVC", 0)] if n <= args.svc_max else []
@@ -194,7 +208,7 @@ def main() -> int:
                 "method": method,
                 "n": n,
                 "budget": b,
-                "model": f"{args.models}/bench-{method.lower()}-{n}-{b}.npz",
+                "model": f"{args.models}/bench-{method.lower()}-{tag}{n}-{b}.npz",
             }
             print(f"running {method} N={n} budget={b or '-'} ...", flush=True)
             r = _spawn(cfg)

@@ -72,21 +72,26 @@ def time_calls(fn: Callable[[], object], repeats: int, warmup: int = 3) -> dict[
     return stats_us(out)
 
 
-def synthetic_model(scene, n_sv: int, seed: int = 0):
-    """A Γ model of ``n_sv`` support vectors for the first two arms: the scaled features of
-    random configurations, random signed coefficients (timing only, not a collision model)."""
+def synthetic_model(scene, n_sv: int, seed: int = 0, distances: bool = False):
+    """A Γ model of ``n_sv`` support vectors for the first two arms: the scaled inputs of
+    random configurations, random signed coefficients (timing only, not a collision model);
+    with ``distances`` the input ψ appends the inter-arm key-point distances."""
     from multiarm_sca.runtime import GammaModel
+    from multiarm_sca.scene.distances import with_distances
 
     rng = np.random.default_rng(seed)
-    cols = scene.feature_columns([0, 1])
+    arms = [scene.arms[0].name, scene.arms[1].name]
+    cols = scene.feature_columns(arms)
     Q = rng.uniform(scene.lower, scene.upper, size=(max(n_sv, 500), scene.n_active))
     F = scene.features(Q)[:, cols]
+    if distances:
+        F = with_distances(F, scene.distance_pairs(arms))
     mean, scale = F.mean(axis=0), F.std(axis=0)
     X = (F[:n_sv] - mean) / scale
-    gamma = 1.0 / len(cols)
+    gamma = 1.0 / F.shape[1]
     return GammaModel.from_arrays(
         scene, X, rng.normal(size=n_sv) * (8.0 / np.sqrt(n_sv)), gamma, bias=1.5,
-        feature_mean=mean, feature_scale=scale,
+        feature_mean=mean, feature_scale=scale, distances=distances,
     )  # fmt: skip
 
 
@@ -318,6 +323,8 @@ def format_report(
             + f" | {_cell(r['cpu'])} | {_cell(r['gamma_and_grad'])} | {st} | "
             f"{r['gamma_min']:.2f} … {r['gamma_max']:.2f} |"
         )
+    if not peers:
+        return "\n".join(lines)
     ref = results[reference]
     step_med = ref["step"]["total"]["median"]
     gg_med = ref["gamma_and_grad"]["median"]
