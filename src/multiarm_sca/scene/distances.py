@@ -86,26 +86,27 @@ class DistanceMap:
         self._ST = np.ascontiguousarray(S.T)
         self._D = np.empty((self.k, 3))
         self._d = np.empty(self.k)
-        self._U = np.empty((self.k, 3))
-        self._Ug = np.empty((self.k, 3))
+        self._w = np.empty(self.k)
+        self._Uw = np.empty((self.k, 3))
         self._gP = np.empty((m, 3))
 
     def values(self, phi_c: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Write the k distances of φ_c into ``out`` (k,) and keep what the pullback needs."""
         D = self._D
-        np.dot(self._S, phi_c.reshape(-1, 3), out=D)
+        np.dot(self._S, phi_c.reshape(-1, 3), out=D)  # p_i − p_j
         d = self._d
         np.einsum("kc,kc->k", D, D, out=d)
         np.sqrt(d, out=d)
         out[:] = d
-        np.maximum(d, MIN_DISTANCE, out=d)
-        np.divide(D, d[:, None], out=self._U)
         return out
 
     def pullback(self, g_d: np.ndarray, g_phi: np.ndarray) -> np.ndarray:
-        """Add ``Σ_l g_d[l] ∂d_l/∂φ_c`` to ``g_phi`` (n_in,) in place, for the φ_c of the last
-        :meth:`values` call."""
-        np.multiply(self._U, g_d[:, None], out=self._Ug)
-        np.dot(self._ST, self._Ug, out=self._gP)
+        """Add ``Σ_l g_d[l] ∂d_l/∂φ_c = Sᵀ((g_d / d) ⊙ (p_i − p_j))`` to ``g_phi`` (n_in,) in
+        place, for the φ_c of the last :meth:`values` call."""
+        w = self._w
+        np.maximum(self._d, MIN_DISTANCE, out=w)
+        np.divide(g_d, w, out=w)
+        np.multiply(self._D, w[:, None], out=self._Uw)
+        np.dot(self._ST, self._Uw, out=self._gP)
         g_phi += self._gP.ravel()
         return g_phi
