@@ -573,8 +573,15 @@ class Kinematics:
         self._Jp = np.empty((m, 3, model.nv))
         self._T = np.empty((n_arms, 3))
         self._TJ = np.empty((n_arms, 6, scene.n_active))
-        self.phi = np.empty(scene.n_features)
-        self.jac = np.empty((scene.n_features, scene.n_active))
+        # in the common case (scene order = Pinocchio order, first base at the origin) φ and
+        # ∂φ/∂q are views of the point buffers: no copies
+        self._views = scene._identity and scene._base_identity
+        if self._views:
+            self.phi = self._P[:n].reshape(-1)
+            self.jac = self._Jp.reshape(-1, model.nv)[: scene.n_features]
+        else:
+            self.phi = np.empty(scene.n_features)
+            self.jac = np.empty((scene.n_features, scene.n_active))
 
     def _fill_points(self) -> np.ndarray:
         """Positions (world) of the key points and task-frame origins after an FK pass."""
@@ -617,6 +624,8 @@ class Kinematics:
         Jp += J[:3]
         flat = Jp.reshape(-1, model.nv)
         flat *= self._mask
+        if self._views:
+            return self.phi, self.jac
         nf = sc.n_features
         jac = flat[:nf]
         if not sc._base_identity:
