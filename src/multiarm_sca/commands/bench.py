@@ -399,7 +399,7 @@ def register(sub: argparse._SubParsersAction) -> None:
             "SelfCollisionBarrier IK step (needs the 'bench' extra: pin-pink, qpsolvers)."
         ),
     )
-    p.add_argument("--model", required=True, type=Path, help="model file (.npz, format v1)")
+    p.add_argument("--model", required=True, type=Path, help="model file (.npz, format v2 or v1)")
     p.add_argument(
         "--scene",
         default=None,
