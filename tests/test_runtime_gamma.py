@@ -155,3 +155,33 @@ def test_joint_vectors_are_checked(panda_pair, pair_model):
         model.gamma_batch(far[None])
     with pytest.raises(JointVectorError, match="shape"):
         model.gamma(far[:5])
+
+
+def test_distance_input_pair_model_in_a_three_arm_scene():
+    """ψ with the inter-arm distances of arms (b, c) of panda-trio: Γ from q equals the
+    closed form on [φ_c, ‖p_i − p_j‖], ∇Γ matches finite differences and is zero on arm a."""
+    from multiarm_sca.scene.distances import with_distances
+
+    trio = load_scene("panda-trio")
+    arms = (trio.arms[1].name, trio.arms[2].name)
+    cols, pairs = trio.feature_columns(list(arms)), trio.distance_pairs(list(arms))
+    rng = np.random.default_rng(8)
+    Q = rng.uniform(trio.lower, trio.upper, (300, trio.n_active))
+    X = with_distances(trio.features(Q)[:, cols], pairs)
+    mu, sd = X.mean(axis=0), X.std(axis=0)
+    coef, gamma = rng.normal(size=150) * 0.3, 1.0 / X.shape[1]
+    sv = (X[:150] - mu) / sd
+    model = GammaModel.from_arrays(
+        trio, sv, coef, gamma, bias=0.5, feature_mean=mu, feature_scale=sd, arms=arms,
+        distances=True,
+    )  # fmt: skip
+    assert model.n_features == 36 + 36 and model.pair == (1, 2)
+    q = Q[200]
+    x = (with_distances(trio.features(q)[None, cols], pairs)[0] - mu) / sd
+    expected = 1.0 + coef @ np.exp(-gamma * ((sv - x) ** 2).sum(axis=1)) + 0.5
+    value, grad = model.gamma_and_grad(q)
+    assert value == pytest.approx(expected, abs=1e-12)
+    assert model.gamma_batch(Q[200:201])[0] == pytest.approx(expected, abs=1e-12)
+    np.testing.assert_array_equal(grad[trio.arms[0].index], 0.0)
+    fd = central_difference(model.gamma, q)
+    np.testing.assert_allclose(grad, fd, atol=1e-5 * max(1.0, np.abs(fd).max()))
