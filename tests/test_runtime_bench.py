@@ -34,3 +34,17 @@ def test_bench_command_prints_the_tables(tmp_path, panda_pair, capsys):
 def test_bench_command_rejects_bad_input(tmp_path, capsys):
     assert main(["bench", "--model", str(tmp_path / "absent.npz")]) == 2
     assert "error: model file absent.npz: no such file" in capsys.readouterr().err
+
+
+def test_synthetic_benchmark_models_of_both_inputs(panda_pair):
+    """The runtime benchmark's synthetic models: exact size, both inputs, and a short closed
+    loop of the controller on them is solved at every step."""
+    from multiarm_sca.commands.bench import run_controller, synthetic_model
+
+    for distances, n_in in ((False, 36), (True, 72)):
+        model = synthetic_model(panda_pair, 120, seed=1, distances=distances)
+        assert model.n_support == 120 and model.n_features == n_in
+        assert len(model.distance_pairs) == (36 if distances else 0)
+        r = run_controller(panda_pair, [model], steps=30)
+        assert r["status"] == {"solved": 30}
+        assert r["step"]["total"]["n"] == 30
