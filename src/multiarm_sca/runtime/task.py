@@ -38,7 +38,5 @@ class TaskJacobians:
 
     def __call__(self) -> np.ndarray:
         """The stacked Jacobian for the q of the last FK pass (buffer reused)."""
-        _, TJ = self.kin.task(self.twist)
-        for a, block in enumerate(self._blocks):
-            block[:] = TJ[a]
+        self.kin.task_jacobian_into(self._blocks, self.twist)
         return self.out

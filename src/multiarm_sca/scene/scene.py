@@ -657,6 +657,18 @@ class Kinematics:
             TJ[:, 3:] = ang if sc._identity else ang[:, :, sc._perm]
         return T, TJ if twist else TJ[:, :3]
 
+    def task_jacobian_into(self, blocks: list[np.ndarray], twist: bool = False) -> None:
+        """Write the task Jacobian of arm a (3 or 6 rows × n_active, as :meth:`task`) into
+        ``blocks[a]`` after :meth:`features_and_jacobian` (no intermediate buffers)."""
+        sc = self.scene
+        if twist or not sc._identity:
+            _, TJ = self.task(twist)
+            for a, block in enumerate(blocks):
+                block[:] = TJ[a]
+            return
+        for a, block in enumerate(blocks):
+            block[:] = self._Jp[self._n + a]
+
 
 def _skew(v: np.ndarray) -> np.ndarray:
     """[v]×: the matrix of v × ·."""
