@@ -185,6 +185,8 @@ class SelfCollisionController:
             raise ControllerError(str(exc)) from None
         self._lo = self._qp.l_box[:n]
         self._hi = self._qp.u_box[:n]
+        self._box_rows = self._qp.velocity_rows()  # [hi; lo] written in one pass
+        self._C_qdot = self._qp.C[:, :n]
         self._task_jacobians = TaskJacobians(self._kin, twist, out=self._qp.A[:, :n])
         self._xdot_shape = (n_arms, self.task_dim)
         H = self._qp.H[:n, :n]
@@ -281,7 +283,8 @@ class SelfCollisionController:
     def _collision_ok(self, qp: ControlQP, qdot: np.ndarray) -> bool:
         if not qp.n_in:
             return True
-        rows = qp.C[:, : len(qdot)] @ qdot
+        C = self._C_qdot if qp is self._qp else qp.C[:, : len(qdot)]
+        rows = C @ qdot
         rows -= qp.u
         return max(rows.tolist()) <= self._solver.tol  # (a short list: faster than ndarray.max)
 
@@ -306,7 +309,11 @@ class SelfCollisionController:
         q = np.asarray(q, dtype=float)
         lo, hi = self._lo, self._hi  # views of the QP box
         # the velocity box needs the distances to the limits: it also validates q
-        if q.shape != (self.scene.n_active,) or not self.bounds(q, lo, hi):
+        if q.shape != (self.scene.n_active,) or not (
+            self.bounds.rows(q, self._box_rows)
+            if self._box_rows is not None
+            else self.bounds(q, lo, hi)
+        ):
             self.scene.check_q(q)  # raises JointVectorError naming the joint
         x = np.asarray(xdot_des, dtype=float)
         if x.shape != self._xdot_shape or not math.isfinite(float(x.sum())):
@@ -315,17 +322,16 @@ class SelfCollisionController:
         jt = self._evaluate(q, timings)
         t1 = time.perf_counter()
         n = self.scene.n_active
-        if not math.isfinite(float(self._gammas.sum() + self._grads.sum())):
-            t2 = t1  # a model produced NaN/inf: no QP can be trusted, stop
+        qp = build_qp(
+            jt, x.ravel(), self._gammas, self._grads, lo, hi, barrier=self.barrier,
+            out=self._qp,
+        )  # fmt: skip
+        t2 = time.perf_counter()
+        timings.qp_update = t2 - t1
+        if not qp.finite:  # a model produced NaN/inf: no QP can be trusted, stop
             status, qdot, solver, iterations = StepStatus.ZERO, np.zeros(n), "non-finite Γ", 0
             task_error = np.zeros(self._xdot_shape)
         else:
-            qp = build_qp(
-                jt, x.ravel(), self._gammas, self._grads, lo, hi, barrier=self.barrier,
-                out=self._qp,
-            )  # fmt: skip
-            t2 = time.perf_counter()
-            timings.qp_update = t2 - t1
             res = self._solver.solve(qp)
             self.last_solve = res
             iterations = res.iterations

@@ -38,8 +38,11 @@ class ControlQP:
         H, g: objective ½zᵀHz + gᵀz.
         A, b: equalities Az = b.
         C, l, u: inequalities l ≤ Cz ≤ u (l = −inf).
-        l_box, u_box: bounds of z.
+        l_box, u_box: bounds of z (rows of one (2, n) array ``[u_box; l_box]`` when
+            allocated here, so that the velocity box can be written in one pass).
         n_qdot: the first ``n_qdot`` entries of z are q̇; the rest are slacks.
+        finite: every Γᵢ and ∇Γᵢ the collision rows were built from was finite (set by
+            :func:`build_qp` / :func:`build_fallback_qp`); if not, no solution may be used.
     """
 
     H: np.ndarray
@@ -52,6 +55,7 @@ class ControlQP:
     l_box: np.ndarray
     u_box: np.ndarray
     n_qdot: int
+    finite: bool = True
 
     @property
     def n(self) -> int:
@@ -68,6 +72,8 @@ class ControlQP:
     @classmethod
     def allocate(cls, n_qdot: int, n_slack: int, n_eq: int, n_in: int) -> ControlQP:
         n = n_qdot + n_slack
+        box = np.empty((2, n))
+        box[0], box[1] = np.inf, -np.inf
         return cls(
             H=np.zeros((n, n)),
             g=np.zeros(n),
@@ -76,10 +82,21 @@ class ControlQP:
             C=np.zeros((n_in, n)),
             l=np.full(n_in, -np.inf),
             u=np.zeros(n_in),
-            l_box=np.full(n, -np.inf),
-            u_box=np.full(n, np.inf),
+            l_box=box[1],
+            u_box=box[0],
             n_qdot=n_qdot,
         )
+
+    def velocity_rows(self) -> np.ndarray | None:
+        """The (2, n_qdot) view ``[q̇_max; q̇_min]`` of the box, or None if u_box and l_box
+        are not rows of one array."""
+        base = self.u_box.base
+        if base is None or base is not self.l_box.base or np.ndim(base) != 2:
+            return None
+        rows = base[:, : self.n_qdot]
+        if not (np.shares_memory(rows[0], self.u_box) and np.shares_memory(rows[1], self.l_box)):
+            return None
+        return rows
 
     def violation(self, z: np.ndarray) -> float:
         """Largest violation of any constraint at z (0 when all hold)."""
@@ -165,18 +182,23 @@ def _collision_rows(
     out: ControlQP,
 ) -> None:
     """Rows ``−∇Γᵢᵀ/‖∇Γᵢ‖`` and bounds ``bᵢ/‖∇Γᵢ‖`` (same feasible set as the unscaled
-    constraint, better conditioned); a zero gradient gives a zero row with bound ``bᵢ ≥ 0``."""
+    constraint, better conditioned); a zero gradient gives a zero row with bound ``bᵢ ≥ 0``.
+    Sets ``out.finite`` (Γᵢ and ‖∇Γᵢ‖ finite for every i)."""
     n = len(lo)
+    finite = True
     for i in range(len(gammas)):
         g = grads[i]
-        b = barrier.bound(float(gammas[i]), barrier.best_rate(g, lo, hi))
+        gamma = float(gammas[i])
+        b = barrier.bound(gamma, barrier.best_rate(g, lo, hi))
         norm = math.sqrt(float(g @ g))
+        finite = finite and math.isfinite(gamma) and math.isfinite(norm)
         if norm > 0.0:
             np.multiply(g, -1.0 / norm, out=out.C[i, :n])
             out.u[i] = b / norm
         else:
             out.C[i, :n] = 0.0
             out.u[i] = b
+    out.finite = finite
 
 
 def build_fallback_qp(
