@@ -324,7 +324,7 @@ class SelfCollisionController:
         n = self.scene.n_active
         qp = build_qp(
             jt, x.ravel(), self._gammas, self._grads, lo, hi, barrier=self.barrier,
-            out=self._qp,
+            out=self._qp, box_in_out=True,
         )  # fmt: skip
         t2 = time.perf_counter()
         timings.qp_update = t2 - t1

@@ -132,6 +132,7 @@ def build_qp(
     rho: float = 1.0,
     barrier: BarrierSettings | None = None,
     out: ControlQP | None = None,
+    box_in_out: bool = False,
 ) -> ControlQP:
     """Build (or, with ``out``, refill in place) the control QP of the module docstring.
 
@@ -145,6 +146,8 @@ def build_qp(
         rho: slack weight ρ > 0.
         barrier: collision-constraint settings (default :class:`BarrierSettings`).
         out: a QP of the same sizes to refill; H is only written when ``out`` is None.
+        box_in_out: ``qdot_lower``/``qdot_upper`` already are the q̇ part of ``out``'s box
+            (the controller writes them there): do not copy them.
 
     Returns:
         The :class:`ControlQP`.
@@ -162,15 +165,14 @@ def build_qp(
     out.b[:] = xdot_des
     if p:
         _collision_rows(gammas, gamma_grads, qdot_lower, qdot_upper, barrier, out)
-    _set_box(out, qdot_lower, qdot_upper)
+    if not box_in_out:
+        _set_box(out, qdot_lower, qdot_upper)
     return out
 
 
 def _set_box(out: ControlQP, lo: np.ndarray, hi: np.ndarray) -> None:
-    if lo.base is not out.l_box:  # the controller passes views of the box itself
-        out.l_box[: out.n_qdot] = lo
-    if hi.base is not out.u_box:
-        out.u_box[: out.n_qdot] = hi
+    out.l_box[: out.n_qdot] = lo
+    out.u_box[: out.n_qdot] = hi
 
 
 def _collision_rows(
