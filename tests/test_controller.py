@@ -97,16 +97,6 @@ def test_velocity_bounds_closed_form():
     vb2 = VelocityBounds(-np.ones(1), np.ones(1), np.array([100.0]), dt=0.01, gain=0.5)
     vb2(np.array([0.9]), lo[:1], hi[:1])
     assert 0.9 + 0.01 * hi[0] <= 1.0  # one step covers at most gain·(distance)
-    # the one-pass rows [q̇_max; q̇_min] (written into a strided view) equal the two vectors
-    rng = np.random.default_rng(6)
-    box = np.full((2, 5), 7.0)
-    for q in [*rng.uniform(-1.0, 1.0, (30, 2)), np.array([-1.0, 1.0]), np.array([0.95, -0.99])]:
-        ok = vb(q, lo, hi)
-        assert vb.rows(q, box[:, 1:3]) == ok
-        np.testing.assert_array_equal(box[:, 1:3], [hi, lo])
-    assert np.all(box[:, [0, 3, 4]] == 7.0)  # nothing outside the view is touched
-    assert not vb.rows(np.array([np.nan, 0.0]), box[:, 1:3])
-    assert not vb.rows(np.array([0.0, 1.0 + 1e-6]), box[:, 1:3])
 
 
 def test_qp_matrices(panda_pair, setup):
@@ -250,8 +240,6 @@ def test_infeasible_problem_falls_back(panda_pair, setup, monkeypatch):
 
 def test_bounds_honoured_at_joint_limits(panda_pair):
     ctrl = SelfCollisionController(panda_pair, [])
-    rows = ctrl._box_rows  # the controller writes the box in one pass into the QP's arrays
-    assert rows is not None and np.shares_memory(rows, ctrl._qp.u_box)
     q = panda_pair.upper.copy()  # every joint at its upper limit
     xdot = np.array([[1.0, 1.0, 1.0], [-1.0, 1.0, -1.0]])
     res = ctrl.step(q, xdot)

@@ -185,7 +185,6 @@ class SelfCollisionController:
             raise ControllerError(str(exc)) from None
         self._lo = self._qp.l_box[:n]
         self._hi = self._qp.u_box[:n]
-        self._box_rows = self._qp.velocity_rows()  # [hi; lo] written in one pass
         self._C_qdot = self._qp.C[:, :n]
         self._task_jacobians = TaskJacobians(self._kin, twist, out=self._qp.A[:, :n])
         self._xdot_shape = (n_arms, self.task_dim)
@@ -309,11 +308,7 @@ class SelfCollisionController:
         q = np.asarray(q, dtype=float)
         lo, hi = self._lo, self._hi  # views of the QP box
         # the velocity box needs the distances to the limits: it also validates q
-        if q.shape != (self.scene.n_active,) or not (
-            self.bounds.rows(q, self._box_rows)
-            if self._box_rows is not None
-            else self.bounds(q, lo, hi)
-        ):
+        if q.shape != (self.scene.n_active,) or not self.bounds(q, lo, hi):
             self.scene.check_q(q)  # raises JointVectorError naming the joint
         x = np.asarray(xdot_des, dtype=float)
         if x.shape != self._xdot_shape or not math.isfinite(float(x.sum())):

@@ -55,10 +55,6 @@ class VelocityBounds:
         self._U = np.vstack([self.upper, -self.lower])
         self._S = np.array([[1.0], [-1.0]])
         self._t = np.empty((2, len(v)))
-        # rows [q̇_max; q̇_min] = clip([κ(u − q); −κ(q − l)], [0; −v], [v; 0])
-        self._kappa_signed = np.vstack([self.kappa, -self.kappa])
-        self._row_lo = np.vstack([np.zeros_like(v), -v])
-        self._row_hi = np.vstack([v, np.zeros_like(v)])
 
     def __call__(self, q: np.ndarray, lo_out: np.ndarray, hi_out: np.ndarray) -> bool:
         """Write the box of q̇ at q into ``lo_out`` and ``hi_out`` (n,).
@@ -76,18 +72,4 @@ class VelocityBounds:
         np.maximum(t, 0.0, out=t)
         hi_out[:] = t[0]
         np.negative(t[1], out=lo_out)
-        return inside
-
-    def rows(self, q: np.ndarray, out: np.ndarray) -> bool:
-        """Same box as :meth:`__call__`, written as the (2, n) rows ``[q̇_max; q̇_min]`` of
-        ``out`` (any strides, e.g. the velocity rows of a QP's box) in five array operations.
-
-        Returns:
-            True if q is finite and inside the position limits (see :meth:`__call__`).
-        """
-        np.multiply(self._S, q, out=out)
-        np.subtract(self._U, out, out=out)  # distances to the upper and lower limits
-        inside = bool(out.min() >= -LIMIT_TOL)  # NaN compares False
-        np.multiply(out, self._kappa_signed, out=out)
-        np.clip(out, self._row_lo, self._row_hi, out=out)
         return inside

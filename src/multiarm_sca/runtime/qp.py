@@ -38,8 +38,7 @@ class ControlQP:
         H, g: objective ½zᵀHz + gᵀz.
         A, b: equalities Az = b.
         C, l, u: inequalities l ≤ Cz ≤ u (l = −inf).
-        l_box, u_box: bounds of z (rows of one (2, n) array ``[u_box; l_box]`` when
-            allocated here, so that the velocity box can be written in one pass).
+        l_box, u_box: bounds of z.
         n_qdot: the first ``n_qdot`` entries of z are q̇; the rest are slacks.
         finite: every Γᵢ and ∇Γᵢ the collision rows were built from was finite (set by
             :func:`build_qp` / :func:`build_fallback_qp`); if not, no solution may be used.
@@ -72,8 +71,6 @@ class ControlQP:
     @classmethod
     def allocate(cls, n_qdot: int, n_slack: int, n_eq: int, n_in: int) -> ControlQP:
         n = n_qdot + n_slack
-        box = np.empty((2, n))
-        box[0], box[1] = np.inf, -np.inf
         return cls(
             H=np.zeros((n, n)),
             g=np.zeros(n),
@@ -82,21 +79,10 @@ class ControlQP:
             C=np.zeros((n_in, n)),
             l=np.full(n_in, -np.inf),
             u=np.zeros(n_in),
-            l_box=box[1],
-            u_box=box[0],
+            l_box=np.full(n, -np.inf),
+            u_box=np.full(n, np.inf),
             n_qdot=n_qdot,
         )
-
-    def velocity_rows(self) -> np.ndarray | None:
-        """The (2, n_qdot) view ``[q̇_max; q̇_min]`` of the box, or None if u_box and l_box
-        are not rows of one array."""
-        base = self.u_box.base
-        if base is None or base is not self.l_box.base or np.ndim(base) != 2:
-            return None
-        rows = base[:, : self.n_qdot]
-        if not (np.shares_memory(rows[0], self.u_box) and np.shares_memory(rows[1], self.l_box)):
-            return None
-        return rows
 
     def violation(self, z: np.ndarray) -> float:
         """Largest violation of any constraint at z (0 when all hold)."""
