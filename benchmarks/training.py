@@ -31,7 +31,7 @@ def run_one(cfg: dict) -> dict:
     from multiarm_sca.learning.data import load_pair_data
     from multiarm_sca.learning.evaluation import evaluate_models
     from multiarm_sca.learning.metrics import classification_metrics
-    from multiarm_sca.learning.workflow import train_pair_model
+    from multiarm_sca.learning.workflow import default_gamma, train_pair_model
 
     t0 = time.perf_counter()
     data = load_pair_data(
@@ -43,7 +43,8 @@ def run_one(cfg: dict) -> dict:
     load_s = time.perf_counter() - t0
     est = None
     if cfg["method"] == "SVC":
-        est = SubsampleSVC(max_samples=cfg["n"], gamma=cfg["gamma"], C=cfg["C"], random_state=0)
+        gamma = cfg["gamma"] or default_gamma(data.X.shape[1])
+        est = SubsampleSVC(max_samples=cfg["n"], gamma=gamma, C=cfg["C"], random_state=0)
     o = train_pair_model(
         data,
         budget=cfg["budget"],
