@@ -18,7 +18,7 @@ import numpy as np
 
 from multiarm_sca.learning.errors import TrainingDataError
 from multiarm_sca.scene import load_scene
-from multiarm_sca.scene.distances import with_distances
+from multiarm_sca.scene.distances import no_pairs, with_distances
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.scene import Scene
 
@@ -51,7 +51,7 @@ class PairData:
     feature_columns: np.ndarray
     source: str
     attrs: dict[str, Any] = field(default_factory=dict)
-    distance_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    distance_pairs: np.ndarray = field(default_factory=no_pairs)
 
 
 def resolve_pair(
@@ -178,7 +178,7 @@ def load_pair_data(
         assert Q is not None
         F = compute_features(scene, Q, n_jobs)
         X = F if all_cols else np.ascontiguousarray(F[:, cols])
-    pairs = np.zeros((0, 2), np.int64)
+    pairs = no_pairs()
     if distances:
         if all_columns:
             raise TrainingDataError("distances are computed for the pair's columns only", src)

@@ -15,6 +15,7 @@ import numpy as np
 
 from multiarm_sca.learning.errors import LearningError
 from multiarm_sca.runtime.model_file import ModelFile, save_model
+from multiarm_sca.scene.distances import no_pairs
 from multiarm_sca.scene.scene import Scene
 
 
@@ -42,7 +43,7 @@ def to_model_file(
     if not ok:
         raise LearningError(f"the classifier's classes are {classes}; the model file needs [-1, 1]")
     cols = scene.feature_columns(list(arms))
-    pairs = np.zeros((0, 2), np.int64) if distance_pairs is None else np.asarray(distance_pairs)
+    pairs = no_pairs() if distance_pairs is None else np.asarray(distance_pairs)
     if cols.size + len(pairs) != estimator.n_features_in_:
         raise LearningError(
             f"the classifier reads {estimator.n_features_in_} features, arms {arms[0]}-{arms[1]}"

@@ -35,7 +35,7 @@ from multiarm_sca.runtime.checks import JointChecker
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.model_file import ModelFile, read_model_file, to_arrays
 from multiarm_sca.scene import Scene
-from multiarm_sca.scene.distances import DistanceMap, with_distances
+from multiarm_sca.scene.distances import DistanceMap, no_pairs, with_distances
 
 #: rows of the batch evaluated at once in :meth:`GammaModel.gamma_batch`
 BATCH_CHUNK = 2048
@@ -151,7 +151,7 @@ class GammaModel:
         ``distances`` ψ appends the inter-arm key-point distances (``scene.distance_pairs``)."""
         arms = arms or (scene.arms[0].name, scene.arms[1].name)
         cols = scene.feature_columns(list(arms))
-        pairs = scene.distance_pairs(list(arms)) if distances else np.zeros((0, 2), np.int64)
+        pairs = scene.distance_pairs(list(arms)) if distances else no_pairs()
         n = len(cols) + len(pairs)
         mf = ModelFile(
             support_vectors=np.asarray(support_vectors, dtype=float),

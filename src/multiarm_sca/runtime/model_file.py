@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from multiarm_sca.runtime.errors import ModelFormatError
-from multiarm_sca.scene.distances import check_pairs
+from multiarm_sca.scene.distances import check_pairs, no_pairs
 
 FORMAT = "multiarm-sca-gamma"
 FORMAT_VERSION = 2
@@ -67,10 +67,6 @@ _SCHEMA: dict[str, tuple[str, int]] = {
 KEYS = (*_SCHEMA, "checksum")
 #: keys a version-1 file does not have
 _NEW_IN_V2 = ("distance_pairs",)
-
-
-def _no_pairs() -> np.ndarray:
-    return np.zeros((0, 2), dtype=np.int64)
 
 
 @dataclass
@@ -105,7 +101,7 @@ class ModelFile:
     arms: tuple[str, str]
     scene_fingerprint: str
     metadata: dict[str, Any] = field(default_factory=dict)
-    distance_pairs: np.ndarray = field(default_factory=_no_pairs)
+    distance_pairs: np.ndarray = field(default_factory=no_pairs)
     format_version: int = FORMAT_VERSION
 
     @property
@@ -217,7 +213,7 @@ def validate_arrays(
     for name in ("feature_mean", "feature_scale"):
         if arrays[name].shape != (n_feat,):
             fail(f"'{name}' has shape {arrays[name].shape}, expected ({n_feat},)")
-    pairs = arrays["distance_pairs"] if "distance_pairs" in arrays else _no_pairs()
+    pairs = arrays["distance_pairs"] if "distance_pairs" in arrays else no_pairs()
     n_cols = arrays["feature_columns"].shape[0]
     if n_cols + len(pairs) != n_feat:
         fail(
@@ -277,7 +273,7 @@ def from_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = None
         metadata=json.loads(str(arrays["metadata"])),
         distance_pairs=np.array(arrays["distance_pairs"])
         if "distance_pairs" in arrays
-        else _no_pairs(),
+        else no_pairs(),
         format_version=int(arrays["format_version"]),
     )
 

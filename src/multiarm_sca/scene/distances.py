@@ -21,6 +21,11 @@ import numpy as np
 MIN_DISTANCE = 1e-9
 
 
+def no_pairs() -> np.ndarray:
+    """The empty (0, 2) int64 pair list: ψ is the key points alone."""
+    return np.zeros((0, 2), dtype=np.int64)
+
+
 def inter_arm_pairs(n_a: int, n_b: int) -> np.ndarray:
     """(n_a·n_b, 2) int64 point-index pairs ``(i, n_a + j)``: every key point of the first arm
     (points 0…n_a−1 of φ_c) with every key point of the second (points n_a…n_a+n_b−1)."""
