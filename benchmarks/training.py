@@ -18,6 +18,9 @@ import sys
 import time
 from pathlib import Path
 
+from multiarm_sca.commands.train import add_input_argument
+from multiarm_sca.learning.data import INPUTS
+
 TESTS = {
     "uniform": "datasets/test-uniform.zarr",
     "balanced": "datasets/test-balanced.zarr",
@@ -28,7 +31,7 @@ TESTS = {
 def run_one(cfg: dict) -> dict:
     """One fit + calibration + test-set metrics (runs in the worker process)."""
     from multiarm_sca.learning.baseline import SubsampleSVC
-    from multiarm_sca.learning.data import load_pair_data
+    from multiarm_sca.learning.data import input_name, load_pair_data
     from multiarm_sca.learning.evaluation import evaluate_models
     from multiarm_sca.learning.metrics import classification_metrics
     from multiarm_sca.learning.workflow import default_gamma, train_pair_model
@@ -38,17 +41,17 @@ def run_one(cfg: dict) -> dict:
         cfg["dataset"],
         max_points=cfg["n"],
         allow_incomplete=cfg["allow_incomplete"],
-        distances=cfg.get("input", "points") == "points+distances",
+        distances=cfg.get("input", input_name(False)) == input_name(True),
     )
     load_s = time.perf_counter() - t0
+    gamma = cfg["gamma"] or default_gamma(data.X.shape[1])  # the same γ for both methods
     est = None
     if cfg["method"] == "SVC":
-        gamma = cfg["gamma"] or default_gamma(data.X.shape[1])
         est = SubsampleSVC(max_samples=cfg["n"], gamma=gamma, C=cfg["C"], random_state=0)
     o = train_pair_model(
         data,
         budget=cfg["budget"],
-        gamma=cfg["gamma"],
+        gamma=gamma,
         C=cfg["C"],
         calibrate_target=cfg["target"],
         n_jobs=cfg["jobs"],
@@ -100,7 +103,7 @@ def _table(rows: list[dict], kind: str) -> str:
     for r in rows:
         ratio = r["fit_s"] / svc_time[r["n"]] if r["n"] in svc_time else float("nan")
         line = (
-            f"{r['method']:<12}{'p+d' if r.get('input') == 'points+distances' else 'p':>7}"
+            f"{r['method']:<12}{'p+d' if r.get('input') == INPUTS[0] else 'p':>7}"
             f"{r['n_train']:>9}{r['budget'] if r['method'] != 'SVC' else '-':>7}"
             f"{r['n_basis']:>6}{r['fit_s']:>8.1f}{ratio:>7.2f}{r['peak_mb']:>9.0f}"
         )
@@ -147,12 +150,7 @@ def main() -> int:
         help="above this N only the largest budget runs (default 1M)",
     )
     p.add_argument("--svc-max", type=int, default=100_000, help="largest N for SVC")
-    p.add_argument(
-        "--input",
-        choices=("points+distances", "points"),
-        default="points+distances",
-        help="model input: key points and inter-arm distances (default), or key points only",
-    )
+    add_input_argument(p)
     p.add_argument(
         "--gamma", type=float, help="RBF γ (default 2.16 / n_inputs: 0.03 with distances, 0.06)"
     )
@@ -197,7 +195,7 @@ def main() -> int:
         "allow_incomplete": args.allow_incomplete,
         "tests": TESTS,
     }
-    tag = "dist-" if args.input == "points+distances" else ""
+    tag = "dist-" if args.input == INPUTS[0] else ""
     rows = []
     for n in sizes:
         plan = [("SVC", 0)] if n <= args.svc_max else []

@@ -28,6 +28,18 @@ def _pair(text: str) -> list[str | int]:
     return [int(p) if p.isdigit() else p for p in parts]
 
 
+def add_input_argument(p: argparse.ArgumentParser) -> None:
+    """``--input points+distances|points`` (the model input ψ; also used by the benchmarks)."""
+    from multiarm_sca.learning.data import INPUTS
+
+    p.add_argument(
+        "--input",
+        choices=INPUTS,
+        default=INPUTS[0],
+        help="model input: key points and inter-arm distances (default), or key points only",
+    )
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "train",
@@ -45,12 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "for scenes with more than two arms (dataset labels must be for that pair)",
     )
     p.add_argument("--budget", type=int, default=3000, help="max basis vectors (default 3000)")
-    p.add_argument(
-        "--input",
-        choices=("points+distances", "points"),
-        default="points+distances",
-        help="model input: key points and inter-arm distances (default), or key points only",
-    )
+    add_input_argument(p)
     p.add_argument(
         "--gamma",
         type=float,
@@ -92,7 +99,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from multiarm_sca.learning.data import load_pair_data
+    from multiarm_sca.learning.data import input_name, load_pair_data
     from multiarm_sca.learning.errors import TrainingDataError
     from multiarm_sca.learning.metrics import format_metrics_table
     from multiarm_sca.learning.workflow import train_pair_model
@@ -107,7 +114,7 @@ def _train(args: argparse.Namespace) -> int:
         args.pair,
         args.max_points,
         n_jobs=args.jobs,
-        distances=args.input == "points+distances",
+        distances=args.input == input_name(True),
     )
     n_col = int((data.y < 0).sum())
     print(

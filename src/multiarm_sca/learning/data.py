@@ -22,6 +22,15 @@ from multiarm_sca.scene.distances import no_pairs, with_distances
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.scene import Scene
 
+#: names of the model inputs ψ (``--input``): with the inter-arm distances (default), or not
+INPUTS = ("points+distances", "points")
+
+
+def input_name(distances: bool) -> str:
+    """The ``--input`` name of a model input with or without the distances."""
+    return INPUTS[0] if distances else INPUTS[1]
+
+
 #: rows per joblib task when features must be computed
 FEATURE_TASK_ROWS = 100_000
 

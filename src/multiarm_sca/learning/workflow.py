@@ -12,7 +12,7 @@ import numpy as np
 
 from multiarm_sca.learning.budgeted_svc import BudgetedSVC
 from multiarm_sca.learning.calibration import Calibration, calibrate_offset
-from multiarm_sca.learning.data import PairData, split_indices
+from multiarm_sca.learning.data import PairData, input_name, split_indices
 from multiarm_sca.learning.errors import TrainingDataError
 from multiarm_sca.learning.export import export_model
 from multiarm_sca.learning.metrics import classification_metrics
@@ -150,7 +150,7 @@ def _metadata(o: TrainOutcome, data: PairData) -> dict:
         "n_test": o.n_test,
         "fit_seconds": round(o.fit_seconds, 3),
         "n_basis": o.estimator.n_basis_,
-        "input": "points+distances" if len(data.distance_pairs) else "points",
+        "input": input_name(len(data.distance_pairs) > 0),
         "train_accuracy": getattr(o.estimator, "train_accuracy_", None),
         "metrics": o.held_out,
     }
