@@ -102,13 +102,13 @@ class GammaModel:
         self._mean = mu
         self._sign = np.sign(coef)
         A = (2.0 * gamma) * X * self._inv_scale  # (n_sv, n_feat)
-        a = np.log(np.abs(coef)) - gamma * np.einsum("ij,ij->i", X, X) - A @ mu
+        sv_gx2 = gamma * np.einsum("ij,ij->i", X, X)  # γ‖xᵢ‖²
+        a = np.log(np.abs(coef)) - sv_gx2 - A @ mu
         # [A | a]ᵀ acting on [φ_c; 1] from the left: the exponent offsets come with the mat-vec
         self._Ta = np.ascontiguousarray(np.vstack([A.T, a[None, :]]))  # (n_feat + 1, n_sv)
         BT = np.ascontiguousarray((self._sign[:, None] * A).T)  # (n_feat, n_sv)
         self._BT = BT
         self._BT32 = BT.astype(np.float32)
-        sv_gx2 = gamma * np.einsum("ij,ij->i", X, X)
         self._f32_ok = bool(len(sv_gx2) == 0 or sv_gx2.max() <= F32_GX2_MAX)
         self._const = 1.0 + float(mf.bias) - float(mf.offset)
         # buffers

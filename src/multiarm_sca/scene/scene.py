@@ -562,12 +562,11 @@ class Kinematics:
         self._translations = frame_translations(model, data)
         m = n + n_arms
         self._P = np.empty((m, 3))
-        # −[p]× = Σ_c p_c G_c: the (m, 9) product P @ G reshaped to (3m, 3) stacks −[p_k]×
+        # −[p]× = Σ_c p_c G_c with G_c = −[e_c]× = ε_{c··} (Levi-Civita): the (m, 9) product
+        # P @ G reshaped to (3m, 3) stacks −[p_k]×
         G = np.zeros((3, 3, 3))
-        for c in range(3):
-            e = np.zeros(3)
-            e[c] = 1.0
-            G[c] = -_skew(e)
+        for c, i, j in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+            G[c, i, j], G[c, j, i] = 1.0, -1.0
         self._G = G.reshape(3, 9)
         self._Px = np.empty((m, 9))
         self._Jp = np.empty((m, 3, model.nv))
@@ -668,11 +667,6 @@ class Kinematics:
             return
         for a, block in enumerate(blocks):
             block[:] = self._Jp[self._n + a]
-
-
-def _skew(v: np.ndarray) -> np.ndarray:
-    """[v]×: the matrix of v × ·."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 def _support_mask(model, joint_id: int) -> np.ndarray:
