@@ -28,6 +28,20 @@ def test_task_jacobians_equal_the_scene(name, twist):
         np.testing.assert_allclose(tj(), expected.reshape(-1, scene.n_active), atol=1e-14)
 
 
+def test_joint_jacobian_views_follow_every_pass(panda_pair, rng):
+    """φ and ∂φ/∂q read Pinocchio's joint Jacobians through views made once; they equal the
+    results of reading ``data.J`` after each pass (the fallback when it is not a view)."""
+    kin, ref = panda_pair.kinematics(), panda_pair.kinematics()
+    assert kin._J_views is not None
+    ref._J_views = None
+    for q in rng.uniform(panda_pair.lower, panda_pair.upper, size=(4, panda_pair.n_active)):
+        phi, jac = kin.features_and_jacobian(q)
+        phi_r, jac_r = ref.features_and_jacobian(q)
+        np.testing.assert_array_equal(phi, phi_r)
+        np.testing.assert_array_equal(jac, jac_r)
+        np.testing.assert_array_equal(kin.task()[1], ref.task()[1])
+
+
 def test_task_jacobian_is_the_derivative_of_the_task_position(panda_pair, rng):
     kin = panda_pair.kinematics()
     tj = TaskJacobians(kin)

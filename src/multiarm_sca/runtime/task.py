@@ -33,10 +33,8 @@ class TaskJacobians:
         if out is not None and out.shape != shape:
             raise ValueError(f"out has shape {out.shape}, expected {shape}")
         self.out = np.zeros(shape) if out is None else out
-        r = self.rows
-        self._blocks = [self.out[a * r : (a + 1) * r] for a in range(self.n_arms)]
 
     def __call__(self) -> np.ndarray:
         """The stacked Jacobian for the q of the last FK pass (buffer reused)."""
-        self.kin.task_jacobian_into(self._blocks, self.twist)
+        self.kin.task_jacobian_into(self.out, self.twist)
         return self.out

@@ -560,6 +560,8 @@ class Kinematics:
         self._mask = np.repeat(mask, 3, axis=0)  # (3(n + n_arms), nv)
         self._oMf = data.oMf
         self._translations = frame_translations(model, data)
+        # linear and angular rows of Pinocchio's joint Jacobians (views, checked once)
+        self._J_views = joint_jacobian_views(model, data)
         m = n + n_arms
         self._P = np.empty((m, 3))
         # −[p]× = Σ_c p_c G_c with G_c = −[e_c]× = ε_{c··} (Levi-Civita): the (m, 9) product
@@ -569,7 +571,10 @@ class Kinematics:
             G[c, i, j], G[c, j, i] = 1.0, -1.0
         self._G = G.reshape(3, 9)
         self._Px = np.empty((m, 9))
+        self._Px3 = self._Px.reshape(-1, 3)  # rows of −[p_k]×
         self._Jp = np.empty((m, 3, model.nv))
+        self._Jp_flat = self._Jp.reshape(-1, model.nv)
+        self._Jp_task = self._Jp_flat[3 * n :]  # linear rows of the task frames
         self._T = np.empty((n_arms, 3))
         self._TJ = np.empty((n_arms, 6, scene.n_active))
         # in the common case (scene order = Pinocchio order, first base at the origin) φ and
@@ -586,7 +591,7 @@ class Kinematics:
         """Positions (world) of the key points and task-frame origins after an FK pass."""
         P = self._P
         if self._translations is not None:
-            np.take(self._translations, self._fids, axis=0, out=P)
+            self._translations.take(self._fids, axis=0, out=P)
         else:  # the placements are not one strided block: read them one by one
             oMf = self._oMf
             for k, f in enumerate(self._fids.tolist()):
@@ -612,16 +617,15 @@ class Kinematics:
         """(φ(q) (n_features,), ∂φ/∂q (n_features, n_active)); buffers are reused per call."""
         sc = self.scene
         model, data = self.model, self.data
-        pin.computeJointJacobians(model, data, sc.to_pinocchio(q))
+        pin.computeJointJacobians(model, data, q if sc._identity else sc.to_pinocchio(q))
         pin.updateFramePlacements(model, data)
         P = self._fill_points()
-        J = data.J
         # J_p = J_v − [p]× J_ω for every point: (3m, 3) @ (3, nv), then J_v and the supports
+        Jv, Jw = self._J_views or (data.J[:3], data.J[3:])
         np.dot(P, self._G, out=self._Px)
-        Jp = self._Jp
-        np.dot(self._Px.reshape(-1, 3), J[3:], out=Jp.reshape(-1, model.nv))
-        Jp += J[:3]
-        flat = Jp.reshape(-1, model.nv)
+        flat = self._Jp_flat
+        np.dot(self._Px3, Jw, out=flat)
+        self._Jp += Jv
         flat *= self._mask
         if self._views:
             return self.phi, self.jac
@@ -656,17 +660,16 @@ class Kinematics:
             TJ[:, 3:] = ang if sc._identity else ang[:, :, sc._perm]
         return T, TJ if twist else TJ[:, :3]
 
-    def task_jacobian_into(self, blocks: list[np.ndarray], twist: bool = False) -> None:
-        """Write the task Jacobian of arm a (3 or 6 rows × n_active, as :meth:`task`) into
-        ``blocks[a]`` after :meth:`features_and_jacobian` (no intermediate buffers)."""
+    def task_jacobian_into(self, out: np.ndarray, twist: bool = False) -> None:
+        """Write the stacked task Jacobians (n_arms·(3 or 6), n_active), arm by arm as
+        :meth:`task`, into ``out`` after :meth:`features_and_jacobian` (one copy in the common
+        case)."""
         sc = self.scene
         if twist or not sc._identity:
             _, TJ = self.task(twist)
-            for a, block in enumerate(blocks):
-                block[:] = TJ[a]
+            out[...] = TJ.reshape(out.shape)
             return
-        for a, block in enumerate(blocks):
-            block[:] = self._Jp[self._n + a]
+        out[...] = self._Jp_task
 
 
 def _support_mask(model, joint_id: int) -> np.ndarray:
@@ -677,6 +680,19 @@ def _support_mask(model, joint_id: int) -> np.ndarray:
             j = model.joints[s]
             mask[j.idx_v : j.idx_v + j.nv] = 1.0
     return mask
+
+
+def joint_jacobian_views(model, data) -> tuple[np.ndarray, np.ndarray] | None:
+    """The linear (3, nv) and angular (3, nv) rows of ``data.J`` as views that follow every
+    ``computeJointJacobians`` (Pinocchio keeps them in place: checked here after one pass),
+    or None if ``data.J`` is not such a view (then it is read after each pass)."""
+    J = data.J
+    q = 0.5 * (model.lowerPositionLimit + model.upperPositionLimit)
+    q = np.where(np.isfinite(q), q, 0.1)
+    pin.computeJointJacobians(model, data, q)
+    if not (np.shares_memory(J, data.J) and np.array_equal(J, data.J)):
+        return None
+    return J[:3], J[3:]
 
 
 def frame_translations(model, data) -> np.ndarray | None:
