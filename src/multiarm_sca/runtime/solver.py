@@ -25,6 +25,8 @@ _STATUS_NAMES = {
 
 
 _EMPTY = np.zeros(0)
+_SOLVED = proxqp.PROXQP_SOLVED
+_SOLVED_NAME = _STATUS_NAMES[_SOLVED]
 
 
 @dataclass
@@ -60,6 +62,8 @@ class DenseQPSolver:
         max_iter: proxsuite iteration limit.
         tol: largest primal residual accepted.
         keep_duals: copy the multipliers into each :class:`SolveResult` (for KKT checks).
+        diagonal_hessian: every H this solver sees is diagonal (proxsuite's diagonal Hessian
+            type: cheaper products in every iteration); checked at each (re)initialisation.
     """
 
     def __init__(
@@ -71,12 +75,15 @@ class DenseQPSolver:
         max_iter: int = 100,
         tol: float = 1e-6,
         keep_duals: bool = True,
+        diagonal_hessian: bool = False,
     ):
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
         self.tol = tol
         self.keep_duals = keep_duals
+        self.diagonal_hessian = bool(diagonal_hessian)
+        hessian = proxqp.dense.HessianType
         self._qp = proxqp.dense.QP(
-            n, n_eq, n_in, True, proxqp.dense.HessianType.Dense,
+            n, n_eq, n_in, True, hessian.Diagonal if diagonal_hessian else hessian.Dense,
             proxqp.dense.DenseBackend.PrimalDualLDLT,
         )  # fmt: skip
         s = self._qp.settings
@@ -98,15 +105,20 @@ class DenseQPSolver:
         solver = self._qp
         try:
             if self._ready and not update_hessian:
-                solver.update(
-                    A=qp.A if self.n_eq else None,
-                    b=qp.b if self.n_eq else None,
-                    C=qp.C if self.n_in else None,
-                    u=qp.u if self.n_in else None,
-                    l_box=qp.l_box,
-                    u_box=qp.u_box,
-                )
+                if self.n_eq and self.n_in:  # the control QP
+                    solver.update(A=qp.A, b=qp.b, C=qp.C, u=qp.u, l_box=qp.l_box, u_box=qp.u_box)
+                else:
+                    solver.update(
+                        A=qp.A if self.n_eq else None,
+                        b=qp.b if self.n_eq else None,
+                        C=qp.C if self.n_in else None,
+                        u=qp.u if self.n_in else None,
+                        l_box=qp.l_box,
+                        u_box=qp.u_box,
+                    )
             else:
+                if self.diagonal_hessian and np.count_nonzero(qp.H - np.diag(np.diag(qp.H))):
+                    raise ValueError("H is not diagonal (the solver was built for a diagonal H)")
                 solver.init(
                     qp.H, qp.g,
                     qp.A if self.n_eq else None, qp.b if self.n_eq else None,
@@ -118,21 +130,26 @@ class DenseQPSolver:
         except (RuntimeError, ValueError, TypeError) as exc:
             self._ready = False
             nan = np.full(self.n, np.nan)
-            return SolveResult(False, nan, np.zeros(0), np.zeros(0), f"error: {exc}", 0, math.inf)
+            return SolveResult(False, nan, _EMPTY, _EMPTY, f"error: {exc}", 0, math.inf)
         res = solver.results
         info = res.info
-        x = np.array(res.x)
+        x = res.x.copy()  # res.x is a view of the solver's memory
         status = info.status
-        name = _STATUS_NAMES.get(status) or str(status).rsplit(".", 1)[-1]
-        found = status == proxqp.PROXQP_SOLVED
-        violation = float(info.pri_res) if math.isfinite(float(x.sum())) else math.inf
-        if found and not violation <= self.tol:
+        violation = float(info.pri_res)
+        if not math.isfinite(float(x @ x)):  # (x·x overflows only for |x| > 1e154: refused too)
+            violation = math.inf
+        if status is _SOLVED:
+            name = _SOLVED_NAME
+            found = violation <= self.tol
+            if not found:
+                name = f"{name} but violation {violation:.2e} > {self.tol:.0e}"
+        else:
+            name = _STATUS_NAMES.get(status) or str(status).rsplit(".", 1)[-1]
             found = False
-            name = f"{name} but violation {violation:.2e} > {self.tol:.0e}"
         if not found:
             self._ready = False  # do not warm start from a refused solution
         if self.keep_duals:
             y, z = np.array(res.y), np.array(res.z)
         else:
             y = z = _EMPTY
-        return SolveResult(found, x, y, z, name, int(info.iter), violation)
+        return SolveResult(found, x, y, z, name, info.iter, violation)
