@@ -62,9 +62,10 @@ class BarrierSettings:
 
     def log_bound(self, gamma: np.ndarray | float) -> np.ndarray:
         """r(Γ): ``k·log(Γ − 1)``, continued by its tangent below ``Γ − 1 = delta`` [1/s]."""
-        return np.array([self._log_bound(float(g)) for g in np.ravel(gamma)])
+        return np.array([self.log_bound_of(float(g)) for g in np.ravel(gamma)])
 
-    def _log_bound(self, gamma: float) -> float:
+    def log_bound_of(self, gamma: float) -> float:
+        """r(Γ) of one value (a float)."""
         u = gamma - 1.0
         d = self.delta
         if u >= d:
@@ -72,8 +73,9 @@ class BarrierSettings:
         return self.k * (math.log(d) + (u - d) / d)
 
     def bound(self, gamma: float, rate_max: float) -> float:
-        """b(Γ) = max(r(Γ), −η·Γ̇_max) for one model, given its best rate Γ̇_max [1/s]."""
-        return max(self._log_bound(gamma), -self.push_fraction * rate_max)
+        """b(Γ) = max(r(Γ), −η·Γ̇_max) for one model, given its best rate Γ̇_max ≥ 0 [1/s]
+        (equal to r(Γ) where r(Γ) ≥ 0, i.e. Γ ≥ 2: there the rate is not needed)."""
+        return max(self.log_bound_of(gamma), -self.push_fraction * rate_max)
 
     @staticmethod
     def best_rate(grad: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:

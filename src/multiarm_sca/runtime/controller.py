@@ -33,7 +33,7 @@ from multiarm_sca.runtime.barrier import BarrierSettings
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.limits import VelocityBounds
-from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp
+from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp, fill_collision_rows
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
 from multiarm_sca.runtime.task import TaskJacobians
 from multiarm_sca.scene import Scene
@@ -186,17 +186,25 @@ class SelfCollisionController:
         self._lo = self._qp.l_box[:n]
         self._hi = self._qp.u_box[:n]
         self._C_qdot = self._qp.C[:, :n]
+        self._C_rows = list(self._C_qdot)  # views of the collision rows' q̇ part
         self._task_jacobians = TaskJacobians(self._kin, twist, out=self._qp.A[:, :n])
+        self._q_shape = (n,)
         self._xdot_shape = (n_arms, self.task_dim)
+        self._b = self._qp.b.reshape(self._xdot_shape)  # ẋ_des is written here, as given
+        if not np.shares_memory(self._b, self._qp.b):
+            raise AssertionError("the task right-hand side must be a view of the QP's b")
         H = self._qp.H[:n, :n]
         if not (np.allclose(H, H.T) and np.all(np.linalg.eigvalsh(H) > 0)):
             raise ControllerError("weights must be symmetric positive definite")
+        diagonal = not np.count_nonzero(H - np.diag(np.diag(H)))  # W diagonal: so are both Hs
         self._solver = DenseQPSolver(
-            self._qp.n, self._qp.n_eq, self._qp.n_in, eps_abs, tol=tol, keep_duals=keep_duals
-        )
+            self._qp.n, self._qp.n_eq, self._qp.n_in, eps_abs, tol=tol, keep_duals=keep_duals,
+            diagonal_hessian=diagonal,
+        )  # fmt: skip
         self._fallback_solver = DenseQPSolver(
-            self._fallback.n, 0, self._fallback.n_in, eps_abs, tol=tol, keep_duals=keep_duals
-        )
+            self._fallback.n, 0, self._fallback.n_in, eps_abs, tol=tol, keep_duals=keep_duals,
+            diagonal_hessian=diagonal,
+        )  # fmt: skip
         self.last_solve: SolveResult | None = None
 
     def reset(self) -> None:
@@ -279,13 +287,14 @@ class SelfCollisionController:
             )
         return StepStatus.ZERO, np.zeros(len(lo)), fres.status
 
-    def _collision_ok(self, qp: ControlQP, qdot: np.ndarray) -> bool:
-        if not qp.n_in:
-            return True
-        C = self._C_qdot if qp is self._qp else qp.C[:, : len(qdot)]
-        rows = C @ qdot
-        rows -= qp.u
-        return max(rows.tolist()) <= self._solver.tol  # (a short list: faster than ndarray.max)
+    def _collision_ok(self, qdot: np.ndarray) -> bool:
+        """Every collision row of the control QP holds at ``qdot`` (to the solver tolerance)."""
+        tol = self._solver.tol
+        # one dot per row (a few rows: cheaper than a mat-vec and a reduction); NaN fails
+        for row, u in zip(self._C_rows, self._qp.u.tolist(), strict=True):
+            if not float(np.dot(row, qdot)) - u <= tol:
+                return False
+        return True
 
     # ------------------------------------------------------------------ step
     def step(self, q: np.ndarray, xdot_des: np.ndarray) -> StepResult:
@@ -308,19 +317,20 @@ class SelfCollisionController:
         q = np.asarray(q, dtype=float)
         lo, hi = self._lo, self._hi  # views of the QP box
         # the velocity box needs the distances to the limits: it also validates q
-        if q.shape != (self.scene.n_active,) or not self.bounds(q, lo, hi):
+        if q.shape != self._q_shape or not self.bounds(q, lo, hi):
             self.scene.check_q(q)  # raises JointVectorError naming the joint
         x = np.asarray(xdot_des, dtype=float)
-        if x.shape != self._xdot_shape or not math.isfinite(float(x.sum())):
+        if x.shape != self._xdot_shape:
             self._check_xdot(xdot_des)  # raises ControllerError
+        qp = self._qp
+        self._b[...] = x  # the task rows' right-hand side
+        if not math.isfinite(float(np.add.reduce(qp.b))):
+            self._check_xdot(xdot_des)  # raises ControllerError if x is not finite
         timings = StepTimings()
-        jt = self._evaluate(q, timings)
+        self._evaluate(q, timings)  # task Jacobians straight into the QP's A
         t1 = time.perf_counter()
         n = self.scene.n_active
-        qp = build_qp(
-            jt, x.ravel(), self._gammas, self._grads, lo, hi, barrier=self.barrier,
-            out=self._qp, box_in_out=True,
-        )  # fmt: skip
+        fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp)
         t2 = time.perf_counter()
         timings.qp_update = t2 - t1
         if not qp.finite:  # a model produced NaN/inf: no QP can be trusted, stop
@@ -331,7 +341,7 @@ class SelfCollisionController:
             self.last_solve = res
             iterations = res.iterations
             qdot = np.minimum(np.maximum(res.x[:n], lo), hi)
-            if res.found and not self._collision_ok(qp, qdot):
+            if res.found and not self._collision_ok(qdot):
                 res.found = False
                 res.status += " but the clipped velocity violates a collision row"
             if res.found:

@@ -51,25 +51,34 @@ class VelocityBounds:
         self.upper = np.asarray(upper, dtype=float)
         self.velocity_limit = v
         self.kappa = np.minimum(v / margin, gain / dt)
-        # rows [upper − q; q − lower] computed as U − S·q with U = [upper; −lower], S = [1; −1]
-        self._U = np.vstack([self.upper, -self.lower])
-        self._S = np.array([[1.0], [-1.0]])
-        self._t = np.empty((2, len(v)))
+        n = len(v)
+        # rows [lower − q; upper − q], scaled by κ and clipped to [[−v, 0]; [0, v]]
+        self._limits = np.vstack([self.lower, self.upper])
+        self._clip_lo = np.vstack([-v, np.zeros(n)])
+        self._clip_hi = np.vstack([np.zeros(n), v])
+        self._t = np.empty((2, n))
 
-    def __call__(self, q: np.ndarray, lo_out: np.ndarray, hi_out: np.ndarray) -> bool:
-        """Write the box of q̇ at q into ``lo_out`` and ``hi_out`` (n,).
+    def fill(self, q: np.ndarray, box: np.ndarray) -> bool:
+        """Write the box of q̇ at q into ``box`` (2, n): row 0 the lower, row 1 the upper bounds.
 
         Returns:
             True if q is finite and inside the position limits (± ``LIMIT_TOL``, the scene's
-            rule); if False the outputs are meaningless.
+            rule); if False the output is meaningless.
         """
+        np.subtract(self._limits, q, out=box)  # distances to the limits, signed
+        # NaN compares False
+        inside = bool(np.maximum.reduce(box[0]) <= LIMIT_TOL) and bool(
+            np.minimum.reduce(box[1]) >= -LIMIT_TOL
+        )
+        np.multiply(box, self.kappa, out=box)
+        np.maximum(box, self._clip_lo, out=box)
+        np.minimum(box, self._clip_hi, out=box)
+        return inside
+
+    def __call__(self, q: np.ndarray, lo_out: np.ndarray, hi_out: np.ndarray) -> bool:
+        """Write the box of q̇ at q into ``lo_out`` and ``hi_out`` (n,); returns as :meth:`fill`."""
         t = self._t
-        np.multiply(self._S, q, out=t)
-        np.subtract(self._U, t, out=t)  # distances to the upper and lower limits
-        inside = bool(t.min() >= -LIMIT_TOL)  # NaN compares False
-        t *= self.kappa
-        np.minimum(t, self.velocity_limit, out=t)
-        np.maximum(t, 0.0, out=t)
-        hi_out[:] = t[0]
-        np.negative(t[1], out=lo_out)
+        inside = self.fill(q, t)
+        lo_out[:] = t[0]
+        hi_out[:] = t[1]
         return inside

@@ -118,7 +118,6 @@ def build_qp(
     rho: float = 1.0,
     barrier: BarrierSettings | None = None,
     out: ControlQP | None = None,
-    box_in_out: bool = False,
 ) -> ControlQP:
     """Build (or, with ``out``, refill in place) the control QP of the module docstring.
 
@@ -132,8 +131,6 @@ def build_qp(
         rho: slack weight ρ > 0.
         barrier: collision-constraint settings (default :class:`BarrierSettings`).
         out: a QP of the same sizes to refill; H is only written when ``out`` is None.
-        box_in_out: ``qdot_lower``/``qdot_upper`` already are the q̇ part of ``out``'s box
-            (the controller writes them there): do not copy them.
 
     Returns:
         The :class:`ControlQP`.
@@ -150,9 +147,8 @@ def build_qp(
         out.A[:, :n] = task_jacobian
     out.b[:] = xdot_des
     if p:
-        _collision_rows(gammas, gamma_grads, qdot_lower, qdot_upper, barrier, out)
-    if not box_in_out:
-        _set_box(out, qdot_lower, qdot_upper)
+        fill_collision_rows(gammas, gamma_grads, qdot_lower, qdot_upper, barrier, out)
+    _set_box(out, qdot_lower, qdot_upper)
     return out
 
 
@@ -161,7 +157,7 @@ def _set_box(out: ControlQP, lo: np.ndarray, hi: np.ndarray) -> None:
     out.u_box[: out.n_qdot] = hi
 
 
-def _collision_rows(
+def fill_collision_rows(
     gammas: np.ndarray,
     grads: np.ndarray,
     lo: np.ndarray,
@@ -177,7 +173,9 @@ def _collision_rows(
     for i in range(len(gammas)):
         g = grads[i]
         gamma = float(gammas[i])
-        b = barrier.bound(gamma, barrier.best_rate(g, lo, hi))
+        b = barrier.log_bound_of(gamma)
+        if b < 0.0:  # below the level: the cap by the box's best rate may apply
+            b = max(b, -barrier.push_fraction * barrier.best_rate(g, lo, hi))
         norm = math.sqrt(float(g @ g))
         finite = finite and math.isfinite(gamma) and math.isfinite(norm)
         if norm > 0.0:
@@ -214,6 +212,6 @@ def build_fallback_qp(
         out.H[n:, n:] = sigma * np.eye(p)
         out.C[:, n:] = -np.eye(p)
         out.l_box[n:] = 0.0
-    _collision_rows(gammas, gamma_grads, qdot_lower, qdot_upper, barrier, out)
+    fill_collision_rows(gammas, gamma_grads, qdot_lower, qdot_upper, barrier, out)
     _set_box(out, qdot_lower, qdot_upper)
     return out
