@@ -159,6 +159,50 @@ def test_kkt_and_constraints_at_the_solution(panda_pair, setup, where):
         np.testing.assert_allclose(res0.qdot, dls, atol=1e-7)
 
 
+def test_full_weight_matrix_uses_the_dense_hessian(panda_pair, setup):
+    """A non-diagonal W (dense proxsuite Hessian) gives the KKT solution; a diagonal W the
+    diagonal Hessian type, and a solver built for a diagonal H refuses any other."""
+    from multiarm_sca.runtime import DenseQPSolver
+
+    n = panda_pair.n_active
+    L = np.tril(np.random.default_rng(4).normal(size=(n, n))) * 0.1 + np.eye(n)
+    W = 1e-3 * (L @ L.T)
+    ctrl = SelfCollisionController(panda_pair, [setup["model"]], weights=W, keep_duals=True)
+    assert not ctrl._solver.diagonal_hessian
+    assert SelfCollisionController(panda_pair, [], weights=np.ones(n))._solver.diagonal_hessian
+    q = setup["free_path"][900]
+    res = ctrl.step(q, 5.0 * setup["xdot"])
+    assert res.status == "solved"
+    qp = ctrl.build_qp(q, 5.0 * setup["xdot"])
+    kkt = kkt_residuals(qp, ctrl.last_solve)
+    assert kkt["stationarity"] < 1e-7 and kkt["primal"] < 1e-8
+    diagonal = DenseQPSolver(qp.n, qp.n_eq, qp.n_in, diagonal_hessian=True)
+    refused = diagonal.solve(qp)
+    assert not refused.found and "H is not diagonal" in refused.status
+
+
+def test_collision_rows_need_the_box_rate_only_below_the_level(panda_pair, setup):
+    """The QP's collision bound equals b(Γ) = max(r(Γ), −η·Γ̇_max) at every Γ, whether or not
+    the rate Γ̇_max is computed (it is only where r(Γ) < 0, i.e. Γ < 2)."""
+    from multiarm_sca.runtime.qp import ControlQP, fill_collision_rows
+
+    n = panda_pair.n_active
+    rng = np.random.default_rng(5)
+    lo, hi = -rng.uniform(0.1, 2, n), rng.uniform(0.1, 2, n)
+    grads = rng.normal(size=(4, n)) * 0.3
+    gammas = np.array([0.4, 1.2, 2.0, 3.5])
+    barrier = BarrierSettings(k=10.0, delta=0.05, push_fraction=0.5)
+    qp = ControlQP.allocate(n, 0, 0, 4)
+    fill_collision_rows(gammas, grads, lo, hi, barrier, qp)
+    norms = np.linalg.norm(grads, axis=1)
+    np.testing.assert_allclose(qp.u * norms, barrier.upper_bounds(gammas, grads, lo, hi))
+    np.testing.assert_allclose(qp.C, -grads / norms[:, None])
+    assert qp.finite
+    gammas[1] = np.nan
+    fill_collision_rows(gammas, grads, lo, hi, barrier, qp)
+    assert not qp.finite
+
+
 def test_reset_gives_the_same_solution_from_scratch(panda_pair, setup):
     ctrl = SelfCollisionController(panda_pair, [setup["model"]])
     q = setup["free_path"][900]
@@ -183,7 +227,10 @@ def test_closed_loop_keeps_gamma_above_two(panda_pair, setup):
     assert all(r.status == "solved" for r in results)
     assert gamma.min() >= 2.0 - 1e-3
     assert gamma[-1] < 2.01  # the constraint was active: the arms stopped at the level
-    np.testing.assert_allclose([r.gamma[0] for r in results], gamma[:-1], atol=1e-12)
+    # the reported Γ is the model's own (float32) evaluation at each q, close to float64
+    reported = np.array([r.gamma[0] for r in results])
+    np.testing.assert_array_equal(reported[::100], [model.gamma(q) for q in qs[:-1:100]])
+    np.testing.assert_allclose(reported, gamma[:-1], atol=1e-4)
 
 
 def test_below_the_level_gamma_never_decreases_and_leaves_collision(panda_pair, setup):

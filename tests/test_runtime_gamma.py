@@ -29,8 +29,15 @@ def interior(scene, rng, n):
 
 @pytest.fixture(scope="module")
 def pair_model(panda_pair):
+    """A 300-SV model evaluated in float64 (exact) and the same model in float32 (default)."""
     mf = synthetic_model_file(panda_pair, np.random.default_rng(1), n_sv=300)
-    return mf, GammaModel.from_model_file(panda_pair, mf)
+    return mf, GammaModel.from_model_file(panda_pair, mf, precision="float64")
+
+
+@pytest.fixture(scope="module")
+def pair_model32(panda_pair, pair_model):
+    mf, _ = pair_model
+    return GammaModel.from_model_file(panda_pair, mf)
 
 
 def test_value_matches_the_format_formula(panda_pair, pair_model, rng):
@@ -43,20 +50,49 @@ def test_value_matches_the_format_formula(panda_pair, pair_model, rng):
     assert ref.std() > 0.05  # a model that varies over the configurations
 
 
-def test_gradient_matches_finite_differences(panda_pair, pair_model, rng):
+def test_gradient_matches_finite_differences(panda_pair, pair_model, pair_model32, rng):
     mf, model = pair_model
-    assert model._f32_ok  # standardised data: the float32 gradient path
+    assert not model._f32_ok and pair_model32._f32_ok  # the two paths
     for q in interior(panda_pair, rng, 5):
-        _, grad = model.gamma_and_grad(q)
         fd = central_difference(lambda p: reference_gamma(panda_pair, mf, p), q)
-        assert np.linalg.norm(grad) > 1e-2
-        # the gradient mat-vec runs in float32: a relative ~1e-6 of the largest component
         scale = max(1.0, np.abs(fd).max())
-        np.testing.assert_allclose(grad, fd, rtol=0, atol=1e-5 * scale)
+        _, grad = model.gamma_and_grad(q)
+        assert np.linalg.norm(grad) > 1e-2
+        np.testing.assert_allclose(grad, fd, rtol=0, atol=1e-7 * scale)
+        _, grad32 = pair_model32.gamma_and_grad(q)
+        np.testing.assert_allclose(grad32, fd, rtol=0, atol=1e-4 * scale)
 
 
-def test_gradient_from_shared_features_equals_the_direct_call(panda_pair, pair_model, rng):
-    _, model = pair_model
+def test_float32_evaluation_is_within_its_bound_of_float64(panda_pair, pair_model, pair_model32):
+    """float32: Γ within ~1e-6 of Σ|cᵢ|kᵢ (the size of the terms it sums), ∇Γ within 1e-4 of
+    its largest component; batches stay float64; a precision that does not exist is refused."""
+    mf, model = pair_model
+    Q = interior(panda_pair, np.random.default_rng(11), 200)
+    x = (panda_pair.features(Q)[:, mf.feature_columns] - mf.feature_mean) / mf.feature_scale
+    sq = ((x[:, None, :] - mf.support_vectors[None]) ** 2).sum(axis=-1)
+    terms = np.abs(mf.coef) * np.exp(-mf.rbf_gamma * sq)  # |cᵢ| kᵢ per configuration
+    err, gerr = [], []
+    for q in Q:
+        v64, g64 = model.gamma_and_grad(q)
+        v32, g32 = pair_model32.gamma_and_grad(q)
+        assert pair_model32.gamma(q) == v32
+        err.append(abs(v32 - v64))
+        gerr.append(np.abs(g32 - g64).max() / np.abs(g64).max())
+    assert np.all(np.array(err) <= 1e-6 * np.maximum(1.0, terms.sum(axis=1)))
+    assert max(gerr) < 1e-4 and max(err) > 0  # (float32 does differ)
+    np.testing.assert_array_equal(pair_model32.gamma_batch(Q[:5]), model.gamma_batch(Q[:5]))
+    with pytest.raises(ValueError, match="precision must be one of"):
+        GammaModel.from_model_file(panda_pair, mf, precision="float16")
+
+
+def test_gradient_from_shared_features_equals_the_direct_call(
+    panda_pair, pair_model, pair_model32, rng
+):
+    for model in (pair_model[1], pair_model32):
+        _shared_features_call(panda_pair, model, rng)
+
+
+def _shared_features_call(panda_pair, model, rng):
     kin = panda_pair.kinematics()
     q = interior(panda_pair, rng, 1)[0]
     phi, jac = kin.features_and_jacobian(q)
@@ -72,7 +108,7 @@ def test_zero_coefficients_and_far_configurations(panda_pair, rng):
     """Zero coefficients are dropped; tiny feature scales (γ‖x‖² ≫ 700) stay finite and exact."""
     mf = synthetic_model_file(panda_pair, rng, n_sv=40)
     mf.coef[::2] = 0.0
-    model = GammaModel.from_model_file(panda_pair, mf)
+    model = GammaModel.from_model_file(panda_pair, mf, precision="float64")
     assert model.n_support == 20
     q = interior(panda_pair, rng, 1)[0]
     assert model.gamma(q) == pytest.approx(reference_gamma(panda_pair, mf, q), abs=1e-12)
@@ -83,7 +119,7 @@ def test_zero_coefficients_and_far_configurations(panda_pair, rng):
         panda_pair, x[None], np.array([-2.0]), 0.5, bias=1.0,
         feature_mean=mf.feature_mean, feature_scale=scale,
     )  # fmt: skip
-    assert not far._f32_ok  # γ‖xᵢ‖² ≫ F32_GX2_MAX: the float64 gradient path
+    assert not far._f32_ok  # γ‖xᵢ‖² ≫ F32_GX2_MAX: float64 even with the float32 default
     value, grad = far.gamma_and_grad(q)
     # the expansion ‖x‖² − 2x·xᵢ + ‖xᵢ‖² loses ~eps·γ‖x‖² ≈ 1e-10 relative here
     assert value == pytest.approx(0.0, abs=1e-8) and np.all(np.isfinite(grad))
@@ -95,7 +131,7 @@ def test_pair_model_in_a_three_arm_scene_reads_only_its_arms():
     rng = np.random.default_rng(3)
     arms = (trio.arms[0].name, trio.arms[2].name)
     mf = synthetic_model_file(trio, rng, n_sv=100, arms=arms)
-    model = GammaModel.from_model_file(trio, mf)
+    model = GammaModel.from_model_file(trio, mf, precision="float64")
     assert model.pair == (0, 2)
     q = interior(trio, rng, 1)[0]
     value, grad = model.gamma_and_grad(q)
@@ -173,7 +209,7 @@ def test_distance_input_pair_model_in_a_three_arm_scene():
     sv = (X[:150] - mu) / sd
     model = GammaModel.from_arrays(
         trio, sv, coef, gamma, bias=0.5, feature_mean=mu, feature_scale=sd, arms=arms,
-        distances=True,
+        distances=True, precision="float64",
     )  # fmt: skip
     assert model.n_features == 36 + 36 and model.pair == (1, 2)
     q = Q[200]

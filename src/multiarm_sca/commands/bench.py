@@ -2,7 +2,8 @@
 
 Per-step breakdown (φ and Jacobians, Γ + ∇Γ, QP update, solve, total; median, p99, max) of
 :class:`~multiarm_sca.runtime.SelfCollisionController` over a closed-loop trajectory, and in the
-same run: ``GammaModel.gamma_and_grad`` (Γ + ∇Γ from q: check, φ, ∂φ/∂q and chain rule), the
+same run: ``GammaModel.gamma_and_grad`` (Γ + ∇Γ from q: check, φ, ∂φ/∂q and chain rule; in
+the model's precision, float32 by default, and in float64), the
 exact coal distance between the arms for one configuration (meshes and convex hulls), a
 scikit-learn ``SVC.decision_function`` on one sample with the same number of support vectors,
 and one step of pink's ``SelfCollisionBarrier`` IK on the same scene (convex hulls). The peers
@@ -312,15 +313,16 @@ def format_report(
         "",
         "| SVs | "
         + " | ".join(STEP_LABELS[f] for f in STEP_FIELDS)
-        + " | step CPU time | gamma_and_grad(q) | statuses | Γ range |",
-        "|---:|" + "---|" * (len(STEP_FIELDS) + 4),
+        + " | step CPU time | gamma_and_grad(q) | the same in float64 | statuses | Γ range |",
+        "|---:|" + "---|" * (len(STEP_FIELDS) + 5),
     ]
     for n, r in results.items():
         st = ", ".join(f"{k} {v}" for k, v in sorted(r["status"].items()))
         lines.append(
             f"| {n} | "
             + " | ".join(_cell(r["step"][f]) for f in STEP_FIELDS)
-            + f" | {_cell(r['cpu'])} | {_cell(r['gamma_and_grad'])} | {st} | "
+            + f" | {_cell(r['cpu'])} | {_cell(r['gamma_and_grad'])} | "
+            f"{_cell(r['gamma_and_grad_f64'])} | {st} | "
             f"{r['gamma_min']:.2f} … {r['gamma_max']:.2f} |"
         )
     if not peers:
@@ -373,11 +375,17 @@ def machine_note() -> str:
 
 
 def benchmark_models(scene, models: dict[int, Any], steps: int, peer_repeats: int | None):
-    """Controller + gamma_and_grad for every model (keyed by its SV count), then the peers."""
+    """Controller + gamma_and_grad for every model (keyed by its SV count), and gamma_and_grad
+    of the same model in float64; then the peers."""
+    from multiarm_sca.runtime import GammaModel
+
     results: dict[int, dict[str, Any]] = {}
     for n, model in models.items():
         r = run_controller(scene, [model], steps)
-        r["gamma_and_grad"] = time_gamma_and_grad(model, r.pop("Q"))
+        Q = r.pop("Q")
+        r["gamma_and_grad"] = time_gamma_and_grad(model, Q)
+        exact = GammaModel(scene, model.model_file, model.path, precision="float64")
+        r["gamma_and_grad_f64"] = time_gamma_and_grad(exact, Q)
         results[n] = r
     peers = {}
     if peer_repeats:
@@ -415,6 +423,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="timed calls per peer, 0 skips the peers (default: 200)",
     )
     p.add_argument(
+        "--precision",
+        choices=("float32", "float64"),  # runtime.gamma.PRECISIONS (not imported by --help)
+        default="float32",
+        help="precision of the model's single-configuration evaluations in the controller "
+        "(default float32; gamma_and_grad is also timed in float64)",
+    )
+    p.add_argument(
         "--json", type=Path, default=None, help="also write the numbers to this JSON file"
     )
     p.set_defaults(func=_run)
@@ -429,11 +444,15 @@ def _run(args: argparse.Namespace) -> int:
         raise ControllerError(f"--steps must be at least 100, got {args.steps}")
     model_file = read_model_file(args.model)  # read once: its metadata names the scene
     scene = load_scene(args.scene or model_file.metadata.get("scene", "panda-pair"))
-    model = GammaModel(scene, model_file, args.model)  # what load_model does, without re-reading
+    # what load_model does, without re-reading the file
+    model = GammaModel(scene, model_file, args.model, precision=args.precision)
     results, peers = benchmark_models(
         scene, {model.n_support: model}, args.steps, args.peer_repeats
     )
-    print(f"model {args.model} ({model.n_support} SVs, arms {model.arms[0]}-{model.arms[1]})")
+    print(
+        f"model {args.model} ({model.n_support} SVs, arms {model.arms[0]}-{model.arms[1]}, "
+        f"{model.precision})"
+    )
     print(machine_note())
     print()
     print(format_report(scene, results, peers, model.n_support))

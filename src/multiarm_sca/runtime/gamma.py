@@ -10,18 +10,27 @@ see :mod:`multiarm_sca.scene.distances`; the key points alone if there are none)
     ∇Γ(q) = (∂φ_c/∂q)ᵀ (∂ψ/∂φ_c)ᵀ ((∂h/∂x) / s),   ∂h/∂x = −2γ Σᵢ cᵢ kᵢ (x − xᵢ)
 
 Evaluation uses ``‖x − xᵢ‖² = ‖x‖² − 2 xᵢ·x + ‖xᵢ‖²`` with the constants folded in at
-construction: with ``A = 2γ X / s`` (rows scaled, columns divided by s) and
-``aᵢ = log|cᵢ| − γ‖xᵢ‖² − (A μ)ᵢ``, the weighted kernel values are
-``wᵢ = |cᵢ| kᵢ = exp(A φ_c + a − γ‖x‖²)``; then ``h = σ·w + bias`` (σ = sign c) and
-``∂h/∂φ_c = Bᵀw − 2γ (σ·w) x / s`` with ``B = σ ⊙ A``. One mat-vec for the distances, one for
-the gradient, no Python loop over support vectors; buffers are preallocated.
+construction: with ``A = 2γ X / s`` (rows scaled, columns divided by s), ``aᵢ = log|cᵢ| −
+γ‖xᵢ‖²`` and the centred input ``d = ψ − μ``, the weighted kernel values are
+``wᵢ = |cᵢ| kᵢ = exp(A d + a − γ‖x‖²)``; then ``h = σ·w + bias`` (σ = sign c) and
+``∂h/∂ψ = Aᵀ(σ·w) − 2γ (σ·w) d / s²``. Both products read the one ``(n_feat + 1) × n_sv``
+block ``[A | a]ᵀ``: one mat-vec for the exponents, one for the gradient, no Python loop over
+support vectors; buffers are preallocated. (The factor ``exp(−γ‖x‖²)`` is applied to scalars.)
 
-Precision. Γ is computed in float64 everywhere (``gamma``, ``gamma_and_grad`` and
-``gamma_batch`` agree to rounding). The gradient mat-vec ``Bᵀw`` runs in float32 (B stored
-transposed, ``(n_feat, n_sv)``): it shrinks the memory one step streams through the cache by a
-third and changes ∇Γ by ~1e-6 of its largest component (tested against finite differences),
-far below what the constraint direction needs. Where γ‖x‖² of the query or of a support vector
-exceeds ``F32_GX2_MAX`` (far outside standardised data) the gradient is computed in float64.
+Precision. ``precision="float32"`` (the default, for the control loop) evaluates one
+configuration with that block in float32: every term of the exponents is of order one (the
+input is centred), the block is half the bytes of float64 and stays in the core's cache
+between control steps, and the exponential runs in float32; the sum of the kernel terms is
+accumulated in float64. Over 3000 random configurations of each model in ``models/`` (1000 to
+4956 support vectors) Γ differed from float64 by a median 5e-7 to 2e-6 and at most 6e-5
+(1.6e-4 for the 300 k-sample model of the closed-loop runs, whose coefficients are larger), and
+∇Γ by at most 1e-4 of its largest component (``benchmarks/precision.py``); the tests bound
+both. ``precision="float64"``
+evaluates everything in float64 (Γ equal to the estimator's decision function to rounding).
+Batches (:meth:`GammaModel.gamma_batch`) are always float64. Where float32 could overflow or
+lose the gradient to cancellation (γ‖x‖² of the query above ``_f32_gx2_max``, or a support
+vector with γ‖xᵢ‖² above ``F32_GX2_MAX``: far outside standardised data) the float64 path is
+used for that call.
 """
 
 from __future__ import annotations
@@ -41,10 +50,14 @@ from multiarm_sca.scene.distances import DistanceMap, no_pairs, with_distances
 BATCH_CHUNK = 2048
 #: above this value of γ‖x‖² the factor exp(−γ‖x‖²) is applied before the exponential
 _SHIFT_MAX = 300.0
-#: the float32 gradient is used while γ‖x‖² of the query and of every support vector stay below
+#: the float32 path is used while γ‖x‖² of the query and of every support vector stay below
 #: this (standardised data: γ‖x‖² ≈ γ·n_feat ≈ 2); beyond it float64 avoids the cancellation
 #: of the two ~γ‖x‖-sized terms of ∂h/∂x
 F32_GX2_MAX = 100.0
+#: largest float32 exponent allowed (exp overflows float32 above 88.7)
+_F32_EXP_MAX = 80.0
+#: the precisions of single-configuration evaluations
+PRECISIONS = ("float32", "float64")
 
 
 class GammaModel:
@@ -63,9 +76,20 @@ class GammaModel:
         joint_index: scene joint indices of the two arms (∇Γ is zero elsewhere).
         n_support, n_features: sizes.
         path: the file it was loaded from (``None`` for arrays).
+        precision: ``"float32"`` or ``"float64"``, of single-configuration evaluations (see
+            the module docstring; batches are float64).
     """
 
-    def __init__(self, scene: Scene, model_file: ModelFile, path: str | Path | None = None):
+    def __init__(
+        self,
+        scene: Scene,
+        model_file: ModelFile,
+        path: str | Path | None = None,
+        precision: str = "float32",
+    ):
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+        self.precision = precision
         mf = model_file
         self.scene = scene
         self.model_file = mf
@@ -103,20 +127,27 @@ class GammaModel:
         self._sign = np.sign(coef)
         A = (2.0 * gamma) * X * self._inv_scale  # (n_sv, n_feat)
         sv_gx2 = gamma * np.einsum("ij,ij->i", X, X)  # γ‖xᵢ‖²
-        a = np.log(np.abs(coef)) - sv_gx2 - A @ mu
-        # [A | a]ᵀ acting on [φ_c; 1] from the left: the exponent offsets come with the mat-vec
-        self._Ta = np.ascontiguousarray(np.vstack([A.T, a[None, :]]))  # (n_feat + 1, n_sv)
-        BT = np.ascontiguousarray((self._sign[:, None] * A).T)  # (n_feat, n_sv)
-        self._BT = BT
-        self._BT32 = BT.astype(np.float32)
-        self._f32_ok = bool(len(sv_gx2) == 0 or sv_gx2.max() <= F32_GX2_MAX)
+        log_c = np.log(np.abs(coef))
+        # [A | a]ᵀ acting on [ψ − μ; 1] from the left: the exponent offsets come with the
+        # mat-vec; every term is of order one (centred inputs), so float32 keeps ~1e-7 of each
+        self._T64 = np.ascontiguousarray(np.vstack([A.T, (log_c - sv_gx2)[None, :]]))
+        self._AT = self._T64[:-1]  # Aᵀ (n_feat, n_sv): ∂h/∂ψ = f·(Aᵀ(σ·w) − 2γ S (ψ − μ)/s²)
+        self._T32 = self._T64.astype(np.float32)  # C-contiguous like its source
+        # e_i ≤ log|cᵢ| + γ‖x‖² (2xᵢ·x ≤ ‖xᵢ‖² + ‖x‖²): float32 exp cannot overflow below this
+        log_c_max = float(log_c.max()) if len(log_c) else 0.0
+        self._f32_gx2_max = min(F32_GX2_MAX, _F32_EXP_MAX - log_c_max)
+        self._f32_ok = bool(
+            precision == "float32" and (len(sv_gx2) == 0 or sv_gx2.max() <= F32_GX2_MAX)
+        )
+        self._sign32 = self._sign.astype(np.float32)
         self._const = 1.0 + float(mf.bias) - float(mf.offset)
         # buffers
-        self._phi1 = np.ones(self.n_features + 1)
+        self._d1 = np.ones(self.n_features + 1)  # [ψ − μ; 1]
+        self._x1 = np.ones(self.n_features + 1, dtype=np.float32)  # the same in float32
         self._psi = np.empty(self.n_features)
         self._w = np.empty(self.n_support)
         self._w32 = np.empty(self.n_support, dtype=np.float32)
-        self._g32 = np.empty(self.n_features, dtype=np.float32)
+        self._g32 = np.empty(self.n_features + 1, dtype=np.float32)
         self._d = np.empty(self.n_features)
         self._v = np.empty(self.n_features)
         self._gphi = np.empty(self.n_features)
@@ -126,11 +157,13 @@ class GammaModel:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_model_file(cls, scene: Scene, model_file: ModelFile) -> GammaModel:
+    def from_model_file(
+        cls, scene: Scene, model_file: ModelFile, precision: str = "float32"
+    ) -> GammaModel:
         """Build from a :class:`ModelFile` in memory (validated like a file, then checked
         against the scene)."""
         to_arrays(model_file)  # validates every field (the checksum it adds is its own)
-        return cls(scene, model_file)
+        return cls(scene, model_file, precision=precision)
 
     @classmethod
     def from_arrays(
@@ -145,6 +178,7 @@ class GammaModel:
         feature_scale: np.ndarray | None = None,
         arms: tuple[str, str] | None = None,
         distances: bool = False,
+        precision: str = "float32",
     ) -> GammaModel:
         """Build from plain arrays: ``arms`` defaults to the first two arms of the scene, the
         feature columns to ``scene.feature_columns(arms)``, mean to 0 and scale to 1; with
@@ -167,23 +201,22 @@ class GammaModel:
             scene_fingerprint=scene.fingerprint,
             metadata={"scene": scene.name, "feature_spec": scene.feature_spec()},
         )
-        return cls.from_model_file(scene, mf)
+        return cls.from_model_file(scene, mf, precision=precision)
 
     # ------------------------------------------------------------------ evaluation
-    def _weights(self, phi_c: np.ndarray) -> tuple[float, float, float]:
-        """Fill ``_w`` with ``exp(A φ_c + a)`` and ``_v`` with ``(φ_c − μ)/s²`` (= x/s).
+    def _weights(self, psi: np.ndarray) -> tuple[float, float, float]:
+        """float64: fill ``_w`` with ``exp(A (ψ − μ) + a)`` and ``_v`` with ``(ψ − μ)/s²``.
 
         Returns ``(f, S, γ‖x‖²)`` with ``f = exp(−γ‖x‖²)`` and ``S = σ·w``, so that
         ``h − bias = f·S`` (the factor f is applied to scalars only, not to the n_sv vector).
         """
-        d = self._d
-        np.subtract(phi_c, self._mean, out=d)
+        d = self._d1[:-1]
+        np.subtract(psi, self._mean, out=d)
         v = self._v
         np.multiply(d, self._inv_scale2, out=v)
         gx2 = self._rbf_gamma * float(d @ v)
         w = self._w
-        self._phi1[:-1] = phi_c
-        np.dot(self._phi1, self._Ta, out=w)
+        np.dot(self._d1, self._T64, out=w)
         if gx2 < _SHIFT_MAX:
             f = math.exp(-gx2)
         else:  # far from the data: apply the factor before exp to avoid overflow
@@ -191,6 +224,25 @@ class GammaModel:
             f = 1.0
         np.exp(w, out=w)
         return f, float(self._sign @ w), gx2
+
+    def _weights32(self, psi: np.ndarray) -> tuple[float, float, float] | None:
+        """float32: fill ``_w32`` with ``σ·exp(A (ψ − μ) + a)`` and ``_v`` with
+        ``(ψ − μ)/s²``; returns ``(f, S, γ‖x‖²)`` as :meth:`_weights` (S summed in float64),
+        or None where float32 is not safe (far from the data)."""
+        d = self._d
+        np.subtract(psi, self._mean, out=d)
+        v = self._v
+        np.multiply(d, self._inv_scale2, out=v)
+        gx2 = self._rbf_gamma * float(d @ v)
+        if not gx2 <= self._f32_gx2_max:  # (NaN included)
+            return None
+        d1 = self._x1
+        d1[:-1] = d
+        w = self._w32
+        np.dot(d1, self._T32, out=w)
+        np.exp(w, out=w)
+        w *= self._sign32
+        return math.exp(-gx2), float(np.add.reduce(w, dtype=np.float64)), gx2
 
     def _input(self, phi: np.ndarray) -> np.ndarray:
         """ψ(φ_c) (n_feat,) from the scene's φ (a buffer when distances are appended)."""
@@ -204,7 +256,9 @@ class GammaModel:
 
     def gamma_from_features(self, phi: np.ndarray) -> float:
         """Γ from the full scene feature vector φ (n_features of the scene,)."""
-        f, S, _ = self._weights(self._input(phi))
+        psi = self._input(phi)
+        fs = self._weights32(psi) if self._f32_ok else None
+        f, S, _ = fs or self._weights(psi)
         return self._const + f * S
 
     def gamma_and_grad_from_features(
@@ -222,21 +276,27 @@ class GammaModel:
             (Γ, ∇Γ) with ∇Γ = ∂Γ/∂q in scene order [1/rad or 1/m], zero on the joints of arms
             the model does not cover.
         """
-        f, S, gx2 = self._weights(self._input(phi))
+        psi = self._input(phi)
         g = self._gphi
-        if self._f32_ok and gx2 <= F32_GX2_MAX:
-            w32 = self._w32
-            np.multiply(self._w, f, out=w32, casting="same_kind")  # |cᵢ| kᵢ ≤ |cᵢ|: no overflow
-            np.dot(self._BT32, w32, out=self._g32)  # Σ σᵢ |cᵢ| kᵢ Aᵢ
-            g[:] = self._g32
+        fs = self._weights32(psi) if self._f32_ok else None
+        # ∂h/∂ψ = f·(Aᵀ(σ·w) − 2γ S v), v = (ψ − μ)/s²; f is applied to ∇Γ at the end
+        if fs is not None:
+            f, S, _ = fs
+            g32 = self._g32
+            np.dot(self._T32, self._w32, out=g32)  # (its last entry, a·(σ·w), is not used)
+            np.multiply(self._v, -2.0 * self._rbf_gamma * S, out=g)
+            g += g32[:-1]
         else:
-            np.dot(self._BT, self._w, out=g)
-            g *= f
-        g -= (2.0 * self._rbf_gamma * f * S) * self._v
+            f, S, _ = self._weights(psi)
+            w = self._w
+            w *= self._sign
+            np.dot(self._AT, w, out=g)
+            g -= (2.0 * self._rbf_gamma * S) * self._v
         if self._dist is not None:  # chain rule through the distances: ∂h/∂φ_c
             g = self._dist.pullback(g[self._n_in :], g[: self._n_in])
         grad = self._grad if out is None else out
         np.dot(g, jac if self._all_columns else jac[self.columns], out=grad)
+        grad *= f
         return self._const + f * S, grad
 
     def gamma(self, q: np.ndarray) -> float:
@@ -267,8 +327,8 @@ class GammaModel:
             if self._dist is not None:
                 Fc = with_distances(Fc, self.distance_pairs)
             D = Fc - self._mean
-            E = Fc @ self._Ta[:-1]
-            E += self._Ta[-1]
+            E = D @ self._AT
+            E += self._T64[-1]
             E -= (self._rbf_gamma * np.einsum("ij,ij,j->i", D, D, self._inv_scale2))[:, None]
             np.exp(E, out=E)
             out[start : start + len(Fc)] = E @ self._sign
@@ -312,12 +372,13 @@ def _check_scene(scene: Scene, mf: ModelFile, path: Path | None, require_spec: b
             fail(f"feature_spec frames in the metadata differ from scene '{scene.name}'")
 
 
-def load_model(path: str | Path, scene: Scene) -> GammaModel:
+def load_model(path: str | Path, scene: Scene, precision: str = "float32") -> GammaModel:
     """Read a model file and check it against ``scene``: format (version, keys, dtypes,
     shapes, finiteness, checksum), scene fingerprint, arm names, feature columns and the
-    feature-spec frames recorded in the metadata.
+    feature-spec frames recorded in the metadata. ``precision`` is that of single-configuration
+    evaluations (``"float32"`` for control, ``"float64"`` for exact values; see the module).
 
     Raises:
         ModelFormatError: naming the file and the problem.
     """
-    return GammaModel(scene, read_model_file(path), path)
+    return GammaModel(scene, read_model_file(path), path, precision=precision)
