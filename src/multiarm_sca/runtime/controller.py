@@ -50,7 +50,7 @@ class StepStatus(str, Enum):
         return self.value
 
 
-@dataclass
+@dataclass(slots=True)
 class StepTimings:
     """Wall-clock durations of one step [s]."""
 
@@ -61,7 +61,7 @@ class StepTimings:
     total: float = 0.0
 
 
-@dataclass
+@dataclass(slots=True)
 class StepResult:
     """Result of :meth:`SelfCollisionController.step`.
 
@@ -324,7 +324,7 @@ class SelfCollisionController:
             self._check_xdot(xdot_des)  # raises ControllerError
         qp = self._qp
         self._b[...] = x  # the task rows' right-hand side
-        if not math.isfinite(float(np.add.reduce(qp.b))):
+        if not math.isfinite(sum(qp.b.tolist())):  # (NaN and ±inf propagate through the sum)
             self._check_xdot(xdot_des)  # raises ControllerError if x is not finite
         timings = StepTimings()
         self._evaluate(q, timings)  # task Jacobians straight into the QP's A

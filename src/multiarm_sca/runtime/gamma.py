@@ -241,8 +241,11 @@ class GammaModel:
         w = self._w32
         np.dot(d1, self._T32, out=w)
         np.exp(w, out=w)
+        w64 = self._w
+        w64[...] = w  # S = σ·w summed in float64
+        S = float(np.dot(self._sign, w64))
         w *= self._sign32
-        return math.exp(-gx2), float(np.add.reduce(w, dtype=np.float64)), gx2
+        return math.exp(-gx2), S, gx2
 
     def _input(self, phi: np.ndarray) -> np.ndarray:
         """ψ(φ_c) (n_feat,) from the scene's φ (a buffer when distances are appended)."""

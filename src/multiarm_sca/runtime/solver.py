@@ -29,7 +29,7 @@ _SOLVED = proxqp.PROXQP_SOLVED
 _SOLVED_NAME = _STATUS_NAMES[_SOLVED]
 
 
-@dataclass
+@dataclass(slots=True)
 class SolveResult:
     """Outcome of one solve.
 
