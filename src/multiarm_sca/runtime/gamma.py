@@ -151,6 +151,9 @@ class GammaModel:
         self._d = np.empty(self.n_features)
         self._v = np.empty(self.n_features)
         self._gphi = np.empty(self.n_features)
+        # views of ψ and ∂h/∂ψ: the key points, then the distances
+        self._psi_points, self._psi_dist = self._psi[: self._n_in], self._psi[self._n_in :]
+        self._g_points, self._g_dist = self._gphi[: self._n_in], self._gphi[self._n_in :]
         self._grad = np.zeros(scene.n_active)
         self._kin = scene.kinematics()
         self._check_q = JointChecker(scene)
@@ -252,10 +255,9 @@ class GammaModel:
         phi_c = phi if self._all_columns else phi[self.columns]
         if self._dist is None:
             return phi_c
-        psi = self._psi
-        psi[: self._n_in] = phi_c
-        self._dist.values(phi_c, psi[self._n_in :])
-        return psi
+        self._psi_points[...] = phi_c
+        self._dist.values(phi_c, self._psi_dist)
+        return self._psi
 
     def gamma_from_features(self, phi: np.ndarray) -> float:
         """Γ from the full scene feature vector φ (n_features of the scene,)."""
@@ -296,7 +298,7 @@ class GammaModel:
             np.dot(self._AT, w, out=g)
             g -= (2.0 * self._rbf_gamma * S) * self._v
         if self._dist is not None:  # chain rule through the distances: ∂h/∂φ_c
-            g = self._dist.pullback(g[self._n_in :], g[: self._n_in])
+            g = self._dist.pullback(self._g_dist, self._g_points)
         grad = self._grad if out is None else out
         np.dot(g, jac if self._all_columns else jac[self.columns], out=grad)
         grad *= f

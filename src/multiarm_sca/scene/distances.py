@@ -90,17 +90,22 @@ class DistanceMap:
         self._S = S
         self._ST = np.ascontiguousarray(S.T)
         self._D = np.empty((self.k, 3))
+        self._D2 = np.empty((self.k, 3))
+        self._ones = np.ones(3)
         self._d = np.empty(self.k)
         self._w = np.empty(self.k)
+        self._w_col = self._w.reshape(-1, 1)
         self._Uw = np.empty((self.k, 3))
         self._gP = np.empty((m, 3))
+        self._gP_flat = self._gP.reshape(-1)
 
     def values(self, phi_c: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Write the k distances of φ_c into ``out`` (k,) and keep what the pullback needs."""
         D = self._D
         np.dot(self._S, phi_c.reshape(-1, 3), out=D)  # p_i − p_j
+        np.multiply(D, D, out=self._D2)
         d = self._d
-        np.einsum("kc,kc->k", D, D, out=d)
+        np.dot(self._D2, self._ones, out=d)  # ‖p_i − p_j‖² (a dot: cheaper than a reduction)
         np.sqrt(d, out=d)
         out[:] = d
         return out
@@ -111,7 +116,7 @@ class DistanceMap:
         w = self._w
         np.maximum(self._d, MIN_DISTANCE, out=w)
         np.divide(g_d, w, out=w)
-        np.multiply(self._D, w[:, None], out=self._Uw)
+        np.multiply(self._D, self._w_col, out=self._Uw)
         np.dot(self._ST, self._Uw, out=self._gP)
-        g_phi += self._gP.ravel()
+        g_phi += self._gP_flat
         return g_phi
