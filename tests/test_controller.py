@@ -124,6 +124,10 @@ def test_qp_matrices(panda_pair, setup):
                    hi, weights=2e-3, rho=3.0, barrier=ctrl.barrier)  # fmt: skip
     for name in ("H", "A", "b", "C", "u", "l_box", "u_box"):
         np.testing.assert_allclose(getattr(qp2, name), getattr(qp, name), atol=1e-15)
+    # and step() refills its own QP in place to the same matrices
+    ctrl.step(q, setup["xdot"])
+    for name in ("H", "A", "b", "C", "u", "l_box", "u_box"):
+        np.testing.assert_array_equal(getattr(ctrl._qp, name), getattr(qp, name))
 
 
 @pytest.mark.parametrize("where", [0, 900, 1200])

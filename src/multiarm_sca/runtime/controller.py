@@ -33,9 +33,8 @@ from multiarm_sca.runtime.barrier import BarrierSettings
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.limits import VelocityBounds
-from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp, fill_collision_rows
+from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp, collision_row
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
-from multiarm_sca.runtime.task import TaskJacobians
 from multiarm_sca.scene import Scene
 
 
@@ -186,8 +185,11 @@ class SelfCollisionController:
         self._lo = self._qp.l_box[:n]
         self._hi = self._qp.u_box[:n]
         self._C_qdot = self._qp.C[:, :n]
-        self._C_rows = list(self._C_qdot)  # views of the collision rows' q̇ part
-        self._task_jacobians = TaskJacobians(self._kin, twist, out=self._qp.A[:, :n])
+        # per model: the model with its gradient buffer, and the q̇ part of its QP row
+        self._evaluators = [(m, self._grads[i]) for i, m in enumerate(self.models)]
+        self._rows = [(self._grads[i], self._C_qdot[i]) for i in range(p)]
+        self._A_qdot = self._qp.A[:, :n]  # the task Jacobians are written here
+        self._task_into = self._kin.task_jacobian_into
         self._q_shape = (n,)
         self._xdot_shape = (n_arms, self.task_dim)
         self._b = self._qp.b.reshape(self._xdot_shape)  # ẋ_des is written here, as given
@@ -230,16 +232,18 @@ class SelfCollisionController:
 
     # ------------------------------------------------------------------ QP
     def _evaluate(self, q: np.ndarray, timings: StepTimings) -> np.ndarray:
-        """One FK pass, then Γ/∇Γ of every model into the buffers; returns J_task (m, n)."""
+        """One FK pass, the task Jacobians into the QP's A, then Γ/∇Γ of every model into the
+        buffers; returns J_task (m, n) (the view of A)."""
         t0 = time.perf_counter()
         phi, jac = self._kin.features_and_jacobian(q)
-        jt = self._task_jacobians()
+        self._task_into(self._A_qdot, self.twist)
         t1 = time.perf_counter()
-        for i, model in enumerate(self.models):
-            self._gammas[i], _ = model.gamma_and_grad_from_features(phi, jac, out=self._grads[i])
+        gammas = self._gammas
+        for i, (model, grad) in enumerate(self._evaluators):
+            gammas[i] = model.gamma_and_grad_from_features(phi, jac, grad)[0]
         timings.kinematics = t1 - t0
         timings.gamma = time.perf_counter() - t1
-        return jt
+        return self._A_qdot
 
     def velocity_box(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q̇_min, q̇_max) at q [rad/s] (new arrays; checks q)."""
@@ -290,9 +294,9 @@ class SelfCollisionController:
     def _collision_ok(self, qdot: np.ndarray) -> bool:
         """Every collision row of the control QP holds at ``qdot`` (to the solver tolerance)."""
         tol = self._solver.tol
-        # one dot per row (a few rows: cheaper than a mat-vec and a reduction); NaN fails
-        for row, u in zip(self._C_rows, self._qp.u.tolist(), strict=True):
-            if not float(np.dot(row, qdot)) - u <= tol:
+        u = self._qp.u
+        for i, (_, row) in enumerate(self._rows):  # one dot per row; NaN fails
+            if not float(np.dot(row, qdot)) - u[i] <= tol:
                 return False
         return True
 
@@ -329,11 +333,17 @@ class SelfCollisionController:
         timings = StepTimings()
         self._evaluate(q, timings)  # task Jacobians straight into the QP's A
         t1 = time.perf_counter()
-        n = self.scene.n_active
-        fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp)
+        n = self._q_shape[0]
+        # the collision rows (what build_qp's fill_collision_rows does, on views made once)
+        finite = True
+        barrier, gammas, u = self.barrier, self._gammas, qp.u
+        for i, (grad, row) in enumerate(self._rows):
+            u[i], ok = collision_row(float(gammas[i]), grad, lo, hi, barrier, row)
+            finite = finite and ok
+        qp.finite = finite
         t2 = time.perf_counter()
         timings.qp_update = t2 - t1
-        if not qp.finite:  # a model produced NaN/inf: no QP can be trusted, stop
+        if not finite:  # a model produced NaN/inf: no QP can be trusted, stop
             status, qdot, solver, iterations = StepStatus.ZERO, np.zeros(n), "non-finite Γ", 0
             task_error = np.zeros(self._xdot_shape)
         else:
