@@ -366,10 +366,24 @@ def format_report(
     return "\n".join(lines)
 
 
+def host_reference_us(repeats: int = 2000) -> float:
+    """Median time [µs] of a fixed sequence of ten small numpy calls: the speed of this host
+    right now (shared machines drift; compare runs by their reference as well)."""
+    a, b, out = np.ones(14), np.full(14, 2.0), np.empty(14)
+
+    def sequence() -> None:
+        for _ in range(5):
+            np.multiply(a, b, out=out)
+            np.add(out, a, out=out)
+
+    return time_calls(sequence, repeats, warmup=50)["median"]
+
+
 def machine_note() -> str:
     load = os.getloadavg()
     return (
         f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores; "
+        f"host reference {host_reference_us():.2f} µs (10 small numpy calls); "
         "gc disabled during the timed loops"
     )
 
