@@ -313,8 +313,9 @@ def format_report(
         "",
         "| SVs | "
         + " | ".join(STEP_LABELS[f] for f in STEP_FIELDS)
-        + " | step CPU time | gamma_and_grad(q) | the same in float64 | statuses | Γ range |",
-        "|---:|" + "---|" * (len(STEP_FIELDS) + 5),
+        + " | step CPU time | gamma_and_grad(q) | the same in float64 | statuses | Γ range "
+        "| host ref. before / after [µs] |",
+        "|---:|" + "---|" * (len(STEP_FIELDS) + 6),
     ]
     for n, r in results.items():
         st = ", ".join(f"{k} {v}" for k, v in sorted(r["status"].items()))
@@ -323,7 +324,8 @@ def format_report(
             + " | ".join(_cell(r["step"][f]) for f in STEP_FIELDS)
             + f" | {_cell(r['cpu'])} | {_cell(r['gamma_and_grad'])} | "
             f"{_cell(r['gamma_and_grad_f64'])} | {st} | "
-            f"{r['gamma_min']:.2f} … {r['gamma_max']:.2f} |"
+            f"{r['gamma_min']:.2f} … {r['gamma_max']:.2f} | "
+            f"{r['host_reference'][0]:.1f} / {r['host_reference'][1]:.1f} |"
         )
     if not peers:
         return "\n".join(lines)
@@ -368,7 +370,8 @@ def format_report(
 
 def host_reference_us(repeats: int = 2000) -> float:
     """Median time [µs] of a fixed sequence of ten small numpy calls: the speed of this host
-    right now (shared machines drift; compare runs by their reference as well)."""
+    right now. (This shared 2-core host switches, within seconds and for whole processes,
+    between two speeds about 1.7× apart: 3.4 µs and 5.6–6.8 µs here. Compare runs by it.)"""
     a, b, out = np.ones(14), np.full(14, 2.0), np.empty(14)
 
     def sequence() -> None:
@@ -395,7 +398,9 @@ def benchmark_models(scene, models: dict[int, Any], steps: int, peer_repeats: in
 
     results: dict[int, dict[str, Any]] = {}
     for n, model in models.items():
+        before = host_reference_us(500)
         r = run_controller(scene, [model], steps)
+        r["host_reference"] = (before, host_reference_us(500))
         Q = r.pop("Q")
         r["gamma_and_grad"] = time_gamma_and_grad(model, Q)
         exact = GammaModel(scene, model.model_file, model.path, precision="float64")
