@@ -122,45 +122,68 @@ def start_configuration(
     return Q[int(np.argmin(above))] if np.isfinite(above).any() else Q[int(np.argmax(score))]
 
 
-def run_controller(scene, models, steps: int, dt: float = 0.002) -> dict[str, Any]:
-    """Closed loop of ``steps`` controller steps along :func:`command` from
-    :func:`start_configuration`; per-step timings, status counts, Γ range, and the
+class ClosedLoop:
+    """One controller driven in closed loop along :func:`command` from
+    :func:`start_configuration`, run in blocks (:meth:`run`) so that several can be
+    interleaved; :meth:`result` gives the per-step timings, status counts, Γ range and the
     configurations visited."""
-    from multiarm_sca.runtime import SelfCollisionController
 
-    ctrl = SelfCollisionController(scene, models, dt=dt)
-    q = start_configuration(scene, models)
-    times = {f: np.empty(steps) for f in STEP_FIELDS}
-    cpu = np.empty(steps)  # thread CPU time of the step call: excludes time preempted
-    status: dict[str, int] = {}
-    gammas = np.empty((steps, len(models)))
-    Q = np.empty((steps, scene.n_active))
-    for _ in range(20):  # warm-up
-        ctrl.step(q, command(scene, 0.0))
-    with gc_paused():
-        for i in range(steps):
-            xdot = command(scene, i * dt)
-            c0 = time.thread_time()
-            res = ctrl.step(q, xdot)
-            cpu[i] = time.thread_time() - c0
-            for f in STEP_FIELDS:
-                times[f][i] = getattr(res.timings, f)
-            status[str(res.status)] = status.get(str(res.status), 0) + 1
-            gammas[i] = res.gamma
-            Q[i] = q
-            q = np.clip(q + dt * res.qdot, scene.lower, scene.upper)
-    return {
-        "step": {f: stats_us(times[f]) for f in STEP_FIELDS},
-        "cpu": stats_us(cpu),
-        "status": status,
-        "gamma_min": float(gammas.min()) if len(models) else float("nan"),
-        "gamma_max": float(gammas.max()) if len(models) else float("nan"),
-        "Q": Q,
-    }
+    def __init__(self, scene, models, steps: int, dt: float = 0.002):
+        from multiarm_sca.runtime import SelfCollisionController
+
+        self.scene, self.steps, self.dt = scene, steps, dt
+        self.ctrl = SelfCollisionController(scene, models, dt=dt)
+        self.q = start_configuration(scene, models)
+        self.times = {f: np.empty(steps) for f in STEP_FIELDS}
+        self.cpu = np.empty(steps)  # thread CPU time of the step call: excludes preemption
+        self.status: dict[str, int] = {}
+        self.gammas = np.empty((steps, len(models)))
+        self.Q = np.empty((steps, scene.n_active))
+        self.done = 0
+        for _ in range(20):  # warm-up
+            self.ctrl.step(self.q, command(scene, 0.0))
+
+    def run(self, n: int) -> None:
+        """The next ``n`` steps (fewer at the end), garbage collector paused."""
+        scene, ctrl, dt, q = self.scene, self.ctrl, self.dt, self.q
+        with gc_paused():
+            for i in range(self.done, min(self.done + n, self.steps)):
+                xdot = command(scene, i * dt)
+                c0 = time.thread_time()
+                res = ctrl.step(q, xdot)
+                self.cpu[i] = time.thread_time() - c0
+                for f in STEP_FIELDS:
+                    self.times[f][i] = getattr(res.timings, f)
+                self.status[str(res.status)] = self.status.get(str(res.status), 0) + 1
+                self.gammas[i] = res.gamma
+                self.Q[i] = q
+                q = np.clip(q + dt * res.qdot, scene.lower, scene.upper)
+                self.done = i + 1
+        self.q = q
+
+    def result(self) -> dict[str, Any]:
+        k = self.done
+        gammas = self.gammas[:k]
+        return {
+            "step": {f: stats_us(self.times[f][:k]) for f in STEP_FIELDS},
+            "cpu": stats_us(self.cpu[:k]),
+            "status": self.status,
+            "gamma_min": float(gammas.min()) if gammas.size else float("nan"),
+            "gamma_max": float(gammas.max()) if gammas.size else float("nan"),
+            "Q": self.Q[:k],
+        }
 
 
-def time_gamma_and_grad(model, Q: np.ndarray) -> dict[str, float]:
-    """``model.gamma_and_grad(q)`` (check, φ, ∂φ/∂q, Γ, ∇Γ) over the configurations Q."""
+def run_controller(scene, models, steps: int, dt: float = 0.002) -> dict[str, Any]:
+    """Closed loop of ``steps`` controller steps (:class:`ClosedLoop`, in one block)."""
+    loop = ClosedLoop(scene, models, steps, dt)
+    loop.run(steps)
+    return loop.result()
+
+
+def gamma_and_grad_durations(model, Q: np.ndarray) -> np.ndarray:
+    """Durations [s] of ``model.gamma_and_grad(q)`` (check, φ, ∂φ/∂q, Γ, ∇Γ) over the
+    configurations Q (after 20 untimed calls)."""
     out = np.empty(len(Q))
     for q in Q[:20]:
         model.gamma_and_grad(q)
@@ -169,7 +192,12 @@ def time_gamma_and_grad(model, Q: np.ndarray) -> dict[str, float]:
             t = time.perf_counter()
             model.gamma_and_grad(q)
             out[i] = time.perf_counter() - t
-    return stats_us(out)
+    return out
+
+
+def time_gamma_and_grad(model, Q: np.ndarray) -> dict[str, float]:
+    """µs statistics of :func:`gamma_and_grad_durations`."""
+    return stats_us(gamma_and_grad_durations(model, Q))
 
 
 def convex_scene(scene):
@@ -306,16 +334,20 @@ def format_report(
 ) -> str:
     """Markdown tables: the step breakdown per model size, then the peers with ratios to our
     step and our Γ + ∇Γ at ``reference`` support vectors."""
-    steps = next(iter(results.values()))["step"]["total"]["n"]
+    first = next(iter(results.values()))
+    steps = first["step"]["total"]["n"]
+    host = first.get("host_reference")
+    note = f" (host reference before / after: {host[0]:.2f} / {host[1]:.2f} µs)" if host else ""
+    if len(results) > 1:
+        note = f", the models interleaved in blocks of {BLOCK_STEPS} steps{note}"
     lines = [
-        f"Control step, scene {scene.name}, {steps} closed-loop steps, dt 2 ms "
+        f"Control step, scene {scene.name}, {steps} closed-loop steps, dt 2 ms{note} "
         "[µs: median / p99 / max]",
         "",
         "| SVs | "
         + " | ".join(STEP_LABELS[f] for f in STEP_FIELDS)
-        + " | step CPU time | gamma_and_grad(q) | the same in float64 | statuses | Γ range "
-        "| host ref. before / after [µs] |",
-        "|---:|" + "---|" * (len(STEP_FIELDS) + 6),
+        + " | step CPU time | gamma_and_grad(q) | the same in float64 | statuses | Γ range |",
+        "|---:|" + "---|" * (len(STEP_FIELDS) + 5),
     ]
     for n, r in results.items():
         st = ", ".join(f"{k} {v}" for k, v in sorted(r["status"].items()))
@@ -324,8 +356,7 @@ def format_report(
             + " | ".join(_cell(r["step"][f]) for f in STEP_FIELDS)
             + f" | {_cell(r['cpu'])} | {_cell(r['gamma_and_grad'])} | "
             f"{_cell(r['gamma_and_grad_f64'])} | {st} | "
-            f"{r['gamma_min']:.2f} … {r['gamma_max']:.2f} | "
-            f"{r['host_reference'][0]:.1f} / {r['host_reference'][1]:.1f} |"
+            f"{r['gamma_min']:.2f} … {r['gamma_max']:.2f} |"
         )
     if not peers:
         return "\n".join(lines)
@@ -391,21 +422,40 @@ def machine_note() -> str:
     )
 
 
+#: closed-loop steps per model before the next model's turn (benchmark_models)
+BLOCK_STEPS = 500
+
+
 def benchmark_models(scene, models: dict[int, Any], steps: int, peer_repeats: int | None):
     """Controller + gamma_and_grad for every model (keyed by its SV count), and gamma_and_grad
-    of the same model in float64; then the peers."""
+    of the same model in float64; then the peers. The closed loops of the models run
+    interleaved in blocks of ``BLOCK_STEPS`` steps, so that every model sees the same mix of
+    the host's speeds (the host reference is taken before and after all of them)."""
     from multiarm_sca.runtime import GammaModel
 
-    results: dict[int, dict[str, Any]] = {}
-    for n, model in models.items():
-        before = host_reference_us(500)
-        r = run_controller(scene, [model], steps)
-        r["host_reference"] = (before, host_reference_us(500))
-        Q = r.pop("Q")
-        r["gamma_and_grad"] = time_gamma_and_grad(model, Q)
-        exact = GammaModel(scene, model.model_file, model.path, precision="float64")
-        r["gamma_and_grad_f64"] = time_gamma_and_grad(exact, Q)
-        results[n] = r
+    loops = {n: ClosedLoop(scene, [model], steps) for n, model in models.items()}
+    before = host_reference_us(500)
+    for _ in range(0, steps, BLOCK_STEPS):
+        for loop in loops.values():
+            loop.run(BLOCK_STEPS)
+    after = host_reference_us(500)
+    results = {n: loop.result() for n, loop in loops.items()}
+    # gamma_and_grad on the configurations each loop visited, in float32 and float64, in the
+    # same interleaved blocks
+    exact = {
+        n: GammaModel(scene, m.model_file, m.path, precision="float64") for n, m in models.items()
+    }
+    durations: dict[tuple[int, str], list[np.ndarray]] = {}
+    for start in range(0, steps, BLOCK_STEPS):
+        for n, model in models.items():
+            Q = results[n]["Q"][start : start + BLOCK_STEPS]
+            for key, m in (("gamma_and_grad", model), ("gamma_and_grad_f64", exact[n])):
+                durations.setdefault((n, key), []).append(gamma_and_grad_durations(m, Q))
+    for (n, key), parts in durations.items():
+        results[n][key] = stats_us(np.concatenate(parts))
+    for r in results.values():
+        r["host_reference"] = (before, after)
+        r.pop("Q")
     peers = {}
     if peer_repeats:
         peers = time_peers(scene, list(models), peer_repeats)
