@@ -139,13 +139,16 @@ class ClosedLoop:
         self.status: dict[str, int] = {}
         self.gammas = np.empty((steps, len(models)))
         self.Q = np.empty((steps, scene.n_active))
+        self.host = np.full(steps, np.nan)  # host reference [µs] taken before each block
         self.done = 0
         for _ in range(20):  # warm-up
             self.ctrl.step(self.q, command(scene, 0.0))
 
-    def run(self, n: int) -> None:
-        """The next ``n`` steps (fewer at the end), garbage collector paused."""
+    def run(self, n: int, host_reference: float = float("nan")) -> None:
+        """The next ``n`` steps (fewer at the end), garbage collector paused; the steps are
+        tagged with ``host_reference``."""
         scene, ctrl, dt, q = self.scene, self.ctrl, self.dt, self.q
+        self.host[self.done : self.done + n] = host_reference
         with gc_paused():
             for i in range(self.done, min(self.done + n, self.steps)):
                 xdot = command(scene, i * dt)
@@ -171,6 +174,7 @@ class ClosedLoop:
             "gamma_min": float(gammas.min()) if gammas.size else float("nan"),
             "gamma_max": float(gammas.max()) if gammas.size else float("nan"),
             "Q": self.Q[:k],
+            "host": self.host[:k],
         }
 
 
@@ -329,6 +333,13 @@ def _cell(s: dict[str, float]) -> str:
     return f"{s['median']:.1f} / {s['p99']:.1f} / {s['max']:.0f}"
 
 
+def _fast_cell(r: dict[str, Any]) -> str:
+    fast = r.get("fast_host")
+    if not fast or not fast["n"]:
+        return "–"
+    return f"{_cell(fast)} ({100 * fast['fraction']:.0f} %)"
+
+
 def format_report(
     scene, results: dict[int, dict[str, Any]], peers: dict[str, Any], reference: int
 ) -> str:
@@ -337,7 +348,10 @@ def format_report(
     first = next(iter(results.values()))
     steps = first["step"]["total"]["n"]
     host = first.get("host_reference")
-    note = f" (host reference before / after: {host[0]:.2f} / {host[1]:.2f} µs)" if host else ""
+    note = f" (host reference before / after: {host[0]:.2f} / {host[1]:.2f} µs" if host else ""
+    if host and "fast_host" in first:
+        note += f"; host fast: block reference ≤ {first['fast_host']['reference_max']:.2f} µs"
+    note += ")" if host else ""
     if len(results) > 1:
         note = f", the models interleaved in blocks of {BLOCK_STEPS} steps{note}"
     lines = [
@@ -346,15 +360,16 @@ def format_report(
         "",
         "| SVs | "
         + " | ".join(STEP_LABELS[f] for f in STEP_FIELDS)
-        + " | step CPU time | gamma_and_grad(q) | the same in float64 | statuses | Γ range |",
-        "|---:|" + "---|" * (len(STEP_FIELDS) + 5),
+        + " | step CPU time | total step, host fast (share of steps) | gamma_and_grad(q) "
+        "| the same in float64 | statuses | Γ range |",
+        "|---:|" + "---|" * (len(STEP_FIELDS) + 6),
     ]
     for n, r in results.items():
         st = ", ".join(f"{k} {v}" for k, v in sorted(r["status"].items()))
         lines.append(
             f"| {n} | "
             + " | ".join(_cell(r["step"][f]) for f in STEP_FIELDS)
-            + f" | {_cell(r['cpu'])} | {_cell(r['gamma_and_grad'])} | "
+            + f" | {_cell(r['cpu'])} | {_fast_cell(r)} | {_cell(r['gamma_and_grad'])} | "
             f"{_cell(r['gamma_and_grad_f64'])} | {st} | "
             f"{r['gamma_min']:.2f} … {r['gamma_max']:.2f} |"
         )
@@ -424,6 +439,9 @@ def machine_note() -> str:
 
 #: closed-loop steps per model before the next model's turn (benchmark_models)
 BLOCK_STEPS = 500
+#: a block ran with the host in its fast state if its reference was within this factor of the
+#: fastest reference of the run
+FAST_HOST_FACTOR = 1.25
 
 
 def benchmark_models(scene, models: dict[int, Any], steps: int, peer_repeats: int | None):
@@ -437,9 +455,16 @@ def benchmark_models(scene, models: dict[int, Any], steps: int, peer_repeats: in
     before = host_reference_us(500)
     for _ in range(0, steps, BLOCK_STEPS):
         for loop in loops.values():
-            loop.run(BLOCK_STEPS)
+            loop.run(BLOCK_STEPS, host_reference_us(200))
     after = host_reference_us(500)
     results = {n: loop.result() for n, loop in loops.items()}
+    fastest = min(float(np.nanmin(r["host"])) for r in results.values())
+    for n, r in results.items():
+        fast = r.pop("host") <= FAST_HOST_FACTOR * fastest
+        r["fast_host"] = stats_us(loops[n].times["total"][: loops[n].done][fast]) | {
+            "fraction": float(fast.mean()),
+            "reference_max": FAST_HOST_FACTOR * fastest,
+        }
     # gamma_and_grad on the configurations each loop visited, in float32 and float64, in the
     # same interleaved blocks
     exact = {
