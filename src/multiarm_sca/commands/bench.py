@@ -333,6 +333,11 @@ def _cell(s: dict[str, float]) -> str:
     return f"{s['median']:.1f} / {s['p99']:.1f} / {s['max']:.0f}"
 
 
+def _gg_cell(s: dict[str, float]) -> str:
+    fast = s.get("fast_host_median")
+    return _cell(s) + (f" (host fast: {fast:.1f})" if fast is not None else "")
+
+
 def _fast_cell(r: dict[str, Any]) -> str:
     fast = r.get("fast_host")
     if not fast or not fast["n"]:
@@ -361,7 +366,7 @@ def format_report(
         "| SVs | "
         + " | ".join(STEP_LABELS[f] for f in STEP_FIELDS)
         + " | step CPU time | total step, host fast (share of steps) | gamma_and_grad(q) "
-        "| the same in float64 | statuses | Γ range |",
+        "(median, host fast) | the same in float64 | statuses | Γ range |",
         "|---:|" + "---|" * (len(STEP_FIELDS) + 6),
     ]
     for n, r in results.items():
@@ -369,8 +374,8 @@ def format_report(
         lines.append(
             f"| {n} | "
             + " | ".join(_cell(r["step"][f]) for f in STEP_FIELDS)
-            + f" | {_cell(r['cpu'])} | {_fast_cell(r)} | {_cell(r['gamma_and_grad'])} | "
-            f"{_cell(r['gamma_and_grad_f64'])} | {st} | "
+            + f" | {_cell(r['cpu'])} | {_fast_cell(r)} | {_gg_cell(r['gamma_and_grad'])} | "
+            f"{_gg_cell(r['gamma_and_grad_f64'])} | {st} | "
             f"{r['gamma_min']:.2f} … {r['gamma_max']:.2f} |"
         )
     if not peers:
@@ -471,13 +476,19 @@ def benchmark_models(scene, models: dict[int, Any], steps: int, peer_repeats: in
         n: GammaModel(scene, m.model_file, m.path, precision="float64") for n, m in models.items()
     }
     durations: dict[tuple[int, str], list[np.ndarray]] = {}
+    block_refs: list[float] = []
     for start in range(0, steps, BLOCK_STEPS):
+        block_refs.append(host_reference_us(200))
         for n, model in models.items():
             Q = results[n]["Q"][start : start + BLOCK_STEPS]
             for key, m in (("gamma_and_grad", model), ("gamma_and_grad_f64", exact[n])):
                 durations.setdefault((n, key), []).append(gamma_and_grad_durations(m, Q))
     for (n, key), parts in durations.items():
         results[n][key] = stats_us(np.concatenate(parts))
+        limit = FAST_HOST_FACTOR * fastest
+        fast = [p for p, h in zip(parts, block_refs, strict=True) if h <= limit]
+        if fast:
+            results[n][key]["fast_host_median"] = float(np.median(np.concatenate(fast))) * 1e6
     for r in results.values():
         r["host_reference"] = (before, after)
         r.pop("Q")
