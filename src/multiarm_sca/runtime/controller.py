@@ -1,8 +1,9 @@
 """The self-collision avoidance controller: desired task velocities in, safe joint velocities out.
 
 Each :meth:`SelfCollisionController.step` computes, in one forward-kinematics pass, φ(q), ∂φ/∂q
-and the task Jacobians; evaluates every model's Γᵢ and ∇Γᵢ from them; refills the control QP
-(:func:`~multiarm_sca.runtime.qp.build_qp`) and solves it with proxsuite (warm started). The
+and the task Jacobians; evaluates every model's Γᵢ and ∇Γᵢ from them; refills the control QP of
+:func:`~multiarm_sca.runtime.qp.build_qp` in place (the same matrices, through views made once)
+and solves it with proxsuite (warm started). The
 collision constraint of each model, ``−∇Γᵢᵀq̇ ≤ max(r(Γᵢ), −η·Γ̇ᵢ_max)`` with
 ``r(Γ) = k·log(Γ − 1)`` (tangent-continued below ``Γ − 1 = δ``), keeps, in continuous time,
 
@@ -192,9 +193,7 @@ class SelfCollisionController:
         self._task_into = self._kin.task_jacobian_into
         self._q_shape = (n,)
         self._xdot_shape = (n_arms, self.task_dim)
-        self._b = self._qp.b.reshape(self._xdot_shape)  # ẋ_des is written here, as given
-        if not np.shares_memory(self._b, self._qp.b):
-            raise AssertionError("the task right-hand side must be a view of the QP's b")
+        self._b = self._qp.b.reshape(self._xdot_shape)  # a view: ẋ_des is written here as given
         H = self._qp.H[:n, :n]
         if not (np.allclose(H, H.T) and np.all(np.linalg.eigvalsh(H) > 0)):
             raise ControllerError("weights must be symmetric positive definite")

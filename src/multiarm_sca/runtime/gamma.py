@@ -25,12 +25,11 @@ accumulated in float64. Over 3000 random configurations of each model in ``model
 4956 support vectors) Γ differed from float64 by a median 5e-7 to 2e-6 and at most 6e-5
 (1.6e-4 for the 300 k-sample model of the closed-loop runs, whose coefficients are larger), and
 ∇Γ by at most 1e-4 of its largest component (``benchmarks/precision.py``); the tests bound
-both. ``precision="float64"``
-evaluates everything in float64 (Γ equal to the estimator's decision function to rounding).
-Batches (:meth:`GammaModel.gamma_batch`) are always float64. Where float32 could overflow or
-lose the gradient to cancellation (γ‖x‖² of the query above ``_f32_gx2_max``, or a support
-vector with γ‖xᵢ‖² above ``F32_GX2_MAX``: far outside standardised data) the float64 path is
-used for that call.
+both. ``precision="float64"`` evaluates everything in float64 (Γ equal to the estimator's
+decision function to rounding). Batches (:meth:`GammaModel.gamma_batch`) are always float64.
+Where float32 could overflow or lose the gradient to cancellation (γ‖x‖² of the query above
+``_f32_gx2_max``, or a support vector with γ‖xᵢ‖² above ``F32_GX2_MAX``: far outside
+standardised data) the float64 path is used for that call.
 """
 
 from __future__ import annotations
