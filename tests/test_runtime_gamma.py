@@ -85,6 +85,23 @@ def test_float32_evaluation_is_within_its_bound_of_float64(panda_pair, pair_mode
         GammaModel.from_model_file(panda_pair, mf, precision="float16")
 
 
+def test_float32_model_falls_back_to_float64_far_from_the_data(panda_pair, rng):
+    """A query with γ‖x‖² beyond the float32 limit is evaluated in float64 (exactly the float64
+    model's result), so float32 exp never overflows."""
+    mf = synthetic_model_file(panda_pair, rng, n_sv=50)
+    mf.feature_scale = np.full(mf.n_features, 0.02)  # standardised queries far from the SVs
+    m32 = GammaModel.from_model_file(panda_pair, mf)
+    m64 = GammaModel.from_model_file(panda_pair, mf, precision="float64")
+    assert m32._f32_ok  # the support vectors themselves are within range
+    q = interior(panda_pair, rng, 1)[0]
+    x = (panda_pair.features(q)[mf.feature_columns] - mf.feature_mean) / mf.feature_scale
+    assert mf.rbf_gamma * float(x @ x) > m32._f32_gx2_max
+    v32, g32 = m32.gamma_and_grad(q)
+    v64, g64 = m64.gamma_and_grad(q)
+    assert v32 == v64 and np.isfinite(v32)
+    np.testing.assert_array_equal(g32, g64)
+
+
 def test_gradient_from_shared_features_equals_the_direct_call(
     panda_pair, pair_model, pair_model32, rng
 ):
