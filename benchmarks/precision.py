@@ -1,5 +1,5 @@
-"""Precision benchmark: Γ and ∇Γ of single configurations in float32 (the runtime default)
-against float64, for model files, over random configurations of the scene.
+"""Precision benchmark: Γ and ∇Γ of single configurations in float32 (what the controller uses)
+against float64 (the model's default), for model files, over random configurations.
 
     .venv/bin/python benchmarks/precision.py                 # every model in models/
     .venv/bin/python benchmarks/precision.py M1.npz M2.npz --samples 10000
@@ -23,23 +23,22 @@ from multiarm_sca.scene import load_scene
 def compare(path: Path, samples: int, seed: int) -> dict:
     meta = read_model_file(path).metadata
     scene = load_scene(meta.get("scene", "panda-pair"))
-    m32 = load_model(path, scene)
-    m64 = load_model(path, scene, precision="float64")
+    model = load_model(path, scene)  # float64 by default
     rng = np.random.default_rng(seed)
     Q = rng.uniform(scene.lower, scene.upper, (samples, scene.n_active))
-    batch = m64.gamma_batch(Q)
+    batch = model.gamma_batch(Q)
     err, gerr, berr = [], [], []
     for q, b in zip(Q, batch, strict=True):
-        v32, g32 = m32.gamma_and_grad(q)
-        v64, g64 = m64.gamma_and_grad(q)
+        v32, g32 = model.gamma_and_grad(q, precision="float32")
+        v64, g64 = model.gamma_and_grad(q)
         err.append(abs(v32 - v64))
         gerr.append(np.abs(g32 - g64).max() / max(np.abs(g64).max(), 1e-300))
         berr.append(abs(v64 - b))
     return {
         "model": path.name,
-        "svs": m32.n_support,
-        "inputs": m32.n_features,
-        "f32": m32._f32_ok,
+        "svs": model.n_support,
+        "inputs": model.n_features,
+        "f32": model._f32_ok,
         "err_median": float(np.median(err)),
         "err_max": float(np.max(err)),
         "grad_rel_max": float(np.max(gerr)),

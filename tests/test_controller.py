@@ -111,7 +111,7 @@ def test_qp_matrices(panda_pair, setup):
     _, jt = kin.task()
     np.testing.assert_allclose(qp.A, np.hstack([jt.reshape(m, n), -np.eye(m)]), atol=1e-15)
     np.testing.assert_allclose(qp.b, setup["xdot"].ravel())
-    gamma, grad = setup["model"].gamma_and_grad(q)
+    gamma, grad = setup["model"].gamma_and_grad(q, ctrl.precision)  # as the controller
     lo, hi = ctrl.velocity_box(q)
     norm = np.linalg.norm(grad)
     np.testing.assert_allclose(qp.C[0], np.r_[-grad / norm, np.zeros(m)])
@@ -147,7 +147,7 @@ def test_kkt_and_constraints_at_the_solution(panda_pair, setup, where):
     # the returned velocity honours the box and the collision constraint
     lo, hi = ctrl.velocity_box(q)
     assert np.all(res.qdot >= lo) and np.all(res.qdot <= hi)
-    gamma, grad = setup["model"].gamma_and_grad(q)
+    gamma, grad = setup["model"].gamma_and_grad(q, ctrl.precision)
     bound = ctrl.barrier.upper_bounds(np.array([gamma]), grad[None], lo, hi)[0]
     assert -grad @ res.qdot <= bound + 1e-8
     np.testing.assert_allclose(res.task_error.ravel(), qp.A[:, :14] @ res.qdot - xdot.ravel(),
@@ -183,6 +183,19 @@ def test_full_weight_matrix_uses_the_dense_hessian(panda_pair, setup):
     diagonal = DenseQPSolver(qp.n, qp.n_eq, qp.n_in, diagonal_hessian=True)
     refused = diagonal.solve(qp)
     assert not refused.found and "H is not diagonal" in refused.status
+
+
+def test_controller_precision(panda_pair, setup):
+    """float32 (default) and float64 controllers report the model's Γ in their precision and
+    give nearly the same velocity; an unknown precision is refused."""
+    model, q = setup["model"], setup["free_path"][900]
+    r32 = SelfCollisionController(panda_pair, [model]).step(q, setup["xdot"])
+    r64 = SelfCollisionController(panda_pair, [model], precision="float64").step(q, setup["xdot"])
+    assert r32.gamma[0] == model.gamma(q, "float32") and r64.gamma[0] == model.gamma(q)
+    assert r32.status == r64.status == "solved"
+    np.testing.assert_allclose(r32.qdot, r64.qdot, atol=1e-4)
+    with pytest.raises(ControllerError, match="precision must be one of"):
+        SelfCollisionController(panda_pair, [model], precision="float16")
 
 
 def test_collision_rows_need_the_box_rate_only_below_the_level(panda_pair, setup):
@@ -231,9 +244,12 @@ def test_closed_loop_keeps_gamma_above_two(panda_pair, setup):
     assert all(r.status == "solved" for r in results)
     assert gamma.min() >= 2.0 - 1e-3
     assert gamma[-1] < 2.01  # the constraint was active: the arms stopped at the level
-    # the reported Γ is the model's own (float32) evaluation at each q, close to float64
+    # the reported Γ is the model's float32 evaluation at each q (the controller's default),
+    # close to float64
     reported = np.array([r.gamma[0] for r in results])
-    np.testing.assert_array_equal(reported[::100], [model.gamma(q) for q in qs[:-1:100]])
+    np.testing.assert_array_equal(
+        reported[::100], [model.gamma(q, precision="float32") for q in qs[:-1:100]]
+    )
     np.testing.assert_allclose(reported, gamma[:-1], atol=1e-4)
 
 
@@ -344,7 +360,7 @@ def test_non_finite_gamma_stops_the_arms(panda_pair, setup, monkeypatch):
     model = setup["model"]
     ctrl = SelfCollisionController(panda_pair, [model])
 
-    def broken(phi, jac, out=None):
+    def broken(phi, jac, out=None, precision=None):
         out[:] = np.nan
         return np.nan, out
 

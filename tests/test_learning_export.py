@@ -32,14 +32,13 @@ def fitted(pair_data):
 def test_loaded_model_gamma_equals_estimator(fitted, pair_data, tmp_path, rng):
     scene = pair_data.scene
     path = export_model(tmp_path / "m.npz", fitted, scene, pair_data.arms, offset=0.25)
-    model = load_model(path, scene, precision="float64")
+    model = load_model(path, scene)  # float64 (the default): exact
     Q = np.concatenate([pair_data.q[:300], rng.uniform(scene.lower, scene.upper, (300, 14))])
     expected = 1.0 + fitted.decision_function(scene.features(Q)) - 0.25
     np.testing.assert_allclose(model.gamma_batch(Q), expected, rtol=0, atol=1e-9)
     g, _ = model.gamma_and_grad(Q[0])
     assert abs(g - expected[0]) < 1e-9
-    fast = load_model(path, scene)  # float32 single evaluations, float64 batches
-    assert fast.precision == "float32"
+    fast = load_model(path, scene, precision="float32")  # single evaluations, batches float64
     np.testing.assert_array_equal(fast.gamma_batch(Q[:20]), model.gamma_batch(Q[:20]))
     np.testing.assert_allclose([fast.gamma(q) for q in Q[:20]], expected[:20], atol=1e-5)
     meta = read_model_file(path).metadata
@@ -58,7 +57,7 @@ def test_distance_input_model_round_trips_to_1e9(balanced_4k, tmp_path, rng):  #
     path = export_model(
         tmp_path / "d.npz", est, scene, data.arms, offset=0.1, distance_pairs=data.distance_pairs
     )
-    model = load_model(path, scene, precision="float64")
+    model = load_model(path, scene)
     np.testing.assert_array_equal(model.distance_pairs, scene.distance_pairs(["left", "right"]))
     Q = np.concatenate([data.q[:200], rng.uniform(scene.lower, scene.upper, (200, 14))])
     F = scene.features(Q)
@@ -78,7 +77,7 @@ def test_distance_input_model_round_trips_to_1e9(balanced_4k, tmp_path, rng):  #
     eps = 1e-6
     fd = [(model.gamma(q + eps * e) - model.gamma(q - eps * e)) / (2 * eps) for e in np.eye(14)]
     np.testing.assert_allclose(grad, fd, rtol=0, atol=1e-5 * max(1.0, np.abs(fd).max()))
-    v32, g32 = load_model(path, scene).gamma_and_grad(q)  # float32: close to float64
+    v32, g32 = model.gamma_and_grad(q, precision="float32")  # close to float64
     assert abs(v32 - value) < 1e-5
     np.testing.assert_allclose(g32, grad, rtol=0, atol=1e-4 * np.abs(grad).max())
     with pytest.raises(LearningError, match=r"72 features.*36 key-point columns"):

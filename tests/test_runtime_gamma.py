@@ -29,15 +29,16 @@ def interior(scene, rng, n):
 
 @pytest.fixture(scope="module")
 def pair_model(panda_pair):
-    """A 300-SV model evaluated in float64 (exact) and the same model in float32 (default)."""
+    """A 300-SV model, evaluated in float64 (its default: exact)."""
     mf = synthetic_model_file(panda_pair, np.random.default_rng(1), n_sv=300)
-    return mf, GammaModel.from_model_file(panda_pair, mf, precision="float64")
+    return mf, GammaModel.from_model_file(panda_pair, mf)
 
 
 @pytest.fixture(scope="module")
 def pair_model32(panda_pair, pair_model):
+    """The same model with float32 as its default precision (what the controller asks for)."""
     mf, _ = pair_model
-    return GammaModel.from_model_file(panda_pair, mf)
+    return GammaModel.from_model_file(panda_pair, mf, precision="float32")
 
 
 def test_value_matches_the_format_formula(panda_pair, pair_model, rng):
@@ -52,7 +53,8 @@ def test_value_matches_the_format_formula(panda_pair, pair_model, rng):
 
 def test_gradient_matches_finite_differences(panda_pair, pair_model, pair_model32, rng):
     mf, model = pair_model
-    assert not model._f32_ok and pair_model32._f32_ok  # the two paths
+    assert model.precision == "float64" and pair_model32.precision == "float32"
+    assert model._f32_ok  # standardised data: float32 is possible for this model
     for q in interior(panda_pair, rng, 5):
         fd = central_difference(lambda p: reference_gamma(panda_pair, mf, p), q)
         scale = max(1.0, np.abs(fd).max())
@@ -75,7 +77,8 @@ def test_float32_evaluation_is_within_its_bound_of_float64(panda_pair, pair_mode
     for q in Q:
         v64, g64 = model.gamma_and_grad(q)
         v32, g32 = pair_model32.gamma_and_grad(q)
-        assert pair_model32.gamma(q) == v32
+        assert pair_model32.gamma(q) == v32 == model.gamma(q, precision="float32")
+        np.testing.assert_array_equal(model.gamma_and_grad(q, "float32")[1], g32)
         err.append(abs(v32 - v64))
         gerr.append(np.abs(g32 - g64).max() / np.abs(g64).max())
     assert np.all(np.array(err) <= 1e-6 * np.maximum(1.0, terms.sum(axis=1)))
@@ -83,6 +86,8 @@ def test_float32_evaluation_is_within_its_bound_of_float64(panda_pair, pair_mode
     np.testing.assert_array_equal(pair_model32.gamma_batch(Q[:5]), model.gamma_batch(Q[:5]))
     with pytest.raises(ValueError, match="precision must be one of"):
         GammaModel.from_model_file(panda_pair, mf, precision="float16")
+    with pytest.raises(ValueError, match="precision must be one of"):
+        model.gamma(Q[0], precision="half")
 
 
 def test_float32_model_falls_back_to_float64_far_from_the_data(panda_pair, rng):
@@ -90,8 +95,8 @@ def test_float32_model_falls_back_to_float64_far_from_the_data(panda_pair, rng):
     model's result), so float32 exp never overflows."""
     mf = synthetic_model_file(panda_pair, rng, n_sv=50)
     mf.feature_scale = np.full(mf.n_features, 0.02)  # standardised queries far from the SVs
-    m32 = GammaModel.from_model_file(panda_pair, mf)
-    m64 = GammaModel.from_model_file(panda_pair, mf, precision="float64")
+    m32 = GammaModel.from_model_file(panda_pair, mf, precision="float32")
+    m64 = GammaModel.from_model_file(panda_pair, mf)
     assert m32._f32_ok  # the support vectors themselves are within range
     q = interior(panda_pair, rng, 1)[0]
     x = (panda_pair.features(q)[mf.feature_columns] - mf.feature_mean) / mf.feature_scale
@@ -125,7 +130,7 @@ def test_zero_coefficients_and_far_configurations(panda_pair, rng):
     """Zero coefficients are dropped; tiny feature scales (γ‖x‖² ≫ 700) stay finite and exact."""
     mf = synthetic_model_file(panda_pair, rng, n_sv=40)
     mf.coef[::2] = 0.0
-    model = GammaModel.from_model_file(panda_pair, mf, precision="float64")
+    model = GammaModel.from_model_file(panda_pair, mf)
     assert model.n_support == 20
     q = interior(panda_pair, rng, 1)[0]
     assert model.gamma(q) == pytest.approx(reference_gamma(panda_pair, mf, q), abs=1e-12)
@@ -136,7 +141,8 @@ def test_zero_coefficients_and_far_configurations(panda_pair, rng):
         panda_pair, x[None], np.array([-2.0]), 0.5, bias=1.0,
         feature_mean=mf.feature_mean, feature_scale=scale,
     )  # fmt: skip
-    assert not far._f32_ok  # γ‖xᵢ‖² ≫ F32_GX2_MAX: float64 even with the float32 default
+    assert not far._f32_ok  # γ‖xᵢ‖² ≫ F32_GX2_MAX: float64 even where float32 is asked for
+    assert far.gamma(q, precision="float32") == far.gamma(q)
     value, grad = far.gamma_and_grad(q)
     # the expansion ‖x‖² − 2x·xᵢ + ‖xᵢ‖² loses ~eps·γ‖x‖² ≈ 1e-10 relative here
     assert value == pytest.approx(0.0, abs=1e-8) and np.all(np.isfinite(grad))
@@ -148,7 +154,7 @@ def test_pair_model_in_a_three_arm_scene_reads_only_its_arms():
     rng = np.random.default_rng(3)
     arms = (trio.arms[0].name, trio.arms[2].name)
     mf = synthetic_model_file(trio, rng, n_sv=100, arms=arms)
-    model = GammaModel.from_model_file(trio, mf, precision="float64")
+    model = GammaModel.from_model_file(trio, mf)
     assert model.pair == (0, 2)
     q = interior(trio, rng, 1)[0]
     value, grad = model.gamma_and_grad(q)
@@ -226,7 +232,7 @@ def test_distance_input_pair_model_in_a_three_arm_scene():
     sv = (X[:150] - mu) / sd
     model = GammaModel.from_arrays(
         trio, sv, coef, gamma, bias=0.5, feature_mean=mu, feature_scale=sd, arms=arms,
-        distances=True, precision="float64",
+        distances=True,
     )  # fmt: skip
     assert model.n_features == 36 + 36 and model.pair == (1, 2)
     q = Q[200]

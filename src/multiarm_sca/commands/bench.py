@@ -3,7 +3,7 @@
 Per-step breakdown (φ and Jacobians, Γ + ∇Γ, QP update, solve, total; median, p99, max) of
 :class:`~multiarm_sca.runtime.SelfCollisionController` over a closed-loop trajectory, and in the
 same run: ``GammaModel.gamma_and_grad`` (Γ + ∇Γ from q: check, φ, ∂φ/∂q and chain rule; in
-the model's precision, float32 by default, and in float64), the
+the controller's precision, float32 by default, and in float64), the
 exact coal distance between the arms for one configuration (meshes and convex hulls), a
 scikit-learn ``SVC.decision_function`` on one sample with the same number of support vectors,
 and one step of pink's ``SelfCollisionBarrier`` IK on the same scene (convex hulls). The peers
@@ -128,11 +128,11 @@ class ClosedLoop:
     interleaved; :meth:`result` gives the per-step timings, status counts, Γ range and the
     configurations visited."""
 
-    def __init__(self, scene, models, steps: int, dt: float = 0.002):
+    def __init__(self, scene, models, steps: int, dt: float = 0.002, precision: str = "float32"):
         from multiarm_sca.runtime import SelfCollisionController
 
         self.scene, self.steps, self.dt = scene, steps, dt
-        self.ctrl = SelfCollisionController(scene, models, dt=dt)
+        self.ctrl = SelfCollisionController(scene, models, dt=dt, precision=precision)
         self.q = start_configuration(scene, models)
         self.times = {f: np.empty(steps) for f in STEP_FIELDS}
         self.cpu = np.empty(steps)  # thread CPU time of the step call: excludes preemption
@@ -185,23 +185,23 @@ def run_controller(scene, models, steps: int, dt: float = 0.002) -> dict[str, An
     return loop.result()
 
 
-def gamma_and_grad_durations(model, Q: np.ndarray) -> np.ndarray:
-    """Durations [s] of ``model.gamma_and_grad(q)`` (check, φ, ∂φ/∂q, Γ, ∇Γ) over the
-    configurations Q (after 20 untimed calls)."""
+def gamma_and_grad_durations(model, Q: np.ndarray, precision: str | None = None) -> np.ndarray:
+    """Durations [s] of ``model.gamma_and_grad(q, precision)`` (check, φ, ∂φ/∂q, Γ, ∇Γ) over
+    the configurations Q (after 20 untimed calls)."""
     out = np.empty(len(Q))
     for q in Q[:20]:
-        model.gamma_and_grad(q)
+        model.gamma_and_grad(q, precision)
     with gc_paused():
         for i, q in enumerate(Q):
             t = time.perf_counter()
-            model.gamma_and_grad(q)
+            model.gamma_and_grad(q, precision)
             out[i] = time.perf_counter() - t
     return out
 
 
-def time_gamma_and_grad(model, Q: np.ndarray) -> dict[str, float]:
+def time_gamma_and_grad(model, Q: np.ndarray, precision: str | None = None) -> dict[str, float]:
     """µs statistics of :func:`gamma_and_grad_durations`."""
-    return stats_us(gamma_and_grad_durations(model, Q))
+    return stats_us(gamma_and_grad_durations(model, Q, precision))
 
 
 def convex_scene(scene):
@@ -365,8 +365,8 @@ def format_report(
         "",
         "| SVs | "
         + " | ".join(STEP_LABELS[f] for f in STEP_FIELDS)
-        + " | step CPU time | total step, host fast (share of steps) | gamma_and_grad(q) "
-        "(median, host fast) | the same in float64 | statuses | Γ range |",
+        + " | step CPU time | total step, host fast (share of steps) | gamma_and_grad(q) in "
+        "the step's precision (median, host fast) | the same in float64 | statuses | Γ range |",
         "|---:|" + "---|" * (len(STEP_FIELDS) + 6),
     ]
     for n, r in results.items():
@@ -449,14 +449,20 @@ BLOCK_STEPS = 500
 FAST_HOST_FACTOR = 1.25
 
 
-def benchmark_models(scene, models: dict[int, Any], steps: int, peer_repeats: int | None):
-    """Controller + gamma_and_grad for every model (keyed by its SV count), and gamma_and_grad
-    of the same model in float64; then the peers. The closed loops of the models run
-    interleaved in blocks of ``BLOCK_STEPS`` steps, so that every model sees the same mix of
-    the host's speeds (the host reference is taken before and after all of them)."""
-    from multiarm_sca.runtime import GammaModel
-
-    loops = {n: ClosedLoop(scene, [model], steps) for n, model in models.items()}
+def benchmark_models(
+    scene,
+    models: dict[int, Any],
+    steps: int,
+    peer_repeats: int | None,
+    precision: str = "float32",
+):
+    """Controller (its models evaluated in ``precision``) + gamma_and_grad in that precision
+    and in float64 for every model (keyed by its SV count); then the peers. The closed loops of
+    the models run interleaved in blocks of ``BLOCK_STEPS`` steps, so that every model sees the
+    same mix of the host's speeds (the host reference is taken before every block)."""
+    loops = {
+        n: ClosedLoop(scene, [model], steps, precision=precision) for n, model in models.items()
+    }
     before = host_reference_us(500)
     for _ in range(0, steps, BLOCK_STEPS):
         for loop in loops.values():
@@ -470,19 +476,16 @@ def benchmark_models(scene, models: dict[int, Any], steps: int, peer_repeats: in
             "fraction": float(fast.mean()),
             "reference_max": FAST_HOST_FACTOR * fastest,
         }
-    # gamma_and_grad on the configurations each loop visited, in float32 and float64, in the
-    # same interleaved blocks
-    exact = {
-        n: GammaModel(scene, m.model_file, m.path, precision="float64") for n, m in models.items()
-    }
+    # gamma_and_grad on the configurations each loop visited, in the controller's precision and
+    # in float64, in the same interleaved blocks
     durations: dict[tuple[int, str], list[np.ndarray]] = {}
     block_refs: list[float] = []
     for start in range(0, steps, BLOCK_STEPS):
         block_refs.append(host_reference_us(200))
         for n, model in models.items():
             Q = results[n]["Q"][start : start + BLOCK_STEPS]
-            for key, m in (("gamma_and_grad", model), ("gamma_and_grad_f64", exact[n])):
-                durations.setdefault((n, key), []).append(gamma_and_grad_durations(m, Q))
+            for key, p in (("gamma_and_grad", precision), ("gamma_and_grad_f64", "float64")):
+                durations.setdefault((n, key), []).append(gamma_and_grad_durations(model, Q, p))
     for (n, key), parts in durations.items():
         results[n][key] = stats_us(np.concatenate(parts))
         limit = FAST_HOST_FACTOR * fastest
@@ -531,8 +534,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--precision",
         choices=("float32", "float64"),  # runtime.gamma.PRECISIONS (not imported by --help)
         default="float32",
-        help="precision of the model's single-configuration evaluations in the controller "
-        "(default float32; gamma_and_grad is also timed in float64)",
+        help="precision of Γ and ∇Γ in the controller (default float32; gamma_and_grad is "
+        "timed in it and in float64)",
     )
     p.add_argument(
         "--json", type=Path, default=None, help="also write the numbers to this JSON file"
@@ -549,14 +552,13 @@ def _run(args: argparse.Namespace) -> int:
         raise ControllerError(f"--steps must be at least 100, got {args.steps}")
     model_file = read_model_file(args.model)  # read once: its metadata names the scene
     scene = load_scene(args.scene or model_file.metadata.get("scene", "panda-pair"))
-    # what load_model does, without re-reading the file
-    model = GammaModel(scene, model_file, args.model, precision=args.precision)
+    model = GammaModel(scene, model_file, args.model)  # what load_model does, without re-reading
     results, peers = benchmark_models(
-        scene, {model.n_support: model}, args.steps, args.peer_repeats
+        scene, {model.n_support: model}, args.steps, args.peer_repeats, args.precision
     )
     print(
-        f"model {args.model} ({model.n_support} SVs, arms {model.arms[0]}-{model.arms[1]}, "
-        f"{model.precision})"
+        f"model {args.model} ({model.n_support} SVs, arms {model.arms[0]}-{model.arms[1]}; "
+        f"controller in {args.precision})"
     )
     print(machine_note())
     print()

@@ -32,7 +32,7 @@ import numpy as np
 
 from multiarm_sca.runtime.barrier import BarrierSettings
 from multiarm_sca.runtime.errors import ControllerError
-from multiarm_sca.runtime.gamma import GammaModel
+from multiarm_sca.runtime.gamma import GammaModel, check_precision
 from multiarm_sca.runtime.limits import VelocityBounds
 from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp, collision_row
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
@@ -68,7 +68,7 @@ class StepResult:
     Attributes:
         qdot: (n_active,) joint velocities [rad/s], scene order; always inside the velocity box.
         status: :class:`StepStatus` (``solved`` / ``fallback`` / ``zero``).
-        gamma: (n_models,) Γᵢ(q) of the models at the input q.
+        gamma: (n_models,) Γᵢ(q) of the models at the input q (in the controller's precision).
         timings: :class:`StepTimings`.
         task_error: (n_arms, 3 or 6) slack ``J q̇ − ẋ_des`` (zeros unless ``solved``).
         solver: proxsuite status of the control QP (and of the fallback, if used).
@@ -110,6 +110,9 @@ class SelfCollisionController:
         eps_abs: proxsuite absolute tolerance.
         tol: accepted primal residual of a solution.
         keep_duals: keep the QP multipliers in ``last_solve`` (KKT checks; slightly slower).
+        precision: of the models' Γ and ∇Γ in the step (``"float32"``, the default: within
+            about 1e-4 of float64 at a third less time, see :mod:`.gamma`; or ``"float64"``).
+            ``StepResult.gamma`` holds these values.
     """
 
     def __init__(
@@ -130,6 +133,7 @@ class SelfCollisionController:
         eps_abs: float = 1e-9,
         tol: float = 1e-6,
         keep_duals: bool = False,
+        precision: str = "float32",
     ):
         if not (math.isfinite(dt) and dt > 0):
             raise ControllerError(f"dt must be > 0 [s], got {dt}", dt)
@@ -151,6 +155,7 @@ class SelfCollisionController:
                     m,
                 )
         try:
+            self.precision = check_precision(precision)
             self.barrier = BarrierSettings(k=k, delta=delta, push_fraction=push_fraction)
             self.bounds = VelocityBounds(
                 scene.lower, scene.upper, velocity_scale * scene.velocity_limit, dt,
@@ -237,9 +242,9 @@ class SelfCollisionController:
         phi, jac = self._kin.features_and_jacobian(q)
         self._task_into(self._A_qdot, self.twist)
         t1 = time.perf_counter()
-        gammas = self._gammas
+        gammas, precision = self._gammas, self.precision
         for i, (model, grad) in enumerate(self._evaluators):
-            gammas[i] = model.gamma_and_grad_from_features(phi, jac, grad)[0]
+            gammas[i] = model.gamma_and_grad_from_features(phi, jac, grad, precision)[0]
         timings.kinematics = t1 - t0
         timings.gamma = time.perf_counter() - t1
         return self._A_qdot

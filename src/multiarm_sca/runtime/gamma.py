@@ -17,16 +17,17 @@ construction: with ``A = 2γ X / s`` (rows scaled, columns divided by s), ``aᵢ
 block ``[A | a]ᵀ``: one mat-vec for the exponents, one for the gradient, no Python loop over
 support vectors; buffers are preallocated. (The factor ``exp(−γ‖x‖²)`` is applied to scalars.)
 
-Precision. ``precision="float32"`` (the default, for the control loop) evaluates one
-configuration with that block in float32: every term of the exponents is of order one (the
+Precision. Single evaluations take a ``precision``: ``"float64"`` (the model's default: Γ equal
+to the estimator's decision function to rounding, the exact gradient of it) or ``"float32"``
+(the controller's default, for the control loop), which evaluates one configuration with that
+block in float32: every term of the exponents is of order one (the
 input is centred), the block is half the bytes of float64 and stays in the core's cache
 between control steps, and the exponential runs in float32; the sum of the kernel terms is
 accumulated in float64. Over 3000 random configurations of each model in ``models/`` (1000 to
 4956 support vectors) Γ differed from float64 by a median 5e-7 to 2e-6 and at most 6e-5
 (1.6e-4 for the 300 k-sample model of the closed-loop runs, whose coefficients are larger), and
 ∇Γ by at most 1e-4 of its largest component (``benchmarks/precision.py``); the tests bound
-both. ``precision="float64"`` evaluates everything in float64 (Γ equal to the estimator's
-decision function to rounding). Batches (:meth:`GammaModel.gamma_batch`) are always float64.
+both. Batches (:meth:`GammaModel.gamma_batch`) are always float64.
 Where float32 could overflow or lose the gradient to cancellation (γ‖x‖² of the query above
 ``_f32_gx2_max``, or a support vector with γ‖xᵢ‖² above ``F32_GX2_MAX``: far outside
 standardised data) the float64 path is used for that call.
@@ -56,7 +57,14 @@ F32_GX2_MAX = 100.0
 #: largest float32 exponent allowed (exp overflows float32 above 88.7)
 _F32_EXP_MAX = 80.0
 #: the precisions of single-configuration evaluations
-PRECISIONS = ("float32", "float64")
+PRECISIONS = ("float64", "float32")
+
+
+def check_precision(precision: str) -> str:
+    """``precision`` if it is one of :data:`PRECISIONS`, else ``ValueError`` naming them."""
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    return precision
 
 
 class GammaModel:
@@ -75,8 +83,9 @@ class GammaModel:
         joint_index: scene joint indices of the two arms (∇Γ is zero elsewhere).
         n_support, n_features: sizes.
         path: the file it was loaded from (``None`` for arrays).
-        precision: ``"float32"`` or ``"float64"``, of single-configuration evaluations (see
-            the module docstring; batches are float64).
+        precision: default precision of single-configuration evaluations, ``"float64"`` or
+            ``"float32"`` (each call may choose; see the module docstring; batches are
+            float64).
     """
 
     def __init__(
@@ -84,11 +93,9 @@ class GammaModel:
         scene: Scene,
         model_file: ModelFile,
         path: str | Path | None = None,
-        precision: str = "float32",
+        precision: str = "float64",
     ):
-        if precision not in PRECISIONS:
-            raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
-        self.precision = precision
+        self.precision = check_precision(precision)
         mf = model_file
         self.scene = scene
         self.model_file = mf
@@ -135,9 +142,8 @@ class GammaModel:
         # e_i ≤ log|cᵢ| + γ‖x‖² (2xᵢ·x ≤ ‖xᵢ‖² + ‖x‖²): float32 exp cannot overflow below this
         log_c_max = float(log_c.max()) if len(log_c) else 0.0
         self._f32_gx2_max = min(F32_GX2_MAX, _F32_EXP_MAX - log_c_max)
-        self._f32_ok = bool(
-            precision == "float32" and (len(sv_gx2) == 0 or sv_gx2.max() <= F32_GX2_MAX)
-        )
+        # float32 is possible for this model (each call also checks its query)
+        self._f32_ok = bool(len(sv_gx2) == 0 or sv_gx2.max() <= F32_GX2_MAX)
         self._sign32 = self._sign.astype(np.float32)
         self._const = 1.0 + float(mf.bias) - float(mf.offset)
         # buffers
@@ -160,7 +166,7 @@ class GammaModel:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_model_file(
-        cls, scene: Scene, model_file: ModelFile, precision: str = "float32"
+        cls, scene: Scene, model_file: ModelFile, precision: str = "float64"
     ) -> GammaModel:
         """Build from a :class:`ModelFile` in memory (validated like a file, then checked
         against the scene)."""
@@ -180,7 +186,7 @@ class GammaModel:
         feature_scale: np.ndarray | None = None,
         arms: tuple[str, str] | None = None,
         distances: bool = False,
-        precision: str = "float32",
+        precision: str = "float64",
     ) -> GammaModel:
         """Build from plain arrays: ``arms`` defaults to the first two arms of the scene, the
         feature columns to ``scene.feature_columns(arms)``, mean to 0 and scale to 1; with
@@ -258,15 +264,28 @@ class GammaModel:
         self._dist.values(phi_c, self._psi_dist)
         return self._psi
 
-    def gamma_from_features(self, phi: np.ndarray) -> float:
-        """Γ from the full scene feature vector φ (n_features of the scene,)."""
+    def _use_f32(self, precision: str | None) -> bool:
+        p = self.precision if precision is None else precision
+        if p == "float32":
+            return self._f32_ok
+        if p != "float64":
+            check_precision(p)
+        return False
+
+    def gamma_from_features(self, phi: np.ndarray, precision: str | None = None) -> float:
+        """Γ from the full scene feature vector φ (n_features of the scene,), in ``precision``
+        (default: the model's)."""
         psi = self._input(phi)
-        fs = self._weights32(psi) if self._f32_ok else None
+        fs = self._weights32(psi) if self._use_f32(precision) else None
         f, S, _ = fs or self._weights(psi)
         return self._const + f * S
 
     def gamma_and_grad_from_features(
-        self, phi: np.ndarray, jac: np.ndarray, out: np.ndarray | None = None
+        self,
+        phi: np.ndarray,
+        jac: np.ndarray,
+        out: np.ndarray | None = None,
+        precision: str | None = None,
     ) -> tuple[float, np.ndarray]:
         """Γ and ∇Γ from the scene's φ (n_features,) and ∂φ/∂q (n_features, n_active), as
         returned by ``scene.kinematics().features_and_jacobian(q)``.
@@ -275,6 +294,7 @@ class GammaModel:
             phi, jac: features and feature Jacobian of the whole scene at q.
             out: (n_active,) array to write ∇Γ into (default: an internal buffer that the
                 next call overwrites).
+            precision: ``"float64"`` or ``"float32"`` (default: the model's).
 
         Returns:
             (Γ, ∇Γ) with ∇Γ = ∂Γ/∂q in scene order [1/rad or 1/m], zero on the joints of arms
@@ -282,7 +302,7 @@ class GammaModel:
         """
         psi = self._input(phi)
         g = self._gphi
-        fs = self._weights32(psi) if self._f32_ok else None
+        fs = self._weights32(psi) if self._use_f32(precision) else None
         # ∂h/∂ψ = f·(Aᵀ(σ·w) − 2γ S v), v = (ψ − μ)/s²; f is applied to ∇Γ at the end
         if fs is not None:
             f, S, _ = fs
@@ -303,16 +323,20 @@ class GammaModel:
         grad *= f
         return self._const + f * S, grad
 
-    def gamma(self, q: np.ndarray) -> float:
-        """Γ(q) for a full scene joint vector q (n_active,) [rad or m] (checked)."""
+    def gamma(self, q: np.ndarray, precision: str | None = None) -> float:
+        """Γ(q) for a full scene joint vector q (n_active,) [rad or m] (checked), in
+        ``precision`` (default: the model's)."""
         q = self._check_q(q)
-        return self.gamma_from_features(self._kin.positions(q))
+        return self.gamma_from_features(self._kin.positions(q), precision)
 
-    def gamma_and_grad(self, q: np.ndarray) -> tuple[float, np.ndarray]:
-        """(Γ(q), ∇Γ(q)): the exact joint-space gradient (n_active,), not normalised (a copy)."""
+    def gamma_and_grad(
+        self, q: np.ndarray, precision: str | None = None
+    ) -> tuple[float, np.ndarray]:
+        """(Γ(q), ∇Γ(q)): the exact joint-space gradient (n_active,), not normalised (a copy),
+        in ``precision`` (default: the model's)."""
         q = self._check_q(q)
         phi, jac = self._kin.features_and_jacobian(q)
-        value, grad = self.gamma_and_grad_from_features(phi, jac)
+        value, grad = self.gamma_and_grad_from_features(phi, jac, precision=precision)
         return value, grad.copy()
 
     def gamma_batch(self, Q: np.ndarray) -> np.ndarray:
@@ -376,11 +400,12 @@ def _check_scene(scene: Scene, mf: ModelFile, path: Path | None, require_spec: b
             fail(f"feature_spec frames in the metadata differ from scene '{scene.name}'")
 
 
-def load_model(path: str | Path, scene: Scene, precision: str = "float32") -> GammaModel:
+def load_model(path: str | Path, scene: Scene, precision: str = "float64") -> GammaModel:
     """Read a model file and check it against ``scene``: format (version, keys, dtypes,
     shapes, finiteness, checksum), scene fingerprint, arm names, feature columns and the
-    feature-spec frames recorded in the metadata. ``precision`` is that of single-configuration
-    evaluations (``"float32"`` for control, ``"float64"`` for exact values; see the module).
+    feature-spec frames recorded in the metadata. ``precision`` is the default of
+    single-configuration evaluations (``"float64"``, exact; the controller asks for
+    ``"float32"``; see the module).
 
     Raises:
         ModelFormatError: naming the file and the problem.
