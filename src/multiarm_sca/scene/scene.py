@@ -575,6 +575,7 @@ class Kinematics:
         self._Jp = np.empty((m, 3, model.nv))
         self._Jp_flat = self._Jp.reshape(-1, model.nv)
         self._Jp_task = self._Jp_flat[3 * n :]  # linear rows of the task frames
+        self._P_task = self._P[n:]  # the task-frame origins
         self._T = np.empty((n_arms, 3))
         self._TJ = np.empty((n_arms, 6, scene.n_active))
         # in the common case (scene order = Pinocchio order, first base at the origin) φ and
@@ -582,7 +583,7 @@ class Kinematics:
         self._views = scene._identity and scene._base_identity
         if self._views:
             self.phi = self._P[:n].reshape(-1)
-            self.jac = self._Jp.reshape(-1, model.nv)[: scene.n_features]
+            self.jac = self._Jp_flat[: scene.n_features]
         else:
             self.phi = np.empty(scene.n_features)
             self.jac = np.empty((scene.n_features, scene.n_active))
@@ -649,7 +650,7 @@ class Kinematics:
         reused."""
         sc = self.scene
         T, TJ = self._T, self._TJ
-        T[:] = self._P[self._n :]
+        T[:] = self._P_task
         lin = self._Jp[self._n :]
         if sc._identity:
             TJ[:, :3] = lin
@@ -659,6 +660,11 @@ class Kinematics:
             ang = self.data.J[3:][None] * self._task_angular_mask[:, None, :]
             TJ[:, 3:] = ang if sc._identity else ang[:, :, sc._perm]
         return T, TJ if twist else TJ[:, :3]
+
+    def task_positions(self) -> np.ndarray:
+        """Task-frame origins (n_arms, 3) [m, world] after any FK pass (:meth:`positions` or
+        :meth:`features_and_jacobian`; a copy)."""
+        return self._P_task.copy()
 
     def task_jacobian_into(self, out: np.ndarray, twist: bool = False) -> None:
         """Write the stacked task Jacobians (n_arms·(3 or 6), n_active), arm by arm as
@@ -682,14 +688,18 @@ def _support_mask(model, joint_id: int) -> np.ndarray:
     return mask
 
 
+def _probe_configuration(model) -> np.ndarray:
+    """A valid configuration for the one-off checks below: mid-limits (0 where unbounded)."""
+    q = 0.5 * (model.lowerPositionLimit + model.upperPositionLimit)
+    return np.where(np.isfinite(q), q, 0.0)
+
+
 def joint_jacobian_views(model, data) -> tuple[np.ndarray, np.ndarray] | None:
     """The linear (3, nv) and angular (3, nv) rows of ``data.J`` as views that follow every
     ``computeJointJacobians`` (Pinocchio keeps them in place: checked here after one pass),
     or None if ``data.J`` is not such a view (then it is read after each pass)."""
     J = data.J
-    q = 0.5 * (model.lowerPositionLimit + model.upperPositionLimit)
-    q = np.where(np.isfinite(q), q, 0.1)
-    pin.computeJointJacobians(model, data, q)
+    pin.computeJointJacobians(model, data, _probe_configuration(model))
     if not (np.shares_memory(J, data.J) and np.array_equal(J, data.J)):
         return None
     return J[:3], J[3:]
@@ -717,9 +727,7 @@ def frame_translations(model, data) -> np.ndarray | None:
     view = np.lib.stride_tricks.as_strided(
         first, shape=(nf, 3), strides=(stride, 8), writeable=False
     )
-    q = 0.5 * (model.lowerPositionLimit + model.upperPositionLimit)
-    q = np.where(np.isfinite(q), q, 0.0)
-    pin.framesForwardKinematics(model, data, q)
+    pin.framesForwardKinematics(model, data, _probe_configuration(model))
     if not np.array_equal(view, np.array([oMf[i].translation for i in range(nf)])):
         return None
     return view

@@ -79,13 +79,6 @@ def _status_name(status: object) -> str:
     return str(name if name is not None else status).lower()
 
 
-def _hands(kin, task_frames: Sequence[int]) -> np.ndarray:
-    """Task-frame positions (n_arms, 3) [m, world] after ``kin.positions(q)`` (its FK pass
-    updates the frame placements; no Jacobian is needed for the DS)."""
-    oMf = kin.data.oMf
-    return np.array([oMf[f].translation for f in task_frames])
-
-
 def summarize(rec: EpisodeRecord) -> dict:
     """Per-episode metrics: collision, reach and stall per arm, clearance, latency."""
     final = np.linalg.norm(rec.hands[-1] - rec.targets[-1], axis=1)
@@ -149,7 +142,6 @@ def run_episode(
     gt = ground_truth or GroundTruth(scene)
     ds = episode.make_ds(gain=gain, max_speed=max_speed)
     kin = scene.kinematics()
-    task_frames = [scene.model.getFrameId(a.task_frame) for a in scene.arms]
     n_steps = round(episode.duration / dt)
     n, n_arms, n_pairs = scene.n_active, len(scene.arms), len(scene.arm_pairs)
     Q = np.empty((n_steps + 1, n))
@@ -170,7 +162,7 @@ def run_episode(
     for k in range(n_steps):
         t = k * dt
         phi = kin.positions(q)
-        X = H[k] = _hands(kin, task_frames)
+        X = H[k] = kin.task_positions()  # from the same FK pass
         TG[k] = ds.targets(t)
         xdot = ds(X, t)
         t0 = time.perf_counter()
@@ -194,7 +186,7 @@ def run_episode(
             ct.append((k + 1) * dt)
             cv.append([c[p] for p in pairs])
     kin.positions(q)
-    H[n_steps] = _hands(kin, task_frames)
+    H[n_steps] = kin.task_positions()
     TG[n_steps] = ds.targets(n_steps * dt)
     obstacle_distance = None
     if episode.obstacles:
