@@ -153,7 +153,7 @@ class GammaModel:
         self._w = np.empty(self.n_support)
         self._w32 = np.empty(self.n_support, dtype=np.float32)
         self._g32 = np.empty(self.n_features + 1, dtype=np.float32)
-        self._d = np.empty(self.n_features)
+        self._d = self._d1[:-1]  # ψ − μ
         self._v = np.empty(self.n_features)
         self._gphi = np.empty(self.n_features)
         # views of ψ and ∂h/∂ψ: the key points, then the distances
@@ -212,17 +212,20 @@ class GammaModel:
         return cls.from_model_file(scene, mf, precision=precision)
 
     # ------------------------------------------------------------------ evaluation
-    def _weights(self, psi: np.ndarray) -> tuple[float, float, float]:
-        """float64: fill ``_w`` with ``exp(A (ψ − μ) + a)`` and ``_v`` with ``(ψ − μ)/s²``.
+    def _centre(self, psi: np.ndarray) -> float:
+        """Fill ``_d`` with ``ψ − μ`` (the head of ``_d1``) and ``_v`` with ``(ψ − μ)/s²``;
+        returns γ‖x‖²."""
+        d, v = self._d, self._v
+        np.subtract(psi, self._mean, out=d)
+        np.multiply(d, self._inv_scale2, out=v)
+        return self._rbf_gamma * float(d @ v)
 
-        Returns ``(f, S, γ‖x‖²)`` with ``f = exp(−γ‖x‖²)`` and ``S = σ·w``, so that
+    def _weights(self, gx2: float) -> tuple[float, float]:
+        """float64, after :meth:`_centre`: fill ``_w`` with ``exp(A (ψ − μ) + a)``.
+
+        Returns ``(f, S)`` with ``f = exp(−γ‖x‖²)`` and ``S = σ·w``, so that
         ``h − bias = f·S`` (the factor f is applied to scalars only, not to the n_sv vector).
         """
-        d = self._d1[:-1]
-        np.subtract(psi, self._mean, out=d)
-        v = self._v
-        np.multiply(d, self._inv_scale2, out=v)
-        gx2 = self._rbf_gamma * float(d @ v)
         w = self._w
         np.dot(self._d1, self._T64, out=w)
         if gx2 < _SHIFT_MAX:
@@ -231,21 +234,14 @@ class GammaModel:
             w -= gx2
             f = 1.0
         np.exp(w, out=w)
-        return f, float(self._sign @ w), gx2
+        return f, float(self._sign @ w)
 
-    def _weights32(self, psi: np.ndarray) -> tuple[float, float, float] | None:
-        """float32: fill ``_w32`` with ``σ·exp(A (ψ − μ) + a)`` and ``_v`` with
-        ``(ψ − μ)/s²``; returns ``(f, S, γ‖x‖²)`` as :meth:`_weights` (S summed in float64),
-        or None where float32 is not safe (far from the data)."""
-        d = self._d
-        np.subtract(psi, self._mean, out=d)
-        v = self._v
-        np.multiply(d, self._inv_scale2, out=v)
-        gx2 = self._rbf_gamma * float(d @ v)
-        if not gx2 <= self._f32_gx2_max:  # (NaN included)
-            return None
+    def _weights32(self, gx2: float) -> tuple[float, float]:
+        """float32, after :meth:`_centre` (γ‖x‖² within ``_f32_gx2_max``): fill ``_w32`` with
+        ``σ·exp(A (ψ − μ) + a)``; returns ``(f, S)`` as :meth:`_weights` (S summed in
+        float64)."""
         d1 = self._x1
-        d1[:-1] = d
+        d1[:-1] = self._d
         w = self._w32
         np.dot(d1, self._T32, out=w)
         np.exp(w, out=w)
@@ -253,7 +249,14 @@ class GammaModel:
         w64[...] = w  # S = σ·w summed in float64
         S = float(np.dot(self._sign, w64))
         w *= self._sign32
-        return math.exp(-gx2), S, gx2
+        return math.exp(-gx2), S
+
+    def _kernel(self, psi: np.ndarray, precision: str | None) -> tuple[float, float, bool]:
+        """``(f, S, float32 used)`` at ψ: float32 where asked for and safe, else float64."""
+        gx2 = self._centre(psi)
+        if self._use_f32(precision) and gx2 <= self._f32_gx2_max:  # (NaN: float64)
+            return *self._weights32(gx2), True
+        return *self._weights(gx2), False
 
     def _input(self, phi: np.ndarray) -> np.ndarray:
         """ψ(φ_c) (n_feat,) from the scene's φ (a buffer when distances are appended)."""
@@ -275,9 +278,7 @@ class GammaModel:
     def gamma_from_features(self, phi: np.ndarray, precision: str | None = None) -> float:
         """Γ from the full scene feature vector φ (n_features of the scene,), in ``precision``
         (default: the model's)."""
-        psi = self._input(phi)
-        fs = self._weights32(psi) if self._use_f32(precision) else None
-        f, S, _ = fs or self._weights(psi)
+        f, S, _ = self._kernel(self._input(phi), precision)
         return self._const + f * S
 
     def gamma_and_grad_from_features(
@@ -300,18 +301,15 @@ class GammaModel:
             (Γ, ∇Γ) with ∇Γ = ∂Γ/∂q in scene order [1/rad or 1/m], zero on the joints of arms
             the model does not cover.
         """
-        psi = self._input(phi)
+        f, S, f32 = self._kernel(self._input(phi), precision)
         g = self._gphi
-        fs = self._weights32(psi) if self._use_f32(precision) else None
         # ∂h/∂ψ = f·(Aᵀ(σ·w) − 2γ S v), v = (ψ − μ)/s²; f is applied to ∇Γ at the end
-        if fs is not None:
-            f, S, _ = fs
+        if f32:
             g32 = self._g32
             np.dot(self._T32, self._w32, out=g32)  # (its last entry, a·(σ·w), is not used)
             np.multiply(self._v, -2.0 * self._rbf_gamma * S, out=g)
             g += g32[:-1]
         else:
-            f, S, _ = self._weights(psi)
             w = self._w
             w *= self._sign
             np.dot(self._AT, w, out=g)
