@@ -25,6 +25,13 @@ _STATUS_NAMES = {
 
 
 _EMPTY = np.zeros(0)
+
+
+def is_diagonal(H: np.ndarray) -> bool:
+    """H (n, n) has no nonzero entry off its diagonal."""
+    return not np.count_nonzero(H - np.diag(np.diag(H)))
+
+
 _SOLVED = proxqp.PROXQP_SOLVED
 _SOLVED_NAME = _STATUS_NAMES[_SOLVED]
 
@@ -105,19 +112,16 @@ class DenseQPSolver:
         solver = self._qp
         try:
             if self._ready and not update_hessian:
-                if self.n_eq and self.n_in:  # the control QP
-                    solver.update(A=qp.A, b=qp.b, C=qp.C, u=qp.u, l_box=qp.l_box, u_box=qp.u_box)
-                else:
-                    solver.update(
-                        A=qp.A if self.n_eq else None,
-                        b=qp.b if self.n_eq else None,
-                        C=qp.C if self.n_in else None,
-                        u=qp.u if self.n_in else None,
-                        l_box=qp.l_box,
-                        u_box=qp.u_box,
-                    )
+                solver.update(
+                    A=qp.A if self.n_eq else None,
+                    b=qp.b if self.n_eq else None,
+                    C=qp.C if self.n_in else None,
+                    u=qp.u if self.n_in else None,
+                    l_box=qp.l_box,
+                    u_box=qp.u_box,
+                )
             else:
-                if self.diagonal_hessian and np.count_nonzero(qp.H - np.diag(np.diag(qp.H))):
+                if self.diagonal_hessian and not is_diagonal(qp.H):
                     raise ValueError("H is not diagonal (the solver was built for a diagonal H)")
                 solver.init(
                     qp.H, qp.g,
