@@ -2,8 +2,8 @@
 
 Each :meth:`SelfCollisionController.step` computes, in one forward-kinematics pass, φ(q), ∂φ/∂q
 and the task Jacobians; evaluates every model's Γᵢ and ∇Γᵢ from them; refills the control QP of
-:func:`~multiarm_sca.runtime.qp.build_qp` in place (the same matrices, through views made once)
-and solves it with proxsuite (warm started). The
+:func:`~multiarm_sca.runtime.qp.build_qp` in place (the same matrices) and solves it with
+proxsuite (warm started). The
 collision constraint of each model, ``−∇Γᵢᵀq̇ ≤ max(r(Γᵢ), −η·Γ̇ᵢ_max)`` with
 ``r(Γ) = k·log(Γ − 1)`` (tangent-continued below ``Γ − 1 = δ``), keeps, in continuous time,
 
@@ -34,8 +34,8 @@ from multiarm_sca.runtime.barrier import BarrierSettings
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import GammaModel, check_precision
 from multiarm_sca.runtime.limits import VelocityBounds
-from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp, collision_row
-from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
+from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp, fill_collision_rows
+from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult, is_diagonal
 from multiarm_sca.scene import Scene
 
 
@@ -191,9 +191,9 @@ class SelfCollisionController:
         self._lo = self._qp.l_box[:n]
         self._hi = self._qp.u_box[:n]
         self._C_qdot = self._qp.C[:, :n]
-        # per model: the model with its gradient buffer, and the q̇ part of its QP row
+        # per model: the model with its gradient buffer; the q̇ part of its QP row
         self._evaluators = [(m, self._grads[i]) for i, m in enumerate(self.models)]
-        self._rows = [(self._grads[i], self._C_qdot[i]) for i in range(p)]
+        self._C_rows = list(self._C_qdot)
         self._A_qdot = self._qp.A[:, :n]  # the task Jacobians are written here
         self._task_into = self._kin.task_jacobian_into
         self._q_shape = (n,)
@@ -202,7 +202,7 @@ class SelfCollisionController:
         H = self._qp.H[:n, :n]
         if not (np.allclose(H, H.T) and np.all(np.linalg.eigvalsh(H) > 0)):
             raise ControllerError("weights must be symmetric positive definite")
-        diagonal = not np.count_nonzero(H - np.diag(np.diag(H)))  # W diagonal: so are both Hs
+        diagonal = is_diagonal(H)  # W diagonal: so are both Hs
         self._solver = DenseQPSolver(
             self._qp.n, self._qp.n_eq, self._qp.n_in, eps_abs, tol=tol, keep_duals=keep_duals,
             diagonal_hessian=diagonal,
@@ -299,7 +299,7 @@ class SelfCollisionController:
         """Every collision row of the control QP holds at ``qdot`` (to the solver tolerance)."""
         tol = self._solver.tol
         u = self._qp.u
-        for i, (_, row) in enumerate(self._rows):  # one dot per row; NaN fails
+        for i, row in enumerate(self._C_rows):  # one dot per row; NaN fails
             if not float(np.dot(row, qdot)) - u[i] <= tol:
                 return False
         return True
@@ -338,16 +338,10 @@ class SelfCollisionController:
         self._evaluate(q, timings)  # task Jacobians straight into the QP's A
         t1 = time.perf_counter()
         n = self._q_shape[0]
-        # the collision rows (what build_qp's fill_collision_rows does, on views made once)
-        finite = True
-        barrier, gammas, u = self.barrier, self._gammas, qp.u
-        for i, (grad, row) in enumerate(self._rows):
-            u[i], ok = collision_row(float(gammas[i]), grad, lo, hi, barrier, row)
-            finite = finite and ok
-        qp.finite = finite
+        fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp)
         t2 = time.perf_counter()
         timings.qp_update = t2 - t1
-        if not finite:  # a model produced NaN/inf: no QP can be trusted, stop
+        if not qp.finite:  # a model produced NaN/inf: no QP can be trusted, stop
             status, qdot, solver, iterations = StepStatus.ZERO, np.zeros(n), "non-finite Γ", 0
             task_error = np.zeros(self._xdot_shape)
         else:

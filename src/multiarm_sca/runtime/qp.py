@@ -157,30 +157,6 @@ def _set_box(out: ControlQP, lo: np.ndarray, hi: np.ndarray) -> None:
     out.u_box[: out.n_qdot] = hi
 
 
-def collision_row(
-    gamma: float,
-    grad: np.ndarray,
-    lo: np.ndarray,
-    hi: np.ndarray,
-    barrier: BarrierSettings,
-    row: np.ndarray,
-) -> tuple[float, bool]:
-    """Write ``−∇Γᵀ/‖∇Γ‖`` into ``row`` (n,) and return ``(b/‖∇Γ‖, finite)``: the same feasible
-    set as ``−∇Γᵀq̇ ≤ b`` (b from ``barrier``, the box rate only where Γ < 2), better
-    conditioned; a zero gradient gives a zero row with bound ``b ≥ 0``; ``finite``: Γ and ‖∇Γ‖
-    are finite."""
-    b = barrier.log_bound_of(gamma)
-    if b < 0.0:  # below the level: the cap by the box's best rate may apply
-        b = max(b, -barrier.push_fraction * barrier.best_rate(grad, lo, hi))
-    norm = math.sqrt(float(grad @ grad))
-    if norm > 0.0:
-        np.multiply(grad, -1.0 / norm, out=row)
-        b /= norm
-    else:
-        row[:] = 0.0
-    return b, math.isfinite(gamma) and math.isfinite(norm)
-
-
 def fill_collision_rows(
     gammas: np.ndarray,
     grads: np.ndarray,
@@ -189,13 +165,26 @@ def fill_collision_rows(
     barrier: BarrierSettings,
     out: ControlQP,
 ) -> None:
-    """Every model's :func:`collision_row` into ``out.C`` and ``out.u``; sets ``out.finite``
-    (Γᵢ and ‖∇Γᵢ‖ finite for every i)."""
+    """Rows ``−∇Γᵢᵀ/‖∇Γᵢ‖`` and bounds ``bᵢ/‖∇Γᵢ‖`` (same feasible set as ``−∇Γᵢᵀq̇ ≤ bᵢ``,
+    b from ``barrier``, the box rate only where Γ < 2; better conditioned); a zero gradient
+    gives a zero row with bound ``bᵢ ≥ 0``. Sets ``out.finite`` (Γᵢ and ‖∇Γᵢ‖ finite for
+    every i)."""
     n = len(lo)
     finite = True
     for i in range(len(gammas)):
-        out.u[i], ok = collision_row(float(gammas[i]), grads[i], lo, hi, barrier, out.C[i, :n])
-        finite = finite and ok
+        g, row = grads[i], out.C[i, :n]
+        gamma = float(gammas[i])
+        b = barrier.log_bound_of(gamma)
+        if b < 0.0:  # below the level: the cap by the box's best rate may apply
+            b = max(b, -barrier.push_fraction * barrier.best_rate(g, lo, hi))
+        norm = math.sqrt(float(g @ g))
+        if norm > 0.0:
+            np.multiply(g, -1.0 / norm, out=row)
+            b /= norm
+        else:
+            row[:] = 0.0
+        out.u[i] = b
+        finite = finite and math.isfinite(gamma) and math.isfinite(norm)
     out.finite = finite
 
 
