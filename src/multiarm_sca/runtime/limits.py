@@ -58,27 +58,22 @@ class VelocityBounds:
         self._clip_hi = np.vstack([np.zeros(n), v])
         self._t = np.empty((2, n))
 
-    def fill(self, q: np.ndarray, box: np.ndarray) -> bool:
-        """Write the box of q̇ at q into ``box`` (2, n): row 0 the lower, row 1 the upper bounds.
+    def __call__(self, q: np.ndarray, lo_out: np.ndarray, hi_out: np.ndarray) -> bool:
+        """Write the box of q̇ at q into ``lo_out`` and ``hi_out`` (n,).
 
         Returns:
             True if q is finite and inside the position limits (± ``LIMIT_TOL``, the scene's
-            rule); if False the output is meaningless.
+            rule); if False the outputs are meaningless.
         """
-        np.subtract(self._limits, q, out=box)  # distances to the limits, signed
-        # NaN compares False
-        inside = bool(np.maximum.reduce(box[0]) <= LIMIT_TOL) and bool(
-            np.minimum.reduce(box[1]) >= -LIMIT_TOL
-        )
-        np.multiply(box, self.kappa, out=box)
-        np.maximum(box, self._clip_lo, out=box)
-        np.minimum(box, self._clip_hi, out=box)
-        return inside
-
-    def __call__(self, q: np.ndarray, lo_out: np.ndarray, hi_out: np.ndarray) -> bool:
-        """Write the box of q̇ at q into ``lo_out`` and ``hi_out`` (n,); returns as :meth:`fill`."""
         t = self._t
-        inside = self.fill(q, t)
+        np.subtract(self._limits, q, out=t)  # distances to the limits, signed
+        # NaN compares False
+        inside = bool(np.maximum.reduce(t[0]) <= LIMIT_TOL) and bool(
+            np.minimum.reduce(t[1]) >= -LIMIT_TOL
+        )
+        np.multiply(t, self.kappa, out=t)
+        np.maximum(t, self._clip_lo, out=t)
+        np.minimum(t, self._clip_hi, out=t)
         lo_out[:] = t[0]
         hi_out[:] = t[1]
         return inside
