@@ -199,11 +199,6 @@ def gamma_and_grad_durations(model, Q: np.ndarray, precision: str | None = None)
     return out
 
 
-def time_gamma_and_grad(model, Q: np.ndarray, precision: str | None = None) -> dict[str, float]:
-    """µs statistics of :func:`gamma_and_grad_durations`."""
-    return stats_us(gamma_and_grad_durations(model, Q, precision))
-
-
 def convex_scene(scene):
     """The same scene with convex hulls of every collision mesh (a new Scene)."""
     from multiarm_sca.scene import Scene
