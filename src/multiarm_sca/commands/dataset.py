@@ -16,6 +16,11 @@ samplers:
   balanced  rejection sampling to a collided fraction --ratio (default 0.5); reports the base
             collision rate it saw
   boundary  pairs (free, collided) bisected to within --tol rad of the boundary, both kept
+  near-surface  boundary points (bisected to --tol) perturbed by --sigma rad in joint space,
+            --per-point draws each, both sides kept (for clearance labels near contact)
+
+--clearance also stores the exact signed clearance [m] (minimum mesh distance over the checked
+pairs, minus the convex-hull penetration depth in contact, clipped at --clearance-cap).
 """
 
 
@@ -34,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--sampler",
         default="uniform",
-        choices=("uniform", "balanced", "boundary"),
+        choices=("uniform", "balanced", "boundary", "near-surface"),
         help="sampling strategy (default %(default)s)",
     )
     g.add_argument("--n", type=int, required=True, help="number of configurations (> 0)")
@@ -69,6 +74,29 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=float,
         default=1e-3,
         help="boundary: joint-space tolerance, Euclidean norm [rad] (default %(default)s)",
+    )
+    g.add_argument(
+        "--sigma",
+        type=float,
+        default=0.05,
+        help="near-surface: perturbation scale per joint [rad] (default %(default)s)",
+    )
+    g.add_argument(
+        "--per-point",
+        type=int,
+        default=4,
+        help="near-surface: draws around each boundary point (default %(default)s)",
+    )
+    g.add_argument(
+        "--clearance",
+        action="store_true",
+        help="also store the exact signed clearance [m] (array 'clearance')",
+    )
+    g.add_argument(
+        "--clearance-cap",
+        type=float,
+        default=None,
+        help="clip the clearance above this distance [m] (default 0.2; needs --clearance)",
     )
     g.add_argument(
         "--chunk-size",
@@ -113,7 +141,11 @@ def _generate(args: argparse.Namespace) -> int:
 
     if args.n <= 0:
         raise SamplingError(f"--n must be positive, got {args.n}")
-    settings = {"balanced": {"ratio": args.ratio}, "boundary": {"tol": args.tol}}
+    settings = {
+        "balanced": {"ratio": args.ratio},
+        "boundary": {"tol": args.tol},
+        "near-surface": {"sigma": args.sigma, "per_point": args.per_point, "tol": args.tol},
+    }
     sampler = make_sampler(args.sampler, **settings.get(args.sampler, {}))
     scene = load_scene(args.scene)
     ds = generate_dataset(
@@ -130,6 +162,8 @@ def _generate(args: argparse.Namespace) -> int:
         arm_pair=_parse_pair(args.pair),
         n_threads=args.threads,
         progress=not args.quiet,
+        clearance=args.clearance,
+        clearance_cap=args.clearance_cap,
     )
     print(ds.summary())
     return 0

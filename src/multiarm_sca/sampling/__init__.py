@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 from multiarm_sca.sampling.balanced import BalancedSampler
+from multiarm_sca.sampling.clearance import DEFAULT_CAP, ClearanceLabeller, plain_clearance
 from multiarm_sca.sampling.boundary import BoundarySampler, bisect_boundary
 from multiarm_sca.sampling.errors import DatasetError, SamplingError
 from multiarm_sca.sampling.fcl_labeller import FclLabeller
 from multiarm_sca.sampling.generate import generate_dataset, make_chunk
 from multiarm_sca.sampling.labeller import COLLIDED, FREE, CollisionLabeller
+from multiarm_sca.sampling.near_surface import NearSurfaceSampler
 from multiarm_sca.sampling.registry import SAMPLERS, make_sampler
 from multiarm_sca.sampling.sampler import ChunkSample, Sampler, chunk_rng
 from multiarm_sca.sampling.store import Dataset, open_dataset
@@ -15,15 +17,18 @@ from multiarm_sca.sampling.uniform import UniformSampler
 
 __all__ = [
     "COLLIDED",
+    "DEFAULT_CAP",
     "FREE",
     "SAMPLERS",
     "BalancedSampler",
     "BoundarySampler",
     "ChunkSample",
+    "ClearanceLabeller",
     "CollisionLabeller",
     "Dataset",
     "DatasetError",
     "FclLabeller",
+    "NearSurfaceSampler",
     "Sampler",
     "SamplingError",
     "UniformSampler",
@@ -33,4 +38,5 @@ __all__ = [
     "make_chunk",
     "make_sampler",
     "open_dataset",
+    "plain_clearance",
 ]

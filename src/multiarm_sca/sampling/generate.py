@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from multiarm_sca.sampling.clearance import DEFAULT_CAP, ClearanceLabeller, check_cap
 from multiarm_sca.sampling.errors import DatasetError, SamplingError
 from multiarm_sca.sampling.labeller import CollisionLabeller, arm_pair_key
 from multiarm_sca.sampling.sampler import Sampler, chunk_rng
@@ -71,6 +72,17 @@ def _worker_labeller(scene: Scene, arm_pair, n_threads: int) -> CollisionLabelle
     return cache[key]
 
 
+def _worker_clearance(scene: Scene, arm_pair, cap: float) -> ClearanceLabeller:
+    """One clearance labeller per thread, reused across chunks."""
+    cache = getattr(_local, "clearance", None)
+    if cache is None:
+        cache = _local.clearance = {}
+    key = (scene.fingerprint, None if arm_pair is None else tuple(arm_pair), float(cap))
+    if key not in cache:
+        cache[key] = ClearanceLabeller(scene, cap=cap, arm_pair=arm_pair)
+    return cache[key]
+
+
 def make_chunk(
     scene: Scene | tuple[SceneSpec, str],
     sampler: Sampler,
@@ -81,8 +93,11 @@ def make_chunk(
     arm_pair: tuple[int, int] | None = None,
     features: bool = False,
     n_threads: int = 1,
+    clearance_cap: float | None = None,
 ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray | None, tuple[int, int]]:
-    """Make dataset chunk k: ``(k, q, label, features or None, (n_seen, n_seen_collided))``.
+    """Make dataset chunk k: ``(k, q, label, features or None, (n_seen, n_seen_collided))``;
+    with ``clearance_cap`` a sixth element, the exact clearance (rows,) float32 [m] of the
+    stored q (:class:`~multiarm_sca.sampling.clearance.ClearanceLabeller`).
 
     Args:
         scene: the scene, or ``(spec, fingerprint)`` to build it in a worker process.
@@ -93,12 +108,17 @@ def make_chunk(
         arm_pair: restrict labels to this arm pair.
         features: also compute φ(q).
         n_threads: labeller threads.
+        clearance_cap: also compute the clearance, clipped at this cap [m].
     """
     sc = _worker_scene(*scene) if isinstance(scene, tuple) else scene
     labeller = _worker_labeller(sc, arm_pair, n_threads)
     out = sampler.sample_chunk(sc, labeller, chunk_rng(seed, k), rows)
     feats = sc.features(out.q, check=False, dtype=np.float32) if features else None
-    return k, out.q, out.label, feats, (out.n_seen, out.n_seen_collided)
+    result = (k, out.q, out.label, feats, (out.n_seen, out.n_seen_collided))
+    if clearance_cap is None:
+        return result
+    clr = _worker_clearance(sc, arm_pair, clearance_cap).clearance(out.q, check=False)
+    return (*result, clr.astype(np.float32))  # type: ignore[return-value]
 
 
 def _parallel_results(
@@ -112,8 +132,14 @@ def _parallel_results(
     arm_pair,
     features: bool,
     n_threads: int,
+    clearance_cap: float | None = None,
 ) -> Iterable:
-    kw = {"arm_pair": arm_pair, "features": features, "n_threads": n_threads}
+    kw = {
+        "arm_pair": arm_pair,
+        "features": features,
+        "n_threads": n_threads,
+        "clearance_cap": clearance_cap,
+    }
     if scheduler is None and workers == 1:
         return (make_chunk(scene, sampler, seed, k, r, **kw) for k, r in tasks)
     from joblib import Parallel, delayed
@@ -156,9 +182,15 @@ def dataset_attributes(
     chunk_size: int,
     features: bool,
     arm_pair: tuple[int, int] | None,
+    clearance_cap: float | None = None,
 ) -> dict[str, Any]:
-    """The attributes that define a dataset (the identity checked on resume and more)."""
+    """The attributes that define a dataset (the identity checked on resume and more); the
+    clearance keys only when the clearance is stored (older datasets have none)."""
+    extra: dict[str, Any] = {}
+    if clearance_cap is not None:
+        extra = {"clearance": True, "clearance_cap": float(clearance_cap)}
     return {
+        **extra,
         "scene": scene.name,
         "scene_fingerprint": scene.fingerprint,
         "sampler": sampler.name,
@@ -193,6 +225,8 @@ def generate_dataset(
     arm_pair: Sequence[int | str] | None = None,
     n_threads: int = 1,
     progress: bool = True,
+    clearance: bool = False,
+    clearance_cap: float | None = None,
 ):
     """Generate (or, with ``resume``, finish) a dataset directory.
 
@@ -213,6 +247,9 @@ def generate_dataset(
         arm_pair: label only this arm pair's geometry pairs.
         n_threads: labeller threads per worker.
         progress: show a progress bar.
+        clearance: also store the exact signed clearance (``clearance`` array).
+        clearance_cap: its cap D [m] (default
+            :data:`~multiarm_sca.sampling.clearance.DEFAULT_CAP`).
 
     Returns:
         the :class:`~multiarm_sca.sampling.store.Dataset`, opened for reading.
@@ -228,6 +265,9 @@ def generate_dataset(
     if workers < 1 or n_threads < 1:
         raise SamplingError(f"workers and threads must be >= 1, got {workers} and {n_threads}")
     pair = None if arm_pair is None else arm_pair_key(scene, arm_pair)
+    if clearance_cap is not None and not clearance:
+        raise SamplingError("a clearance cap needs --clearance")
+    cap = check_cap(DEFAULT_CAP if clearance_cap is None else clearance_cap) if clearance else None
     out = Path(out)
     attrs = dataset_attributes(
         scene,
@@ -237,6 +277,7 @@ def generate_dataset(
         chunk_size=chunk_size,
         features=features,
         arm_pair=pair,
+        clearance_cap=cap,
     )
     client = connect_scheduler(scheduler) if scheduler is not None else None
     try:
@@ -305,10 +346,11 @@ def _fill(
             arm_pair=pair,
             features=a["features"],
             n_threads=n_threads,
+            clearance_cap=a.get("clearance_cap") if a.get("clearance") else None,
         )
-        for k, q, label, feats, stats in results:
+        for k, q, label, feats, stats, *clr in results:
             elapsed = {"generation_seconds": previous + time.perf_counter() - t0}
-            writer.write_chunk(k, q, label, feats, stats, elapsed)
+            writer.write_chunk(k, q, label, feats, stats, elapsed, clr[0] if clr else None)
             if bar is not None:
                 bar.update(len(q))
     finally:

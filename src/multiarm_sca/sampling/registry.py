@@ -7,16 +7,17 @@ from typing import Any
 from multiarm_sca.sampling.balanced import BalancedSampler
 from multiarm_sca.sampling.boundary import BoundarySampler
 from multiarm_sca.sampling.errors import SamplingError
+from multiarm_sca.sampling.near_surface import NearSurfaceSampler
 from multiarm_sca.sampling.sampler import Sampler
 from multiarm_sca.sampling.uniform import UniformSampler
 
 SAMPLERS: dict[str, type[Sampler]] = {
-    cls.name: cls for cls in (UniformSampler, BalancedSampler, BoundarySampler)
+    cls.name: cls for cls in (UniformSampler, BalancedSampler, BoundarySampler, NearSurfaceSampler)
 }
 
 
 def make_sampler(name: str, **settings: Any) -> Sampler:
-    """A sampler by name (``uniform``, ``balanced``, ``boundary``) with its settings."""
+    """A sampler by name (``uniform``, ``balanced``, ``boundary``, ``near-surface``) with its settings."""
     if name not in SAMPLERS:
         raise SamplingError(f"unknown sampler '{name}' (samplers: {', '.join(SAMPLERS)})")
     try:

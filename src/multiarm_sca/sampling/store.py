@@ -5,6 +5,8 @@ Layout of ``<out>/``::
     q         float32 (N, n_active)    joint vectors in scene order [rad or m]
     label     int8    (N,)             +1 free, −1 collided
     features  float32 (N, n_features)  φ(q) (optional)
+    clearance float32 (N,)             exact signed clearance [m], clipped at the cap
+                                       ``clearance_cap`` (optional; see sampling.clearance)
 
 All arrays share the row chunking ``chunk_size``: dataset chunk k is rows
 ``[k·chunk_size, min((k+1)·chunk_size, N))`` and one zarr chunk of each array. Group
@@ -40,6 +42,8 @@ IDENTITY_KEYS = {
     "chunk_size": "chunk size",
     "features": "--features",
     "arm_pair": "arm pair",
+    "clearance": "--clearance",
+    "clearance_cap": "clearance cap",
 }
 
 
@@ -85,6 +89,8 @@ def _array_specs(attrs: dict[str, Any]) -> dict[str, tuple[tuple[int, ...], str]
     }
     if attrs["features"]:
         specs["features"] = ((n, attrs["n_features"]), "float32")
+    if attrs.get("clearance"):
+        specs["clearance"] = ((n,), "float32")
     return specs
 
 
@@ -148,6 +154,17 @@ class Dataset:
         """(N,) int8 labels, +1 free / −1 collided."""
         return self._group["label"][:]
 
+    @property
+    def has_clearance(self) -> bool:
+        """Whether the dataset stores the exact clearance."""
+        return bool(self.attrs.get("clearance"))
+
+    @cached_property
+    def clearance(self) -> np.ndarray | None:
+        """(N,) float32 exact signed clearance [m] clipped at ``attrs['clearance_cap']``, or
+        None if the dataset has none."""
+        return self._group["clearance"][:] if self.has_clearance else None
+
     @cached_property
     def features(self) -> np.ndarray | None:
         """(N, n_features) float32 φ(q), or None if the dataset has no features."""
@@ -185,7 +202,8 @@ class Dataset:
             f"status      {'complete' if self.complete else 'INCOMPLETE'} "
             f"({done}/{a['n_chunks']} chunks of {a['chunk_size']} rows)",
             f"rows        {self.n}   q {a['n_active']} joints"
-            + (f"   features {a['n_features']}" if a["features"] else "   no features"),
+            + (f"   features {a['n_features']}" if a["features"] else "   no features")
+            + (f"   clearance (cap {a['clearance_cap']} m)" if a.get("clearance") else ""),
             f"scene       {a['scene']}  fingerprint {a['scene_fingerprint']}",
             f"sampler     {a['sampler']} {a['sampler_settings']}   seed {a['seed']}"
             + (f"   arm pair {a['arm_pair']}" if a.get("arm_pair") else ""),
@@ -307,6 +325,7 @@ class DatasetWriter:
         features: np.ndarray | None,
         stats: tuple[int, int],
         extra: dict[str, Any] | None = None,
+        clearance: np.ndarray | None = None,
     ) -> None:
         """Write chunk k's rows, then mark it completed in the attributes (with ``extra``)."""
         a = self.attrs
@@ -315,6 +334,10 @@ class DatasetWriter:
         self.group["label"][sl] = label
         if a["features"]:
             self.group["features"][sl] = features
+        if a.get("clearance"):
+            if clearance is None:
+                raise DatasetError(self.path, f"internal error: chunk {k} has no clearance")
+            self.group["clearance"][sl] = clearance
         a["completed_chunks"] = sorted({*a["completed_chunks"], int(k)})
         a["chunk_stats"] = {**a["chunk_stats"], str(k): [int(stats[0]), int(stats[1])]}
         a.update(extra or {})
