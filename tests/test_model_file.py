@@ -40,7 +40,7 @@ def test_round_trip_exact(tmp_path, mf):
     assert back.arms == ("left", "right")
     assert back.scene_fingerprint == mf.scene_fingerprint
     assert back.metadata == json.loads(json.dumps(mf.metadata))
-    assert back.format_version == 2 and back.n_support == 30 and back.n_features == 36
+    assert back.format_version == 3 and back.n_support == 30 and back.n_features == 36
     assert back.distance_pairs.shape == (0, 2)
 
 
@@ -48,6 +48,7 @@ def test_version_1_files_are_read_as_key_points_only(tmp_path, mf):
     path = save_model(tmp_path / "m.npz", mf)
     raw = _raw(path)
     raw.pop("distance_pairs")
+    raw.pop("kind")
     raw["format_version"] = np.array(1, dtype=np.int64)
     _rewrite(path, raw, fix_checksum=True)
     back = read_model_file(path)
@@ -56,6 +57,21 @@ def test_version_1_files_are_read_as_key_points_only(tmp_path, mf):
     raw["distance_pairs"] = np.zeros((0, 2), np.int64)  # a v1 file has no such key
     _rewrite(path, raw, fix_checksum=True)
     with pytest.raises(ModelFormatError, match=r"unexpected key.*distance_pairs"):
+        read_model_file(path)
+
+
+def test_version_2_files_without_a_kind_are_read_as_gamma_models(tmp_path, mf):
+    path = save_model(tmp_path / "m.npz", mf)
+    raw = _raw(path)
+    raw.pop("kind")
+    raw["format_version"] = np.array(2, dtype=np.int64)
+    _rewrite(path, raw, fix_checksum=True)
+    back = read_model_file(path)
+    assert back.format_version == 2
+    np.testing.assert_array_equal(back.coef, mf.coef)
+    raw["kind"] = np.array("gamma")  # a v2 file has no such key
+    _rewrite(path, raw, fix_checksum=True)
+    with pytest.raises(ModelFormatError, match=r"unexpected key.*kind"):
         read_model_file(path)
 
 
@@ -80,7 +96,8 @@ def test_stored_keys_dtypes_and_checksum_follow_the_spec(tmp_path, mf):
     raw = _raw(path)
     assert sorted(raw) == sorted(KEYS)
     assert str(raw["format"]) == "multiarm-sca-gamma"
-    assert raw["format_version"].dtype == np.int64 and int(raw["format_version"]) == 2
+    assert raw["format_version"].dtype == np.int64 and int(raw["format_version"]) == 3
+    assert str(raw["kind"]) == "gamma"
     assert raw["distance_pairs"].dtype == np.int64 and raw["distance_pairs"].shape == (0, 2)
     assert raw["support_vectors"].dtype == np.float64
     assert raw["feature_columns"].dtype == np.int64
@@ -114,7 +131,8 @@ def test_corrupted_content_fails_the_checksum(tmp_path, mf):
         (lambda a: a.pop("coef"), "missing key"),
         (lambda a: a.update(extra=np.zeros(2)), "unexpected key"),
         (lambda a: a.update(format=np.array("other")), "format is 'other'"),
-        (lambda a: a.update(format_version=np.array(3, dtype=np.int64)), "format version 3"),
+        (lambda a: a.update(format_version=np.array(4, dtype=np.int64)), "format version 4"),
+        (lambda a: a.update(kind=np.array("other")), "unknown model kind 'other'"),
         (lambda a: a.update(coef=a["coef"].astype(np.float32)), "'coef' has dtype float32"),
         (lambda a: a.update(coef=a["coef"][:-1]), "'coef' has shape"),
         (lambda a: a.update(feature_mean=a["feature_mean"][:-1]), "'feature_mean' has shape"),

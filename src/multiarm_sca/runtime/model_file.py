@@ -1,4 +1,8 @@
-"""The Γ model file, format v2: one ``.npz`` per arm-pair model, plain arrays, no pickle.
+"""The model file, format v3: one ``.npz`` per arm-pair model, plain arrays, no pickle.
+
+Version 3 adds the key ``kind``: ``"gamma"`` (the boundary Γ below, version 2 plus ``kind``)
+or ``"clearance"`` (a learned clearance d̂, its keys in
+:mod:`multiarm_sca.runtime.clearance_file`). Versions 1 and 2 hold Γ models (no ``kind``).
 
 Decision function (float64)::
 
@@ -10,15 +14,15 @@ Decision function (float64)::
 
 (p_i: point i of φ_c; see :mod:`multiarm_sca.scene.distances`). ``Γ < 1`` collided, ``Γ = 1``
 boundary, ``Γ > 1`` free. Keys (exact names, see ``MODEL_FORMAT``): ``format``
-(``"multiarm-sca-gamma"``), ``format_version`` (int64, 2),
+(``"multiarm-sca-gamma"``), ``format_version`` (int64, 3), ``kind`` (str, ``"gamma"``),
 ``support_vectors`` (float64 (n_sv, n_feat)), ``coef`` (float64 (n_sv,)), ``rbf_gamma``,
 ``bias``, ``offset`` (float64 scalars), ``feature_mean``, ``feature_scale`` (float64 (n_feat,)),
 ``feature_columns`` (int64 (3m,)), ``distance_pairs`` (int64 (k, 2), k may be 0),
 ``arms`` (str (2,)), ``scene_fingerprint`` (str), ``metadata`` (str, JSON object) and
 ``checksum``: the hex SHA-256 over every other key, sorted by name, of
 ``name.encode() + array.tobytes() + str(dtype).encode() + str(shape).encode()``.
-Version 1 files (no ``distance_pairs``: x from the key points alone) are read as well; files
-are always written as version 2.
+Version 1 files (no ``distance_pairs``: x from the key points alone) and version 2 files (no
+``kind``) are read as well; files are always written as version 3.
 
 The writer (:func:`save_model`) validates before writing and writes atomically; the reader
 (:func:`read_model_file`) validates keys, dtypes, shapes, finiteness, ``feature_scale > 0`` and
@@ -35,17 +39,22 @@ import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.scene.distances import check_pairs, no_pairs
 
+if TYPE_CHECKING:
+    from multiarm_sca.runtime.clearance_file import ClearanceModelFile
+
 FORMAT = "multiarm-sca-gamma"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 #: versions this package reads
-READ_VERSIONS = (1, 2)
+READ_VERSIONS = (1, 2, 3)
+#: the model kinds of version 3
+KINDS = ("gamma", "clearance")
 
 #: key -> (dtype kind, ndim) of the stored arrays ("U": unicode string)
 _SCHEMA: dict[str, tuple[str, int]] = {
@@ -60,6 +69,7 @@ _SCHEMA: dict[str, tuple[str, int]] = {
     "feature_scale": ("f", 1),
     "feature_columns": ("i", 1),
     "distance_pairs": ("i", 2),
+    "kind": ("U", 0),
     "arms": ("U", 1),
     "scene_fingerprint": ("U", 0),
     "metadata": ("U", 0),
@@ -67,6 +77,8 @@ _SCHEMA: dict[str, tuple[str, int]] = {
 KEYS = (*_SCHEMA, "checksum")
 #: keys a version-1 file does not have
 _NEW_IN_V2 = ("distance_pairs",)
+#: keys a version-1 or version-2 file does not have
+_NEW_IN_V3 = ("kind",)
 
 
 @dataclass
@@ -87,7 +99,7 @@ class ModelFile:
         scene_fingerprint: ``scene.fingerprint`` at training time.
         metadata: JSON-serialisable dict (scene name, feature_spec, training settings,
             metrics, package version, created).
-        format_version: format version of the file it was read from (written: 2).
+        format_version: format version of the file it was read from (written: 3).
     """
 
     support_vectors: np.ndarray
@@ -146,6 +158,7 @@ def to_arrays(model: ModelFile, path: str | Path | None = None) -> dict[str, np.
         arrays: dict[str, np.ndarray] = {
             "format": np.array(FORMAT),
             "format_version": np.array(FORMAT_VERSION, dtype=np.int64),
+            "kind": np.array("gamma"),
             "support_vectors": np.asarray(model.support_vectors, dtype=np.float64),
             "coef": np.asarray(model.coef, dtype=np.float64),
             "rbf_gamma": np.array(model.rbf_gamma, dtype=np.float64),
@@ -179,7 +192,11 @@ def validate_arrays(
     version = FORMAT_VERSION
     if a_version is not None and a_version.dtype.kind in "iu" and a_version.ndim == 0:
         version = int(a_version)
-    schema = {k: v for k, v in _SCHEMA.items() if version >= 2 or k not in _NEW_IN_V2}
+    schema = {
+        k: v
+        for k, v in _SCHEMA.items()
+        if (version >= 2 or k not in _NEW_IN_V2) and (version >= 3 or k not in _NEW_IN_V3)
+    }
     expected = set(schema) | ({"checksum"} if check_sum else set())
     missing = sorted(expected - set(arrays))
     if missing:
@@ -195,6 +212,8 @@ def validate_arrays(
             f"format version {version} is not supported "
             f"(this package reads versions {', '.join(map(str, READ_VERSIONS))})"
         )
+    if "kind" in schema and str(arrays["kind"]) != "gamma":
+        fail(f"kind is '{arrays['kind']}', expected 'gamma'")
     for name, (kind, ndim) in schema.items():
         a = arrays[name]
         if a.dtype.kind != kind or (kind != "U" and a.dtype.itemsize != 8):
@@ -278,11 +297,17 @@ def from_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = None
     )
 
 
-def save_model(path: str | Path, model: ModelFile) -> Path:
-    """Validate ``model`` and write it to ``path`` (format v2, written atomically: a temporary
-    file in the same folder, then renamed). Returns the path."""
+def save_model(path: str | Path, model: ModelFile | ClearanceModelFile) -> Path:
+    """Validate ``model`` (a Γ or a clearance model) and write it to ``path`` (format v3,
+    written atomically: a temporary file in the same folder, then renamed). Returns the
+    path."""
+    from multiarm_sca.runtime import clearance_file
+
     path = Path(path)
-    arrays = to_arrays(model, path)
+    if isinstance(model, clearance_file.ClearanceModelFile):
+        arrays = clearance_file.to_arrays(model, path)
+    else:
+        arrays = to_arrays(model, path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
@@ -295,12 +320,8 @@ def save_model(path: str | Path, model: ModelFile) -> Path:
     return path
 
 
-def read_model_file(path: str | Path) -> ModelFile:
-    """Read and validate a model file (keys, dtypes, shapes, finiteness, scale > 0, checksum).
-
-    Raises:
-        ModelFormatError: naming the file and the problem.
-    """
+def read_arrays(path: str | Path) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` model file, read without pickle (no validation)."""
     path = Path(path)
     if not path.is_file():
         raise ModelFormatError(path, "no such file")
@@ -308,9 +329,49 @@ def read_model_file(path: str | Path) -> ModelFile:
         raise ModelFormatError(path, "not an .npz archive")
     try:
         with np.load(path, allow_pickle=False) as npz:
-            arrays = {name: npz[name] for name in npz.files}
+            return {name: npz[name] for name in npz.files}
     except ValueError as exc:  # object arrays need pickle
         raise ModelFormatError(path, f"cannot read without pickle: {exc}") from None
     except (OSError, zipfile.BadZipFile, EOFError) as exc:
         raise ModelFormatError(path, f"not a readable .npz archive: {exc}") from None
-    return from_arrays(arrays, path)
+
+
+def file_kind(arrays: Mapping[str, np.ndarray], path: str | Path | None = None) -> str:
+    """The model kind of stored arrays: ``"gamma"`` for versions 1–2 (no ``kind`` key), else
+    the ``kind`` key, which must be one of :data:`KINDS`."""
+    kind = arrays.get("kind")
+    if kind is None:
+        return "gamma"
+    if kind.dtype.kind != "U" or kind.ndim != 0:
+        raise ModelFormatError(path, f"'kind' has dtype {kind.dtype}, expected a str scalar")
+    if str(kind) not in KINDS:
+        raise ModelFormatError(path, f"unknown model kind '{kind}' (kinds: {', '.join(KINDS)})")
+    return str(kind)
+
+
+def read_model_file(path: str | Path) -> ModelFile:
+    """Read and validate a Γ model file (keys, dtypes, shapes, finiteness, scale > 0,
+    checksum). A clearance model is refused (read it with :func:`read_any_model_file`).
+
+    Raises:
+        ModelFormatError: naming the file and the problem.
+    """
+    arrays = read_arrays(path)
+    if file_kind(arrays, path) != "gamma":
+        raise ModelFormatError(path, "is a clearance model, not a Γ model (use load_model)")
+    return from_arrays(arrays, Path(path))
+
+
+def read_any_model_file(path: str | Path) -> ModelFile | ClearanceModelFile:
+    """Read and validate a model file of either kind: a :class:`ModelFile` for Γ models, a
+    :class:`~multiarm_sca.runtime.clearance_file.ClearanceModelFile` for clearance models.
+
+    Raises:
+        ModelFormatError: naming the file and the problem.
+    """
+    arrays = read_arrays(path)
+    if file_kind(arrays, path) == "clearance":
+        from multiarm_sca.runtime import clearance_file
+
+        return clearance_file.from_arrays(arrays, Path(path))
+    return from_arrays(arrays, Path(path))

@@ -1,0 +1,267 @@
+"""The clearance kind of the model file (format v3, ``kind = "clearance"``): a learned
+inter-arm clearance d̂(q) of one arm pair, plain arrays, no pickle.
+
+Model (float64; B bodies, P body pairs, M basis functions per pair, n_in = 13 inputs)::
+
+    body b: capsule segment body_segments[b] (2, 3) and key points body_points[b] (4, 3),
+            both in the frame of Pinocchio joint body_joint[b]; radius body_radius[b]
+    pair k = (i, j) = pairs[k]:
+        c_k   = ‖w_i − w_j‖ − r_i − r_j        capsule distance (w: closest segment points) [m]
+        x_k   = [R_iᵀ (P_j − t_i) (12,) ; c_k]  key points of body j in the frame of body i
+        z_k   = (x_k − input_mean[k]) / input_scale[k]
+        r_k   = clip(Σ_m weights[k, m] exp(−rbf_gamma ‖z_k − centres[k, m]‖²)
+                     + weights[k, M:M+n_in] · z_k + weights[k, −1],  residual_bounds[k])
+        d_k   = c_k + r_k
+    d̂(q) = min(min_k d_k − offset, cap)                                                 [m]
+
+Keys: ``format`` (``"multiarm-sca-gamma"``), ``format_version`` (3), ``kind``
+(``"clearance"``), ``body_joint`` int64 (B,), ``body_segments`` float64 (B, 2, 3),
+``body_radius`` float64 (B,), ``body_points`` float64 (B, 4, 3), ``pairs`` int64 (P, 2),
+``centres`` float64 (P, M, n_in), ``weights`` float64 (P, M + n_in + 1), ``input_mean``,
+``input_scale`` float64 (P, n_in), ``residual_bounds`` float64 (P, 2), ``rbf_gamma``,
+``cap``, ``offset``, ``margin`` float64 scalars, ``arms`` str (2,), ``scene_fingerprint``
+str, ``metadata`` str (JSON object) and ``checksum`` (as for Γ models:
+:func:`~multiarm_sca.runtime.model_file.model_checksum`).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from multiarm_sca.runtime.errors import ModelFormatError
+
+KIND = "clearance"
+#: inputs of each pair's residual: 4 key points (12) and the capsule distance
+N_INPUTS = 13
+
+#: key -> (dtype kind, ndim)
+SCHEMA: dict[str, tuple[str, int]] = {
+    "format": ("U", 0),
+    "format_version": ("i", 0),
+    "kind": ("U", 0),
+    "body_joint": ("i", 1),
+    "body_segments": ("f", 3),
+    "body_radius": ("f", 1),
+    "body_points": ("f", 3),
+    "pairs": ("i", 2),
+    "centres": ("f", 3),
+    "weights": ("f", 2),
+    "input_mean": ("f", 2),
+    "input_scale": ("f", 2),
+    "residual_bounds": ("f", 2),
+    "rbf_gamma": ("f", 0),
+    "cap": ("f", 0),
+    "offset": ("f", 0),
+    "margin": ("f", 0),
+    "arms": ("U", 1),
+    "scene_fingerprint": ("U", 0),
+    "metadata": ("U", 0),
+}
+
+
+@dataclass
+class ClearanceModelFile:
+    """The content of a clearance model file (see the module docstring for each field)."""
+
+    body_joint: np.ndarray
+    body_segments: np.ndarray
+    body_radius: np.ndarray
+    body_points: np.ndarray
+    pairs: np.ndarray
+    centres: np.ndarray
+    weights: np.ndarray
+    input_mean: np.ndarray
+    input_scale: np.ndarray
+    residual_bounds: np.ndarray
+    rbf_gamma: float
+    cap: float
+    offset: float
+    margin: float
+    arms: tuple[str, str]
+    scene_fingerprint: str
+    metadata: dict[str, Any] = field(default_factory=dict)
+    format_version: int = 3
+
+    @property
+    def n_pairs(self) -> int:
+        return int(np.shape(self.pairs)[0])
+
+    @property
+    def n_basis(self) -> int:
+        """Basis functions per pair (M)."""
+        return int(np.shape(self.centres)[1])
+
+    @property
+    def n_parameters(self) -> int:
+        """Stored numbers of the learned part (centres and weights)."""
+        return int(np.size(self.centres) + np.size(self.weights))
+
+
+def to_arrays(model: ClearanceModelFile, path: str | Path | None = None) -> dict[str, np.ndarray]:
+    """The stored arrays of ``model`` (validated, with checksum)."""
+    from multiarm_sca.runtime.model_file import FORMAT, FORMAT_VERSION, _json_default, model_checksum
+
+    try:
+        metadata = json.dumps(dict(model.metadata), sort_keys=True, default=_json_default)
+    except (TypeError, ValueError) as exc:
+        raise ModelFormatError(path, f"metadata is not JSON serialisable: {exc}") from None
+    f64 = np.float64
+    try:
+        arrays: dict[str, np.ndarray] = {
+            "format": np.array(FORMAT),
+            "format_version": np.array(FORMAT_VERSION, dtype=np.int64),
+            "kind": np.array(KIND),
+            "body_joint": np.asarray(model.body_joint, dtype=np.int64),
+            "body_segments": np.asarray(model.body_segments, dtype=f64),
+            "body_radius": np.asarray(model.body_radius, dtype=f64),
+            "body_points": np.asarray(model.body_points, dtype=f64),
+            "pairs": np.asarray(model.pairs, dtype=np.int64).reshape(-1, 2),
+            "centres": np.asarray(model.centres, dtype=f64),
+            "weights": np.asarray(model.weights, dtype=f64),
+            "input_mean": np.asarray(model.input_mean, dtype=f64),
+            "input_scale": np.asarray(model.input_scale, dtype=f64),
+            "residual_bounds": np.asarray(model.residual_bounds, dtype=f64),
+            "rbf_gamma": np.array(model.rbf_gamma, dtype=f64),
+            "cap": np.array(model.cap, dtype=f64),
+            "offset": np.array(model.offset, dtype=f64),
+            "margin": np.array(model.margin, dtype=f64),
+            "arms": np.asarray([str(a) for a in model.arms]),
+            "scene_fingerprint": np.array(str(model.scene_fingerprint)),
+            "metadata": np.array(metadata),
+        }
+    except (TypeError, ValueError) as exc:
+        raise ModelFormatError(path, f"cannot convert a field to its array type: {exc}") from None
+    validate_arrays(arrays, path, check_sum=False)
+    arrays["checksum"] = np.array(model_checksum(arrays))
+    return arrays
+
+
+def validate_arrays(
+    arrays: Mapping[str, np.ndarray], path: str | Path | None = None, check_sum: bool = True
+) -> None:
+    """Check keys, dtypes, shapes, values and (``check_sum``) the checksum of a clearance
+    model; raise :class:`ModelFormatError` naming the first problem."""
+    from multiarm_sca.runtime.model_file import FORMAT, model_checksum
+
+    def fail(problem: str) -> None:
+        raise ModelFormatError(path, problem)
+
+    expected = set(SCHEMA) | ({"checksum"} if check_sum else set())
+    missing = sorted(expected - set(arrays))
+    if missing:
+        fail(f"missing key(s) {', '.join(missing)}")
+    extra = sorted(set(arrays) - expected - {"checksum"})
+    if extra:
+        fail(f"unexpected key(s) {', '.join(extra)}")
+    for name, (kind, ndim) in SCHEMA.items():
+        a = arrays[name]
+        if a.dtype.kind != kind or (kind != "U" and a.dtype.itemsize != 8):
+            want = {"f": "float64", "i": "int64", "U": "str"}[kind]
+            fail(f"'{name}' has dtype {a.dtype}, expected {want}")
+        if a.ndim != ndim:
+            fail(f"'{name}' has shape {a.shape}, expected {ndim} dimension(s)")
+        if kind == "f" and not np.all(np.isfinite(a)):
+            fail(f"'{name}' contains non-finite values")
+    if str(arrays["format"]) != FORMAT:
+        fail(f"format is '{arrays['format']}', expected '{FORMAT}'")
+    if int(arrays["format_version"]) < 3:
+        fail(f"a clearance model needs format version ≥ 3, got {int(arrays['format_version'])}")
+    if str(arrays["kind"]) != KIND:
+        fail(f"kind is '{arrays['kind']}', expected '{KIND}'")
+    n_b = arrays["body_joint"].shape[0]
+    if n_b == 0:
+        fail("'body_joint' is empty: a clearance model needs bodies")
+    for name, shape in (
+        ("body_segments", (n_b, 2, 3)),
+        ("body_radius", (n_b,)),
+        ("body_points", (n_b, 4, 3)),
+    ):
+        if arrays[name].shape != shape:
+            fail(f"'{name}' has shape {arrays[name].shape}, expected {shape}")
+    if np.any(arrays["body_joint"] < 0):
+        fail("'body_joint' must hold joint indices ≥ 0")
+    if np.any(arrays["body_radius"] < 0):
+        fail("'body_radius' must be ≥ 0")
+    pairs = arrays["pairs"]
+    n_p = pairs.shape[0]
+    if n_p == 0 or pairs.shape[1] != 2:
+        fail(f"'pairs' has shape {pairs.shape}, expected (P ≥ 1, 2)")
+    if np.any(pairs < 0) or np.any(pairs >= n_b) or np.any(pairs[:, 0] == pairs[:, 1]):
+        fail(f"'pairs' must hold two different body indices in [0, {n_b})")
+    cen = arrays["centres"]
+    if cen.shape[0] != n_p or cen.shape[2] != N_INPUTS:
+        fail(f"'centres' has shape {cen.shape}, expected ({n_p}, M, {N_INPUTS})")
+    m = cen.shape[1]
+    for name, shape in (
+        ("weights", (n_p, m + N_INPUTS + 1)),
+        ("input_mean", (n_p, N_INPUTS)),
+        ("input_scale", (n_p, N_INPUTS)),
+        ("residual_bounds", (n_p, 2)),
+    ):
+        if arrays[name].shape != shape:
+            fail(f"'{name}' has shape {arrays[name].shape}, expected {shape}")
+    if np.any(arrays["input_scale"] <= 0):
+        fail("'input_scale' must be > 0")
+    rb = arrays["residual_bounds"]
+    if np.any(rb[:, 0] > rb[:, 1]):
+        fail("'residual_bounds' must have lower ≤ upper")
+    if float(arrays["rbf_gamma"]) <= 0:
+        fail(f"'rbf_gamma' must be > 0, got {float(arrays['rbf_gamma'])}")
+    if float(arrays["cap"]) <= 0:
+        fail(f"'cap' must be > 0 [m], got {float(arrays['cap'])}")
+    if float(arrays["offset"]) < 0:
+        fail(f"'offset' must be ≥ 0 [m], got {float(arrays['offset'])}")
+    if float(arrays["margin"]) < 0:
+        fail(f"'margin' must be ≥ 0 [m], got {float(arrays['margin'])}")
+    arms = arrays["arms"]
+    if arms.shape != (2,) or arms[0] == arms[1]:
+        fail(f"'arms' must name two different arms, got {arms.tolist()}")
+    try:
+        meta = json.loads(str(arrays["metadata"]))
+    except json.JSONDecodeError as exc:
+        fail(f"'metadata' is not valid JSON: {exc}")
+    if not isinstance(meta, dict):
+        fail("'metadata' must be a JSON object")
+    if check_sum:
+        c = arrays["checksum"]
+        if c.dtype.kind != "U" or c.ndim != 0:
+            fail(f"'checksum' has dtype {c.dtype} and shape {c.shape}, expected a str scalar")
+        actual = model_checksum(arrays)
+        if str(c) != actual:
+            fail(
+                f"checksum mismatch (stored {str(c)[:12]}…, content {actual[:12]}…): corrupted file"
+            )
+
+
+def from_arrays(
+    arrays: Mapping[str, np.ndarray], path: str | Path | None = None
+) -> ClearanceModelFile:
+    """Validate stored arrays and build the :class:`ClearanceModelFile`."""
+    validate_arrays(arrays, path)
+    arms = arrays["arms"]
+    return ClearanceModelFile(
+        body_joint=np.array(arrays["body_joint"]),
+        body_segments=np.array(arrays["body_segments"]),
+        body_radius=np.array(arrays["body_radius"]),
+        body_points=np.array(arrays["body_points"]),
+        pairs=np.array(arrays["pairs"]),
+        centres=np.array(arrays["centres"]),
+        weights=np.array(arrays["weights"]),
+        input_mean=np.array(arrays["input_mean"]),
+        input_scale=np.array(arrays["input_scale"]),
+        residual_bounds=np.array(arrays["residual_bounds"]),
+        rbf_gamma=float(arrays["rbf_gamma"]),
+        cap=float(arrays["cap"]),
+        offset=float(arrays["offset"]),
+        margin=float(arrays["margin"]),
+        arms=(str(arms[0]), str(arms[1])),
+        scene_fingerprint=str(arrays["scene_fingerprint"]),
+        metadata=json.loads(str(arrays["metadata"])),
+        format_version=int(arrays["format_version"]),
+    )
