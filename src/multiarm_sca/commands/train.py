@@ -18,6 +18,15 @@ distances between every key point of one arm and every key point of the other (p
 'points' is the key points alone (36 values).
 
 Splits: --calibration-fraction and --test-fraction of the rows are held out; the rest trains.
+
+--kind clearance trains the learned clearance d̂(q) [m] instead (a dataset made with
+`dataset generate --clearance`, best with --sampler near-surface): per pair of bodies of the
+two arms, a capsule distance plus a ridge-regressed RBF residual in the pose of one body in
+the frame of the other; d̂ is their minimum. --budget is then the total number of basis
+functions, split evenly over the body pairs (--preset quick|paper|smoke takes the budget of
+that pipeline preset: 1000, 3000, 100). The calibration offset makes at most
+--calibrate-target of the held-out calibration configurations predicted at or above
+--margin [m] be in contact.
 """
 
 
@@ -46,6 +55,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="train, calibrate and export a budgeted sparse SVM Γ model",
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--kind",
+        choices=("gamma", "clearance"),
+        default="gamma",
+        help="model kind: boundary Γ (default) or learned clearance d̂",
+    )
+    p.add_argument(
+        "--preset",
+        choices=("quick", "paper", "smoke"),
+        help="clearance: take --budget from this pipeline preset",
+    )
+    p.add_argument(
+        "--margin",
+        type=float,
+        default=0.01,
+        help="clearance: margin [m] of the calibration (default %(default)s)",
     )
     p.add_argument("--dataset", required=True, help="training dataset directory (zarr)")
     p.add_argument("--out", required=True, help="model file to write (e.g. models/m.npz)")
@@ -106,6 +132,8 @@ def _train(args: argparse.Namespace) -> int:
 
     if args.budget < 1:
         raise TrainingDataError(f"--budget must be >= 1, got {args.budget}")
+    if args.kind == "clearance":
+        return _train_clearance(args)
     if (args.gamma is not None and args.gamma <= 0) or (args.C is not None and args.C <= 0):
         raise TrainingDataError("--gamma and --C must be > 0")
     data = load_pair_data(
@@ -162,4 +190,53 @@ def _train(args: argparse.Namespace) -> int:
     if o.held_out:
         print(f"\nheld-out split ({o.n_test} rows):")
         print(format_metrics_table({f"held-out {k}": m for k, m in o.held_out.items()}))
+    return 0
+
+
+def _train_clearance(args: argparse.Namespace) -> int:
+    from multiarm_sca.commands.pipeline import PRESETS
+    from multiarm_sca.learning.clearance import train_clearance_model
+    from multiarm_sca.learning.errors import TrainingDataError
+    from multiarm_sca.scene.bodies import body_pairs, scene_bodies
+
+    budget = PRESETS[args.preset].budget if args.preset else args.budget
+    if not args.margin >= 0:
+        raise TrainingDataError(f"--margin must be >= 0 [m], got {args.margin}")
+    from multiarm_sca.sampling import open_dataset
+    from multiarm_sca.scene import load_scene
+
+    scene = load_scene(args.scene or open_dataset(args.dataset).attrs["scene"])
+    arms = tuple(str(scene.arms[scene.arm_index(a)].name) for a in args.pair) if args.pair else None
+    a, b = sorted(scene.arm_index(x) for x in (arms or (0, 1)))
+    n_pairs = len(body_pairs(scene, scene_bodies(scene), (a, b)))
+    n_basis = max(1, budget // n_pairs)
+    fit, path = train_clearance_model(
+        args.dataset,
+        args.out,
+        scene_name=args.scene,
+        arms=arms,  # type: ignore[arg-type]
+        n_basis=n_basis,
+        max_points=args.max_points,
+        calibration_fraction=max(args.calibration_fraction, 0.05),
+        calibrate_target=None if args.no_calibration else args.calibrate_target,
+        margin=args.margin,
+        gamma=args.gamma or 0.08,
+        n_jobs=args.jobs,
+        seed=args.seed,
+        verbose=not args.quiet,
+    )
+    mf = fit.model_file
+    c = fit.calibration
+    print(
+        f"clearance model {path}: {mf.n_pairs} body pairs x {mf.n_basis} basis functions "
+        f"(budget {budget}), {mf.n_parameters} parameters, {fit.n_rows} pair rows; "
+        f"targets {fit.target_seconds:.1f} s, fit {fit.fit_seconds:.1f} s"
+    )
+    b0, b1 = c["before"], c["after"]
+    print(
+        f"calibration: offset {c['offset_m'] * 1e3:.2f} mm at margin {args.margin * 1e3:.1f} mm: "
+        f"missed_at_margin {b0['missed_at_margin']:.5f} -> {b1['missed_at_margin']:.5f}; near "
+        f"MAE {b0['near_clearance_mae_mm']:.2f} mm, p99 {b0['near_clearance_p99_mm']:.2f} mm "
+        "(before the offset)"
+    )
     return 0

@@ -13,6 +13,8 @@ res = ctrl.step(q, xdot_des)                    # xdot_des (n_arms, 3); res.qdot
 from __future__ import annotations
 
 from multiarm_sca.runtime.barrier import BarrierSettings
+from multiarm_sca.runtime.clearance import ClearanceModel, load_clearance_model
+from multiarm_sca.runtime.clearance_file import ClearanceModelFile
 from multiarm_sca.runtime.controller import (
     SelfCollisionController,
     StepResult,
@@ -22,12 +24,19 @@ from multiarm_sca.runtime.controller import (
 from multiarm_sca.runtime.errors import ControllerError, ModelFormatError
 from multiarm_sca.runtime.gamma import GammaModel, load_model
 from multiarm_sca.runtime.limits import VelocityBounds
-from multiarm_sca.runtime.model_file import ModelFile, read_model_file, save_model
+from multiarm_sca.runtime.model_file import (
+    ModelFile,
+    read_any_model_file,
+    read_model_file,
+    save_model,
+)
 from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
 
 __all__ = [
     "BarrierSettings",
+    "ClearanceModel",
+    "ClearanceModelFile",
     "ControlQP",
     "ControllerError",
     "DenseQPSolver",
@@ -42,7 +51,9 @@ __all__ = [
     "VelocityBounds",
     "build_fallback_qp",
     "build_qp",
+    "load_clearance_model",
     "load_model",
+    "read_any_model_file",
     "read_model_file",
     "save_model",
 ]

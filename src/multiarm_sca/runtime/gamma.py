@@ -88,6 +88,8 @@ class GammaModel:
             float64).
     """
 
+    kind = "gamma"
+
     def __init__(
         self,
         scene: Scene,
@@ -405,7 +407,20 @@ def load_model(path: str | Path, scene: Scene, precision: str = "float64") -> Ga
     single-configuration evaluations (``"float64"``, exact; the controller asks for
     ``"float32"``; see the module).
 
+    A file of kind ``"clearance"`` is returned as a
+    :class:`~multiarm_sca.runtime.clearance.ClearanceModel` (same checks; ``precision`` does
+    not apply): test ``model.kind`` (``"gamma"`` or ``"clearance"``). The annotation stays
+    :class:`GammaModel` for the Γ callers; :func:`load_clearance_model` is the typed way to
+    the clearance kind.
+
     Raises:
         ModelFormatError: naming the file and the problem.
     """
-    return GammaModel(scene, read_model_file(path), path, precision=precision)
+    from multiarm_sca.runtime.model_file import read_any_model_file
+
+    mf = read_any_model_file(path)
+    if isinstance(mf, ModelFile):
+        return GammaModel(scene, mf, path, precision=precision)
+    from multiarm_sca.runtime.clearance import ClearanceModel
+
+    return ClearanceModel(scene, mf, path)  # type: ignore[return-value]

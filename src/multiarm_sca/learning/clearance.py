@@ -1,0 +1,359 @@
+"""Fitting the learned clearance d̂(q) of one arm pair (the model of
+:mod:`multiarm_sca.runtime.clearance`), its calibration and its metrics.
+
+Training rows are (configuration, body pair) pairs whose capsule distance is below the cap D:
+each body pair k gets a ridge regression of the residual ``y = d_k − c_k`` (d_k the exact
+distance of the two bodies' convex hulls, the minimum over their geometry pairs; c_k the
+capsule distance) on ``M`` Gaussian basis functions of its standardised input (centres drawn
+from its rows, the near-contact rows first), the input itself and a constant. The
+calibration offset is the smallest δ ≥ 0 with which, on held-out configurations, at most
+``target`` of those predicted at or above the margin are in contact.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from multiarm_sca.learning.errors import TrainingDataError
+from multiarm_sca.runtime.clearance import ClearanceModel, segment_closest
+from multiarm_sca.runtime.clearance_file import N_INPUTS, ClearanceModelFile
+from multiarm_sca.scene import Scene
+from multiarm_sca.scene.bodies import body_pairs, scene_bodies
+
+#: near-surface band of the metrics [m]
+NEAR_BAND = (0.0, 0.05)
+#: default RBF γ in the standardised input space (≈ 1 / n_inputs)
+DEFAULT_GAMMA = 0.08
+#: default ridge weight per row
+DEFAULT_RIDGE = 1e-4
+#: step above a contact's predicted value when choosing the offset [m]
+CALIBRATION_STEP = 1e-9
+#: default margin [m] of the calibration
+DEFAULT_MARGIN = 0.01
+
+
+@dataclass
+class PairInputs:
+    """Inputs of every (configuration, body pair) row: capsule distance, x, closest
+    points."""
+
+    cap_d: np.ndarray  # (N, P)
+    x: np.ndarray  # (N, P, 13)
+
+
+def pair_inputs(scene: Scene, Q: np.ndarray, segments, radius, points, joints, pairs) -> PairInputs:
+    """Capsule distances (N, P) and residual inputs (N, P, 13) of the body pairs for Q."""
+    model, data = scene.model, scene.model.createData()
+    Qp = scene.to_pinocchio(np.asarray(Q, dtype=float))
+    N, B = len(Qp), len(joints)
+    R = np.empty((N, B, 3, 3))
+    t = np.empty((N, B, 3))
+    for n, q in enumerate(Qp):
+        pin.forwardKinematics(model, data, q)
+        for b, jid in enumerate(joints):
+            R[n, b] = data.oMi[int(jid)].rotation
+            t[n, b] = data.oMi[int(jid)].translation
+    i, j = pairs[:, 0], pairs[:, 1]
+    seg = np.einsum("nbij,bkj->nbki", R, segments) + t[:, :, None]
+    si, sj = seg[:, i], seg[:, j]
+    s, tt = segment_closest(si[..., 0, :], si[..., 1, :], sj[..., 0, :], sj[..., 1, :])
+    wi = si[..., 0, :] + s[..., None] * (si[..., 1, :] - si[..., 0, :])
+    wj = sj[..., 0, :] + tt[..., None] * (sj[..., 1, :] - sj[..., 0, :])
+    cap_d = np.linalg.norm(wj - wi, axis=-1) - radius[i] - radius[j]
+    Pj = np.einsum("npij,pkj->npki", R[:, j], points[j]) + t[:, j][:, :, None]
+    xloc = np.einsum("npki,npij->npkj", Pj - t[:, i][:, :, None], R[:, i])
+    x = np.concatenate([xloc.reshape(N, len(pairs), 12), cap_d[..., None]], axis=-1)
+    return PairInputs(cap_d, x)
+
+
+def _targets_chunk(scene_spec, Q: np.ndarray, cap: float, arm_pair, geom_to_body) -> np.ndarray:
+    from multiarm_sca.sampling.clearance import ClearanceLabeller
+    from multiarm_sca.scene import Scene as _Scene
+
+    scene = _Scene(scene_spec) if not isinstance(scene_spec, _Scene) else scene_spec
+    lab = ClearanceLabeller(scene, cap=cap, arm_pair=arm_pair)
+    G = lab.hull_pair_distances(Q, check=False)  # (n, n_geom_pairs)
+    n_bp = int(geom_to_body.max()) + 1
+    out = np.full((len(Q), n_bp), cap)
+    for g, k in enumerate(geom_to_body.tolist()):
+        if k >= 0:
+            np.minimum(out[:, k], G[:, g], out=out[:, k])
+    return out
+
+
+def body_pair_targets(
+    scene: Scene, Q: np.ndarray, cap: float, arm_pair, pairs: np.ndarray, n_jobs: int = 1
+) -> np.ndarray:
+    """Convex-hull distances (N, P) [m] of the body pairs (min over their geometry pairs),
+    capped, computed on ``n_jobs`` processes."""
+    from multiarm_sca.sampling.clearance import ClearanceLabeller
+
+    bodies = scene_bodies(scene)
+    geom_body = {g: b for b, gs in enumerate(bodies.geometries) for g in gs}
+    index = {(int(a), int(b)): k for k, (a, b) in enumerate(pairs)}
+    lab = ClearanceLabeller(scene, cap=cap, arm_pair=arm_pair)
+    g2b = np.full(len(lab.pairs), -1)
+    for g, (gi, gj) in enumerate(lab.pairs.tolist()):
+        bi, bj = geom_body.get(gi), geom_body.get(gj)
+        if bi is None or bj is None:
+            continue
+        key = (bi, bj) if (bi, bj) in index else (bj, bi)
+        g2b[g] = index.get(key, -1)
+    if g2b.max() < len(pairs) - 1:  # make the output width P
+        g2b = np.append(g2b, -1)
+    chunks = np.array_split(np.arange(len(Q)), max(1, min(len(Q) // 500, 64)))
+    if n_jobs == 1 or len(chunks) == 1:
+        parts = [_targets_chunk(scene, Q[c], cap, arm_pair, g2b) for c in chunks]
+    else:
+        from joblib import Parallel, delayed
+
+        parts = Parallel(n_jobs=n_jobs)(
+            delayed(_targets_chunk)(scene.spec, Q[c], cap, arm_pair, g2b) for c in chunks
+        )
+    out = np.concatenate(parts, axis=0)
+    return np.hstack([out, np.full((len(Q), len(pairs) - out.shape[1]), cap)])[:, : len(pairs)]
+
+
+def _design(Z: np.ndarray, C: np.ndarray, gamma: float) -> np.ndarray:
+    D = (Z * Z).sum(1)[:, None] - 2.0 * Z @ C.T + (C * C).sum(1)[None]
+    return np.hstack([np.exp(-gamma * np.maximum(D, 0.0)), Z, np.ones((len(Z), 1))])
+
+
+def fit_pair(
+    x: np.ndarray, y: np.ndarray, near: np.ndarray, M: int, gamma: float, ridge: float, rng
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[float, float]]:
+    """Residual model of one pair: ``(centres (M, 13), weights (M + 14,), mean, scale,
+    (lo, hi))`` from inputs x (n, 13), residual targets y (n,), near-contact mask."""
+    n = len(y)
+    if n < 2 * N_INPUTS:  # too few rows: the constant lower end of what was seen
+        lo = float(y.min()) if n else 0.0
+        w = np.zeros(M + N_INPUTS + 1)
+        w[-1] = lo
+        return np.zeros((M, N_INPUTS)), w, np.zeros(N_INPUTS), np.ones(N_INPUTS), (lo, lo)
+    mu = x.mean(axis=0)
+    sd = x.std(axis=0)
+    sd = np.where(sd > 1e-9, sd, 1.0)
+    Z = (x - mu) / sd
+    pool = np.flatnonzero(near) if near.sum() >= M else np.arange(n)
+    pick = rng.choice(pool, size=min(M, len(pool)), replace=False)
+    C = np.zeros((M, N_INPUTS))
+    C[: len(pick)] = Z[pick]
+    A = np.zeros((M + N_INPUTS + 1,) * 2)
+    b = np.zeros(M + N_INPUTS + 1)
+    wt = np.where(near, 1.0, 0.3)
+    for start in range(0, n, 20000):
+        F = _design(Z[start : start + 20000], C, gamma)
+        if len(pick) < M:
+            F[:, len(pick) : M] = 0.0
+        Fw = F * wt[start : start + 20000, None]
+        A += Fw.T @ F
+        b += Fw.T @ y[start : start + 20000]
+    A[np.diag_indices_from(A)] += ridge * wt.sum()
+    w = np.linalg.solve(A, b)
+    margin = 0.01
+    return C, w, mu, sd, (float(y.min()) - margin, float(y.max()) + margin)
+
+
+@dataclass
+class ClearanceFit:
+    """A fitted clearance model and what was measured while fitting."""
+
+    model_file: ClearanceModelFile
+    fit_seconds: float
+    target_seconds: float
+    n_rows: int
+    calibration: dict[str, Any] = field(default_factory=dict)
+
+
+def fit_clearance(
+    scene: Scene,
+    Q: np.ndarray,
+    arms: tuple[str, str],
+    *,
+    cap: float,
+    n_basis: int,
+    gamma: float = DEFAULT_GAMMA,
+    ridge: float = DEFAULT_RIDGE,
+    n_jobs: int = 1,
+    seed: int = 0,
+    verbose: bool = False,
+) -> ClearanceFit:
+    """Fit the per-pair residuals on configurations Q (N, n_active) of the arm pair."""
+    if n_basis < 1:
+        raise TrainingDataError(f"the number of basis functions per pair must be ≥ 1, got {n_basis}")
+    a, b = sorted(scene.arm_index(x) for x in arms)
+    bodies = scene_bodies(scene)
+    pairs = body_pairs(scene, bodies, (a, b))
+    if len(pairs) == 0:
+        raise TrainingDataError(f"arms {arms} have no body pairs with checked geometry pairs")
+    t0 = time.perf_counter()
+    targets = body_pair_targets(scene, Q, cap, (a, b), pairs, n_jobs=n_jobs)
+    t_targets = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    inp = pair_inputs(
+        scene, Q, bodies.segments, bodies.radius, bodies.points, bodies.joint, pairs
+    )
+    rng = np.random.default_rng(seed)
+    P = len(pairs)
+    centres = np.zeros((P, n_basis, N_INPUTS))
+    weights = np.zeros((P, n_basis + N_INPUTS + 1))
+    mean = np.zeros((P, N_INPUTS))
+    scale = np.ones((P, N_INPUTS))
+    bounds = np.zeros((P, 2))
+    n_rows = 0
+    for k in range(P):
+        rows = (inp.cap_d[:, k] < cap) & (targets[:, k] < cap)
+        y = targets[rows, k] - inp.cap_d[rows, k]
+        n_rows += int(rows.sum())
+        near = targets[rows, k] < NEAR_BAND[1] + 0.01
+        centres[k], weights[k], mean[k], scale[k], bounds[k] = fit_pair(
+            inp.x[rows, k], y, near, n_basis, gamma, ridge, rng
+        )
+        if verbose and rows.sum():
+            print(f"  pair {bodies.names[pairs[k, 0]]}-{bodies.names[pairs[k, 1]]}: {rows.sum()} rows")
+    seconds = time.perf_counter() - t0
+    mf = ClearanceModelFile(
+        body_joint=bodies.joint.astype(np.int64),
+        body_segments=bodies.segments,
+        body_radius=bodies.radius,
+        body_points=bodies.points,
+        pairs=pairs,
+        centres=centres,
+        weights=weights,
+        input_mean=mean,
+        input_scale=scale,
+        residual_bounds=bounds,
+        rbf_gamma=gamma,
+        cap=cap,
+        offset=0.0,
+        margin=DEFAULT_MARGIN,
+        arms=(str(arms[0]), str(arms[1])),
+        scene_fingerprint=scene.fingerprint,
+        metadata={"scene": scene.name, "body_names": list(bodies.names)},
+    )
+    return ClearanceFit(mf, seconds, t_targets, n_rows)
+
+
+def calibration_offset(
+    predicted: np.ndarray, true: np.ndarray, margin: float, target: float = 0.001
+) -> float:
+    """Smallest δ ≥ 0 such that among the configurations with ``predicted − δ ≥ margin`` at
+    most a fraction ``target`` are in contact (``true ≤ 0``) [m]."""
+    v = np.asarray(predicted, dtype=float) - margin
+    contact = np.asarray(true) <= 0.0
+    vc = np.sort(v[contact])
+    va = np.sort(v)
+    # candidates: 0, and just above each contact's value (1 nm: far above rounding, far
+    # below any distance that matters)
+    for d in np.concatenate([[0.0], vc[vc >= 0.0] + CALIBRATION_STEP]):
+        missed = len(vc) - np.searchsorted(vc, d, side="left")
+        kept = len(va) - np.searchsorted(va, d, side="left")
+        if missed <= target * kept:
+            return float(d)
+    return float(vc[-1] + CALIBRATION_STEP) if len(vc) else 0.0
+
+
+def clearance_metrics(predicted: np.ndarray, true: np.ndarray, margin: float) -> dict[str, Any]:
+    """Errors [mm] on the near-surface band (true in 0–50 mm) and on all rows, and
+    ``missed_at_margin``: the fraction in contact among those predicted ≥ the margin."""
+    predicted, true = np.asarray(predicted, dtype=float), np.asarray(true, dtype=float)
+    err = np.abs(predicted - true) * 1e3
+    near = (true >= NEAR_BAND[0]) & (true <= NEAR_BAND[1])
+    kept = predicted >= margin
+    return {
+        "n": int(len(true)),
+        "n_near": int(near.sum()),
+        "clearance_mae_mm": float(err.mean()) if len(err) else float("nan"),
+        "clearance_p99_mm": float(np.percentile(err, 99)) if len(err) else float("nan"),
+        "near_clearance_mae_mm": float(err[near].mean()) if near.any() else float("nan"),
+        "near_clearance_p99_mm": float(np.percentile(err[near], 99)) if near.any() else float("nan"),
+        "missed_at_margin": float((true[kept] <= 0).mean()) if kept.any() else 0.0,
+        "n_at_margin": int(kept.sum()),
+        "margin_m": float(margin),
+    }
+
+
+def train_clearance_model(
+    dataset: str | Path,
+    out: str | Path,
+    *,
+    scene_name: str | None = None,
+    arms: tuple[str, str] | None = None,
+    n_basis: int = 32,
+    max_points: int | None = None,
+    calibration_fraction: float = 0.1,
+    calibrate_target: float | None = 0.001,
+    margin: float = DEFAULT_MARGIN,
+    gamma: float = DEFAULT_GAMMA,
+    n_jobs: int = 2,
+    seed: int = 0,
+    verbose: bool = True,
+) -> tuple[ClearanceFit, Path]:
+    """Train, calibrate and export a clearance model from a dataset with a ``clearance``
+    array (``dataset generate --clearance``); returns the fit and the written path."""
+    from multiarm_sca.runtime.model_file import save_model
+    from multiarm_sca.sampling import open_dataset
+    from multiarm_sca.scene import load_scene
+
+    ds = open_dataset(dataset)
+    if not ds.has_clearance:
+        raise TrainingDataError(
+            f"dataset {dataset} has no clearance labels (generate it with --clearance)"
+        )
+    scene = load_scene(scene_name or ds.attrs["scene"])
+    ds.check_scene(scene)
+    if arms is None:
+        if len(scene.arms) != 2:
+            raise TrainingDataError("scenes with more than two arms need --pair")
+        arms = (scene.arms[0].name, scene.arms[1].name)
+    arms = (str(arms[0]), str(arms[1]))
+    if ds.attrs.get("arm_pair") is not None:
+        want = sorted(scene.arm_index(x) for x in arms)
+        if list(ds.attrs["arm_pair"]) != want:
+            raise TrainingDataError(f"dataset labels are for arm pair {ds.attrs['arm_pair']}")
+    if not 0.0 < calibration_fraction < 1.0:
+        raise TrainingDataError(f"calibration fraction must be in (0, 1), got {calibration_fraction}")
+    n = ds.n if max_points is None else min(ds.n, int(max_points))
+    Q = np.asarray(ds.q[:n], dtype=float)
+    clr = np.asarray(ds.clearance[:n], dtype=float)  # type: ignore[index]
+    cap = float(ds.attrs["clearance_cap"])
+    perm = np.random.default_rng(seed).permutation(n)
+    n_cal = int(round(calibration_fraction * n))
+    cal, train = perm[:n_cal], perm[n_cal:]
+    fit = fit_clearance(
+        scene, Q[train], arms, cap=cap, n_basis=n_basis, gamma=gamma, n_jobs=n_jobs, seed=seed
+    )
+    mf = fit.model_file
+    mf.margin = float(margin)
+    model = ClearanceModel(scene, mf)
+    pred = model.clearance_batch(Q[cal])
+    before = clearance_metrics(pred, clr[cal], margin)
+    offset = calibration_offset(pred, clr[cal], margin, calibrate_target) if calibrate_target else 0.0
+    mf.offset = offset
+    after = clearance_metrics(np.minimum(pred - offset, cap), clr[cal], margin)
+    fit.calibration = {"offset_m": offset, "target": calibrate_target, "before": before, "after": after}
+    mf.metadata.update(
+        {
+            "training": {
+                "dataset": str(dataset),
+                "rows_configurations": int(len(train)),
+                "rows_pairs": int(fit.n_rows),
+                "n_basis_per_pair": int(n_basis),
+                "rbf_gamma": float(gamma),
+                "seed": int(seed),
+                "fit_seconds": fit.fit_seconds,
+                "target_seconds": fit.target_seconds,
+                "cpu_count": os.cpu_count(),
+            },
+            "calibration": fit.calibration,
+        }
+    )
+    path = save_model(out, mf)
+    return fit, path

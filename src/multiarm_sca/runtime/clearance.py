@@ -1,0 +1,285 @@
+"""The learned inter-arm clearance d̂(q) of one arm pair [m] and its exact joint gradient.
+
+The model (stored as in :mod:`multiarm_sca.runtime.clearance_file`) composes per-body-pair
+functions: for each pair k = (i, j) of bodies of the two arms, a capsule distance c_k plus a
+learned residual r_k of the pose of body j in the frame of body i, and d̂ is the minimum over
+the pairs, minus the calibration offset, clipped at the cap D.
+
+Evaluation (one configuration): forward kinematics; a bounding-sphere bound s_k of each
+capsule pair, so that only pairs with ``s_k + r_lo,k < D`` are looked at; capsule distances of
+those; residuals only of the pairs that can still be the minimum (``c_k + r_lo,k`` at most the
+smallest ``c_k + r_hi,k``; the residual is clipped to ``[r_lo, r_hi]``); the minimum. The
+gradient is that of the minimising pair (a hard minimum: exact wherever one pair is the
+minimum and its capsules' closest points are unique)::
+
+    ∂c_k/∂q = nᵀ (J_j(w_j) − J_i(w_i))                       (w: closest points, n = unit(w_j − w_i))
+    ∂x_l/∂q = R_iᵀ (J_j(P_l) − J_i(P_l))                     (P_l: key point l of body j)
+    ∂d̂/∂q  = ∂c_k/∂q + Σ ∂r_k/∂x · ∂x/∂q
+
+with J_b(p) = J_v − [p]× J_ω of Pinocchio's world joint Jacobians, restricted to the joints
+that move body b. Above the cap (no pair near) the gradient is zero.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from multiarm_sca.runtime.checks import JointChecker
+from multiarm_sca.runtime.clearance_file import N_INPUTS, ClearanceModelFile, to_arrays
+from multiarm_sca.runtime.errors import ModelFormatError
+from multiarm_sca.scene import Scene
+from multiarm_sca.scene.bodies import joint_placements
+
+_EPS = 1e-12
+
+
+def segment_closest(
+    a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Closest-point parameters ``(s, t)`` in [0, 1] of segment pairs ``a0 + s (a1 − a0)``
+    and ``b0 + t (b1 − b0)`` (arrays (..., 3)), clamped (Ericson's method)."""
+    d1, d2, r = a1 - a0, b1 - b0, a0 - b0
+    a = np.einsum("...i,...i->...", d1, d1)
+    e = np.einsum("...i,...i->...", d2, d2)
+    f = np.einsum("...i,...i->...", d2, r)
+    c = np.einsum("...i,...i->...", d1, r)
+    b = np.einsum("...i,...i->...", d1, d2)
+    den = a * e - b * b
+    s = np.where(den > _EPS, np.clip((b * f - c * e) / np.maximum(den, _EPS), 0.0, 1.0), 0.0)
+    t = np.clip((b * s + f) / np.maximum(e, _EPS), 0.0, 1.0)
+    s = np.clip((b * t - c) / np.maximum(a, _EPS), 0.0, 1.0)
+    return s, t
+
+
+class ClearanceModel:
+    """d̂(q) of one arm pair [m] (see the module docstring).
+
+    Build it with :func:`multiarm_sca.runtime.load_model` (from a file) or
+    :meth:`from_model_file`. Not thread-safe (owns Pinocchio data).
+
+    Attributes:
+        scene, model_file, path: the scene, the model content, the file it came from.
+        arms, pair: names and indices of the two arms.
+        cap, offset, margin: clip value D, calibration offset and the margin the offset was
+            calibrated for [m].
+        n_pairs, n_basis: body pairs and basis functions per pair.
+    """
+
+    kind = "clearance"
+
+    def __init__(self, scene: Scene, model_file: ClearanceModelFile, path: str | Path | None = None):
+        mf = model_file
+        self.scene = scene
+        self.model_file = mf
+        self.path = None if path is None else Path(path)
+        self.arms = (str(mf.arms[0]), str(mf.arms[1]))
+        _check_scene(scene, mf, self.path)
+        idx = sorted(scene.arm_index(a) for a in self.arms)
+        self.pair = (idx[0], idx[1])
+        self.cap, self.offset, self.margin = float(mf.cap), float(mf.offset), float(mf.margin)
+        self.n_pairs, self.n_basis = mf.n_pairs, mf.n_basis
+        model = scene.model
+        self._model, self._data = model, model.createData()
+        self._views = joint_placements(model, self._data)
+        self._joint = np.asarray(mf.body_joint, dtype=np.intp)
+        self._seg = np.asarray(mf.body_segments, dtype=float)
+        self._rad = np.asarray(mf.body_radius, dtype=float)
+        self._pts = np.asarray(mf.body_points, dtype=float)
+        self._centre = self._seg.mean(axis=1)
+        half = 0.5 * np.linalg.norm(self._seg[:, 1] - self._seg[:, 0], axis=1)
+        self._sphere = half + self._rad
+        pairs = np.asarray(mf.pairs, dtype=np.intp)
+        self._pi, self._pj = pairs[:, 0], pairs[:, 1]
+        self._rr = self._rad[self._pi] + self._rad[self._pj]
+        self._reach = self._sphere[self._pi] + self._sphere[self._pj]
+        self._mean = np.asarray(mf.input_mean, dtype=float)
+        self._inv_scale = 1.0 / np.asarray(mf.input_scale, dtype=float)
+        self._centres = np.asarray(mf.centres, dtype=float)
+        self._W = np.asarray(mf.weights, dtype=float)
+        self._lo = np.asarray(mf.residual_bounds, dtype=float)[:, 0]
+        self._hi = np.asarray(mf.residual_bounds, dtype=float)[:, 1]
+        self._gamma = float(mf.rbf_gamma)
+        self._M = mf.n_basis
+        # supports: which velocity indices move each body (scene joints in Pinocchio order)
+        self._mask = np.zeros((len(self._joint), model.nv))
+        for b, jid in enumerate(self._joint.tolist()):
+            for s in model.supports[jid]:
+                if s > 0:
+                    jm = model.joints[s]
+                    self._mask[b, jm.idx_v : jm.idx_v + jm.nv] = 1.0
+        self._perm = scene._perm if not scene._identity else None
+        # −[p]× = Σ_c p_c G_c (Levi-Civita): P @ G reshaped to (3n, 3) stacks −[p_k]×
+        G = np.zeros((3, 3, 3))
+        for c, a, b in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
+            G[c, a, b], G[c, b, a] = 1.0, -1.0
+        self._G = G.reshape(3, 9)
+        self._check_q = JointChecker(scene)
+
+    @classmethod
+    def from_model_file(cls, scene: Scene, model_file: ClearanceModelFile) -> ClearanceModel:
+        """Build from a :class:`ClearanceModelFile` in memory (validated like a file)."""
+        to_arrays(model_file)
+        return cls(scene, model_file)
+
+    # ------------------------------------------------------------------ pieces
+    def _placements(self, q: np.ndarray, jacobians: bool) -> tuple[np.ndarray, np.ndarray]:
+        qp = self.scene.to_pinocchio(q)
+        if jacobians:
+            pin.computeJointJacobians(self._model, self._data, qp)
+        else:
+            pin.forwardKinematics(self._model, self._data, qp)
+        if self._views is not None:
+            R, t = self._views
+            return R[self._joint], t[self._joint]
+        oMi = self._data.oMi
+        return (
+            np.array([oMi[j].rotation for j in self._joint]),
+            np.array([oMi[j].translation for j in self._joint]),
+        )
+
+    def _residual(self, k: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Residuals (n,) and ∂r/∂x (n, 13) of pairs k at inputs x (n, 13)."""
+        z = (x - self._mean[k]) * self._inv_scale[k]
+        diff = z[:, None, :] - self._centres[k]  # (n, M, 13)
+        kern = np.exp(-self._gamma * np.einsum("nmd,nmd->nm", diff, diff))
+        W = self._W[k]
+        wk = W[:, : self._M] * kern
+        raw = wk.sum(axis=1) + np.einsum("nd,nd->n", W[:, self._M : -1], z) + W[:, -1]
+        gz = -2.0 * self._gamma * np.einsum("nm,nmd->nd", wk, diff) + W[:, self._M : -1]
+        inside = (raw > self._lo[k]) & (raw < self._hi[k])
+        gz *= inside[:, None]
+        return np.clip(raw, self._lo[k], self._hi[k]), gz * self._inv_scale[k]
+
+    def _evaluate(self, q: np.ndarray, grad: bool) -> tuple[float, np.ndarray | None]:
+        R, t = self._placements(q, grad)
+        centre = np.einsum("bij,bj->bi", R, self._centre) + t
+        pi, pj = self._pi, self._pj
+        dist = np.linalg.norm(centre[pi] - centre[pj], axis=1)
+        # lower bound of each pair's value (spheres), upper bound (capsule distance ≤ the
+        # distance of the segment midpoints minus the radii): only pairs whose lower bound is
+        # below every upper bound and the cap can be the minimum
+        lower = dist - self._reach + self._lo
+        best_upper = min(float(np.min(dist - self._rr + self._hi)), self.cap + self.offset)
+        cand = np.flatnonzero(lower <= best_upper)
+        if cand.size == 0:
+            return self.cap, (np.zeros(self.scene.n_active) if grad else None)
+        i, j = pi[cand], pj[cand]
+        ij = np.concatenate([i, j])
+        seg = np.einsum("nij,nkj->nki", R[ij], self._seg[ij]) + t[ij][:, None]
+        si, sj = seg[: len(cand)], seg[len(cand) :]
+        s, tt = segment_closest(si[:, 0], si[:, 1], sj[:, 0], sj[:, 1])
+        wi = si[:, 0] + s[:, None] * (si[:, 1] - si[:, 0])
+        wj = sj[:, 0] + tt[:, None] * (sj[:, 1] - sj[:, 0])
+        gap = np.linalg.norm(wj - wi, axis=1)
+        cap_d = gap - self._rr[cand]
+        upper = float(np.min(cap_d + self._hi[cand]))
+        live = np.flatnonzero(cap_d + self._lo[cand] <= upper)
+        k = cand[live]
+        bi, bj = pi[k], pj[k]
+        Pj = np.einsum("nij,nkj->nki", R[bj], self._pts[bj]) + t[bj][:, None]  # (n, 4, 3)
+        xloc = np.einsum("nki,nij->nkj", Pj - t[bi][:, None], R[bi])  # R_iᵀ(P − t_i)
+        x = np.concatenate([xloc.reshape(len(k), 12), cap_d[live, None]], axis=1)
+        r, gx = self._residual(k, x)
+        d = cap_d[live] + r
+        m = int(np.argmin(d))
+        value = float(d[m]) - self.offset
+        if value >= self.cap:
+            return self.cap, (np.zeros(self.scene.n_active) if grad else None)
+        if not grad:
+            return value, None
+        return value, self._gradient(
+            int(bi[m]), int(bj[m]), wi[live[m]], wj[live[m]], gap[live[m]], Pj[m], R[bi[m]], gx[m]
+        )
+
+    def _point_jacobians(self, P: np.ndarray, body: int) -> np.ndarray:
+        """(n, 3, nv) Jacobians of world points P (n, 3) moving with ``body``."""
+        J = self._data.J
+        n = len(P)
+        # J_p = J_v − [p]× J_ω
+        Jp = ((P @ self._G).reshape(3 * n, 3) @ J[3:]).reshape(n, 3, -1)
+        Jp += J[:3]
+        Jp *= self._mask[body]
+        return Jp
+
+    def _gradient(
+        self,
+        bi: int,
+        bj: int,
+        wi: np.ndarray,
+        wj: np.ndarray,
+        gap: float,
+        Pj: np.ndarray,
+        Ri: np.ndarray,
+        gx: np.ndarray,
+    ) -> np.ndarray:
+        n = (wj - wi) / max(gap, _EPS)
+        gc = 1.0 + gx[12]  # ∂d/∂c (c is also an input of the residual)
+        pts = np.vstack([wi[None], wj[None], Pj])  # witness points, then key points of j
+        Ji = self._point_jacobians(pts[[0, 2, 3, 4, 5]], bi)
+        Jj = self._point_jacobians(pts[1:], bj)
+        g = gc * (n @ (Jj[0] - Ji[0]))
+        gxi = gx[:12].reshape(4, 3) @ Ri.T  # (R_i ∂r/∂x_l) per key point, world axes
+        g += np.einsum("ki,kiv->v", gxi, Jj[1:] - Ji[1:])
+        if self._perm is not None:
+            g = g[self._perm]
+        return g
+
+    # ------------------------------------------------------------------ API
+    def clearance(self, q: np.ndarray) -> float:
+        """d̂(q) [m] for a full scene joint vector q (n_active,) [rad or m] (checked)."""
+        return self._evaluate(self._check_q(q), grad=False)[0]
+
+    def clearance_and_grad(self, q: np.ndarray) -> tuple[float, np.ndarray]:
+        """(d̂(q) [m], ∇d̂(q) (n_active,) [m/rad or m/m]), scene order; zero on the joints of
+        arms the model does not cover and above the cap."""
+        value, g = self._evaluate(self._check_q(q), grad=True)
+        assert g is not None
+        return value, g
+
+    def clearance_batch(self, Q: np.ndarray) -> np.ndarray:
+        """d̂ of a batch (N, n_active) -> (N,) [m] (checked)."""
+        Q = self.scene.check_batch(Q)
+        return np.array([self._evaluate(q, grad=False)[0] for q in Q])
+
+    def __repr__(self) -> str:
+        return (
+            f"ClearanceModel(arms={self.arms}, n_pairs={self.n_pairs}, n_basis={self.n_basis}, "
+            f"cap={self.cap}, offset={self.offset:.4g}, scene={self.scene.name!r})"
+        )
+
+
+def _check_scene(scene: Scene, mf: ClearanceModelFile, path: Path | None) -> None:
+    def fail(problem: str) -> None:
+        raise ModelFormatError(path, problem)
+
+    if mf.scene_fingerprint != scene.fingerprint:
+        fail(
+            f"scene fingerprint {mf.scene_fingerprint[:8]}… does not match scene "
+            f"'{scene.name}' ({scene.fingerprint[:8]}…)"
+        )
+    names = [a.name for a in scene.arms]
+    for arm in mf.arms:
+        if arm not in names:
+            fail(f"arm '{arm}' is not in scene '{scene.name}' (arms: {', '.join(names)})")
+    if np.any(np.asarray(mf.body_joint) >= scene.model.njoints):
+        fail(f"'body_joint' names joints beyond the {scene.model.njoints} of scene '{scene.name}'")
+    if np.shape(mf.centres)[2] != N_INPUTS:
+        fail(f"'centres' must have {N_INPUTS} inputs")
+
+
+def load_clearance_model(path: str | Path, scene: Scene) -> ClearanceModel:
+    """Read a clearance model file and check it against ``scene`` (what
+    :func:`~multiarm_sca.runtime.load_model` does for this kind, typed); a Γ file is refused.
+
+    Raises:
+        ModelFormatError: naming the file and the problem.
+    """
+    from multiarm_sca.runtime.model_file import read_any_model_file
+
+    mf = read_any_model_file(path)
+    if not isinstance(mf, ClearanceModelFile):
+        raise ModelFormatError(path, "is a Γ model, not a clearance model")
+    return ClearanceModel(scene, mf, path)
