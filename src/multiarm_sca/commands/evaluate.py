@@ -12,6 +12,12 @@ per dataset, with Γ computed by the runtime's evaluator (load_model checks the 
 Typical test sets: uniform (i.i.d. in the joint limits, ~99 % free), balanced and boundary
 band (dataset generate --sampler uniform|balanced|boundary, with seeds other than training).
 
+Clearance models (train --kind clearance) are evaluated against the exact clearance stored
+in the datasets (dataset generate --clearance): mean and 99th-percentile error [mm] on the
+near-surface rows (true clearance 0–50 mm) and on all rows, and missed_at_margin (in contact
+among those predicted at or above the model's margin); --plots writes clearance_scatter.png
+(predicted against true clearance).
+
 --plots DIR writes PNGs: gamma_slice.png (Γ over joint 1 of each arm, the other joints fixed,
 with the exact collided region), calibration_curve.png (missed collision and false alarm over
 the offset, on each dataset) and, with several --model, accuracy_vs_budget.png.
@@ -43,11 +49,37 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _evaluate(args: argparse.Namespace) -> int:
     from multiarm_sca.learning.evaluation import evaluate_models, write_report
+    from multiarm_sca.runtime.model_file import file_kind, read_arrays
+
+    kinds = {file_kind(read_arrays(m), m) for m in args.model}
+    if kinds == {"clearance"}:
+        return _evaluate_clearance(args)
+    if len(kinds) > 1:
+        from multiarm_sca.learning.errors import TrainingDataError
+
+        raise TrainingDataError("evaluate Γ and clearance models in separate calls")
 
     report = evaluate_models(args.model, args.dataset, args.scene, args.max_points)
     print(report.table())
     if args.json_out:
         write_report(report, args.json_out)
+        print(f"\nmetrics written to {args.json_out}")
+    if args.plots:
+        for path in report.plot(args.plots):
+            print(f"plot {path}")
+    return 0
+
+
+def _evaluate_clearance(args: argparse.Namespace) -> int:
+    import json
+
+    from multiarm_sca.learning.clearance import evaluate_clearance_models
+
+    report = evaluate_clearance_models(args.model, args.dataset, args.scene, args.max_points)
+    print(report.table())
+    if args.json_out:
+        with open(args.json_out, "w") as fh:
+            json.dump(report.metrics, fh, indent=2, sort_keys=True)
         print(f"\nmetrics written to {args.json_out}")
     if args.plots:
         for path in report.plot(args.plots):

@@ -357,3 +357,75 @@ def train_clearance_model(
     )
     path = save_model(out, mf)
     return fit, path
+
+
+@dataclass
+class ClearanceReport:
+    """Metrics of clearance models on datasets with exact clearance labels."""
+
+    metrics: dict[str, dict[str, dict[str, Any]]]  # model -> dataset -> metrics
+    values: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]]  # model -> dataset -> (t, p)
+    margins: dict[str, float]
+
+    def table(self) -> str:
+        """A text table: one row per (model, dataset)."""
+        head = (
+            f"{'model':<28} {'dataset':<28} {'n':>7} {'near n':>7} {'near MAE':>9} "
+            f"{'near p99':>9} {'MAE':>7} {'p99':>7} {'missed@m':>9}"
+        )
+        lines = [head, "-" * len(head)]
+        for model, per in self.metrics.items():
+            for name, m in per.items():
+                lines.append(
+                    f"{Path(model).name:<28} {Path(name).name:<28} {m['n']:>7} {m['n_near']:>7} "
+                    f"{m['near_clearance_mae_mm']:>9.2f} {m['near_clearance_p99_mm']:>9.2f} "
+                    f"{m['clearance_mae_mm']:>7.2f} {m['clearance_p99_mm']:>7.2f} "
+                    f"{m['missed_at_margin']:>9.5f}"
+                )
+        lines.append("(errors in mm; near: true clearance 0–50 mm; missed@m: in contact among")
+        lines.append(" those predicted at or above the model's margin)")
+        return "\n".join(lines)
+
+    def plot(self, folder: str | Path) -> list[Path]:
+        """``clearance_scatter[_<model>].png`` per model."""
+        from multiarm_sca.learning.plots import plot_clearance_scatter
+
+        out = []
+        for model, sets in self.values.items():
+            stem = "clearance_scatter" + ("" if len(self.values) == 1 else f"_{Path(model).stem}")
+            named = {Path(k).name: v for k, v in sets.items()}
+            out.append(plot_clearance_scatter(Path(folder) / f"{stem}.png", named, self.margins[model]))
+        return out
+
+
+def evaluate_clearance_models(
+    models: list[str], datasets: list[str], scene_name: str | None = None, max_points: int | None = None
+) -> ClearanceReport:
+    """d̂ of each model (the runtime's evaluator) against the stored exact clearance of each
+    dataset: errors on the near-surface band and on all rows, missed_at_margin."""
+    from multiarm_sca.runtime.clearance import load_clearance_model
+    from multiarm_sca.sampling import open_dataset
+    from multiarm_sca.scene import load_scene
+
+    metrics: dict[str, dict[str, dict[str, Any]]] = {}
+    values: dict[str, dict[str, tuple[np.ndarray, np.ndarray]]] = {}
+    margins: dict[str, float] = {}
+    for mp in models:
+        from multiarm_sca.runtime.model_file import read_any_model_file
+
+        mf = read_any_model_file(mp)
+        scene = load_scene(scene_name or mf.metadata.get("scene", "panda-pair"))
+        model = load_clearance_model(mp, scene)
+        margins[mp] = model.margin
+        metrics[mp], values[mp] = {}, {}
+        for dp in datasets:
+            ds = open_dataset(dp)
+            ds.check_scene(scene)
+            if not ds.has_clearance:
+                raise TrainingDataError(f"dataset {dp} has no clearance labels (--clearance)")
+            n = ds.n if max_points is None else min(ds.n, int(max_points))
+            true = np.minimum(np.asarray(ds.clearance[:n], dtype=float), model.cap)  # type: ignore[index]
+            pred = model.clearance_batch(np.asarray(ds.q[:n], dtype=float))
+            metrics[mp][dp] = clearance_metrics(pred, true, model.margin)
+            values[mp][dp] = (true, pred)
+    return ClearanceReport(metrics, values, margins)

@@ -147,3 +147,29 @@ def _save(fig, path: str | Path) -> Path:
 
     plt.close(fig)
     return path
+
+
+def plot_clearance_scatter(
+    path: str | Path, sets: dict[str, tuple[np.ndarray, np.ndarray]], margin: float
+) -> Path:
+    """Predicted against true clearance [mm], one panel per set (``name: (true, predicted)``
+    in metres), with the diagonal, the margin and the contact line."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(sets), figsize=(5 * len(sets), 4.6), squeeze=False)
+    for ax, (name, (true, pred)) in zip(axes[0], sets.items(), strict=True):
+        t, p = 1e3 * np.asarray(true), 1e3 * np.asarray(pred)
+        ax.scatter(t, p, s=2, alpha=0.3)
+        lo, hi = float(min(t.min(), p.min())), float(max(t.max(), p.max()))
+        ax.plot([lo, hi], [lo, hi], "k-", lw=0.8, label="predicted = true")
+        ax.axhline(1e3 * margin, color="tab:orange", lw=0.8, label="margin")
+        ax.axvline(0.0, color="tab:red", lw=0.8, label="contact")
+        ax.set_xlabel("true clearance [mm]")
+        ax.set_ylabel("predicted clearance [mm]")
+        ax.set_title(name)
+        ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
