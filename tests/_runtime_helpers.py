@@ -52,8 +52,8 @@ def bump_model(scene, q_center, q_start, gamma_far=3.0, gamma_center=0.5, start_
 def approach_velocity(scene, speed=0.2):
     """Task velocities that drive the first two arms' task frames towards each other."""
     kin = scene.kinematics()
-    kin.features_and_jacobian(scene.home)
-    p, _ = kin.task()
+    kin.update(scene.home)
+    p = kin.task_positions()
     d = p[1] - p[0]
     d /= np.linalg.norm(d)
     xdot = np.zeros((len(scene.arms), 3))

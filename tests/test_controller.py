@@ -63,20 +63,20 @@ def kkt_residuals(qp, sol):
 
 def test_barrier_bound_closed_form():
     b = BarrierSettings(k=10.0, delta=0.05, push_fraction=0.5)
-    r = b.log_bound(np.array([3.0, 2.0, 1.05, 1.0, 0.0]))
+    r = [b.log_bound(g) for g in (3.0, 2.0, 1.05, 1.0, 0.0)]
     expected = [10 * math.log(2), 0.0, 10 * math.log(0.05), 10 * (math.log(0.05) - 1), 0]
     expected[4] = 10 * (math.log(0.05) - 21)
     np.testing.assert_allclose(r, expected, atol=1e-12)
     # C¹ at the junction
     e = 1e-7
-    slope = (b.log_bound(np.array([1.05 + e])) - b.log_bound(np.array([1.05 - e]))) / (2 * e)
-    assert slope[0] == pytest.approx(10 / 0.05, rel=1e-5)
+    slope = (b.log_bound(1.05 + e) - b.log_bound(1.05 - e)) / (2 * e)
+    assert slope == pytest.approx(10 / 0.05, rel=1e-5)
     # cap: the demanded rate is at most η·Γ̇_max, Γ̇_max = Σ max(g l, g u)
-    g = np.array([[1.0, -2.0, 0.0]])
+    g = np.array([1.0, -2.0, 0.0])
     lo, hi = np.array([-1.0, -0.5, -1.0]), np.array([2.0, 1.0, 1.0])
     rate_max = 1.0 * 2.0 + 2.0 * 0.5
-    assert b.upper_bounds(np.array([0.5]), g, lo, hi)[0] == pytest.approx(-0.5 * rate_max)
-    assert b.upper_bounds(np.array([3.0]), g, lo, hi)[0] == pytest.approx(10 * math.log(2))
+    assert b.bound(0.5, g, lo, hi) == pytest.approx(-0.5 * rate_max)
+    assert b.bound(3.0, g, lo, hi) == pytest.approx(10 * math.log(2))
     # Γ̇_max is the largest ∇Γᵀq̇ over the box: its corners, for random gradients
     corners = np.array(np.meshgrid(*zip(lo, hi, strict=True))).reshape(3, -1).T
     for grad in np.random.default_rng(4).normal(size=(20, 3)):
@@ -87,13 +87,11 @@ def test_velocity_bounds_closed_form():
     vb = VelocityBounds(np.array([-1.0, -1.0]), np.array([1.0, 1.0]), np.array([2.0, 2.0]),
                         dt=0.01, margin=0.1, gain=0.5)  # fmt: skip
     lo, hi = np.empty(2), np.empty(2)
-    assert vb(np.array([0.0, 0.97]), lo, hi)
+    vb(np.array([0.0, 0.97]), lo, hi)
     np.testing.assert_allclose(lo, [-2.0, -2.0])
     np.testing.assert_allclose(hi, [2.0, 20.0 * 0.03])  # κ = min(2/0.1, 0.5/0.01) = 20
-    assert vb(np.array([-1.0, 1.0 + 1e-10]), lo, hi)  # within the scene's 1e-9 tolerance
+    vb(np.array([-1.0, 1.0 + 1e-10]), lo, hi)  # at (or just past) the limits: no motion out
     assert lo[0] == 0.0 and hi[1] == 0.0 and hi[0] == 2.0 and lo[1] == -2.0
-    assert not vb(np.array([0.0, 1.0 + 1e-6]), lo, hi)  # outside: reported
-    assert not vb(np.array([np.nan, 0.0]), lo, hi)
     vb2 = VelocityBounds(-np.ones(1), np.ones(1), np.array([100.0]), dt=0.01, gain=0.5)
     vb2(np.array([0.9]), lo[:1], hi[:1])
     assert 0.9 + 0.01 * hi[0] <= 1.0  # one step covers at most gain·(distance)
@@ -107,15 +105,15 @@ def test_qp_matrices(panda_pair, setup):
     assert (qp.n, qp.n_eq, qp.n_in) == (n + m, m, 1)
     np.testing.assert_allclose(qp.H, np.diag(np.r_[np.full(n, 2e-3), np.full(m, 3.0)]))
     kin = panda_pair.kinematics()
-    kin.features_and_jacobian(q)
-    _, jt = kin.task()
+    kin.update(q, jacobians=True)
+    _, jt = kin.task_positions(), kin.task_jacobians()
     np.testing.assert_allclose(qp.A, np.hstack([jt.reshape(m, n), -np.eye(m)]), atol=1e-15)
     np.testing.assert_allclose(qp.b, setup["xdot"].ravel())
     gamma, grad = setup["model"].gamma_and_grad(q, ctrl.precision)  # as the controller
     lo, hi = ctrl.velocity_box(q)
     norm = np.linalg.norm(grad)
     np.testing.assert_allclose(qp.C[0], np.r_[-grad / norm, np.zeros(m)])
-    expected_u = ctrl.barrier.upper_bounds(np.array([gamma]), grad[None], lo, hi)[0] / norm
+    expected_u = ctrl.barrier.bound(gamma, grad, lo, hi) / norm
     assert qp.u[0] == pytest.approx(expected_u)
     np.testing.assert_allclose(qp.l_box, np.r_[lo, np.full(m, -np.inf)])
     np.testing.assert_allclose(qp.u_box, np.r_[hi, np.full(m, np.inf)])
@@ -148,7 +146,7 @@ def test_kkt_and_constraints_at_the_solution(panda_pair, setup, where):
     lo, hi = ctrl.velocity_box(q)
     assert np.all(res.qdot >= lo) and np.all(res.qdot <= hi)
     gamma, grad = setup["model"].gamma_and_grad(q, ctrl.precision)
-    bound = ctrl.barrier.upper_bounds(np.array([gamma]), grad[None], lo, hi)[0]
+    bound = ctrl.barrier.bound(gamma, grad, lo, hi)
     assert -grad @ res.qdot <= bound + 1e-8
     np.testing.assert_allclose(res.task_error.ravel(), qp.A[:, :14] @ res.qdot - xdot.ravel(),
                                atol=1e-7)  # fmt: skip
@@ -212,7 +210,13 @@ def test_collision_rows_need_the_box_rate_only_below_the_level(panda_pair, setup
     qp = ControlQP.allocate(n, 0, 0, 4)
     fill_collision_rows(gammas, grads, lo, hi, barrier, qp)
     norms = np.linalg.norm(grads, axis=1)
-    np.testing.assert_allclose(qp.u * norms, barrier.upper_bounds(gammas, grads, lo, hi))
+    # b = max(r(Γ), −η·Γ̇_max), written out: r from the closed form, Γ̇_max from the corners
+    r = np.where(
+        gammas - 1 >= 0.05, 10 * np.log(np.maximum(gammas - 1, 1e-300)),
+        10 * (math.log(0.05) + (gammas - 1 - 0.05) / 0.05),
+    )  # fmt: skip
+    rate = np.sum(np.maximum(grads * lo, grads * hi), axis=1)
+    np.testing.assert_allclose(qp.u * norms, np.maximum(r, -0.5 * rate))
     np.testing.assert_allclose(qp.C, -grads / norms[:, None])
     assert qp.finite
     gammas[1] = np.nan
@@ -324,8 +328,8 @@ def test_twist_tracking(panda_pair):
     q = panda_pair.home + 0.1
     res = ctrl.step(q, xdot)
     kin = panda_pair.kinematics()
-    kin.features_and_jacobian(q)
-    _, jt = kin.task(twist=True)
+    kin.update(q, jacobians=True)
+    jt = kin.task_jacobians(twist=True)
     np.testing.assert_allclose(jt.reshape(12, 14) @ res.qdot, xdot.ravel(), atol=1e-6)
     with pytest.raises(ControllerError, match=r"expected \(2, 6\)"):
         ctrl.step(q, xdot[:, :3])

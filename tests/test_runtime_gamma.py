@@ -117,7 +117,8 @@ def test_gradient_from_shared_features_equals_the_direct_call(
 def _shared_features_call(panda_pair, model, rng):
     kin = panda_pair.kinematics()
     q = interior(panda_pair, rng, 1)[0]
-    phi, jac = kin.features_and_jacobian(q)
+    kin.update(q, jacobians=True)
+    phi, jac = kin.features(), kin.feature_jacobian()
     out = np.full(panda_pair.n_active, np.nan)
     value, grad = model.gamma_and_grad_from_features(phi, jac, out=out)
     assert grad is out

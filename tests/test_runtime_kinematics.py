@@ -1,6 +1,6 @@
-"""Runtime helpers on every built-in scene: task Jacobians equal the scene's ``task()``, the
-fast joint check follows ``scene.check_q`` exactly, and a three-arm controller with one model
-per arm pair."""
+"""Kinematics on every built-in scene: the stacked task Jacobians equal the per-arm ones and
+the derivative of the task positions, the joint rule's fast path agrees with its slow path, a
+getter before its update is refused, and a three-arm controller with one model per arm pair."""
 
 from __future__ import annotations
 
@@ -9,10 +9,7 @@ import pytest
 
 from _runtime_helpers import synthetic_model_file
 from multiarm_sca.runtime import GammaModel, SelfCollisionController
-from multiarm_sca.runtime.checks import JointChecker
-from multiarm_sca.runtime.task import TaskJacobians
-from multiarm_sca.scene import JointVectorError, load_scene
-from multiarm_sca.scene.scene import LIMIT_TOL
+from multiarm_sca.scene import LIMIT_TOL, JointVectorError, SceneError, load_scene
 
 
 @pytest.mark.parametrize("name", ["panda-pair", "baxter", "panda-trio"])
@@ -20,12 +17,25 @@ from multiarm_sca.scene.scene import LIMIT_TOL
 def test_task_jacobians_equal_the_scene(name, twist):
     scene = load_scene(name)
     kin = scene.kinematics()
-    tj = TaskJacobians(kin, twist)
+    rows = 6 if twist else 3
+    out = np.empty((len(scene.arms) * rows, scene.n_active))
     rng = np.random.default_rng(0)
     for q in rng.uniform(scene.lower, scene.upper, size=(3, scene.n_active)):
-        kin.features_and_jacobian(q)
-        _, expected = kin.task(twist)
-        np.testing.assert_allclose(tj(), expected.reshape(-1, scene.n_active), atol=1e-14)
+        kin.update(q, jacobians=True)
+        kin.task_jacobian_into(out, twist)
+        expected = kin.task_jacobians(twist)
+        assert expected.shape == (len(scene.arms), rows, scene.n_active)
+        np.testing.assert_allclose(out, expected.reshape(-1, scene.n_active), atol=1e-14)
+
+
+def test_getters_need_their_update(panda_pair):
+    kin = panda_pair.kinematics()
+    with pytest.raises(SceneError, match="update"):
+        kin.features()
+    kin.update(panda_pair.home)
+    kin.features()
+    with pytest.raises(SceneError, match="jacobians=True"):
+        kin.feature_jacobian()
 
 
 def test_joint_jacobian_views_follow_every_pass(panda_pair, rng):
@@ -35,43 +45,52 @@ def test_joint_jacobian_views_follow_every_pass(panda_pair, rng):
     assert kin._J_views is not None
     ref._J_views = None
     for q in rng.uniform(panda_pair.lower, panda_pair.upper, size=(4, panda_pair.n_active)):
-        phi, jac = kin.features_and_jacobian(q)
-        phi_r, jac_r = ref.features_and_jacobian(q)
+        kin.update(q, jacobians=True)
+        phi, jac = kin.features(), kin.feature_jacobian()
+        ref.update(q, jacobians=True)
+        phi_r, jac_r = ref.features(), ref.feature_jacobian()
         np.testing.assert_array_equal(phi, phi_r)
         np.testing.assert_array_equal(jac, jac_r)
-        np.testing.assert_array_equal(kin.task()[1], ref.task()[1])
+        np.testing.assert_array_equal(kin.task_jacobians(), ref.task_jacobians())
 
 
 def test_task_jacobian_is_the_derivative_of_the_task_position(panda_pair, rng):
     kin = panda_pair.kinematics()
-    tj = TaskJacobians(kin)
     q = rng.uniform(panda_pair.lower + 0.1, panda_pair.upper - 0.1)
-    kin.features_and_jacobian(q)
-    J = tj().copy()
+    kin.update(q, jacobians=True)
+    J = kin.task_jacobians().reshape(-1, panda_pair.n_active).copy()
     h = 1e-6
     fd = np.empty_like(J)
     for j in range(panda_pair.n_active):
         e = np.zeros(panda_pair.n_active)
         e[j] = h
-        kin.features_and_jacobian(q + e)
-        plus = kin.task()[0].ravel().copy()
-        kin.features_and_jacobian(q - e)
-        fd[:, j] = (plus - kin.task()[0].ravel()) / (2 * h)
+        kin.update(q + e)
+        plus = kin.task_positions().ravel()
+        kin.update(q - e)
+        fd[:, j] = (plus - kin.task_positions().ravel()) / (2 * h)
     np.testing.assert_allclose(J, fd, atol=1e-8)
 
 
-def test_joint_checker_follows_the_scene_rule(panda_pair):
-    check = JointChecker(panda_pair)
+def test_joint_rule_single_and_batch_agree(panda_pair):
+    """``limits.check`` (one vector, fast path) and ``limits.check_batch`` accept and refuse the
+    same vectors, with the same message naming the joint."""
+    limits = panda_pair.limits
     lo, hi = panda_pair.lower, panda_pair.upper
     for q in (panda_pair.home, lo.copy(), hi.copy(), hi + 0.5 * LIMIT_TOL):
-        np.testing.assert_array_equal(check(q), q)
-    bad = [hi + 2 * LIMIT_TOL, lo - 1e-3, np.r_[np.nan, panda_pair.home[1:]], panda_pair.home[:3]]
+        np.testing.assert_array_equal(limits.check(q), q)
+        np.testing.assert_array_equal(limits.check_batch(q[None])[0], q)
+    bad = [hi + 2 * LIMIT_TOL, lo - 1e-3, np.r_[np.nan, panda_pair.home[1:]]]
     for q in bad:
-        with pytest.raises(JointVectorError) as ours:
-            check(q)
-        with pytest.raises(JointVectorError) as theirs:
-            panda_pair.check_q(q)
-        assert str(ours.value) == str(theirs.value)
+        with pytest.raises(JointVectorError) as one:
+            limits.check(q)
+        with pytest.raises(JointVectorError) as batch:
+            limits.check_batch(q[None], "q")
+        assert str(one.value) == str(batch.value)
+        assert panda_pair.joint_names[int(np.argmax(~np.isfinite(q) | (q > hi) | (q < lo)))] in str(
+            one.value
+        )
+    with pytest.raises(JointVectorError, match="shape"):
+        limits.check(panda_pair.home[:3])
 
 
 def test_three_arms_with_one_model_per_pair():

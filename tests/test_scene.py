@@ -55,15 +55,15 @@ def test_task_jacobian_matches_pinocchio(name):
     s = load_scene(name)
     q = np.random.default_rng(0).uniform(s.lower, s.upper)
     kin = s.kinematics()
-    kin.features_and_jacobian(q)
-    pos, jac = kin.task(twist=True)
+    kin.update(q, jacobians=True)
+    pos, jac = kin.task_positions(), kin.task_jacobians(twist=True)
     m, d = s.model, s.model.createData()
     pin.computeJointJacobians(m, d, s.to_pinocchio(q))
     pin.updateFramePlacements(m, d)
-    for a, fid in enumerate(s._task_frames):
+    for a, fid in enumerate(s.key_points.task_frame_ids.tolist()):
         np.testing.assert_allclose(pos[a], d.oMf[fid].translation, atol=1e-12)
         ref = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
-        np.testing.assert_allclose(jac[a], s.from_pinocchio(ref), atol=1e-12)
+        np.testing.assert_allclose(jac[a][:, s.order.inverse], ref, atol=1e-12)
 
 
 @pytest.mark.parametrize("name", ["panda-pair", "baxter"])
@@ -77,13 +77,16 @@ def test_strided_frame_reads_equal_one_by_one_reads(name):
     rng = np.random.default_rng(3)
     for q in rng.uniform(s.lower, s.upper, (5, s.n_active)):
         for kin in (fast, slow):
-            kin.features_and_jacobian(q)
-        np.testing.assert_array_equal(fast.phi, slow.phi)
-        np.testing.assert_array_equal(fast.jac, slow.jac)
-        for a, b in zip(fast.task(twist=True), slow.task(twist=True), strict=True):
-            np.testing.assert_array_equal(a, b)
-        np.testing.assert_array_equal(fast.positions(q), slow.positions(q))
-        np.testing.assert_array_equal(fast.positions(q), fast.phi)
+            kin.update(q, jacobians=True)
+        np.testing.assert_array_equal(fast.features(), slow.features())
+        np.testing.assert_array_equal(fast.feature_jacobian(), slow.feature_jacobian())
+        np.testing.assert_array_equal(fast.task_positions(), slow.task_positions())
+        np.testing.assert_array_equal(fast.task_jacobians(True), slow.task_jacobians(True))
+        phi = fast.features().copy()
+        for kin in (fast, slow):
+            kin.update(q)  # positions only
+        np.testing.assert_array_equal(fast.features(), slow.features())
+        np.testing.assert_array_equal(fast.features(), phi)
 
 
 def test_features_batched_equals_single(panda_pair):
@@ -204,7 +207,8 @@ def test_scene_and_kinematics_survive_pickling(panda_pair):
     Q = np.random.default_rng(0).uniform(s.lower, s.upper, (5, s.n_active))
     np.testing.assert_array_equal(s2.features(Q), s.features(Q))
     kin = pickle.loads(pickle.dumps(s.kinematics()))
-    phi, jac = kin.features_and_jacobian(Q[1])
+    kin.update(Q[1], jacobians=True)
+    phi, jac = kin.features(), kin.feature_jacobian()
     np.testing.assert_array_equal(phi, s.features(Q[1]))
     np.testing.assert_allclose(jac, s.feature_jacobian(Q[1]), atol=1e-12)
 

@@ -49,8 +49,8 @@ def test_clearance_equals_full_distance_computation(panda_pair, builder, rng):
 def test_ik_reaches_a_reachable_point(panda_pair):
     kin = panda_pair.kinematics()
     q_goal = panda_pair.home + 0.3
-    kin.features_and_jacobian(q_goal)
-    X, _ = kin.task()
+    kin.update(q_goal)
+    X = kin.task_positions()
     res = solve_ik(panda_pair, panda_pair.home, X.copy())
     assert res.converged and res.error.max() < 1e-3
     assert np.all(res.q >= panda_pair.lower) and np.all(res.q <= panda_pair.upper)
@@ -131,8 +131,8 @@ def test_closed_loop_small_model_never_collides(panda_pair, builder, small_model
     # the recorded hands are the forward kinematics of the recorded q
     kin = panda_pair.kinematics()
     r = out[True][0]
-    kin.features_and_jacobian(r.q[-1])
-    X, _ = kin.task()
+    kin.update(r.q[-1])
+    X = kin.task_positions()
     assert np.allclose(X, r.hands[-1])
     rows = metrics_table([r.summary for r in out[True] + out[False]])
     text = format_table(rows)

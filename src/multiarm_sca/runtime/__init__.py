@@ -24,12 +24,14 @@ from multiarm_sca.runtime.gamma import GammaModel, load_model
 from multiarm_sca.runtime.limits import VelocityBounds
 from multiarm_sca.runtime.model_file import ModelFile, read_model_file, save_model
 from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp
+from multiarm_sca.runtime.settings import ControllerSettings
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
 
 __all__ = [
     "BarrierSettings",
     "ControlQP",
     "ControllerError",
+    "ControllerSettings",
     "DenseQPSolver",
     "GammaModel",
     "ModelFile",

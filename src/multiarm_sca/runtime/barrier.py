@@ -60,49 +60,25 @@ class BarrierSettings:
         if not 0 < self.push_fraction <= 1:
             raise ValueError(f"push_fraction must be in (0, 1], got {self.push_fraction}")
 
-    def log_bound(self, gamma: np.ndarray | float) -> np.ndarray:
+    def log_bound(self, gamma: float) -> float:
         """r(Γ): ``k·log(Γ − 1)``, continued by its tangent below ``Γ − 1 = delta`` [1/s]."""
-        return np.array([self.log_bound_of(float(g)) for g in np.ravel(gamma)])
-
-    def log_bound_of(self, gamma: float) -> float:
-        """r(Γ) of one value (a float)."""
         u = gamma - 1.0
         d = self.delta
         if u >= d:
             return self.k * math.log(u)
         return self.k * (math.log(d) + (u - d) / d)
 
-    def bound(self, gamma: float, rate_max: float) -> float:
-        """b(Γ) = max(r(Γ), −η·Γ̇_max) for one model, given its best rate Γ̇_max ≥ 0 [1/s]
-        (equal to r(Γ) where r(Γ) ≥ 0, i.e. Γ ≥ 2: there the rate is not needed)."""
-        return max(self.log_bound_of(gamma), -self.push_fraction * rate_max)
+    def bound(self, gamma: float, grad: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
+        """b(Γ) = max(r(Γ), −η·Γ̇_max) of one model [1/s]: the right-hand side of
+        ``−∇Γᵀq̇ ≤ b``, for the velocity box ``lo ≤ q̇ ≤ hi`` (lo ≤ 0 ≤ hi). The box's best
+        rate Γ̇_max is only computed where r(Γ) < 0 (Γ < 2), the only place it can matter."""
+        b = self.log_bound(gamma)
+        if b < 0.0:
+            b = max(b, -self.push_fraction * self.best_rate(grad, lo, hi))
+        return b
 
     @staticmethod
     def best_rate(grad: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> float:
         """Γ̇_max = Σⱼ max(∇Γⱼ lⱼ, ∇Γⱼ uⱼ) = Σⱼ ∇Γⱼ·(uⱼ if ∇Γⱼ > 0 else lⱼ) for a box
         l ≤ 0 ≤ u [1/s]."""
         return float(np.where(grad > 0.0, hi, lo) @ grad)
-
-    def upper_bounds(
-        self,
-        gamma: np.ndarray,
-        grads: np.ndarray,
-        qdot_lower: np.ndarray,
-        qdot_upper: np.ndarray,
-    ) -> np.ndarray:
-        """b(Γ) of every model: the right-hand sides of ``−∇Γᵢᵀq̇ ≤ bᵢ``.
-
-        Args:
-            gamma: (p,) values Γᵢ.
-            grads: (p, n) gradients ∇Γᵢ (scene order).
-            qdot_lower, qdot_upper: (n,) velocity box [rad/s], lower ≤ 0 ≤ upper.
-
-        Returns:
-            (p,) ``max(r(Γᵢ), −η·Γ̇ᵢ_max)`` [1/s].
-        """
-        return np.array(
-            [
-                self.bound(float(g), self.best_rate(d, qdot_lower, qdot_upper))
-                for g, d in zip(gamma, grads, strict=True)
-            ]
-        )

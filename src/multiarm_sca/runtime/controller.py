@@ -30,11 +30,11 @@ from enum import Enum
 
 import numpy as np
 
-from multiarm_sca.runtime.barrier import BarrierSettings
 from multiarm_sca.runtime.errors import ControllerError
-from multiarm_sca.runtime.gamma import GammaModel, check_precision
+from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.limits import VelocityBounds
 from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp, fill_collision_rows
+from multiarm_sca.runtime.settings import ControllerSettings
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult, is_diagonal
 from multiarm_sca.scene import Scene
 
@@ -96,55 +96,28 @@ class SelfCollisionController:
     Args:
         scene: the scene.
         models: Γ models of this scene (typically one per arm pair).
-        dt: control period [s] (position-limit shaping and the ``k·dt < 1`` check).
-        k: barrier gain [1/s] of ``−∇Γᵀq̇ ≤ k·log(Γ − 1)``.
-        delta: tangent continuation of the log below ``Γ − 1 = delta``.
-        push_fraction: η, cap of the demanded rate as a fraction of the box's best rate.
-        weights: joint-velocity weight W (scalar, (n,) or (n, n)).
-        rho: task-slack weight ρ.
-        twist: track full twists (xdot_des (n_arms, 6): linear then angular velocity, world
-            frame, at the task-frame origin) instead of linear velocities (n_arms, 3).
-        velocity_scale: fraction of the URDF velocity limits used as the velocity box.
-        limit_margin: distance [rad] to a position limit where the box starts shrinking.
-        limit_gain: fraction of the remaining distance to a limit one step may cover.
-        eps_abs: proxsuite absolute tolerance.
-        tol: accepted primal residual of a solution.
-        keep_duals: keep the QP multipliers in ``last_solve`` (KKT checks; slightly slower).
-        precision: of the models' Γ and ∇Γ in the step (``"float32"``, the default: within
-            about 1e-4 of float64 at a third less time, see :mod:`.gamma`; or ``"float64"``).
-            ``StepResult.gamma`` holds these values.
+        dt: control period [s] (shorthand for ``settings.dt``).
+        settings: a :class:`~multiarm_sca.runtime.settings.ControllerSettings` (defaults if
+            None).
+        **options: fields of the settings to replace (``k=5.0``, ``twist=True``, ...).
+
+    Raises:
+        ControllerError: invalid settings, or a model of another scene.
     """
 
     def __init__(
         self,
         scene: Scene,
         models: Sequence[GammaModel],
-        dt: float = 0.002,
-        *,
-        k: float = 10.0,
-        delta: float = 0.05,
-        push_fraction: float = 0.5,
-        weights: np.ndarray | float = 1e-3,
-        rho: float = 1.0,
-        twist: bool = False,
-        velocity_scale: float = 1.0,
-        limit_margin: float = 0.1,
-        limit_gain: float = 0.5,
-        eps_abs: float = 1e-9,
-        tol: float = 1e-6,
-        keep_duals: bool = False,
-        precision: str = "float32",
+        dt: float | None = None,
+        settings: ControllerSettings | None = None,
+        **options,
     ):
-        if not (math.isfinite(dt) and dt > 0):
-            raise ControllerError(f"dt must be > 0 [s], got {dt}", dt)
-        if k * dt >= 1:
-            raise ControllerError(
-                f"k·dt = {k * dt:g} must be < 1 for the discrete barrier (k={k}, dt={dt})", k
-            )
-        if not (0 < velocity_scale <= 1):
-            raise ControllerError(f"velocity_scale must be in (0, 1], got {velocity_scale}")
-        if not rho > 0:
-            raise ControllerError(f"rho must be > 0, got {rho}", rho)
+        settings = settings or ControllerSettings()
+        if dt is not None:
+            options["dt"] = dt
+        if options:
+            settings = settings.with_options(**options)
         for i, m in enumerate(models):
             if not isinstance(m, GammaModel):
                 raise ControllerError(f"model {i} is a {type(m).__name__}, not a GammaModel", m)
@@ -154,27 +127,29 @@ class SelfCollisionController:
                     f"not to '{scene.name}'",
                     m,
                 )
+        self.settings = s = settings
+        self.precision = s.precision
+        self.barrier = s.barrier
         try:
-            self.precision = check_precision(precision)
-            self.barrier = BarrierSettings(k=k, delta=delta, push_fraction=push_fraction)
             self.bounds = VelocityBounds(
-                scene.lower, scene.upper, velocity_scale * scene.velocity_limit, dt,
-                margin=limit_margin, gain=limit_gain,
+                scene.lower, scene.upper, s.velocity_scale * scene.velocity_limit, s.dt,
+                margin=s.limit_margin, gain=s.limit_gain,
             )  # fmt: skip
         except ValueError as exc:
             raise ControllerError(str(exc)) from None
         self.scene = scene
         self.models = list(models)
-        self.dt = float(dt)
-        self.twist = bool(twist)
-        self.weights = weights
-        self.rho = float(rho)
+        self.dt = float(s.dt)
+        self.twist = bool(s.twist)
+        self.weights = weights = s.weights
+        self.rho = rho = float(s.rho)
         n = scene.n_active
         n_arms = len(scene.arms)
-        self.task_dim = 6 if twist else 3
+        self.task_dim = s.task_dim
         self.n_task = n_arms * self.task_dim
         p = len(self.models)
         self._kin = scene.kinematics()
+        self._check_q = scene.limits.check
         self._gammas = np.zeros(p)
         self._grads = np.zeros((p, n))
         try:
@@ -204,11 +179,13 @@ class SelfCollisionController:
             raise ControllerError("weights must be symmetric positive definite")
         diagonal = is_diagonal(H)  # W diagonal: so are both Hs
         self._solver = DenseQPSolver(
-            self._qp.n, self._qp.n_eq, self._qp.n_in, eps_abs, tol=tol, keep_duals=keep_duals,
+            self._qp.n, self._qp.n_eq, self._qp.n_in, s.eps_abs, tol=s.tol,
+            keep_duals=s.keep_duals,
             diagonal_hessian=diagonal,
         )  # fmt: skip
         self._fallback_solver = DenseQPSolver(
-            self._fallback.n, 0, self._fallback.n_in, eps_abs, tol=tol, keep_duals=keep_duals,
+            self._fallback.n, 0, self._fallback.n_in, s.eps_abs, tol=s.tol,
+            keep_duals=s.keep_duals,
             diagonal_hessian=diagonal,
         )  # fmt: skip
         self.last_solve: SolveResult | None = None
@@ -239,8 +216,10 @@ class SelfCollisionController:
         """One FK pass, the task Jacobians into the QP's A, then Γ/∇Γ of every model into the
         buffers; returns J_task (m, n) (the view of A)."""
         t0 = time.perf_counter()
-        phi, jac = self._kin.features_and_jacobian(q)
+        kin = self._kin
+        kin.update(q, jacobians=True)
         self._task_into(self._A_qdot, self.twist)
+        phi, jac = kin.features(), kin.feature_jacobian()
         t1 = time.perf_counter()
         gammas, precision = self._gammas, self.precision
         for i, (model, grad) in enumerate(self._evaluators):
@@ -322,11 +301,9 @@ class SelfCollisionController:
             ControllerError: xdot_des has the wrong shape or is not finite.
         """
         t_start = time.perf_counter()
-        q = np.asarray(q, dtype=float)
+        q = self._check_q(q)  # raises JointVectorError naming the joint
         lo, hi = self._lo, self._hi  # views of the QP box
-        # the velocity box needs the distances to the limits: it also validates q
-        if q.shape != self._q_shape or not self.bounds(q, lo, hi):
-            self.scene.check_q(q)  # raises JointVectorError naming the joint
+        self.bounds(q, lo, hi)
         x = np.asarray(xdot_des, dtype=float)
         if x.shape != self._xdot_shape:
             self._check_xdot(xdot_des)  # raises ControllerError

@@ -40,7 +40,6 @@ from pathlib import Path
 
 import numpy as np
 
-from multiarm_sca.runtime.checks import JointChecker
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.model_file import ModelFile, read_model_file, to_arrays
 from multiarm_sca.scene import Scene
@@ -161,7 +160,7 @@ class GammaModel:
         self._g_points, self._g_dist = self._gphi[: self._n_in], self._gphi[self._n_in :]
         self._grad = np.zeros(scene.n_active)
         self._kin = scene.kinematics()
-        self._check_q = JointChecker(scene)
+        self._check_q = scene.limits.check
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -289,7 +288,7 @@ class GammaModel:
         precision: str | None = None,
     ) -> tuple[float, np.ndarray]:
         """Γ and ∇Γ from the scene's φ (n_features,) and ∂φ/∂q (n_features, n_active), as
-        returned by ``scene.kinematics().features_and_jacobian(q)``.
+        after ``scene.kinematics().update(q, jacobians=True)``.
 
         Args:
             phi, jac: features and feature Jacobian of the whole scene at q.
@@ -324,17 +323,20 @@ class GammaModel:
     def gamma(self, q: np.ndarray, precision: str | None = None) -> float:
         """Γ(q) for a full scene joint vector q (n_active,) [rad or m] (checked), in
         ``precision`` (default: the model's)."""
-        q = self._check_q(q)
-        return self.gamma_from_features(self._kin.positions(q), precision)
+        kin = self._kin
+        kin.update(self._check_q(q))
+        return self.gamma_from_features(kin.features(), precision)
 
     def gamma_and_grad(
         self, q: np.ndarray, precision: str | None = None
     ) -> tuple[float, np.ndarray]:
         """(Γ(q), ∇Γ(q)): the exact joint-space gradient (n_active,), not normalised (a copy),
         in ``precision`` (default: the model's)."""
-        q = self._check_q(q)
-        phi, jac = self._kin.features_and_jacobian(q)
-        value, grad = self.gamma_and_grad_from_features(phi, jac, precision=precision)
+        kin = self._kin
+        kin.update(self._check_q(q), jacobians=True)
+        value, grad = self.gamma_and_grad_from_features(
+            kin.features(), kin.feature_jacobian(), precision=precision
+        )
         return value, grad.copy()
 
     def gamma_batch(self, Q: np.ndarray) -> np.ndarray:

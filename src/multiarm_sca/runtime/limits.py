@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from multiarm_sca.scene.scene import LIMIT_TOL
-
 
 class VelocityBounds:
     """Precomputed joint-velocity box shaping (see the module docstring).
@@ -58,22 +56,13 @@ class VelocityBounds:
         self._clip_hi = np.vstack([np.zeros(n), v])
         self._t = np.empty((2, n))
 
-    def __call__(self, q: np.ndarray, lo_out: np.ndarray, hi_out: np.ndarray) -> bool:
-        """Write the box of q̇ at q into ``lo_out`` and ``hi_out`` (n,).
-
-        Returns:
-            True if q is finite and inside the position limits (± ``LIMIT_TOL``, the scene's
-            rule); if False the outputs are meaningless.
-        """
+    def __call__(self, q: np.ndarray, lo_out: np.ndarray, hi_out: np.ndarray) -> None:
+        """Write the box of q̇ at q (validated by the caller, ``scene.limits.check``) into
+        ``lo_out`` and ``hi_out`` (n,)."""
         t = self._t
         np.subtract(self._limits, q, out=t)  # distances to the limits, signed
-        # NaN compares False
-        inside = bool(np.maximum.reduce(t[0]) <= LIMIT_TOL) and bool(
-            np.minimum.reduce(t[1]) >= -LIMIT_TOL
-        )
         np.multiply(t, self.kappa, out=t)
         np.maximum(t, self._clip_lo, out=t)
         np.minimum(t, self._clip_hi, out=t)
         lo_out[:] = t[0]
         hi_out[:] = t[1]
-        return inside

@@ -166,7 +166,7 @@ def fill_collision_rows(
     out: ControlQP,
 ) -> None:
     """Rows ``−∇Γᵢᵀ/‖∇Γᵢ‖`` and bounds ``bᵢ/‖∇Γᵢ‖`` (same feasible set as ``−∇Γᵢᵀq̇ ≤ bᵢ``,
-    b from ``barrier``, the box rate only where Γ < 2; better conditioned); a zero gradient
+    b from :meth:`BarrierSettings.bound`; better conditioned); a zero gradient
     gives a zero row with bound ``bᵢ ≥ 0``. Sets ``out.finite`` (Γᵢ and ‖∇Γᵢ‖ finite for
     every i)."""
     n = len(lo)
@@ -174,9 +174,7 @@ def fill_collision_rows(
     for i in range(len(gammas)):
         g, row = grads[i], out.C[i, :n]
         gamma = float(gammas[i])
-        b = barrier.log_bound_of(gamma)
-        if b < 0.0:  # below the level: the cap by the box's best rate may apply
-            b = max(b, -barrier.push_fraction * barrier.best_rate(g, lo, hi))
+        b = barrier.bound(gamma, g, lo, hi)
         norm = math.sqrt(float(g @ g))
         if norm > 0.0:
             np.multiply(g, -1.0 / norm, out=row)

@@ -7,12 +7,17 @@ import functools
 from importlib import resources as _res
 from pathlib import Path
 
+from multiarm_sca.scene.build import Arm
 from multiarm_sca.scene.errors import JointVectorError, MultiarmScaError, SceneError
-from multiarm_sca.scene.scene import Arm, Kinematics, Scene
+from multiarm_sca.scene.joints import LIMIT_TOL, JointLimits
+from multiarm_sca.scene.kinematics import Kinematics
+from multiarm_sca.scene.scene import Scene
 from multiarm_sca.scene.spec import SceneSpec, read_scene_file, spec_from_dict
 
 __all__ = [
+    "LIMIT_TOL",
     "Arm",
+    "JointLimits",
     "JointVectorError",
     "Kinematics",
     "MultiarmScaError",

@@ -161,7 +161,8 @@ def run_episode(
     gt_time = 0.0
     for k in range(n_steps):
         t = k * dt
-        phi = kin.positions(q)
+        kin.update(q)
+        phi = kin.features()
         X = H[k] = kin.task_positions()  # from the same FK pass
         TG[k] = ds.targets(t)
         xdot = ds(X, t)
@@ -185,7 +186,7 @@ def run_episode(
             c = gt.clearance(q)
             ct.append((k + 1) * dt)
             cv.append([c[p] for p in pairs])
-    kin.positions(q)
+    kin.update(q)
     H[n_steps] = kin.task_positions()
     TG[n_steps] = ds.targets(n_steps * dt)
     obstacle_distance = None

@@ -49,8 +49,8 @@ def solve_ik(
     n_arms = len(scene.arms)
     err = np.full(n_arms, np.inf)
     for it in range(max_iter):
-        kin.features_and_jacobian(q)
-        X, J = kin.task()
+        kin.update(q, jacobians=True)
+        X, J = kin.task_positions(), kin.task_jacobians()
         E = np.asarray(targets, dtype=float) - X
         err = np.linalg.norm(E, axis=1)
         if err.max() < tol:

@@ -224,8 +224,8 @@ class ScenarioBuilder:
         sc = self.scene
         kin = sc.kinematics()
         q_seed = _ik_seed(sc, rng)
-        kin.features_and_jacobian(q_seed)
-        X, _ = kin.task()
+        kin.update(q_seed)
+        X = kin.task_positions()
         goal = X.copy()
         goal[: len(hands)] = np.asarray(hands)
         res = solve_ik(sc, q_seed, goal)
@@ -237,8 +237,8 @@ class ScenarioBuilder:
 
     def _reachable(self, q0: np.ndarray, targets: Sequence[TargetTrajectory]) -> bool:
         kin = self.scene.kinematics()
-        kin.features_and_jacobian(q0)
-        X0, _ = kin.task()
+        kin.update(q0)
+        X0 = kin.task_positions()
         check_times = np.linspace(0.0, self.duration, 5)
         for k, tr in enumerate(targets):
             for t in check_times if tr.is_moving else [self.duration]:
@@ -277,16 +277,16 @@ class ScenarioBuilder:
         for _ in range(200):
             if scenario == "random":
                 q_rand = self._random_free(rng)
-                kin.features_and_jacobian(self._random_free(rng))
-                X, _ = kin.task()
+                kin.update(self._random_free(rng))
+                X = kin.task_positions()
                 goals = tuple(TargetTrajectory.constant(x) for x in X.copy())
                 return Episode(scenario, int(seed), q_rand, goals, self.duration)
             starts, targets2, obstacles = self._points(scenario, rng)
             q0 = self._start(starts, rng)
             if q0 is None:
                 continue
-            kin.features_and_jacobian(q0)
-            X, _ = kin.task()
+            kin.update(q0)
+            X = kin.task_positions()
             rest = [TargetTrajectory.constant(x) for x in X[2:].copy()]
             targets = (*targets2, *rest)
             if not self._reachable(q0, targets):

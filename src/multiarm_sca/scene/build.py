@@ -1,0 +1,201 @@
+"""Building the Pinocchio model of a scene: the merged URDFs, the active joints in scene order,
+the locked joints at their fixed values, and the arms."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from multiarm_sca.scene.errors import SceneError
+from multiarm_sca.scene.joints import JointOrder
+from multiarm_sca.scene.spec import SceneSpec
+from multiarm_sca.scene.urdf import SEP, merge_urdfs, prefixed
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One arm of a scene.
+
+    Attributes:
+        name: arm name (``left``).
+        robot: the robot (URDF) it belongs to.
+        joints: its active joint names, unprefixed, in scene order.
+        index: slice of the scene joint vector that holds its joints.
+        task_frame: prefixed name of the frame the controller moves.
+        feature_frames: prefixed names of its key-point frames (empty: chosen automatically).
+    """
+
+    name: str
+    robot: str
+    joints: tuple[str, ...]
+    index: slice
+    task_frame: str
+    feature_frames: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class BuiltModel:
+    """The reduced Pinocchio model of a scene and what identifies its parts.
+
+    Attributes:
+        model, geom_model: the reduced model (inactive joints locked) and its collision
+            geometry (no pairs yet).
+        xml: the merged URDF.
+        meshes: the mesh files of each robot.
+        roots: the root link of each robot.
+        fixed_values: value of every locked 1-DoF joint (prefixed name) [rad or m].
+        arms: the arms in scene order.
+        joint_names: ``arm/joint`` names of q.
+        order: scene order ↔ Pinocchio order.
+        lower, upper, velocity: position [rad or m] and velocity limits of q, scene order.
+        joint_arm: (njoints,) the arm each Pinocchio joint moves with (−1: none).
+    """
+
+    model: pin.Model
+    geom_model: pin.GeometryModel
+    xml: str
+    meshes: dict[str, list[Path]]
+    roots: dict[str, str]
+    fixed_values: dict[str, float]
+    arms: list[Arm]
+    joint_names: list[str]
+    order: JointOrder
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    joint_arm: np.ndarray
+
+
+def build_model(spec: SceneSpec) -> BuiltModel:
+    """Merge the robots of ``spec``, lock every joint that no arm moves, and order q.
+
+    Raises:
+        SceneError: Pinocchio cannot build the merged model, or an arm, joint or fixed value
+            of the spec does not fit it.
+    """
+    xml, meshes, roots = merge_urdfs(spec)
+    try:
+        full = pin.buildModelFromXML(xml)
+        geom_full = pin.buildGeomFromUrdfString(full, xml, pin.GeometryType.COLLISION)
+    except (RuntimeError, ValueError) as exc:
+        raise SceneError(f"Pinocchio cannot build scene '{spec.name}': {exc}") from None
+    active = _active_joints(spec, full)
+    lock, q_ref = _locked_joints(spec, full, active)
+    fixed_values = {
+        full.names[j]: float(q_ref[full.joints[j].idx_q]) for j in lock if full.joints[j].nq == 1
+    }
+    model, geom_model = pin.buildReducedModel(full, geom_full, lock, q_ref)
+
+    joint_names: list[str] = []
+    perm = []
+    arms: list[Arm] = []
+    start = 0
+    for arm in spec.arms:
+        for j in arm.joints:
+            jid = model.getJointId(prefixed(arm.robot, j))
+            perm.append(model.joints[jid].idx_q)
+            joint_names.append(f"{arm.name}{SEP}{j}")
+        arms.append(
+            Arm(
+                name=arm.name,
+                robot=arm.robot,
+                joints=arm.joints,
+                index=slice(start, start + len(arm.joints)),
+                task_frame=prefixed(arm.robot, arm.task_frame),
+                feature_frames=tuple(prefixed(arm.robot, f) for f in arm.feature_frames or ()),
+            )
+        )
+        start += len(arm.joints)
+    assert model.nq == len(active) == model.nv
+    order = JointOrder(np.asarray(perm, dtype=np.intp))
+    lower = model.lowerPositionLimit[order.perm].copy()
+    upper = model.upperPositionLimit[order.perm].copy()
+    velocity = model.velocityLimit[order.perm].copy()
+    if np.any(lower > upper) or not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+        raise SceneError(f"scene '{spec.name}': active joints need finite position limits")
+    return BuiltModel(
+        model=model,
+        geom_model=geom_model,
+        xml=xml,
+        meshes=meshes,
+        roots=roots,
+        fixed_values=fixed_values,
+        arms=arms,
+        joint_names=joint_names,
+        order=order,
+        lower=lower,
+        upper=upper,
+        velocity=velocity,
+        joint_arm=_joint_arms(spec, model),
+    )
+
+
+def _active_joints(spec: SceneSpec, full: pin.Model) -> list[str]:
+    """Prefixed names of the arms' joints, scene order (checked: exist, 1-DoF, listed once)."""
+    robots = {r.name: r for r in spec.robots}
+    active: list[str] = []
+    for arm_spec in spec.arms:
+        for jn in arm_spec.joints:
+            pj = prefixed(arm_spec.robot, jn)
+            if not full.existJointName(pj):
+                raise SceneError(
+                    f"scene '{spec.name}': arm '{arm_spec.name}' has no joint '{jn}' in "
+                    f"{robots[arm_spec.robot].urdf.name}"
+                )
+            jm = full.joints[full.getJointId(pj)]
+            if jm.nq != 1 or jm.nv != 1:
+                raise SceneError(
+                    f"scene '{spec.name}': joint '{jn}' has nq={jm.nq}; only 1-DoF revolute "
+                    "or prismatic joints can be active"
+                )
+            active.append(pj)
+    if len(set(active)) != len(active):
+        raise SceneError(f"scene '{spec.name}': a joint is listed in two arms")
+    return active
+
+
+def _locked_joints(
+    spec: SceneSpec, full: pin.Model, active: list[str]
+) -> tuple[list[int], np.ndarray]:
+    """The joint ids to lock and the configuration they are locked at (the spec's fixed
+    values, clipped to the limits; 0 by default)."""
+    q_ref = pin.neutral(full)
+    fixed_values: dict[str, float] = {}
+    for robot in spec.robots:
+        for jname, value in robot.fixed.items():
+            pj = prefixed(robot.name, jname)
+            if not full.existJointName(pj):
+                raise SceneError(
+                    f"scene '{spec.name}': fixed joint '{jname}' not in robot '{robot.name}'"
+                )
+            if pj in active:
+                raise SceneError(f"scene '{spec.name}': joint '{jname}' is active and fixed")
+            fixed_values[pj] = value
+    lock = []
+    for jid in range(1, full.njoints):
+        jname = full.names[jid]
+        if jname in active:
+            continue
+        lock.append(jid)
+        jm = full.joints[jid]
+        if jm.nq == 1:
+            lo = full.lowerPositionLimit[jm.idx_q]
+            hi = full.upperPositionLimit[jm.idx_q]
+            value = fixed_values.get(jname, 0.0)
+            q_ref[jm.idx_q] = min(max(value, lo), hi) if lo <= hi else value
+    return lock, q_ref
+
+
+def _joint_arms(spec: SceneSpec, model: pin.Model) -> np.ndarray:
+    """(njoints,) the arm index each joint moves with: its own, or its parent's (−1: none)."""
+    joint_arm = np.full(model.njoints, -1, dtype=int)
+    for a, arm in enumerate(spec.arms):
+        for j in arm.joints:
+            joint_arm[model.getJointId(prefixed(arm.robot, j))] = a
+    for jid in range(1, model.njoints):  # propagate down the tree
+        if joint_arm[jid] < 0 and joint_arm[model.parents[jid]] >= 0:
+            joint_arm[jid] = joint_arm[model.parents[jid]]
+    return joint_arm

@@ -1,0 +1,107 @@
+"""The one rule for joint vectors: the right shape, finite, and within the position limits.
+
+Every layer validates q with :class:`JointLimits` (``scene.limits``): the scene's batch
+functions, the Γ evaluators and the controller. The common case (a finite q of the right shape
+inside the limits) is decided with three vectorised operations; anything else gets a
+:class:`~multiarm_sca.scene.errors.JointVectorError` that names the offending joint.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from multiarm_sca.scene.errors import JointVectorError
+
+#: tolerance [rad or m] when checking joint vectors against the position limits
+LIMIT_TOL = 1e-9
+
+
+class JointLimits:
+    """Position limits of the active joints, and the validation of joint vectors.
+
+    Args:
+        scene_name: used in error messages.
+        names: ``arm/joint`` names, scene order.
+        lower, upper: (n,) position limits [rad or m], finite, lower ≤ upper.
+        velocity: (n,) velocity limits [rad/s or m/s].
+    """
+
+    def __init__(
+        self,
+        scene_name: str,
+        names: Sequence[str],
+        lower: np.ndarray,
+        upper: np.ndarray,
+        velocity: np.ndarray,
+    ):
+        self.scene_name = scene_name
+        self.names = list(names)
+        self.lower = np.asarray(lower, dtype=float)
+        self.upper = np.asarray(upper, dtype=float)
+        self.velocity = np.asarray(velocity, dtype=float)
+        self.n = len(self.names)
+        self._shape = (self.n,)
+        self._mid = 0.5 * (self.lower + self.upper)
+        self._half = 0.5 * (self.upper - self.lower) + LIMIT_TOL
+
+    def check(self, q, what: str = "q") -> np.ndarray:
+        """q as a float array (n,), or :class:`JointVectorError` (thread-safe)."""
+        arr = np.asarray(q, dtype=float)
+        if arr.shape == self._shape:
+            if bool(np.all(np.abs(arr - self._mid) <= self._half)):  # NaN compares False
+                return arr
+        else:
+            raise JointVectorError(
+                f"{what} has shape {arr.shape}; scene '{self.scene_name}' needs ({self.n},)", q
+            )
+        self._raise_for_values(arr[None], what)
+        return arr  # not reached
+
+    def check_batch(self, Q, what: str = "Q") -> np.ndarray:
+        """Q as a float array (N, n), or :class:`JointVectorError` naming the row and joint."""
+        arr = np.asarray(Q, dtype=float)
+        if arr.ndim != 2 or arr.shape[1] != self.n:
+            raise JointVectorError(
+                f"{what} has shape {arr.shape}; scene '{self.scene_name}' needs (N, {self.n})", Q
+            )
+        if not bool(np.all(np.abs(arr - self._mid) <= self._half)):
+            self._raise_for_values(arr, what)
+        return arr
+
+    def _raise_for_values(self, arr: np.ndarray, what: str) -> None:
+        bad = ~np.isfinite(arr)
+
+        def row(n: int) -> str:
+            return f" (row {n})" if arr.shape[0] > 1 else ""
+
+        if bad.any():
+            n, k = np.argwhere(bad)[0]
+            raise JointVectorError(
+                f"{what} is not finite: {self.names[k]} = {arr[n, k]}" + row(n), arr
+            )
+        out = (arr < self.lower - LIMIT_TOL) | (arr > self.upper + LIMIT_TOL)
+        n, k = np.argwhere(out)[0]
+        raise JointVectorError(
+            f"{what} outside the joint limits: {self.names[k]} = {arr[n, k]:.6g} not in "
+            f"[{self.lower[k]:.6g}, {self.upper[k]:.6g}]" + row(n),
+            arr,
+        )
+
+
+class JointOrder:
+    """The permutation between the scene's joint order and Pinocchio's.
+
+    Args:
+        perm: (n,) ``perm[k]`` is the Pinocchio configuration index of scene joint k.
+    """
+
+    def __init__(self, perm: np.ndarray):
+        self.perm = np.asarray(perm, dtype=np.intp)
+        self.inverse = np.argsort(self.perm)  # q_pin = q[inverse]
+        self.identity = bool(np.all(self.perm == np.arange(len(self.perm))))
+
+    def to_pinocchio(self, Q: np.ndarray) -> np.ndarray:
+        """Scene-order joint vectors (..., n) in Pinocchio's order (Q itself if the same)."""
+        return Q if self.identity else Q[..., self.inverse]
