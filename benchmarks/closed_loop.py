@@ -43,8 +43,8 @@ def step_costs(scene_name: str, model_path: str, n: int = 400) -> dict[str, floa
     clear: list[float] = []
     q = ep.q0.copy()
     for k in range(n):
-        kin.features_and_jacobian(q)
-        X, _ = kin.task()
+        kin.update(q)
+        X = kin.task_positions()
         t0 = time.perf_counter()
         xd = ds(X, k * 0.002)
         out["ds"].append(time.perf_counter() - t0)
