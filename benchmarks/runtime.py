@@ -16,7 +16,7 @@ from __future__ import annotations
 import argparse
 import platform
 
-from multiarm_sca.commands.bench import (
+from multiarm_sca.bench import (
     benchmark_models,
     format_report,
     machine_note,

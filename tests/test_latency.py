@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pytest
 
-from multiarm_sca.commands.bench import STEP_FIELDS, STEP_LABELS, run_controller, synthetic_model
+from multiarm_sca.bench import STEP_FIELDS, STEP_LABELS, ClosedLoop, synthetic_model
 
 PERIOD_US = 2000.0
 
@@ -16,7 +16,9 @@ PERIOD_US = 2000.0
 @pytest.mark.latency
 def test_control_step_p99_below_the_period(panda_pair):
     model = synthetic_model(panda_pair, 4000)
-    result = run_controller(panda_pair, [model], steps=10000)
+    loop = ClosedLoop(panda_pair, [model], steps=10000)
+    loop.run(10000)
+    result = loop.result()
     print(f"\ncontrol step, panda-pair, 4000 SVs, {10000} steps [µs]")
     for f in STEP_FIELDS:
         s = result["step"][f]

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from _runtime_helpers import synthetic_model_file
+from multiarm_sca.bench import stats_us
 from multiarm_sca.cli import main
-from multiarm_sca.commands.bench import stats_us
 from multiarm_sca.runtime import save_model
 
 
@@ -39,12 +39,14 @@ def test_bench_command_rejects_bad_input(tmp_path, capsys):
 def test_synthetic_benchmark_models_of_both_inputs(panda_pair):
     """The runtime benchmark's synthetic models: exact size, both inputs, and a short closed
     loop of the controller on them is solved at every step."""
-    from multiarm_sca.commands.bench import run_controller, synthetic_model
+    from multiarm_sca.bench import ClosedLoop, synthetic_model
 
     for distances, n_in in ((False, 36), (True, 72)):
         model = synthetic_model(panda_pair, 120, seed=1, distances=distances)
         assert model.n_support == 120 and model.n_features == n_in
         assert len(model.distance_pairs) == (36 if distances else 0)
-        r = run_controller(panda_pair, [model], steps=30)
+        loop = ClosedLoop(panda_pair, [model], steps=30)
+        loop.run(30)
+        r = loop.result()
         assert r["status"] == {"solved": 30}
         assert r["step"]["total"]["n"] == 30

@@ -5,9 +5,7 @@ At each control period ``k`` (``t = k·dt``):
 1. task positions ``X(q)`` (one forward-kinematics pass, no Jacobian), ``ẋ_des = f(X, t)``
    from the episode's DS;
 2. ``q̇ = ctrl.step(q, ẋ_des).qdot`` (wall time of the call recorded as the step latency);
-3. explicit Euler ``q ← clip(q + dt·q̇, lower, upper)`` — the clip to the position limits is
-   applied after every integration step (the controller already bounds q̇ so that the limits
-   hold; the clip only removes round-off);
+3. explicit Euler ``q ← clip(q + dt·q̇, lower, upper)`` (:class:`.stepper.ClosedLoopStepper`);
 4. ground truth at the new q: exact mesh collision check every step, exact minimum inter-arm
    distance (clearance) every ``clearance_every`` steps and at the last step.
 
@@ -26,6 +24,7 @@ import numpy as np
 from multiarm_sca.scene import Scene
 from multiarm_sca.sim.ground_truth import GroundTruth
 from multiarm_sca.sim.scenarios import Episode
+from multiarm_sca.sim.stepper import ClosedLoopStepper
 
 #: distance to the target [m] under which an arm has reached it
 GOAL_TOLERANCE = 0.02
@@ -155,7 +154,7 @@ def run_episode(
     ct: list[float] = []
     cv: list[list[float]] = []
     pairs = scene.arm_pairs
-    lower, upper = scene.lower, scene.upper
+    stepper = ClosedLoopStepper(scene, controller, dt)
     q = episode.q0.astype(float).copy()
     Q[0] = q
     gt_time = 0.0
@@ -166,9 +165,7 @@ def run_episode(
         X = H[k] = kin.task_positions()  # from the same FK pass
         TG[k] = ds.targets(t)
         xdot = ds(X, t)
-        t0 = time.perf_counter()
-        res = controller.step(q, xdot)
-        lat[k] = time.perf_counter() - t0
+        q_next, res, lat[k] = stepper.advance(q, xdot)
         qdot = np.asarray(res.qdot, dtype=float)
         gamma = np.atleast_1d(np.asarray(getattr(res, "gamma", []), dtype=float)).ravel()
         if gamma.size == n_pairs:
@@ -177,8 +174,7 @@ def run_episode(
             G[k] = [m.gamma_from_features(phi) for m in models]
         status.append(_status_name(res.status))
         Qd[k] = qdot
-        q = np.clip(q + dt * qdot, lower, upper)
-        Q[k + 1] = q
+        q = Q[k + 1] = q_next
         t1 = time.perf_counter()
         hit[k] = gt.collided(q)
         gt_time += time.perf_counter() - t1

@@ -2,15 +2,14 @@
 distance of one configuration.
 
 * :meth:`GroundTruth.collided`: the scene's :class:`~multiarm_sca.sampling.CollisionLabeller`
-  with a 1-row batch (coal meshes, dynamic-AABB broad phase; ≈ 20 µs per configuration on
-  panda-pair, measured by ``benchmarks/closed_loop.py``).
+  with a 1-row batch (coal meshes, dynamic-AABB broad phase).
 * :meth:`GroundTruth.clearance`: the exact minimum distance [m] between the geometries of
-  every arm pair. A plain ``computeDistances`` over the 289 mesh pairs of panda-pair costs
-  ≈ 20 ms; here each geometry's bounding sphere (centre ``c``, radius ``r`` of its local AABB)
-  gives the lower bound ``d_ij ≥ ‖c_i − c_j‖ − r_i − r_j``, the pairs are visited in increasing
-  bound order and the search stops once the bound exceeds the best exact distance found, so the
-  result equals the full minimum at a fraction of the cost. For collided configurations the
-  value is ≤ 0 (coal's signed estimate, not a reliable depth).
+  every arm pair. Instead of a distance query for every mesh pair, each geometry's bounding
+  sphere (centre ``c``, radius ``r`` of its local AABB) gives the lower bound
+  ``d_ij ≥ ‖c_i − c_j‖ − r_i − r_j``; the pairs are visited in increasing bound order and the
+  search stops once the bound exceeds the best exact distance found, so the result equals the
+  full minimum at a fraction of the cost. For collided configurations the value is ≤ 0 (coal's
+  signed estimate, not a reliable depth).
 """
 
 from __future__ import annotations
@@ -20,6 +19,7 @@ import pinocchio as pin
 
 from multiarm_sca.sampling import CollisionLabeller
 from multiarm_sca.scene import Scene
+from multiarm_sca.sim.errors import SimulationError
 
 
 class GroundTruth:
@@ -86,3 +86,21 @@ class GroundTruth:
     def min_clearance(self, q: np.ndarray) -> float:
         """Minimum over all arm pairs of :meth:`clearance` [m]."""
         return min(self.clearance(q).values())
+
+    def free_configuration(
+        self, rng: np.random.Generator, clearance: float = 0.0, tries: int = 1000
+    ) -> np.ndarray:
+        """The first uniform random configuration (from ``rng``) that is collision-free with at
+        least ``clearance`` [m] between the arms.
+
+        Raises:
+            SimulationError: none among ``tries`` draws.
+        """
+        sc = self.scene
+        for _ in range(tries):
+            q = rng.uniform(sc.lower, sc.upper)
+            if not self.collided(q) and self.min_clearance(q) >= clearance:
+                return q
+        raise SimulationError(
+            f"no configuration with {clearance} m clearance in {tries} draws (scene '{sc.name}')"
+        )

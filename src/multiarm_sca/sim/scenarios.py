@@ -45,7 +45,7 @@ import pinocchio as pin
 
 from multiarm_sca.runtime.ds import LinearDS, TargetTrajectory, TaskSpaceDS
 from multiarm_sca.scene import Scene
-from multiarm_sca.sim.errors import ScenarioError
+from multiarm_sca.sim.errors import ScenarioError, SimulationError
 from multiarm_sca.sim.ground_truth import GroundTruth
 from multiarm_sca.sim.ik import solve_ik
 
@@ -261,12 +261,10 @@ class ScenarioBuilder:
         return False
 
     def _random_free(self, rng: np.random.Generator) -> np.ndarray:
-        sc = self.scene
-        for _ in range(1000):
-            q = rng.uniform(sc.lower, sc.upper)
-            if not self.gt.collided(q) and self.gt.min_clearance(q) >= START_CLEARANCE:
-                return q
-        raise ScenarioError("no free random configuration found in 1000 draws")
+        try:
+            return self.gt.free_configuration(rng, START_CLEARANCE)
+        except SimulationError as exc:
+            raise ScenarioError(str(exc)) from None
 
     def episode(self, scenario: str, seed: int) -> Episode:
         """The episode of ``scenario`` drawn with ``seed`` (same seed, same episode)."""
