@@ -16,7 +16,7 @@ from multiarm_sca.sampling import (
     open_dataset,
 )
 from multiarm_sca.sampling.store import FORMAT
-from multiarm_sca.scene import load_scene
+from multiarm_sca.scene import SceneError, load_scene
 
 
 @pytest.fixture(scope="module")
@@ -129,7 +129,7 @@ def test_bad_arguments(boxes, tmp_path):
     for n in (0, -3):
         with pytest.raises(SamplingError, match="positive"):
             _gen(boxes, tmp_path / "x.zarr", n=n)
-    with pytest.raises(SamplingError):
+    with pytest.raises(SceneError, match="two different arms"):
         _gen(boxes, tmp_path / "x.zarr", arm_pair=("a", "a"))
     assert not (tmp_path / "x.zarr").exists()
 

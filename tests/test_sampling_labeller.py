@@ -6,8 +6,8 @@ import pinocchio as pin
 import pytest
 
 from _dataset_helpers import BOXES, DATA
-from multiarm_sca.sampling import CollisionLabeller, SamplingError
-from multiarm_sca.scene import JointVectorError, load_scene
+from multiarm_sca.sampling import CollisionLabeller
+from multiarm_sca.scene import JointVectorError, SceneError, load_scene
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +52,7 @@ def test_bad_q_rejected(boxes):
         lab.label(np.array([[0.7, 0.0]]))
     with pytest.raises(JointVectorError):
         lab.label(np.zeros((3, 3)))
-    with pytest.raises(SamplingError):
+    with pytest.raises(SceneError, match="two arms"):
         CollisionLabeller(boxes, arm_pair=("a",))
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from multiarm_sca.commands.arguments import arm_pair
+
 GENERATE_HELP = """\
 Sample joint configurations of a scene, label them collided/free with exact mesh collision
 checks (Pinocchio + coal, broad phase), and write them chunk by chunk to a zarr dataset
@@ -86,6 +88,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--pair",
         metavar="A,B",
+        type=arm_pair,
         default=None,
         help="label only the collision pairs between arms A and B (names or indices)",
     )
@@ -98,13 +101,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     info.add_argument("path", help="dataset directory")
     info.set_defaults(func=_info)
-
-
-def _parse_pair(text: str | None):
-    if text is None:
-        return None
-    parts = [p.strip() for p in text.split(",")]
-    return [int(p) if p.lstrip("-").isdigit() else p for p in parts]
 
 
 def _generate(args: argparse.Namespace) -> int:
@@ -127,7 +123,7 @@ def _generate(args: argparse.Namespace) -> int:
         scheduler=args.scheduler,
         chunk_size=args.chunk_size,
         features=args.features,
-        arm_pair=_parse_pair(args.pair),
+        arm_pair=args.pair,
         n_threads=args.threads,
         progress=not args.quiet,
     )

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from multiarm_sca.commands.arguments import arm_pair
+
 DESCRIPTION = """\
 Train the boundary function Γ(q) = 1 + h(ψ(φ(q))) − offset of one arm pair: a budgeted RBF SVM
 on the standardised model input ψ (all rows, streamed through float32 kernel blocks; at most
@@ -19,13 +21,6 @@ distances between every key point of one arm and every key point of the other (p
 
 Splits: --calibration-fraction and --test-fraction of the rows are held out; the rest trains.
 """
-
-
-def _pair(text: str) -> list[str | int]:
-    parts = [p.strip() for p in text.split(",")]
-    if len(parts) != 2 or not all(parts):
-        raise argparse.ArgumentTypeError(f"expected two arms 'a,b', got '{text}'")
-    return [int(p) if p.isdigit() else p for p in parts]
 
 
 def add_input_argument(p: argparse.ArgumentParser) -> None:
@@ -52,7 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scene", help="scene name or TOML (default: the dataset's scene)")
     p.add_argument(
         "--pair",
-        type=_pair,
+        type=arm_pair,
         help="arm pair 'a,b' (names or indices); needed "
         "for scenes with more than two arms (dataset labels must be for that pair)",
     )

@@ -18,8 +18,9 @@ import numpy as np
 
 from multiarm_sca.learning.errors import TrainingDataError
 from multiarm_sca.scene import load_scene
-from multiarm_sca.scene.distances import no_pairs, with_distances
+from multiarm_sca.scene.distances import no_pairs
 from multiarm_sca.scene.errors import SceneError
+from multiarm_sca.scene.inputs import ModelInput
 from multiarm_sca.scene.scene import Scene
 
 #: names of the model inputs ψ (``--input``): with the inter-arm distances (default), or not
@@ -73,11 +74,7 @@ def resolve_pair(
         dataset_pair: the dataset's ``arm_pair`` attribute (None: labels cover all pairs).
     """
     if pair is not None:
-        if len(pair) != 2:
-            raise TrainingDataError(f"an arm pair needs two arms, got {list(pair)}", source)
-        a, b = sorted(scene.arm_index(p) for p in pair)
-        if a == b:
-            raise TrainingDataError(f"an arm pair needs two different arms, got {list(pair)}")
+        a, b = scene.arm_pair(pair)
     elif dataset_pair is not None:
         a, b = sorted(int(i) for i in dataset_pair)
     elif len(scene.arms) == 2:
@@ -105,9 +102,9 @@ def resolve_pair(
 
 
 def compute_features(scene: Scene, Q: np.ndarray, n_jobs: int = 1) -> np.ndarray:
-    """φ(Q) (N, n_features) float32, in ``n_jobs`` processes for large N (~20 µs/row).
+    """φ(Q) (N, n_features) float32, in ``n_jobs`` processes for large N.
 
-    The scene travels to the workers pickled as its spec and is rebuilt there (~30 ms a task).
+    The scene travels to the workers pickled as its spec and is rebuilt there.
     """
     Q = np.asarray(Q, dtype=np.float64)
     if n_jobs == 1 or Q.shape[0] <= FEATURE_TASK_ROWS:
@@ -191,8 +188,8 @@ def load_pair_data(
     if distances:
         if all_columns:
             raise TrainingDataError("distances are computed for the pair's columns only", src)
-        pairs = scene.distance_pairs([a, b])
-        X = with_distances(X, pairs)
+        psi = ModelInput.for_arms(scene, [a, b], distances=True)
+        X, pairs = psi.from_columns(X), psi.distance_pairs
     return PairData(
         X=X,
         y=y,

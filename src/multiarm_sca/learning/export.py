@@ -58,7 +58,7 @@ def to_model_file(
         "estimator": type(estimator).__name__,
         "training": {k: _plain(v) for k, v in estimator.get_params().items()},
         "package_version": __version__,
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
     }
     meta.update(metadata or {})
     return ModelFile(

@@ -1,4 +1,4 @@
-"""Classification metrics of a boundary function (DESIGN.md names).
+"""Classification metrics of a boundary function (the names used throughout, see docs/design.md).
 
 A configuration is called free when ``Γ = 1 + h − offset > 1``, i.e. ``h > offset``; ``Γ = 1``
 (the boundary itself) counts as collided, the conservative side.
@@ -38,7 +38,7 @@ def classification_metrics(y: np.ndarray, h: np.ndarray, offset: float = 0.0) ->
 
 
 def format_metrics_table(rows: dict[str, dict]) -> str:
-    """A text table: one row per named metric set (e.g. test set), DESIGN.md columns."""
+    """A text table: one row per named metric set (e.g. test set), in the project's column names."""
     head = f"{'set':<28}{'n':>9}{'collided':>10}{'missed_collision':>18}{'false_alarm':>13}"
     head += f"{'accuracy':>10}"
     lines = [head, "-" * len(head)]

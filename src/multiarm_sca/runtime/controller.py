@@ -26,7 +26,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 
@@ -39,7 +39,7 @@ from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult, is_diagonal
 from multiarm_sca.scene import Scene
 
 
-class StepStatus(str, Enum):
+class StepStatus(StrEnum):
     """How the returned velocity was obtained (compare with strings: ``status == "solved"``)."""
 
     SOLVED = "solved"

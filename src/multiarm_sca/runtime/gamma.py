@@ -23,11 +23,9 @@ to the estimator's decision function to rounding, the exact gradient of it) or `
 block in float32: every term of the exponents is of order one (the
 input is centred), the block is half the bytes of float64 and stays in the core's cache
 between control steps, and the exponential runs in float32; the sum of the kernel terms is
-accumulated in float64. Over 3000 random configurations of each model in ``models/`` (1000 to
-4956 support vectors) Γ differed from float64 by a median 5e-7 to 2e-6 and at most 6e-5
-(1.6e-4 for the 300 k-sample model of the closed-loop runs, whose coefficients are larger), and
-∇Γ by at most 1e-4 of its largest component (``benchmarks/precision.py``); the tests bound
-both. Batches (:meth:`GammaModel.gamma_batch`) are always float64.
+accumulated in float64. ``benchmarks/precision.py`` compares the two precisions on model files
+(results in ``docs/results.md``); the tests bound the difference. Batches
+(:meth:`GammaModel.gamma_batch`) are always float64.
 Where float32 could overflow or lose the gradient to cancellation (γ‖x‖² of the query above
 ``_f32_gx2_max``, or a support vector with γ‖xᵢ‖² above ``F32_GX2_MAX``: far outside
 standardised data) the float64 path is used for that call.
@@ -43,7 +41,7 @@ import numpy as np
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.model_file import ModelFile, read_model_file, to_arrays
 from multiarm_sca.scene import Scene
-from multiarm_sca.scene.distances import DistanceMap, no_pairs, with_distances
+from multiarm_sca.scene.inputs import ModelInput
 
 #: rows of the batch evaluated at once in :meth:`GammaModel.gamma_batch`
 BATCH_CHUNK = 2048
@@ -101,18 +99,10 @@ class GammaModel:
         self.path = None if path is None else Path(path)
         self.arms = (str(mf.arms[0]), str(mf.arms[1]))
         _check_scene(scene, mf, self.path, require_spec=path is not None)
-        idx = sorted(scene.arm_index(a) for a in self.arms)
-        self.pair = (idx[0], idx[1])
-        self.columns = np.asarray(mf.feature_columns, dtype=np.intp)
-        self._all_columns = bool(
-            len(self.columns) == scene.n_features
-            and np.array_equal(self.columns, np.arange(scene.n_features))
-        )
-        self.distance_pairs = np.asarray(mf.distance_pairs, dtype=np.intp).reshape(-1, 2)
-        self._n_in = len(self.columns)
-        self._dist = (
-            DistanceMap(self.distance_pairs, self._n_in) if len(self.distance_pairs) else None
-        )
+        self.pair = scene.arm_pair(self.arms)
+        self.input = ModelInput(mf.feature_columns, mf.distance_pairs, scene.n_features)
+        self.columns = self.input.columns
+        self.distance_pairs = self.input.distance_pairs
         self.joint_index = np.concatenate(
             [np.arange(scene.n_active)[scene.arms[a].index] for a in self.pair]
         )
@@ -148,16 +138,12 @@ class GammaModel:
         # buffers
         self._d1 = np.ones(self.n_features + 1)  # [ψ − μ; 1]
         self._x1 = np.ones(self.n_features + 1, dtype=np.float32)  # the same in float32
-        self._psi = np.empty(self.n_features)
         self._w = np.empty(self.n_support)
         self._w32 = np.empty(self.n_support, dtype=np.float32)
         self._g32 = np.empty(self.n_features + 1, dtype=np.float32)
         self._d = self._d1[:-1]  # ψ − μ
         self._v = np.empty(self.n_features)
         self._gphi = np.empty(self.n_features)
-        # views of ψ and ∂h/∂ψ: the key points, then the distances
-        self._psi_points, self._psi_dist = self._psi[: self._n_in], self._psi[self._n_in :]
-        self._g_points, self._g_dist = self._gphi[: self._n_in], self._gphi[self._n_in :]
         self._grad = np.zeros(scene.n_active)
         self._kin = scene.kinematics()
         self._check_q = scene.limits.check
@@ -191,9 +177,8 @@ class GammaModel:
         feature columns to ``scene.feature_columns(arms)``, mean to 0 and scale to 1; with
         ``distances`` ψ appends the inter-arm key-point distances (``scene.distance_pairs``)."""
         arms = arms or (scene.arms[0].name, scene.arms[1].name)
-        cols = scene.feature_columns(list(arms))
-        pairs = scene.distance_pairs(list(arms)) if distances else no_pairs()
-        n = len(cols) + len(pairs)
+        psi = ModelInput.for_arms(scene, arms, distances)
+        n = psi.n_features
         mf = ModelFile(
             support_vectors=np.asarray(support_vectors, dtype=float),
             coef=np.asarray(coef, dtype=float),
@@ -202,8 +187,8 @@ class GammaModel:
             offset=float(offset),
             feature_mean=np.zeros(n) if feature_mean is None else feature_mean,
             feature_scale=np.ones(n) if feature_scale is None else feature_scale,
-            feature_columns=cols,
-            distance_pairs=pairs,
+            feature_columns=psi.columns,
+            distance_pairs=psi.distance_pairs,
             arms=(str(arms[0]), str(arms[1])),
             scene_fingerprint=scene.fingerprint,
             metadata={"scene": scene.name, "feature_spec": scene.feature_spec()},
@@ -257,15 +242,6 @@ class GammaModel:
             return *self._weights32(gx2), True
         return *self._weights(gx2), False
 
-    def _input(self, phi: np.ndarray) -> np.ndarray:
-        """ψ(φ_c) (n_feat,) from the scene's φ (a buffer when distances are appended)."""
-        phi_c = phi if self._all_columns else phi[self.columns]
-        if self._dist is None:
-            return phi_c
-        self._psi_points[...] = phi_c
-        self._dist.values(phi_c, self._psi_dist)
-        return self._psi
-
     def _use_f32(self, precision: str | None) -> bool:
         p = self.precision if precision is None else precision
         if p == "float32":
@@ -277,7 +253,7 @@ class GammaModel:
     def gamma_from_features(self, phi: np.ndarray, precision: str | None = None) -> float:
         """Γ from the full scene feature vector φ (n_features of the scene,), in ``precision``
         (default: the model's)."""
-        f, S, _ = self._kernel(self._input(phi), precision)
+        f, S, _ = self._kernel(self.input.value(phi), precision)
         return self._const + f * S
 
     def gamma_and_grad_from_features(
@@ -300,7 +276,7 @@ class GammaModel:
             (Γ, ∇Γ) with ∇Γ = ∂Γ/∂q in scene order [1/rad or 1/m], zero on the joints of arms
             the model does not cover.
         """
-        f, S, f32 = self._kernel(self._input(phi), precision)
+        f, S, f32 = self._kernel(self.input.value(phi), precision)
         g = self._gphi
         # ∂h/∂ψ = f·(Aᵀ(σ·w) − 2γ S v), v = (ψ − μ)/s²; f is applied to ∇Γ at the end
         if f32:
@@ -313,10 +289,9 @@ class GammaModel:
             w *= self._sign
             np.dot(self._AT, w, out=g)
             g -= (2.0 * self._rbf_gamma * S) * self._v
-        if self._dist is not None:  # chain rule through the distances: ∂h/∂φ_c
-            g = self._dist.pullback(self._g_dist, self._g_points)
+        g = self.input.pullback(g)  # chain rule through the distances: ∂h/∂φ_c
         grad = self._grad if out is None else out
-        np.dot(g, jac if self._all_columns else jac[self.columns], out=grad)
+        np.dot(g, self.input.restrict(jac), out=grad)
         grad *= f
         return self._const + f * S, grad
 
@@ -350,10 +325,7 @@ class GammaModel:
         F = np.asarray(F, dtype=float)
         out = np.empty(F.shape[0])
         for start in range(0, F.shape[0], BATCH_CHUNK):
-            Fc = F[start : start + BATCH_CHUNK]
-            Fc = Fc if self._all_columns else Fc[:, self.columns]
-            if self._dist is not None:
-                Fc = with_distances(Fc, self.distance_pairs)
+            Fc = self.input.batch(F[start : start + BATCH_CHUNK])
             D = Fc - self._mean
             E = D @ self._AT
             E += self._T64[-1]

@@ -161,16 +161,14 @@ def to_arrays(model: ModelFile, path: str | Path | None = None) -> dict[str, np.
         }
     except (TypeError, ValueError) as exc:
         raise ModelFormatError(path, f"cannot convert a field to its array type: {exc}") from None
-    validate_arrays(arrays, path, check_sum=False)
+    validate_arrays(arrays, path)
     arrays["checksum"] = np.array(model_checksum(arrays))
     return arrays
 
 
-def validate_arrays(
-    arrays: Mapping[str, np.ndarray], path: str | Path | None = None, check_sum: bool = True
-) -> None:
-    """Check keys, dtypes, shapes, values and (``check_sum``) the checksum; raise
-    :class:`ModelFormatError` naming the first problem."""
+def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = None) -> None:
+    """Check keys, dtypes, shapes and values (a ``checksum`` may be present; see
+    :func:`verify_checksum`); raise :class:`ModelFormatError` naming the first problem."""
 
     def fail(problem: str) -> None:
         raise ModelFormatError(path, problem)
@@ -180,7 +178,7 @@ def validate_arrays(
     if a_version is not None and a_version.dtype.kind in "iu" and a_version.ndim == 0:
         version = int(a_version)
     schema = {k: v for k, v in _SCHEMA.items() if version >= 2 or k not in _NEW_IN_V2}
-    expected = set(schema) | ({"checksum"} if check_sum else set())
+    expected = set(schema)
     missing = sorted(expected - set(arrays))
     if missing:
         fail(f"missing key(s) {', '.join(missing)}")
@@ -244,20 +242,30 @@ def validate_arrays(
         fail(f"'metadata' is not valid JSON: {exc}")
     if not isinstance(meta, dict):
         fail("'metadata' must be a JSON object")
-    if check_sum:
-        c = arrays["checksum"]
-        if c.dtype.kind != "U" or c.ndim != 0:
-            fail(f"'checksum' has dtype {c.dtype} and shape {c.shape}, expected a str scalar")
-        actual = model_checksum(arrays)
-        if str(c) != actual:
-            fail(
-                f"checksum mismatch (stored {str(c)[:12]}…, content {actual[:12]}…): corrupted file"
-            )
 
 
-def from_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = None) -> ModelFile:
-    """Validate stored arrays and build the :class:`ModelFile`."""
+def verify_checksum(arrays: Mapping[str, np.ndarray], path: str | Path | None = None) -> None:
+    """The stored ``checksum`` is a string equal to :func:`model_checksum` of the other arrays,
+    or :class:`ModelFormatError`."""
+    if "checksum" not in arrays:
+        raise ModelFormatError(path, "missing key(s) checksum")
+    c = arrays["checksum"]
+    if c.dtype.kind != "U" or c.ndim != 0:
+        raise ModelFormatError(
+            path, f"'checksum' has dtype {c.dtype} and shape {c.shape}, expected a str scalar"
+        )
+    actual = model_checksum(arrays)
+    if str(c) != actual:
+        raise ModelFormatError(
+            path,
+            f"checksum mismatch (stored {str(c)[:12]}…, content {actual[:12]}…): corrupted file",
+        )
+
+
+def parse_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = None) -> ModelFile:
+    """Validate stored arrays (fields and checksum) and build the :class:`ModelFile`."""
     validate_arrays(arrays, path)
+    verify_checksum(arrays, path)
     arms = arrays["arms"]
     return ModelFile(
         support_vectors=np.array(arrays["support_vectors"]),
@@ -313,4 +321,4 @@ def read_model_file(path: str | Path) -> ModelFile:
         raise ModelFormatError(path, f"cannot read without pickle: {exc}") from None
     except (OSError, zipfile.BadZipFile, EOFError) as exc:
         raise ModelFormatError(path, f"not a readable .npz archive: {exc}") from None
-    return from_arrays(arrays, path)
+    return parse_arrays(arrays, path)

@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 
 from multiarm_sca.sampling.errors import SamplingError
-from multiarm_sca.sampling.labeller import arm_pair_key, labels_of
+from multiarm_sca.sampling.labeller import labels_of
 from multiarm_sca.scene import Scene
 
 
@@ -69,7 +69,7 @@ class FclLabeller:
         self.scene = scene
         pairs = np.asarray(scene.collision_pairs, dtype=np.intp)
         if arm_pair is not None:
-            pairs = pairs[scene.pair_collision_indices[arm_pair_key(scene, arm_pair)]]
+            pairs = pairs[scene.pair_collision_indices[scene.arm_pair(arm_pair)]]
         self._pi, self._pj = pairs[:, 0], pairs[:, 1]
         self._objects = []
         centres, radii = [], []

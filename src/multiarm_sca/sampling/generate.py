@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from multiarm_sca.sampling.errors import DatasetError, SamplingError
-from multiarm_sca.sampling.labeller import CollisionLabeller, arm_pair_key
+from multiarm_sca.sampling.labeller import CollisionLabeller
 from multiarm_sca.sampling.sampler import Sampler, chunk_rng
 from multiarm_sca.sampling.store import (
     DatasetWriter,
@@ -227,7 +227,7 @@ def generate_dataset(
     workers = int(workers or os.cpu_count() or 1)
     if workers < 1 or n_threads < 1:
         raise SamplingError(f"workers and threads must be >= 1, got {workers} and {n_threads}")
-    pair = None if arm_pair is None else arm_pair_key(scene, arm_pair)
+    pair = None if arm_pair is None else scene.arm_pair(arm_pair)
     out = Path(out)
     attrs = dataset_attributes(
         scene,

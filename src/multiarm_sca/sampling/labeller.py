@@ -36,23 +36,13 @@ def pair_geometry_model(scene: Scene, arm_pair: Sequence[int | str] | None) -> p
     """
     if arm_pair is None:
         return scene.geom_model
-    key = arm_pair_key(scene, arm_pair)
+    key = scene.arm_pair(arm_pair)
     gm = scene.geom_model.copy()
     gm.removeAllCollisionPairs()
     for k in scene.pair_collision_indices[key]:
         i, j = scene.collision_pairs[int(k)]
         gm.addCollisionPair(pin.CollisionPair(i, j))
     return gm
-
-
-def arm_pair_key(scene: Scene, arm_pair: Sequence[int | str]) -> tuple[int, int]:
-    """``(a, b)`` with ``a < b`` arm indices for arm indices or names; raises on a bad pair."""
-    if len(arm_pair) != 2:
-        raise SamplingError(f"an arm pair needs two arms, got {list(arm_pair)}")
-    a, b = sorted(scene.arm_index(x) for x in arm_pair)
-    if (a, b) not in scene.pair_collision_indices:
-        raise SamplingError(f"scene '{scene.name}' has no arm pair {list(arm_pair)}")
-    return a, b
 
 
 class CollisionLabeller:
@@ -86,7 +76,7 @@ class CollisionLabeller:
         self.n_threads = int(os.cpu_count() or 1) if n_threads is None else int(n_threads)
         if self.n_threads < 1:
             raise SamplingError(f"n_threads must be >= 1, got {n_threads}")
-        self.arm_pair = None if arm_pair is None else arm_pair_key(scene, arm_pair)
+        self.arm_pair = None if arm_pair is None else scene.arm_pair(arm_pair)
         self.geom_model = pair_geometry_model(scene, arm_pair)
         self._pool = pin.BroadPhaseManagerPool_DynamicAABBTreeCollisionManager(
             scene.model, self.geom_model, self.n_threads

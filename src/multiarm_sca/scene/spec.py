@@ -31,11 +31,10 @@ Arms appear in the order given; the active joint vector q is the concatenation o
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-import tomllib
 
 from multiarm_sca.scene.errors import SceneError
 

@@ -86,8 +86,8 @@ class ModulatedDS:
             moving away from an obstacle.
 
     ``evaluate(X, t)`` is the batched call; with the product combination, a single point (or
-    a few points with few obstacles) is evaluated on Python floats instead, which costs about
-    a third of the numpy path there (same formulas; the tests check both agree to 1e-12).
+    a few points with few obstacles) is evaluated on Python floats instead, where numpy's
+    per-call overhead would dominate (same formulas; the tests check both agree to 1e-12).
     Obstacle states can be changed between calls (``set_state``, attributes) at no cost.
     """
 
