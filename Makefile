@@ -30,6 +30,14 @@ format: $(STAMP)
 	$(BIN)/ruff format src tests benchmarks
 	$(BIN)/ruff check --fix src tests benchmarks
 
+# The comparison tables of benchmarks/ at their quick sizes (minutes); the full runs and their
+# commands are in docs/results.md. BENCH_ARGS="" runs them at full size.
+BENCH_ARGS ?= --quick
+bench: $(STAMP)
+	$(BIN)/python benchmarks/labelling.py $(BENCH_ARGS)
+	$(BIN)/python benchmarks/runtime.py $(BENCH_ARGS)
+	$(BIN)/python benchmarks/modulation.py $(BENCH_ARGS)
+
 latency: $(STAMP)
 	$(BIN)/python -m pytest -q -m latency -s
 
