@@ -31,18 +31,18 @@ TESTS = {
 def run_one(cfg: dict) -> dict:
     """One fit + calibration + test-set metrics (runs in the worker process)."""
     from multiarm_sca.learning.baseline import SubsampleSVC
-    from multiarm_sca.learning.data import input_name, load_pair_data
+    from multiarm_sca.learning.data import DataRequest, input_name, load_pair_data
     from multiarm_sca.learning.evaluation import evaluate_models
     from multiarm_sca.learning.metrics import classification_metrics
     from multiarm_sca.learning.workflow import default_gamma, train_pair_model
 
     t0 = time.perf_counter()
-    data = load_pair_data(
-        cfg["dataset"],
+    request = DataRequest(
         max_points=cfg["n"],
+        columns=cfg.get("input", input_name(False)),
         allow_incomplete=cfg["allow_incomplete"],
-        distances=cfg.get("input", input_name(False)) == input_name(True),
     )
+    data = load_pair_data(cfg["dataset"], request=request)
     load_s = time.perf_counter() - t0
     gamma = cfg["gamma"] or default_gamma(data.X.shape[1])  # the same γ for both methods
     est = None

@@ -9,7 +9,12 @@ import pytest
 from _learning_helpers import balanced_4k  # noqa: F401 (fixture)
 from multiarm_sca.learning import BudgetedSVC
 from multiarm_sca.learning.baseline import SubsampleSVC
-from multiarm_sca.learning.data import compute_features, load_pair_data, resolve_pair
+from multiarm_sca.learning.data import (
+    DataRequest,
+    compute_features,
+    load_pair_data,
+    resolve_pair,
+)
 from multiarm_sca.learning.errors import LearningError, TrainingDataError
 from multiarm_sca.learning.export import export_model
 from multiarm_sca.runtime import load_model
@@ -20,7 +25,7 @@ from multiarm_sca.scene import load_scene
 
 @pytest.fixture(scope="module")
 def pair_data(balanced_4k):  # noqa: F811
-    return load_pair_data(balanced_4k, with_q=True)
+    return load_pair_data(balanced_4k, request=DataRequest(columns="points", with_q=True))
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +54,7 @@ def test_loaded_model_gamma_equals_estimator(fitted, pair_data, tmp_path, rng):
 def test_distance_input_model_round_trips_to_1e9(balanced_4k, tmp_path, rng):  # noqa: F811
     """ψ = key points + inter-arm distances: the runtime computes the distances itself from q
     and gives the estimator's Γ to 1e-9, with a gradient that matches finite differences."""
-    data = load_pair_data(balanced_4k, with_q=True, distances=True)
+    data = load_pair_data(balanced_4k, request=DataRequest(with_q=True))
     scene = data.scene
     assert data.X.shape[1] == 36 + 36 and data.distance_pairs.shape == (36, 2)
     est = BudgetedSVC(budget=80, gamma=0.015, C=10.0, n_init=1500, random_state=0)

@@ -94,7 +94,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
-    from multiarm_sca.learning.data import input_name, load_pair_data
+    from multiarm_sca.learning.data import DataRequest, load_pair_data
     from multiarm_sca.learning.errors import TrainingDataError
     from multiarm_sca.learning.metrics import format_metrics_table
     from multiarm_sca.learning.workflow import train_pair_model
@@ -103,14 +103,10 @@ def _train(args: argparse.Namespace) -> int:
         raise TrainingDataError(f"--budget must be >= 1, got {args.budget}")
     if (args.gamma is not None and args.gamma <= 0) or (args.C is not None and args.C <= 0):
         raise TrainingDataError("--gamma and --C must be > 0")
-    data = load_pair_data(
-        args.dataset,
-        args.scene,
-        args.pair,
-        args.max_points,
-        n_jobs=args.jobs,
-        distances=args.input == input_name(True),
+    request = DataRequest(
+        pair=args.pair, max_points=args.max_points, columns=args.input, n_jobs=args.jobs
     )
+    data = load_pair_data(args.dataset, args.scene, request)
     n_col = int((data.y < 0).sum())
     print(
         f"dataset {args.dataset}: {data.X.shape[0]} rows ({n_col} collided), "

@@ -118,25 +118,50 @@ def compute_features(scene: Scene, Q: np.ndarray, n_jobs: int = 1) -> np.ndarray
     return np.concatenate([p.astype(np.float32) for p in parts])
 
 
-def load_pair_data(
-    path: str | Path,
-    scene: Scene | str | None = None,
-    pair: Sequence[int | str] | None = None,
-    max_points: int | None = None,
-    with_q: bool = False,
-    n_jobs: int = 1,
-    all_columns: bool = False,
-    allow_incomplete: bool = False,
-    distances: bool = False,
-) -> PairData:
-    """Read (the first ``max_points`` rows of) a complete dataset for one arm pair.
+#: ``DataRequest.columns`` of every column of the scene's φ (what the runtime's
+#: ``gamma_batch_from_features`` takes), besides the model inputs of :data:`INPUTS`
+SCENE_COLUMNS = "scene"
 
-    With ``all_columns`` X holds every column of ``scene.features()`` (what the runtime's
-    ``gamma_batch_from_features`` takes) instead of the pair's columns. With
-    ``allow_incomplete`` a dataset still being generated is read too: only its finished
-    chunks (``attrs['completed_chunks']``). With ``distances`` (pair columns only) X is the
-    model input ψ: the pair's key points, then the distances between every key point of one
-    arm and every key point of the other (``scene.distance_pairs``, computed in float64).
+
+@dataclass(frozen=True)
+class DataRequest:
+    """What :func:`load_pair_data` reads.
+
+    Attributes:
+        pair: the arm pair (indices or names); None: the dataset's pair, or the only pair.
+        max_points: read at most this many rows (the first ones); None: all.
+        columns: ``"points+distances"`` (ψ: the pair's key points, then the distances between
+            every key point of one arm and every key point of the other), ``"points"`` (the
+            pair's key points), or ``"scene"`` (every column of the scene's φ).
+        with_q: also return the joint vectors.
+        allow_incomplete: read a dataset still being generated (its finished chunks only).
+        n_jobs: processes that compute the features when the dataset has none stored.
+    """
+
+    pair: Sequence[int | str] | None = None
+    max_points: int | None = None
+    columns: str = INPUTS[0]
+    with_q: bool = False
+    allow_incomplete: bool = False
+    n_jobs: int = 1
+
+    def __post_init__(self) -> None:
+        if self.columns not in (*INPUTS, SCENE_COLUMNS):
+            raise TrainingDataError(
+                f"columns must be one of {', '.join((*INPUTS, SCENE_COLUMNS))}, "
+                f"got {self.columns!r}"
+            )
+
+
+def load_pair_data(
+    path: str | Path, scene: Scene | str | None = None, request: DataRequest | None = None
+) -> PairData:
+    """Read (the first ``request.max_points`` rows of) a complete dataset for one arm pair.
+
+    Args:
+        path: the dataset directory.
+        scene: the scene, its name or TOML path (None: the one the dataset names).
+        request: what to read (default :class:`DataRequest`: ψ with distances).
 
     Raises:
         DatasetError: missing, incomplete or corrupted dataset, or made for another scene.
@@ -144,7 +169,8 @@ def load_pair_data(
     """
     from multiarm_sca.sampling import open_dataset
 
-    ds = open_dataset(path, allow_incomplete=allow_incomplete)
+    req = request or DataRequest()
+    ds = open_dataset(path, allow_incomplete=req.allow_incomplete)
     src = str(path)
     chunk = int(ds.attrs["chunk_size"])
     done = set(range(-(-ds.n // chunk))) if ds.complete else set(ds.attrs["completed_chunks"])
@@ -158,14 +184,16 @@ def load_pair_data(
                 f"cannot load its scene '{name}' ({exc}); pass --scene", src
             ) from None
     ds.check_scene(scene)
-    a, b = resolve_pair(scene, pair, ds.attrs.get("arm_pair"), src)
+    a, b = resolve_pair(scene, req.pair, ds.attrs.get("arm_pair"), src)
     arms = (scene.arms[a].name, scene.arms[b].name)
+    all_columns = req.columns == SCENE_COLUMNS
     cols = np.arange(scene.n_features) if all_columns else scene.feature_columns([a, b])
-    n = n_done if max_points is None else min(n_done, int(max_points))
+    n = n_done if req.max_points is None else min(n_done, int(req.max_points))
     all_cols = np.array_equal(cols, np.arange(scene.n_features))
     has_features = ds.attrs.get("features")
     X = np.empty((n, cols.size), dtype=np.float32) if has_features else None
     y = np.empty(n, dtype=np.int8)
+    with_q = req.with_q
     Q = np.empty((n, scene.n_active), dtype=np.float32) if (with_q or not has_features) else None
     start = 0
     for c, (q, lab, feat) in enumerate(ds.iter_chunks(chunk)):
@@ -182,12 +210,10 @@ def load_pair_data(
         start += k
     if X is None:
         assert Q is not None
-        F = compute_features(scene, Q, n_jobs)
+        F = compute_features(scene, Q, req.n_jobs)
         X = F if all_cols else np.ascontiguousarray(F[:, cols])
     pairs = no_pairs()
-    if distances:
-        if all_columns:
-            raise TrainingDataError("distances are computed for the pair's columns only", src)
+    if req.columns == INPUTS[0]:
         psi = ModelInput.for_arms(scene, [a, b], distances=True)
         X, pairs = psi.from_columns(X), psi.distance_pairs
     return PairData(

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from multiarm_sca.learning.calibration import offset_curve
-from multiarm_sca.learning.data import load_pair_data
+from multiarm_sca.learning.data import SCENE_COLUMNS, DataRequest, load_pair_data
 from multiarm_sca.learning.metrics import classification_metrics, format_metrics_table
 
 
@@ -112,7 +112,8 @@ def evaluate_models(
         scene = load_scene(scene or read_model_file(models[0]).metadata.get("scene", "panda-pair"))
     loaded = [(str(p), load_model(p, scene)) for p in models]
     pair = [scene.arm_index(a) for a in loaded[0][1].arms]
-    data = [load_pair_data(d, scene, pair, max_points, all_columns=True) for d in datasets]
+    request = DataRequest(pair=pair, max_points=max_points, columns=SCENE_COLUMNS)
+    data = [load_pair_data(d, scene, request) for d in datasets]
     results = []
     for path, model in loaded:
         res = ModelResult(
