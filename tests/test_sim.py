@@ -10,7 +10,7 @@ from multiarm_sca.cli import main
 from multiarm_sca.runtime import SelfCollisionController, load_model
 from multiarm_sca.sampling import CollisionLabeller
 from multiarm_sca.sim import ADVERSARIAL, SCENARIOS, GroundTruth, ScenarioBuilder, run_episode
-from multiarm_sca.sim.episode import EpisodeRecord, summarize
+from multiarm_sca.sim.episode import EpisodeRecord, EpisodeSettings, summarize
 from multiarm_sca.sim.errors import ScenarioError
 from multiarm_sca.sim.ik import solve_ik
 from multiarm_sca.sim.metrics import aggregate, format_table, metrics_table
@@ -118,8 +118,9 @@ def test_closed_loop_small_model_never_collides(panda_pair, builder, small_model
         ep = builder.episode(scenario, 0)
         for sca, ctrl in ((True, with_sca), (False, without)):
             rec = run_episode(
-                panda_pair, ctrl, ep, sca=sca, models=[model], ground_truth=gt, clearance_every=50
-            )
+                panda_pair, ctrl, ep, EpisodeSettings(clearance_every=50), sca=sca,
+                models=[model], ground_truth=gt,
+            )  # fmt: skip
             out[sca].append(rec)
     for rec in out[True]:
         assert not rec.collided.any(), f"{rec.scenario}: contact at t={rec.summary}"

@@ -73,6 +73,22 @@ class EpisodeRecord:
     summary: dict = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class EpisodeSettings:
+    """How an episode is run.
+
+    Attributes:
+        dt: control period [s].
+        clearance_every: period of the exact clearance recording [steps].
+        gain, max_speed: the DS gain A = gain·I [1/s] and speed cap [m/s].
+    """
+
+    dt: float = 0.002
+    clearance_every: int = CLEARANCE_EVERY
+    gain: float = 3.0
+    max_speed: float = 0.3
+
+
 def _status_name(status: object) -> str:
     name = getattr(status, "name", None)
     return str(name if name is not None else status).lower()
@@ -115,13 +131,11 @@ def run_episode(
     scene: Scene,
     controller,
     episode: Episode,
-    dt: float = 0.002,
+    settings: EpisodeSettings | None = None,
+    *,
     sca: bool = True,
     models: Sequence = (),
-    clearance_every: int = CLEARANCE_EVERY,
     ground_truth: GroundTruth | None = None,
-    gain: float = 3.0,
-    max_speed: float = 0.3,
 ) -> EpisodeRecord:
     """Run one episode in closed loop and record it.
 
@@ -130,16 +144,16 @@ def run_episode(
         controller: object with ``step(q, xdot_des)`` returning ``qdot``, ``status``,
             ``gamma`` (e.g. :class:`~multiarm_sca.runtime.SelfCollisionController`).
         episode: the episode (start, targets, time limit, obstacles).
-        dt: control period [s].
-        sca: whether the controller enforces the collision constraint (recorded only).
+        settings: period, clearance recording and DS (default :class:`EpisodeSettings`).
+        sca: whether the controller enforces the collision constraint (a label in the record).
         models: Γ models (one per arm pair) evaluated along the run when the controller does
             not report Γ (``--no-sca``), so Γ can be plotted for both runs.
-        clearance_every: period of the exact clearance recording [steps].
         ground_truth: reusable :class:`GroundTruth` of the scene.
-        gain, max_speed: the DS gain A = gain·I [1/s] and speed cap [m/s].
     """
+    settings = settings or EpisodeSettings()
+    dt, clearance_every = settings.dt, settings.clearance_every
     gt = ground_truth or GroundTruth(scene)
-    ds = episode.make_ds(gain=gain, max_speed=max_speed)
+    ds = episode.make_ds(gain=settings.gain, max_speed=settings.max_speed)
     kin = scene.kinematics()
     n_steps = round(episode.duration / dt)
     n, n_arms, n_pairs = scene.n_active, len(scene.arms), len(scene.arm_pairs)

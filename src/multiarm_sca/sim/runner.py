@@ -13,32 +13,25 @@ from pathlib import Path
 
 import numpy as np
 
-from multiarm_sca.sim.episode import CLEARANCE_EVERY, EpisodeRecord, run_episode
+from multiarm_sca.sim.episode import EpisodeRecord, EpisodeSettings, run_episode
 from multiarm_sca.sim.errors import SimulationError
 from multiarm_sca.sim.scenarios import DURATION, ScenarioBuilder
 
 
-@dataclass(frozen=True)
-class RunSettings:
-    """What every episode of a run shares.
+@dataclass(frozen=True, kw_only=True)
+class RunSettings(EpisodeSettings):
+    """What every episode of a run shares: the :class:`EpisodeSettings`, and
 
     Attributes:
         scene: scene name or TOML path.
         models: Γ model files, one per arm pair (may be empty only with ``sca=False``).
-        dt: control period [s].
         duration: episode time limit [s].
-        clearance_every: clearance recording period [steps].
-        gain, max_speed: DS gain [1/s] and speed cap [m/s].
-        controller_options: extra keyword arguments of the controller.
+        controller_options: settings of the controller (fields of ``ControllerSettings``).
     """
 
     scene: str
     models: tuple[str, ...] = ()
-    dt: float = 0.002
     duration: float = DURATION
-    clearance_every: int = CLEARANCE_EVERY
-    gain: float = 3.0
-    max_speed: float = 0.3
     controller_options: dict = field(default_factory=dict)
 
 
@@ -79,13 +72,10 @@ def _run_chunk(
             scene,
             ctrls[sca],
             builder.episode(scenario, seed),
-            dt=settings.dt,
+            settings,
             sca=sca,
             models=models,
-            clearance_every=settings.clearance_every,
             ground_truth=builder.gt,
-            gain=settings.gain,
-            max_speed=settings.max_speed,
         )
         rec.summary["ground_truth_us"] = 1e6 * rec.ground_truth_time / max(len(rec.t), 1)
         out.append((rec.summary, rec if (scenario, seed, sca) in keep else None))
