@@ -31,6 +31,7 @@ from multiarm_sca.runtime.model_file import (
     save_model,
 )
 from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp
+from multiarm_sca.runtime.settings import ControllerSettings
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
 
 __all__ = [
@@ -39,6 +40,7 @@ __all__ = [
     "ClearanceModelFile",
     "ControlQP",
     "ControllerError",
+    "ControllerSettings",
     "DenseQPSolver",
     "GammaModel",
     "ModelFile",

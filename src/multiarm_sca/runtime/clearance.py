@@ -27,7 +27,6 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from multiarm_sca.runtime.checks import JointChecker
 from multiarm_sca.runtime.clearance_file import N_INPUTS, ClearanceModelFile, to_arrays
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.scene import Scene
@@ -110,13 +109,13 @@ class ClearanceModel:
                 if s > 0:
                     jm = model.joints[s]
                     self._mask[b, jm.idx_v : jm.idx_v + jm.nv] = 1.0
-        self._perm = scene._perm if not scene._identity else None
+        self._perm = None if scene.order.identity else scene.order.perm
         # −[p]× = Σ_c p_c G_c (Levi-Civita): P @ G reshaped to (3n, 3) stacks −[p_k]×
         G = np.zeros((3, 3, 3))
         for c, a, b in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
             G[c, a, b], G[c, b, a] = 1.0, -1.0
         self._G = G.reshape(3, 9)
-        self._check_q = JointChecker(scene)
+        self._check_q = scene.limits.check
 
     @classmethod
     def from_model_file(cls, scene: Scene, model_file: ClearanceModelFile) -> ClearanceModel:

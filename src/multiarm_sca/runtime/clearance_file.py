@@ -147,7 +147,7 @@ def validate_arrays(
 ) -> None:
     """Check keys, dtypes, shapes, values and (``check_sum``) the checksum of a clearance
     model; raise :class:`ModelFormatError` naming the first problem."""
-    from multiarm_sca.runtime.model_file import FORMAT, model_checksum
+    from multiarm_sca.runtime.model_file import FORMAT
 
     def fail(problem: str) -> None:
         raise ModelFormatError(path, problem)
@@ -229,14 +229,9 @@ def validate_arrays(
     if not isinstance(meta, dict):
         fail("'metadata' must be a JSON object")
     if check_sum:
-        c = arrays["checksum"]
-        if c.dtype.kind != "U" or c.ndim != 0:
-            fail(f"'checksum' has dtype {c.dtype} and shape {c.shape}, expected a str scalar")
-        actual = model_checksum(arrays)
-        if str(c) != actual:
-            fail(
-                f"checksum mismatch (stored {str(c)[:12]}…, content {actual[:12]}…): corrupted file"
-            )
+        from multiarm_sca.runtime.model_file import verify_checksum
+
+        verify_checksum(arrays, path)
 
 
 def from_arrays(

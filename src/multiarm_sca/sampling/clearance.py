@@ -28,7 +28,6 @@ import numpy as np
 import pinocchio as pin
 
 from multiarm_sca.sampling.errors import SamplingError
-from multiarm_sca.sampling.labeller import arm_pair_key
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.bodies import geometry_vertices, joint_placements
 
@@ -60,7 +59,7 @@ class ClearanceLabeller:
     ):
         self.scene = scene
         self.cap = check_cap(cap)
-        self.arm_pair = None if arm_pair is None else arm_pair_key(scene, arm_pair)
+        self.arm_pair = None if arm_pair is None else scene.arm_pair(arm_pair)
         pairs = np.asarray(scene.collision_pairs, dtype=np.intp)
         if self.arm_pair is not None:
             pairs = pairs[scene.pair_collision_indices[self.arm_pair]]

@@ -45,7 +45,7 @@ import pinocchio as pin
 
 from multiarm_sca.runtime.ds import LinearDS, TargetTrajectory, TaskSpaceDS
 from multiarm_sca.scene import Scene
-from multiarm_sca.sim.errors import ScenarioError
+from multiarm_sca.sim.errors import ScenarioError, SimulationError
 from multiarm_sca.sim.ground_truth import GroundTruth
 from multiarm_sca.sim.ik import solve_ik
 
@@ -224,8 +224,8 @@ class ScenarioBuilder:
         sc = self.scene
         kin = sc.kinematics()
         q_seed = _ik_seed(sc, rng)
-        kin.features_and_jacobian(q_seed)
-        X, _ = kin.task()
+        kin.update(q_seed)
+        X = kin.task_positions()
         goal = X.copy()
         goal[: len(hands)] = np.asarray(hands)
         res = solve_ik(sc, q_seed, goal)
@@ -237,8 +237,8 @@ class ScenarioBuilder:
 
     def _reachable(self, q0: np.ndarray, targets: Sequence[TargetTrajectory]) -> bool:
         kin = self.scene.kinematics()
-        kin.features_and_jacobian(q0)
-        X0, _ = kin.task()
+        kin.update(q0)
+        X0 = kin.task_positions()
         check_times = np.linspace(0.0, self.duration, 5)
         for k, tr in enumerate(targets):
             for t in check_times if tr.is_moving else [self.duration]:
@@ -261,12 +261,10 @@ class ScenarioBuilder:
         return False
 
     def _random_free(self, rng: np.random.Generator) -> np.ndarray:
-        sc = self.scene
-        for _ in range(1000):
-            q = rng.uniform(sc.lower, sc.upper)
-            if not self.gt.collided(q) and self.gt.min_clearance(q) >= START_CLEARANCE:
-                return q
-        raise ScenarioError("no free random configuration found in 1000 draws")
+        try:
+            return self.gt.free_configuration(rng, START_CLEARANCE)
+        except SimulationError as exc:
+            raise ScenarioError(str(exc)) from None
 
     def episode(self, scenario: str, seed: int) -> Episode:
         """The episode of ``scenario`` drawn with ``seed`` (same seed, same episode)."""
@@ -277,16 +275,16 @@ class ScenarioBuilder:
         for _ in range(200):
             if scenario == "random":
                 q_rand = self._random_free(rng)
-                kin.features_and_jacobian(self._random_free(rng))
-                X, _ = kin.task()
+                kin.update(self._random_free(rng))
+                X = kin.task_positions()
                 goals = tuple(TargetTrajectory.constant(x) for x in X.copy())
                 return Episode(scenario, int(seed), q_rand, goals, self.duration)
             starts, targets2, obstacles = self._points(scenario, rng)
             q0 = self._start(starts, rng)
             if q0 is None:
                 continue
-            kin.features_and_jacobian(q0)
-            X, _ = kin.task()
+            kin.update(q0)
+            X = kin.task_positions()
             rest = [TargetTrajectory.constant(x) for x in X[2:].copy()]
             targets = (*targets2, *rest)
             if not self._reachable(q0, targets):
