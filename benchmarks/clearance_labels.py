@@ -50,9 +50,13 @@ def main() -> None:
     from joblib import Parallel, delayed
 
     lab = ClearanceLabeller(scene, cap=CAP)
-    print(f"panda-pair, {len(scene.collision_pairs)} geometry pairs, cap {CAP} m, "
-          f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}")
-    print(f"{'set':<13} {'method':<34} {'configs':>8} {'time [s]':>9} {'labels/s':>9} {'x loop':>7}")
+    print(
+        f"panda-pair, {len(scene.collision_pairs)} geometry pairs, cap {CAP} m, "
+        f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}"
+    )
+    print(
+        f"{'set':<13} {'method':<34} {'configs':>8} {'time [s]':>9} {'labels/s':>9} {'x loop':>7}"
+    )
     for name, Q in sets.items():
         t0 = time.perf_counter()
         ref = plain_clearance(scene, Q[:n_plain], cap=CAP)
@@ -75,8 +79,10 @@ def main() -> None:
         ):
             print(f"{name:<13} {method:<34} {n:>8} {n * t:>9.2f} {1 / t:>9.0f} {t_plain / t:>7.1f}")
         near = float(np.mean((mine >= 0) & (mine <= 0.05)))
-        print(f"{name:<13} (fraction with clearance 0-50 mm: {near:.3f}; agree with the loop "
-              f"on all {n_plain})")
+        print(
+            f"{name:<13} (fraction with clearance 0-50 mm: {near:.3f}; agree with the loop "
+            f"on all {n_plain})"
+        )
 
 
 if __name__ == "__main__":

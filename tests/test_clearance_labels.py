@@ -17,7 +17,6 @@ from multiarm_sca.sampling import (
     UniformSampler,
     generate_dataset,
     make_chunk,
-    open_dataset,
     plain_clearance,
 )
 from multiarm_sca.sampling.fcl_labeller import build_fcl_geometry
@@ -79,8 +78,12 @@ def test_labels_agree_with_python_fcl(panda_pair, near_panda):
         pin.updateGeometryPlacements(panda_pair.model, data, panda_pair.geom_model, gd, q)
         best = np.inf
         for i, j in panda_pair.collision_pairs:
-            a = fcl.CollisionObject(objs[i], fcl.Transform(gd.oMg[i].rotation, gd.oMg[i].translation))
-            b = fcl.CollisionObject(objs[j], fcl.Transform(gd.oMg[j].rotation, gd.oMg[j].translation))
+            a = fcl.CollisionObject(
+                objs[i], fcl.Transform(gd.oMg[i].rotation, gd.oMg[i].translation)
+            )
+            b = fcl.CollisionObject(
+                objs[j], fcl.Transform(gd.oMg[j].rotation, gd.oMg[j].translation)
+            )
             best = min(best, fcl.distance(a, b))
         assert abs(min(best, 0.2) - c) < 1e-5
         checked += 1
@@ -126,7 +129,7 @@ def test_store_round_trip_and_resume(boxes, tmp_path):
     meta.write_text(json.dumps(doc))
     (part / "clearance" / "c" / "1").write_bytes(b"garbage")
     (part / "clearance" / "c" / "2").unlink()
-    with pytest.raises(DatasetError, match="clearance cap 0.25, not 0.2"):
+    with pytest.raises(DatasetError, match=r"clearance cap 0\.25, not 0\.2"):
         _gen(boxes, part, resume=True)
     with pytest.raises(DatasetError, match="--clearance"):
         _gen(boxes, part, resume=True, clearance=False)

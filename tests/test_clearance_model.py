@@ -86,9 +86,16 @@ def test_fitted_model_is_better_than_its_capsules(model, fitted, data, panda_pai
     m = clearance_metrics(pred, clr[:200], 0.01)
     capsule_only = fitted.model_file.weights.copy()
     mf = fitted.model_file
-    mf0 = type(mf)(**{**mf.__dict__, "weights": np.zeros_like(capsule_only),
-                      "residual_bounds": np.zeros_like(mf.residual_bounds)})
-    m0 = clearance_metrics(ClearanceModel(panda_pair, mf0).clearance_batch(Q[:200]), clr[:200], 0.01)
+    mf0 = type(mf)(
+        **{
+            **mf.__dict__,
+            "weights": np.zeros_like(capsule_only),
+            "residual_bounds": np.zeros_like(mf.residual_bounds),
+        }
+    )
+    m0 = clearance_metrics(
+        ClearanceModel(panda_pair, mf0).clearance_batch(Q[:200]), clr[:200], 0.01
+    )
     assert m["near_clearance_mae_mm"] < 0.5 * m0["near_clearance_mae_mm"]
 
 
@@ -113,9 +120,16 @@ def test_export_round_trip(tmp_path, panda_pair, fitted, data):
 def test_a_gamma_file_is_not_a_clearance_model(tmp_path, panda_pair):
     cols = panda_pair.feature_columns(["left", "right"])
     mf = ModelFile(
-        support_vectors=np.ones((2, len(cols))), coef=np.ones(2), rbf_gamma=0.5, bias=0.0,
-        offset=0.0, feature_mean=np.zeros(len(cols)), feature_scale=np.ones(len(cols)),
-        feature_columns=cols, arms=("left", "right"), scene_fingerprint=panda_pair.fingerprint,
+        support_vectors=np.ones((2, len(cols))),
+        coef=np.ones(2),
+        rbf_gamma=0.5,
+        bias=0.0,
+        offset=0.0,
+        feature_mean=np.zeros(len(cols)),
+        feature_scale=np.ones(len(cols)),
+        feature_columns=cols,
+        arms=("left", "right"),
+        scene_fingerprint=panda_pair.fingerprint,
         metadata={"feature_spec": panda_pair.feature_spec()},
     )
     path = save_model(tmp_path / "g.npz", mf)
@@ -167,7 +181,10 @@ def _raw(path):
         (lambda a: a.update(offset=np.array(-0.1)), "'offset' must be ≥ 0"),
         (lambda a: a.update(body_radius=a["body_radius"][:-1]), "'body_radius' has shape"),
         (lambda a: a.update(kind=np.array("other")), "unknown model kind"),
-        (lambda a: a.update(format_version=np.array(2, dtype=np.int64)), "needs format version ≥ 3"),
+        (
+            lambda a: a.update(format_version=np.array(2, dtype=np.int64)),
+            "needs format version ≥ 3",
+        ),
         (lambda a: a.update(metadata=np.array("[1]")), "JSON object"),
     ],
 )

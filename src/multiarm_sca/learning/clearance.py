@@ -145,8 +145,8 @@ def fit_pair(
     pick = rng.choice(pool, size=min(M, len(pool)), replace=False)
     C = np.zeros((M, N_INPUTS))
     C[: len(pick)] = Z[pick]
-    A = np.zeros((M + N_INPUTS + 1,) * 2)
-    b = np.zeros(M + N_INPUTS + 1)
+    A: np.ndarray = np.zeros((M + N_INPUTS + 1,) * 2)
+    b: np.ndarray = np.zeros(M + N_INPUTS + 1)
     wt = np.where(near, 1.0, 0.3)
     for start in range(0, n, 20000):
         F = _design(Z[start : start + 20000], C, gamma)
@@ -187,7 +187,9 @@ def fit_clearance(
 ) -> ClearanceFit:
     """Fit the per-pair residuals on configurations Q (N, n_active) of the arm pair."""
     if n_basis < 1:
-        raise TrainingDataError(f"the number of basis functions per pair must be ≥ 1, got {n_basis}")
+        raise TrainingDataError(
+            f"the number of basis functions per pair must be ≥ 1, got {n_basis}"
+        )
     a, b = sorted(scene.arm_index(x) for x in arms)
     bodies = scene_bodies(scene)
     pairs = body_pairs(scene, bodies, (a, b))
@@ -197,9 +199,7 @@ def fit_clearance(
     targets = body_pair_targets(scene, Q, cap, (a, b), pairs, n_jobs=n_jobs)
     t_targets = time.perf_counter() - t0
     t0 = time.perf_counter()
-    inp = pair_inputs(
-        scene, Q, bodies.segments, bodies.radius, bodies.points, bodies.joint, pairs
-    )
+    inp = pair_inputs(scene, Q, bodies.segments, bodies.radius, bodies.points, bodies.joint, pairs)
     rng = np.random.default_rng(seed)
     P = len(pairs)
     centres = np.zeros((P, n_basis, N_INPUTS))
@@ -217,7 +217,9 @@ def fit_clearance(
             inp.x[rows, k], y, near, n_basis, gamma, ridge, rng
         )
         if verbose and rows.sum():
-            print(f"  pair {bodies.names[pairs[k, 0]]}-{bodies.names[pairs[k, 1]]}: {rows.sum()} rows")
+            print(
+                f"  pair {bodies.names[pairs[k, 0]]}-{bodies.names[pairs[k, 1]]}: {rows.sum()} rows"
+            )
     seconds = time.perf_counter() - t0
     mf = ClearanceModelFile(
         body_joint=bodies.joint.astype(np.int64),
@@ -268,12 +270,14 @@ def clearance_metrics(predicted: np.ndarray, true: np.ndarray, margin: float) ->
     near = (true >= NEAR_BAND[0]) & (true <= NEAR_BAND[1])
     kept = predicted >= margin
     return {
-        "n": int(len(true)),
+        "n": len(true),
         "n_near": int(near.sum()),
         "clearance_mae_mm": float(err.mean()) if len(err) else float("nan"),
         "clearance_p99_mm": float(np.percentile(err, 99)) if len(err) else float("nan"),
         "near_clearance_mae_mm": float(err[near].mean()) if near.any() else float("nan"),
-        "near_clearance_p99_mm": float(np.percentile(err[near], 99)) if near.any() else float("nan"),
+        "near_clearance_p99_mm": float(np.percentile(err[near], 99))
+        if near.any()
+        else float("nan"),
         "missed_at_margin": float((true[kept] <= 0).mean()) if kept.any() else 0.0,
         "n_at_margin": int(kept.sum()),
         "margin_m": float(margin),
@@ -319,13 +323,15 @@ def train_clearance_model(
         if list(ds.attrs["arm_pair"]) != want:
             raise TrainingDataError(f"dataset labels are for arm pair {ds.attrs['arm_pair']}")
     if not 0.0 < calibration_fraction < 1.0:
-        raise TrainingDataError(f"calibration fraction must be in (0, 1), got {calibration_fraction}")
+        raise TrainingDataError(
+            f"calibration fraction must be in (0, 1), got {calibration_fraction}"
+        )
     n = ds.n if max_points is None else min(ds.n, int(max_points))
     Q = np.asarray(ds.q[:n], dtype=float)
     clr = np.asarray(ds.clearance[:n], dtype=float)  # type: ignore[index]
     cap = float(ds.attrs["clearance_cap"])
     perm = np.random.default_rng(seed).permutation(n)
-    n_cal = int(round(calibration_fraction * n))
+    n_cal = round(calibration_fraction * n)
     cal, train = perm[:n_cal], perm[n_cal:]
     fit = fit_clearance(
         scene, Q[train], arms, cap=cap, n_basis=n_basis, gamma=gamma, n_jobs=n_jobs, seed=seed
@@ -335,15 +341,22 @@ def train_clearance_model(
     model = ClearanceModel(scene, mf)
     pred = model.clearance_batch(Q[cal])
     before = clearance_metrics(pred, clr[cal], margin)
-    offset = calibration_offset(pred, clr[cal], margin, calibrate_target) if calibrate_target else 0.0
+    offset = (
+        calibration_offset(pred, clr[cal], margin, calibrate_target) if calibrate_target else 0.0
+    )
     mf.offset = offset
     after = clearance_metrics(np.minimum(pred - offset, cap), clr[cal], margin)
-    fit.calibration = {"offset_m": offset, "target": calibrate_target, "before": before, "after": after}
+    fit.calibration = {
+        "offset_m": offset,
+        "target": calibrate_target,
+        "before": before,
+        "after": after,
+    }
     mf.metadata.update(
         {
             "training": {
                 "dataset": str(dataset),
-                "rows_configurations": int(len(train)),
+                "rows_configurations": len(train),
                 "rows_pairs": int(fit.n_rows),
                 "n_basis_per_pair": int(n_basis),
                 "rbf_gamma": float(gamma),
@@ -394,12 +407,17 @@ class ClearanceReport:
         for model, sets in self.values.items():
             stem = "clearance_scatter" + ("" if len(self.values) == 1 else f"_{Path(model).stem}")
             named = {Path(k).name: v for k, v in sets.items()}
-            out.append(plot_clearance_scatter(Path(folder) / f"{stem}.png", named, self.margins[model]))
+            out.append(
+                plot_clearance_scatter(Path(folder) / f"{stem}.png", named, self.margins[model])
+            )
         return out
 
 
 def evaluate_clearance_models(
-    models: list[str], datasets: list[str], scene_name: str | None = None, max_points: int | None = None
+    models: list[str],
+    datasets: list[str],
+    scene_name: str | None = None,
+    max_points: int | None = None,
 ) -> ClearanceReport:
     """d̂ of each model (the runtime's evaluator) against the stored exact clearance of each
     dataset: errors on the near-surface band and on all rows, missed_at_margin."""

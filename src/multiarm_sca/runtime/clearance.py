@@ -12,7 +12,7 @@ smallest ``c_k + r_hi,k``; the residual is clipped to ``[r_lo, r_hi]``); the min
 gradient is that of the minimising pair (a hard minimum: exact wherever one pair is the
 minimum and its capsules' closest points are unique)::
 
-    ∂c_k/∂q = nᵀ (J_j(w_j) − J_i(w_i))                       (w: closest points, n = unit(w_j − w_i))
+    ∂c_k/∂q = nᵀ (J_j(w_j) − J_i(w_i))        (w: closest points, n = unit(w_j − w_i))
     ∂x_l/∂q = R_iᵀ (J_j(P_l) − J_i(P_l))                     (P_l: key point l of body j)
     ∂d̂/∂q  = ∂c_k/∂q + Σ ∂r_k/∂x · ∂x/∂q
 
@@ -69,7 +69,9 @@ class ClearanceModel:
 
     kind = "clearance"
 
-    def __init__(self, scene: Scene, model_file: ClearanceModelFile, path: str | Path | None = None):
+    def __init__(
+        self, scene: Scene, model_file: ClearanceModelFile, path: str | Path | None = None
+    ):
         mf = model_file
         self.scene = scene
         self.model_file = mf

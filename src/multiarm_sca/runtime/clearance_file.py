@@ -105,7 +105,12 @@ class ClearanceModelFile:
 
 def to_arrays(model: ClearanceModelFile, path: str | Path | None = None) -> dict[str, np.ndarray]:
     """The stored arrays of ``model`` (validated, with checksum)."""
-    from multiarm_sca.runtime.model_file import FORMAT, FORMAT_VERSION, _json_default, model_checksum
+    from multiarm_sca.runtime.model_file import (
+        FORMAT,
+        FORMAT_VERSION,
+        _json_default,
+        model_checksum,
+    )
 
     try:
         metadata = json.dumps(dict(model.metadata), sort_keys=True, default=_json_default)
@@ -177,11 +182,12 @@ def validate_arrays(
     n_b = arrays["body_joint"].shape[0]
     if n_b == 0:
         fail("'body_joint' is empty: a clearance model needs bodies")
-    for name, shape in (
+    body_shapes: tuple[tuple[str, tuple[int, ...]], ...] = (
         ("body_segments", (n_b, 2, 3)),
         ("body_radius", (n_b,)),
         ("body_points", (n_b, 4, 3)),
-    ):
+    )
+    for name, shape in body_shapes:
         if arrays[name].shape != shape:
             fail(f"'{name}' has shape {arrays[name].shape}, expected {shape}")
     if np.any(arrays["body_joint"] < 0):
@@ -198,12 +204,13 @@ def validate_arrays(
     if cen.shape[0] != n_p or cen.shape[2] != N_INPUTS:
         fail(f"'centres' has shape {cen.shape}, expected ({n_p}, M, {N_INPUTS})")
     m = cen.shape[1]
-    for name, shape in (
+    shapes: tuple[tuple[str, tuple[int, ...]], ...] = (
         ("weights", (n_p, m + N_INPUTS + 1)),
         ("input_mean", (n_p, N_INPUTS)),
         ("input_scale", (n_p, N_INPUTS)),
         ("residual_bounds", (n_p, 2)),
-    ):
+    )
+    for name, shape in shapes:
         if arrays[name].shape != shape:
             fail(f"'{name}' has shape {arrays[name].shape}, expected {shape}")
     if np.any(arrays["input_scale"] <= 0):

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from multiarm_sca.runtime.errors import ModelFormatError
-from multiarm_sca.runtime.model_file import ModelFile, read_model_file, to_arrays
+from multiarm_sca.runtime.model_file import ModelFile, to_arrays
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.inputs import ModelInput
 

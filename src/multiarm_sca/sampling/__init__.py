@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from multiarm_sca.sampling.balanced import BalancedSampler
-from multiarm_sca.sampling.clearance import DEFAULT_CAP, ClearanceLabeller, plain_clearance
 from multiarm_sca.sampling.boundary import BoundarySampler, bisect_boundary
+from multiarm_sca.sampling.clearance import DEFAULT_CAP, ClearanceLabeller, plain_clearance
 from multiarm_sca.sampling.errors import DatasetError, SamplingError
 from multiarm_sca.sampling.fcl_labeller import FclLabeller
 from multiarm_sca.sampling.generate import generate_dataset, make_chunk

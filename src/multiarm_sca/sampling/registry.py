@@ -17,7 +17,8 @@ SAMPLERS: dict[str, type[Sampler]] = {
 
 
 def make_sampler(name: str, **settings: Any) -> Sampler:
-    """A sampler by name (``uniform``, ``balanced``, ``boundary``, ``near-surface``) with its settings."""
+    """A sampler by name (``uniform``, ``balanced``, ``boundary``, ``near-surface``) with its
+    settings."""
     if name not in SAMPLERS:
         raise SamplingError(f"unknown sampler '{name}' (samplers: {', '.join(SAMPLERS)})")
     try:

@@ -62,16 +62,15 @@ def geometry_vertices(geometry) -> np.ndarray:
         pts = geometry.vertices() if kind.startswith("BVHModel") else geometry.points()
         return np.asarray(pts, dtype=float).reshape(-1, 3).copy()
     if kind == "Box":
-        h = np.asarray(geometry.halfSide, dtype=float)
         signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)])
-        return signs * h
+        return signs * np.asarray(geometry.halfSide, dtype=float)
     if kind in ("Sphere", "Cylinder", "Capsule"):
         r = float(geometry.radius)
         h = 0.0 if kind == "Sphere" else float(geometry.halfLength)
         ang = np.linspace(0.0, 2 * np.pi, 16, endpoint=False)
         ring = np.stack([r * np.cos(ang), r * np.sin(ang), np.zeros_like(ang)], axis=1)
         z = np.array([-h, h]) if kind != "Sphere" else np.array([0.0])
-        pts = [ring + [0.0, 0.0, zz] for zz in z]
+        pts = [ring + np.array([0.0, 0.0, zz]) for zz in z]
         if kind != "Cylinder":
             pts.append(np.array([[0.0, 0.0, z.min() - r], [0.0, 0.0, z.max() + r]]))
         return np.vstack(pts)
