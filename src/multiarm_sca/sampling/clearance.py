@@ -89,7 +89,6 @@ class ClearanceLabeller:
         self._geom_data = gm.createData()
         self._views = joint_placements(scene.model, self._data)
         self._request = coal.DistanceRequest()
-        self._result = coal.DistanceResult()
 
     # ------------------------------------------------------------------ pieces
     def _place(self, q_pin: np.ndarray) -> np.ndarray:
@@ -108,8 +107,9 @@ class ClearanceLabeller:
         return np.linalg.norm(world[i] - world[j], axis=1) - self._reach
 
     def _distance(self, a, b, i: int, j: int) -> float:
-        res = self._result
-        res.clear()
+        # a fresh result each time: a reused one carries GJK state from the previous query,
+        # which changes the last digits with the order of the queries
+        res = coal.DistanceResult()
         oMg = self._geom_data.oMg
         coal.distance(a, oMg[i], b, oMg[j], self._request, res)
         return float(res.min_distance)
