@@ -25,7 +25,7 @@ Splits: --calibration-fraction and --test-fraction of the rows are held out; the
 `dataset generate --clearance`, best with --sampler near-surface): per pair of bodies of the
 two arms, a capsule distance plus a ridge-regressed RBF residual in the pose of one body in
 the frame of the other; d̂ is their minimum. --budget is then the total number of basis
-functions, split evenly over the body pairs (--preset quick|paper|smoke takes the budget of
+functions, split over the body pairs by how often each is near contact (--preset quick|paper|smoke takes the budget of
 that pipeline preset: 1000, 3000, 100). The calibration offset makes at most
 --calibrate-target of the held-out calibration configurations predicted at or above
 --margin [m] be in contact.
@@ -219,8 +219,10 @@ def _train_clearance(args: argparse.Namespace) -> int:
     mf = fit.model_file
     c = fit.calibration
     print(
-        f"clearance model {path}: {mf.n_pairs} body pairs x {mf.n_basis} basis functions "
-        f"(budget {budget}), {mf.n_parameters} parameters, {fit.n_rows} pair rows; "
+        f"clearance model {path}: {mf.n_pairs} body pairs, "
+        f"{int((mf.weights[:, : mf.n_basis] != 0).sum())} basis functions (budget {budget}, "
+        f"at most {mf.n_basis} per pair), {mf.n_parameters} stored parameters, "
+        f"{fit.n_rows} pair rows; "
         f"targets {fit.target_seconds:.1f} s, fit {fit.fit_seconds:.1f} s"
     )
     b0, b1 = c["before"], c["after"]

@@ -161,6 +161,22 @@ def fit_pair(
     return C, w, mu, sd, (float(y.min()) - margin, float(y.max()) + margin)
 
 
+def allocate_basis(n_near: np.ndarray, total: int) -> np.ndarray:
+    """Basis functions per pair (P,) for a total budget: proportional to the square root of
+    each pair's near-contact rows (pairs that are often the closest get more), at most four
+    times the mean, at least one where a pair has near rows, none where it has none."""
+    n_near = np.asarray(n_near, dtype=float)
+    P = len(n_near)
+    if P == 0 or n_near.sum() == 0:
+        return np.ones(P, dtype=int)
+    share = np.sqrt(n_near)
+    raw = total * share / share.sum()
+    raw = np.minimum(raw, 4.0 * total / P)
+    sizes = np.floor(raw).astype(int)
+    sizes[(n_near > 0) & (sizes < 1)] = 1
+    return sizes
+
+
 @dataclass
 class ClearanceFit:
     """A fitted clearance model and what was measured while fitting."""
@@ -185,10 +201,11 @@ def fit_clearance(
     seed: int = 0,
     verbose: bool = False,
 ) -> ClearanceFit:
-    """Fit the per-pair residuals on configurations Q (N, n_active) of the arm pair."""
+    """Fit the per-pair residuals on configurations Q (N, n_active) of the arm pair, with
+    ``n_basis`` basis functions per pair on average (:func:`allocate_basis`)."""
     if n_basis < 1:
         raise TrainingDataError(
-            f"the number of basis functions per pair must be ≥ 1, got {n_basis}"
+            f"the mean number of basis functions per pair must be ≥ 1, got {n_basis}"
         )
     a, b = sorted(scene.arm_index(x) for x in arms)
     bodies = scene_bodies(scene)
@@ -202,23 +219,31 @@ def fit_clearance(
     inp = pair_inputs(scene, Q, bodies.segments, bodies.radius, bodies.points, bodies.joint, pairs)
     rng = np.random.default_rng(seed)
     P = len(pairs)
-    centres = np.zeros((P, n_basis, N_INPUTS))
-    weights = np.zeros((P, n_basis + N_INPUTS + 1))
+    rows_of = [(inp.cap_d[:, k] < cap) & (targets[:, k] < cap) for k in range(P)]
+    near_of = [targets[r, k] < NEAR_BAND[1] + 0.01 for k, r in enumerate(rows_of)]
+    sizes = allocate_basis(np.array([n.sum() for n in near_of]), n_basis * P)
+    M = int(max(1, sizes.max()))
+    centres = np.zeros((P, M, N_INPUTS))
+    weights = np.zeros((P, M + N_INPUTS + 1))
     mean = np.zeros((P, N_INPUTS))
     scale = np.ones((P, N_INPUTS))
     bounds = np.zeros((P, 2))
     n_rows = 0
     for k in range(P):
-        rows = (inp.cap_d[:, k] < cap) & (targets[:, k] < cap)
+        rows, near = rows_of[k], near_of[k]
         y = targets[rows, k] - inp.cap_d[rows, k]
         n_rows += int(rows.sum())
-        near = targets[rows, k] < NEAR_BAND[1] + 0.01
-        centres[k], weights[k], mean[k], scale[k], bounds[k] = fit_pair(
-            inp.x[rows, k], y, near, n_basis, gamma, ridge, rng
+        mk = int(max(1, sizes[k]))
+        C, w, mean[k], scale[k], bounds[k] = fit_pair(
+            inp.x[rows, k], y, near, mk, gamma, ridge, rng
         )
+        centres[k, :mk] = C
+        weights[k, :mk] = w[:mk]  # basis weights; padded basis functions have weight 0
+        weights[k, M:] = w[mk:]  # linear part and constant
         if verbose and rows.sum():
             print(
-                f"  pair {bodies.names[pairs[k, 0]]}-{bodies.names[pairs[k, 1]]}: {rows.sum()} rows"
+                f"  pair {bodies.names[pairs[k, 0]]}-{bodies.names[pairs[k, 1]]}: "
+                f"{rows.sum()} rows, {mk} basis functions"
             )
     seconds = time.perf_counter() - t0
     mf = ClearanceModelFile(
@@ -358,7 +383,8 @@ def train_clearance_model(
                 "dataset": str(dataset),
                 "rows_configurations": len(train),
                 "rows_pairs": int(fit.n_rows),
-                "n_basis_per_pair": int(n_basis),
+                "n_basis_mean_per_pair": int(n_basis),
+                "n_basis_total": int((mf.weights[:, : mf.n_basis] != 0).sum()),
                 "rbf_gamma": float(gamma),
                 "seed": int(seed),
                 "fit_seconds": fit.fit_seconds,
@@ -394,6 +420,14 @@ class ClearanceReport:
                     f"{m['near_clearance_mae_mm']:>9.2f} {m['near_clearance_p99_mm']:>9.2f} "
                     f"{m['clearance_mae_mm']:>7.2f} {m['clearance_p99_mm']:>7.2f} "
                     f"{m['missed_at_margin']:>9.5f}"
+                )
+        for model, per in self.metrics.items():
+            for name, m in per.items():
+                lines.append(
+                    f"{Path(model).name} on {Path(name).name} without its offset "
+                    f"{m['offset_mm']:.2f} mm: near MAE {m['uncalibrated_near_clearance_mae_mm']:.2f}"
+                    f", near p99 {m['uncalibrated_near_clearance_p99_mm']:.2f}, missed@m "
+                    f"{m['uncalibrated_missed_at_margin']:.5f}"
                 )
         lines.append("(errors in mm; near: true clearance 0–50 mm; missed@m: in contact among")
         lines.append(" those predicted at or above the model's margin)")
@@ -444,6 +478,12 @@ def evaluate_clearance_models(
             n = ds.n if max_points is None else min(ds.n, int(max_points))
             true = np.minimum(np.asarray(ds.clearance[:n], dtype=float), model.cap)  # type: ignore[index]
             pred = model.clearance_batch(np.asarray(ds.q[:n], dtype=float))
-            metrics[mp][dp] = clearance_metrics(pred, true, model.margin)
+            m = clearance_metrics(pred, true, model.margin)
+            # the same without the calibration offset (the regression's own error)
+            raw = clearance_metrics(np.minimum(pred + model.offset, model.cap), true, model.margin)
+            for key in ("near_clearance_mae_mm", "near_clearance_p99_mm", "missed_at_margin"):
+                m[f"uncalibrated_{key}"] = raw[key]
+            m["offset_mm"] = 1e3 * model.offset
+            metrics[mp][dp] = m
             values[mp][dp] = (true, pred)
     return ClearanceReport(metrics, values, margins)
