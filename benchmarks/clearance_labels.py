@@ -68,7 +68,9 @@ def main() -> None:
         t0 = time.perf_counter()
         parts = Parallel(n_jobs=2)(delayed(_label_chunk)(c) for c in np.array_split(Q, 8))
         t_two = (time.perf_counter() - t0) / len(Q)
-        np.testing.assert_array_equal(np.concatenate(parts), mine)
+        # the worker processes build their own scene; coal's GJK can differ in the last
+        # digits (1e-12 m) between processes
+        np.testing.assert_allclose(np.concatenate(parts), mine, rtol=0, atol=1e-9)
         free = ref > 0
         assert np.allclose(mine[:n_plain][free], ref[free], rtol=0, atol=1e-9)
         assert np.array_equal(mine[:n_plain] <= 0, ref <= 0)
