@@ -35,6 +35,11 @@ from multiarm_sca.scene.bodies import joint_placements
 _EPS = 1e-12
 
 
+def _unit(x: np.ndarray) -> np.ndarray:
+    """x clamped to [0, 1] (cheaper than np.clip on small arrays)."""
+    return np.minimum(np.maximum(x, 0.0), 1.0)
+
+
 def segment_closest(
     a0: np.ndarray, a1: np.ndarray, b0: np.ndarray, b1: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -47,9 +52,9 @@ def segment_closest(
     c = np.einsum("...i,...i->...", d1, r)
     b = np.einsum("...i,...i->...", d1, d2)
     den = a * e - b * b
-    s = np.where(den > _EPS, np.clip((b * f - c * e) / np.maximum(den, _EPS), 0.0, 1.0), 0.0)
-    t = np.clip((b * s + f) / np.maximum(e, _EPS), 0.0, 1.0)
-    s = np.clip((b * t - c) / np.maximum(a, _EPS), 0.0, 1.0)
+    s = np.where(den > _EPS, _unit((b * f - c * e) / np.maximum(den, _EPS)), 0.0)
+    t = _unit((b * s + f) / np.maximum(e, _EPS))
+    s = _unit((b * t - c) / np.maximum(a, _EPS))
     return s, t
 
 
@@ -152,13 +157,14 @@ class ClearanceModel:
         gz = -2.0 * self._gamma * np.einsum("nm,nmd->nd", wk, diff) + W[:, self._M : -1]
         inside = (raw > self._lo[k]) & (raw < self._hi[k])
         gz *= inside[:, None]
-        return np.clip(raw, self._lo[k], self._hi[k]), gz * self._inv_scale[k]
+        return np.minimum(np.maximum(raw, self._lo[k]), self._hi[k]), gz * self._inv_scale[k]
 
     def _evaluate(self, q: np.ndarray, grad: bool) -> tuple[float, np.ndarray | None]:
         R, t = self._placements(q, grad)
         centre = np.einsum("bij,bj->bi", R, self._centre) + t
         pi, pj = self._pi, self._pj
-        dist = np.linalg.norm(centre[pi] - centre[pj], axis=1)
+        dc = centre[pi] - centre[pj]
+        dist = np.sqrt(np.einsum("ni,ni->n", dc, dc))
         # lower bound of each pair's value (spheres), upper bound (capsule distance ≤ the
         # distance of the segment midpoints minus the radii): only pairs whose lower bound is
         # below every upper bound and the cap can be the minimum
@@ -174,7 +180,8 @@ class ClearanceModel:
         s, tt = segment_closest(si[:, 0], si[:, 1], sj[:, 0], sj[:, 1])
         wi = si[:, 0] + s[:, None] * (si[:, 1] - si[:, 0])
         wj = sj[:, 0] + tt[:, None] * (sj[:, 1] - sj[:, 0])
-        gap = np.linalg.norm(wj - wi, axis=1)
+        dw = wj - wi
+        gap = np.sqrt(np.einsum("ni,ni->n", dw, dw))
         cap_d = gap - self._rr[cand]
         upper = float(np.min(cap_d + self._hi[cand]))
         live = np.flatnonzero(cap_d + self._lo[cand] <= upper)
