@@ -2,6 +2,6 @@
 
 from multiarm_sca.scene.errors import MultiarmScaError
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 __all__ = ["MultiarmScaError", "__version__"]

@@ -18,7 +18,6 @@ import argparse
 import contextlib
 import dataclasses
 import gc
-import json
 import os
 import time
 from collections.abc import Callable, Iterator, Sequence
@@ -533,18 +532,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         "timed in it and in float64)",
     )
     p.add_argument(
-        "--json", type=Path, default=None, help="also write the numbers to this JSON file"
+        "--json",
+        type=Path,
+        default=None,
+        help="also write the numbers to this JSON file (- for stdout)",
     )
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
+    from multiarm_sca.commands.common import write_json
+    from multiarm_sca.errors import UsageError
     from multiarm_sca.runtime import GammaModel, read_model_file
-    from multiarm_sca.runtime.errors import ControllerError
     from multiarm_sca.scene import load_scene
 
     if args.steps < 100:
-        raise ControllerError(f"--steps must be at least 100, got {args.steps}")
+        raise UsageError(f"--steps must be at least 100, got {args.steps}")
     model_file = read_model_file(args.model)  # read once: its metadata names the scene
     scene = load_scene(args.scene or model_file.metadata.get("scene", "panda-pair"))
     model = GammaModel(scene, model_file, args.model)  # what load_model does, without re-reading
@@ -559,5 +562,5 @@ def _run(args: argparse.Namespace) -> int:
     print()
     print(format_report(scene, results, peers, model.n_support))
     if args.json:
-        args.json.write_text(json.dumps({"results": results, "peers": peers}, indent=2))
+        write_json(args.json, {"results": results, "peers": peers})
     return 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 
 GENERATE_HELP = """\
 Sample joint configurations of a scene, label them collided/free with exact mesh collision
@@ -89,7 +90,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="label only the collision pairs between arms A and B (names or indices)",
     )
-    g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_generate)
     info = dsub.add_parser(
         "info",
@@ -108,11 +108,12 @@ def _parse_pair(text: str | None):
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from multiarm_sca.sampling import SamplingError, generate_dataset, make_sampler
+    from multiarm_sca.errors import UsageError
+    from multiarm_sca.sampling import generate_dataset, make_sampler
     from multiarm_sca.scene import load_scene
 
     if args.n <= 0:
-        raise SamplingError(f"--n must be positive, got {args.n}")
+        raise UsageError(f"--n must be positive, got {args.n}")
     settings = {"balanced": {"ratio": args.ratio}, "boundary": {"tol": args.tol}}
     sampler = make_sampler(args.sampler, **settings.get(args.sampler, {}))
     scene = load_scene(args.scene)
@@ -129,7 +130,7 @@ def _generate(args: argparse.Namespace) -> int:
         features=args.features,
         arm_pair=_parse_pair(args.pair),
         n_threads=args.threads,
-        progress=not args.quiet,
+        progress=logging.getLogger("multiarm_sca").isEnabledFor(logging.INFO),
     )
     print(ds.summary())
     return 0

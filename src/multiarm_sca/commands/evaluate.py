@@ -35,20 +35,23 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--dataset", action="append", required=True, help="test dataset directory (repeatable)"
     )
     p.add_argument("--scene", help="scene name or TOML (default: the model's scene)")
-    p.add_argument("--json", dest="json_out", help="write the metrics to this JSON file")
+    p.add_argument(
+        "--json", dest="json_out", help="write the metrics to this JSON file (- for stdout)"
+    )
     p.add_argument("--plots", help="write PNG figures into this directory")
     p.add_argument("--max-points", type=int, help="use only the first N rows of each dataset")
     p.set_defaults(func=_evaluate)
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from multiarm_sca.learning.evaluation import evaluate_models, write_report
+    from multiarm_sca.commands.common import write_json
+    from multiarm_sca.learning.evaluation import evaluate_models
 
     report = evaluate_models(args.model, args.dataset, args.scene, args.max_points)
     print(report.table())
     if args.json_out:
-        write_report(report, args.json_out)
-        print(f"\nmetrics written to {args.json_out}")
+        where = write_json(args.json_out, report.to_json())
+        print(f"\nmetrics written to {where}")
     if args.plots:
         for path in report.plot(args.plots):
             print(f"plot {path}")

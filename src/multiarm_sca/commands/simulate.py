@@ -57,24 +57,25 @@ def register(subparsers) -> None:
         default="1",
         help="records kept for --plot/--export: first K seeds, 'all', or 'collided'",
     )
-    p.add_argument("--json", metavar="PATH", help="write the metrics table as JSON")
+    p.add_argument("--json", metavar="PATH", help="write the metrics table as JSON (- for stdout)")
     p.add_argument("--markdown", action="store_true", help="print the table as markdown")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    import json
     from pathlib import Path
 
+    from multiarm_sca.commands.common import check_extras, write_json
+    from multiarm_sca.errors import UsageError
     from multiarm_sca.sim.errors import SimulationError
     from multiarm_sca.sim.metrics import format_table, metrics_table
     from multiarm_sca.sim.runner import RunSettings, export_records, run_episodes
     from multiarm_sca.sim.scenarios import scenario_names
 
     if args.episodes < 1:
-        raise SimulationError(f"--episodes must be >= 1, got {args.episodes}")
+        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     if not args.model and not args.no_sca:
-        raise SimulationError("give --model (one per arm pair), or --no-sca")
+        raise UsageError("give --model (one per arm pair), or --no-sca")
     for m in args.model:
         if not Path(m).is_file():
             raise SimulationError(f"model file '{m}' not found")
@@ -86,6 +87,8 @@ def run(args) -> int:
         duration=args.duration,
         clearance_every=args.clearance_every,
     )
+    if args.plot:
+        check_extras("multiarm-sca simulate --plot", ["viz"])
     keep = args.keep if args.keep in ("all", "collided") else int(args.keep)
     summaries, records = run_episodes(
         settings,
@@ -110,6 +113,5 @@ def run(args) -> int:
         paths = export_records(records, Path(args.export), csv=args.csv)
         print(f"exported {len(paths)} files to {args.export}")
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(rows, indent=1, default=str))
+        write_json(args.json, rows)
     return 0

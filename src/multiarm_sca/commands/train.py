@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 
 DESCRIPTION = """\
 Train the boundary function Γ(q) = 1 + h(ψ(φ(q))) − offset of one arm pair: a budgeted RBF SVM
@@ -38,6 +39,41 @@ def add_input_argument(p: argparse.ArgumentParser) -> None:
         default=INPUTS[0],
         help="model input: key points and inter-arm distances (default), or key points only",
     )
+
+
+def generation_command(attrs: dict) -> str:
+    """The ``multiarm-sca dataset generate`` command line that makes the dataset with these
+    attributes (same scene, sampler and settings, n, seed, chunk size, pair, features): the
+    same rows, since chunk k depends only on the seed and k."""
+    import shlex
+
+    argv = ["multiarm-sca", "dataset", "generate", "--scene", str(attrs.get("scene"))]
+    argv += ["--sampler", str(attrs.get("sampler")), "--n", str(attrs.get("n"))]
+    argv += ["--seed", str(attrs.get("seed")), "--chunk-size", str(attrs.get("chunk_size"))]
+    settings = attrs.get("sampler_settings") or {}
+    for key in ("ratio", "tol"):
+        if key in settings:
+            argv += [f"--{key}", repr(settings[key])]
+    pair = attrs.get("arm_pair")
+    if pair:
+        argv += ["--pair", ",".join(str(a) for a in pair)]
+    if attrs.get("features"):
+        argv.append("--features")
+    return shlex.join(argv) + " --out DATASET"
+
+
+def provenance(args: argparse.Namespace, attrs: dict) -> dict:
+    """What made a model, for its metadata: this ``train`` command line and the command, seed
+    and sampler of its dataset."""
+    import shlex
+
+    argv = getattr(args, "argv", None)
+    return {
+        "command": shlex.join(["multiarm-sca", *argv]) if argv is not None else None,
+        "dataset_command": generation_command(attrs),
+        "dataset_n": attrs.get("n"),
+        "dataset_fingerprint": attrs.get("scene_fingerprint"),
+    }
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -94,20 +130,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--jobs", type=int, default=2, help="threads/processes (default 2)")
     p.add_argument("--seed", type=int, default=0, help="seed of splits, subsample, draws")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_train)
 
 
 def _train(args: argparse.Namespace) -> int:
+    from multiarm_sca.errors import UsageError
     from multiarm_sca.learning.data import input_name, load_pair_data
-    from multiarm_sca.learning.errors import TrainingDataError
     from multiarm_sca.learning.metrics import format_metrics_table
     from multiarm_sca.learning.workflow import train_pair_model
 
     if args.budget < 1:
-        raise TrainingDataError(f"--budget must be >= 1, got {args.budget}")
+        raise UsageError(f"--budget must be >= 1, got {args.budget}")
     if (args.gamma is not None and args.gamma <= 0) or (args.C is not None and args.C <= 0):
-        raise TrainingDataError("--gamma and --C must be > 0")
+        raise UsageError("--gamma and --C must be > 0")
     data = load_pair_data(
         args.dataset,
         args.scene,
@@ -134,8 +169,9 @@ def _train(args: argparse.Namespace) -> int:
         test_fraction=args.test_fraction,
         n_jobs=args.jobs,
         seed=args.seed,
-        verbose=0 if args.quiet else 1,
+        verbose=1 if logging.getLogger("multiarm_sca").isEnabledFor(logging.INFO) else 0,
         out=args.out,
+        metadata=provenance(args, data.attrs),
     )
     est = o.estimator
     if o.search is not None:

@@ -76,11 +76,13 @@ def train_pair_model(
     out: str | Path | None = None,
     estimator_kwargs: dict | None = None,
     estimator=None,
+    metadata: dict[str, Any] | None = None,
 ) -> TrainOutcome:
     """Fit, calibrate, measure and (with ``out``) export a Γ model for one arm pair.
 
     ``estimator``: an unfitted classifier to use instead of the BudgetedSVC built from the
     arguments (e.g. the :class:`~multiarm_sca.learning.baseline.SubsampleSVC` baseline).
+    ``metadata``: extra entries for the model file's metadata (e.g. the command that made it).
     """
     t0 = time.perf_counter()
     n = data.X.shape[0]
@@ -134,7 +136,7 @@ def train_pair_model(
             data.scene,
             data.arms,
             offset=outcome.offset,
-            metadata=_metadata(outcome, data),
+            metadata={**_metadata(outcome, data), **(metadata or {})},
             distance_pairs=data.distance_pairs,
         )
     return outcome

@@ -5,6 +5,7 @@ robot computer loads.
 
 ```python
 model = load_model("models/m.npz", scene)      # GammaModel, checked against the scene
+model = load_model("panda-pair", scene)        # or a model shipped with the package
 ctrl = SelfCollisionController(scene, [model], dt=0.002)
 res = ctrl.step(q, xdot_des)                    # xdot_des (n_arms, 3); res.qdot, res.status
 ```
@@ -24,6 +25,7 @@ from multiarm_sca.runtime.gamma import GammaModel, load_model
 from multiarm_sca.runtime.limits import VelocityBounds
 from multiarm_sca.runtime.model_file import ModelFile, read_model_file, save_model
 from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp
+from multiarm_sca.runtime.shipped import shipped_model_names, shipped_model_path, shipped_models
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
 
 __all__ = [
@@ -45,4 +47,7 @@ __all__ = [
     "load_model",
     "read_model_file",
     "save_model",
+    "shipped_model_names",
+    "shipped_model_path",
+    "shipped_models",
 ]

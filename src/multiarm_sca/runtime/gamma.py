@@ -405,7 +405,15 @@ def load_model(path: str | Path, scene: Scene, precision: str = "float64") -> Ga
     single-configuration evaluations (``"float64"``, exact; the controller asks for
     ``"float32"``; see the module).
 
+    ``path`` may also be the name of a shipped model (``"panda-pair"``, ``"baxter"``,
+    ``"panda-trio-a-b"``; see :mod:`multiarm_sca.runtime.shipped`) when no file of that name
+    exists.
+
     Raises:
         ModelFormatError: naming the file and the problem.
     """
+    from multiarm_sca.runtime.shipped import is_shipped_name, shipped_model_path
+
+    if is_shipped_name(path):
+        path = shipped_model_path(str(path))
     return GammaModel(scene, read_model_file(path), path, precision=precision)

@@ -1,11 +1,16 @@
-"""Sampling: exact collision labellers, samplers and the chunked, resumable dataset store."""
+"""Sampling: exact collision labellers, samplers and the chunked, resumable dataset store.
+
+:class:`FclLabeller` (python-fcl, the independent check) is imported on first use, so that
+reading datasets needs only zarr (the ``train`` extra), not python-fcl (the ``data`` extra).
+"""
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
 
 from multiarm_sca.sampling.balanced import BalancedSampler
 from multiarm_sca.sampling.boundary import BoundarySampler, bisect_boundary
 from multiarm_sca.sampling.errors import DatasetError, SamplingError
-from multiarm_sca.sampling.fcl_labeller import FclLabeller
 from multiarm_sca.sampling.generate import generate_dataset, make_chunk
 from multiarm_sca.sampling.labeller import COLLIDED, FREE, CollisionLabeller
 from multiarm_sca.sampling.registry import SAMPLERS, make_sampler
@@ -34,3 +39,14 @@ __all__ = [
     "make_sampler",
     "open_dataset",
 ]
+
+if TYPE_CHECKING:
+    from multiarm_sca.sampling.fcl_labeller import FclLabeller
+
+
+def __getattr__(name: str) -> Any:
+    if name == "FclLabeller":
+        from multiarm_sca.sampling.fcl_labeller import FclLabeller
+
+        return FclLabeller
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
