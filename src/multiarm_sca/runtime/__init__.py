@@ -25,6 +25,7 @@ from multiarm_sca.runtime.gamma import GammaModel, load_model
 from multiarm_sca.runtime.limits import VelocityBounds
 from multiarm_sca.runtime.model_file import ModelFile, read_model_file, save_model
 from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp
+from multiarm_sca.runtime.settings import ControllerSettings
 from multiarm_sca.runtime.shipped import shipped_model_names, shipped_model_path, shipped_models
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
 
@@ -32,6 +33,7 @@ __all__ = [
     "BarrierSettings",
     "ControlQP",
     "ControllerError",
+    "ControllerSettings",
     "DenseQPSolver",
     "GammaModel",
     "ModelFile",
