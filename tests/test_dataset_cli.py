@@ -92,10 +92,10 @@ def test_info(tmp_path, capsys):
     assert "scene       two-boxes" in text and "seed 11" in text and "balanced" in text
 
 
-def _run_error(capsys, argv) -> str:
+def _run_error(capsys, argv, expected: int = 1) -> str:
     rc = main(argv)
     err = capsys.readouterr().err
-    assert rc == 2, err
+    assert rc == expected, err  # 2: usage error, 1: the work failed
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), err
     assert "Traceback" not in err
@@ -128,7 +128,7 @@ def test_bad_input_one_line_errors(tmp_path, capsys):
         ({"n": "-5"}, "--n must be positive"),
     ]
     for kw, msg in cases:
-        line = _run_error(capsys, _generate_args(out, **kw))
+        line = _run_error(capsys, _generate_args(out, **kw), 2 if msg.startswith("--") else 1)
         assert msg in line, line
         assert not out.exists()
     line = _run_error(capsys, _generate_args(out, "--pair", "a,z", scene=BOXES))

@@ -108,7 +108,7 @@ def test_train_then_evaluate(sets, capsys, panda_pair):
 
 def test_bad_inputs_give_one_line_errors(sets, capsys):
     d = sets["dir"]
-    assert main(["train", "--dataset", str(d / "missing.zarr"), "--out", str(d / "x.npz")]) == 2
+    assert main(["train", "--dataset", str(d / "missing.zarr"), "--out", str(d / "x.npz")]) == 1
     assert "error:" in capsys.readouterr().err
     assert (
         main(
@@ -122,13 +122,13 @@ def test_bad_inputs_give_one_line_errors(sets, capsys):
                 "left,left",
             ]
         )
-        == 2
+        == 1
     )
     assert "two different arms" in capsys.readouterr().err
     args = ["train", "--dataset", str(sets["train"]), "--out", str(d / "x.npz"), "--pair", "0,2"]
-    assert main(args) == 2
+    assert main(args) == 1
     assert "no arm 2" in capsys.readouterr().err
-    assert main(["evaluate", "--model", str(d / "none.npz"), "--dataset", str(sets["train"])]) == 2
+    assert main(["evaluate", "--model", str(d / "none.npz"), "--dataset", str(sets["train"])]) == 1
     assert "none.npz" in capsys.readouterr().err
 
 

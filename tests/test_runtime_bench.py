@@ -32,7 +32,7 @@ def test_bench_command_prints_the_tables(tmp_path, panda_pair, capsys):
 
 
 def test_bench_command_rejects_bad_input(tmp_path, capsys):
-    assert main(["bench", "--model", str(tmp_path / "absent.npz")]) == 2
+    assert main(["bench", "--model", str(tmp_path / "absent.npz")]) == 1
     assert "error: model file absent.npz: no such file" in capsys.readouterr().err
 
 

@@ -193,7 +193,7 @@ def test_cli_scene_show(capsys):
     assert main(["scene", "show", "panda-pair"]) == 0
     out = capsys.readouterr().out
     assert "fingerprint" in out and "289 collision pairs" in out
-    assert main(["scene", "show", "nope"]) == 2
+    assert main(["scene", "show", "nope"]) == 1
     assert "unknown scene 'nope'" in capsys.readouterr().err
 
 

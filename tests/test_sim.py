@@ -171,5 +171,5 @@ def test_simulate_cli_writes_table_plots_and_exports(small_model, tmp_path, caps
     assert data["q"].shape == (501, 14) and data["collided"].shape == (500,)
     assert (tmp_path / "e" / "cross-0-nosca.csv").exists()
     assert (tmp_path / "m.json").exists()
-    assert main(["simulate", "--model", str(tmp_path / "missing.npz")]) == 2
+    assert main(["simulate", "--model", str(tmp_path / "missing.npz")]) == 1
     assert main(["simulate", "--scenario", "swap"]) == 2  # no model and no --no-sca

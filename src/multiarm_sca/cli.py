@@ -232,7 +232,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             check_extras(f"multiarm-sca {args.command}", extras)
             rc = args.func(args)
     except UsageError as exc:
-        print(f"multiarm-sca {args.command}: error: {exc}", file=sys.stderr)
+        print(f"error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except MultiarmScaError as exc:
         print(f"error: {exc}", file=sys.stderr)

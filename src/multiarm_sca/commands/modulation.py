@@ -44,12 +44,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    from multiarm_sca.runtime.modulation.errors import ObstacleSpecError
+    from multiarm_sca.errors import UsageError
 
     if args.resolution < 10:
-        raise ObstacleSpecError("--resolution", args.resolution, "must be >= 10")
+        raise UsageError(f"--resolution={args.resolution} must be >= 10")
     if not 0 < args.density <= 10:
-        raise ObstacleSpecError("--density", args.density, "must be in (0, 10]")
+        raise UsageError(f"--density={args.density} must be in (0, 10]")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     for name in args.only:

@@ -22,6 +22,10 @@ Splits: --calibration-fraction and --test-fraction of the rows are held out; the
 """
 
 
+#: the names of :data:`multiarm_sca.learning.data.INPUTS` (not imported by ``--help``)
+INPUTS = ("points+distances", "points")
+
+
 def _pair(text: str) -> list[str | int]:
     parts = [p.strip() for p in text.split(",")]
     if len(parts) != 2 or not all(parts):
@@ -30,9 +34,9 @@ def _pair(text: str) -> list[str | int]:
 
 
 def add_input_argument(p: argparse.ArgumentParser) -> None:
-    """``--input points+distances|points`` (the model input ψ; also used by the benchmarks)."""
-    from multiarm_sca.learning.data import INPUTS
-
+    """``--input points+distances|points`` (the model input ψ; also used by the benchmarks).
+    The names are :data:`multiarm_sca.learning.data.INPUTS`, repeated here so that ``--help``
+    does not import the learning layer (tests check that the two agree)."""
     p.add_argument(
         "--input",
         choices=INPUTS,
