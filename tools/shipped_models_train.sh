@@ -25,7 +25,9 @@ ship() {  # model-name dataset-tag seed [pair]
         --dataset "datasets/ship-$2-test-balanced.zarr" --json "reports/shipped/$1.json"
 }
 ship panda-pair panda-pair 11
-BUDGET=2000 ship baxter baxter 12  # at 1000 basis vectors: 10 % false alarms
+BUDGET=2000  # baxter: at 1000 basis vectors 10 % false alarms after calibration
+ship baxter baxter 12
+BUDGET=1000
 ship panda-trio-a-b panda-trio-a-b 13 a,b
 ship panda-trio-a-c panda-trio-a-c 14 a,c
 ship panda-trio-b-c panda-trio-b-c 15 b,c
