@@ -69,6 +69,8 @@ EXIT_FAILURE = 1
 def _add_verbosity(parser: argparse.ArgumentParser, default) -> None:
     """``-v/--verbose`` and ``-q/--quiet`` (subcommands use ``default=SUPPRESS`` so that a flag
     given before the command name is not reset by the subcommand's default)."""
+    if parser.prefix_chars != "-":  # an unavailable command (see _unavailable)
+        return
     have = parser._option_string_actions
     if "-v" not in have and "--verbose" not in have:
         parser.add_argument(
@@ -105,8 +107,11 @@ def _unavailable(sub: argparse._SubParsersAction, name: str, exc: BaseException)
         f"error: the '{name}' command failed to import ({reason}); it is unavailable",
         file=sys.stderr,
     )
-    p = sub.add_parser(name, help=f"(unavailable: {reason})", add_help=False)
+    # no option prefix: every argument after the name is taken as is, and the command reports
+    # the import error instead of a usage error
+    p = sub.add_parser(name, help=f"(unavailable: {reason})", add_help=False, prefix_chars="\0")
     p.add_argument("rest", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
+    p.set_defaults(verbose=0, quiet=False)
 
     def fail(args: argparse.Namespace) -> int:
         raise MultiarmScaError(f"the '{name}' command failed to import: {reason}")
