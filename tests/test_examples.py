@@ -88,7 +88,7 @@ def test_control_loop_survives_readings_past_a_limit_and_bad_readings(loop_modul
 
 def test_joint_map_reorders_and_ignores_extra_joints(loop_module, panda_pair):
     jmap = loop_module.JointMap(panda_pair)
-    names = list(reversed(jmap.robot_names)) + ["gripper"]
+    names = [*reversed(jmap.robot_names), "gripper"]
     pos = np.concatenate([np.arange(14.0)[::-1], [7.0]])
     q = jmap.to_scene(loop_module.JointState(names, pos))
     np.testing.assert_array_equal(q, np.arange(14.0))

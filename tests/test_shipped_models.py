@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import shlex
 
-import numpy as np
 import pytest
 
 from multiarm_sca.runtime import (
@@ -55,7 +54,7 @@ def test_shipped_names_work_where_paths_do(panda_pair):
         load_model("panda-trio", load_scene("panda-trio"))
     with pytest.raises(ModelFormatError, match="no such file"):
         load_model("models/absent.npz", panda_pair)
-    with pytest.raises(ModelFormatError, match="scene fingerprint|scene"):
+    with pytest.raises(ModelFormatError, match="baxter"):
         load_model("baxter", panda_pair)
 
 
