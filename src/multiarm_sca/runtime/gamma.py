@@ -143,7 +143,7 @@ class GammaModel:
         self._g32 = np.empty(self.n_features + 1, dtype=np.float32)
         self._d = self._d1[:-1]  # ψ − μ
         self._v = np.empty(self.n_features)
-        self._gphi = np.empty(self.n_features)
+        self._gphi = self.input.grad  # ∂h/∂ψ
         self._grad = np.zeros(scene.n_active)
         self._kin = scene.kinematics()
         self._check_q = scene.limits.check
@@ -289,7 +289,7 @@ class GammaModel:
             w *= self._sign
             np.dot(self._AT, w, out=g)
             g -= (2.0 * self._rbf_gamma * S) * self._v
-        g = self.input.pullback(g)  # chain rule through the distances: ∂h/∂φ_c
+        g = self.input.pullback()  # chain rule through the distances: ∂h/∂φ_c
         grad = self._grad if out is None else out
         np.dot(g, self.input.restrict(jac), out=grad)
         grad *= f

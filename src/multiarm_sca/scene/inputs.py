@@ -45,6 +45,9 @@ class ModelInput:
         )
         self._psi = np.empty(self.n_features)
         self._psi_points, self._psi_dist = self._psi[: self.n_in], self._psi[self.n_in :]
+        #: ∂h/∂ψ is written here by the caller before :meth:`pullback`
+        self.grad = np.empty(self.n_features)
+        self._grad_points, self._grad_dist = self.grad[: self.n_in], self.grad[self.n_in :]
 
     @classmethod
     def for_arms(cls, scene: Scene, arms: Sequence[int | str], distances: bool) -> ModelInput:
@@ -77,12 +80,12 @@ class ModelInput:
         self._dist.values(phi_c, self._psi_dist)
         return self._psi
 
-    def pullback(self, g_psi: np.ndarray) -> np.ndarray:
-        """∂h/∂φ_c (n_in,) from ∂h/∂ψ (n_features,) at the ψ of the last :meth:`value` call;
-        computed in place in the head of ``g_psi`` (a view of it)."""
+    def pullback(self) -> np.ndarray:
+        """∂h/∂φ_c (n_in,) from ∂h/∂ψ in :attr:`grad` (n_features,) at the ψ of the last
+        :meth:`value` call; computed in place in the head of :attr:`grad` (a view of it)."""
         if self._dist is None:
-            return g_psi
-        return self._dist.pullback(g_psi[self.n_in :], g_psi[: self.n_in])
+            return self.grad
+        return self._dist.pullback(self._grad_dist, self._grad_points)
 
     def restrict(self, jac: np.ndarray) -> np.ndarray:
         """The rows of a scene feature Jacobian (n_scene_features, n) that φ_c reads."""
