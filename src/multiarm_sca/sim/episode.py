@@ -5,9 +5,7 @@ At each control period ``k`` (``t = k·dt``):
 1. task positions ``X(q)`` (one forward-kinematics pass, no Jacobian), ``ẋ_des = f(X, t)``
    from the episode's DS;
 2. ``q̇ = ctrl.step(q, ẋ_des).qdot`` (wall time of the call recorded as the step latency);
-3. explicit Euler ``q ← clip(q + dt·q̇, lower, upper)`` — the clip to the position limits is
-   applied after every integration step (the controller already bounds q̇ so that the limits
-   hold; the clip only removes round-off);
+3. explicit Euler ``q ← clip(q + dt·q̇, lower, upper)`` (:class:`.stepper.ClosedLoopStepper`);
 4. ground truth at the new q: exact mesh collision check every step, exact minimum inter-arm
    distance (clearance) every ``clearance_every`` steps and at the last step.
 
@@ -26,6 +24,7 @@ import numpy as np
 from multiarm_sca.scene import Scene
 from multiarm_sca.sim.ground_truth import GroundTruth
 from multiarm_sca.sim.scenarios import Episode
+from multiarm_sca.sim.stepper import ClosedLoopStepper
 
 #: distance to the target [m] under which an arm has reached it
 GOAL_TOLERANCE = 0.02
@@ -74,6 +73,22 @@ class EpisodeRecord:
     summary: dict = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class EpisodeSettings:
+    """How an episode is run.
+
+    Attributes:
+        dt: control period [s].
+        clearance_every: period of the exact clearance recording [steps].
+        gain, max_speed: the DS gain A = gain·I [1/s] and speed cap [m/s].
+    """
+
+    dt: float = 0.002
+    clearance_every: int = CLEARANCE_EVERY
+    gain: float = 3.0
+    max_speed: float = 0.3
+
+
 def _status_name(status: object) -> str:
     name = getattr(status, "name", None)
     return str(name if name is not None else status).lower()
@@ -116,13 +131,11 @@ def run_episode(
     scene: Scene,
     controller,
     episode: Episode,
-    dt: float = 0.002,
+    settings: EpisodeSettings | None = None,
+    *,
     sca: bool = True,
     models: Sequence = (),
-    clearance_every: int = CLEARANCE_EVERY,
     ground_truth: GroundTruth | None = None,
-    gain: float = 3.0,
-    max_speed: float = 0.3,
 ) -> EpisodeRecord:
     """Run one episode in closed loop and record it.
 
@@ -131,16 +144,16 @@ def run_episode(
         controller: object with ``step(q, xdot_des)`` returning ``qdot``, ``status``,
             ``gamma`` (e.g. :class:`~multiarm_sca.runtime.SelfCollisionController`).
         episode: the episode (start, targets, time limit, obstacles).
-        dt: control period [s].
-        sca: whether the controller enforces the collision constraint (recorded only).
+        settings: period, clearance recording and DS (default :class:`EpisodeSettings`).
+        sca: whether the controller enforces the collision constraint (a label in the record).
         models: Γ models (one per arm pair) evaluated along the run when the controller does
             not report Γ (``--no-sca``), so Γ can be plotted for both runs.
-        clearance_every: period of the exact clearance recording [steps].
         ground_truth: reusable :class:`GroundTruth` of the scene.
-        gain, max_speed: the DS gain A = gain·I [1/s] and speed cap [m/s].
     """
+    settings = settings or EpisodeSettings()
+    dt, clearance_every = settings.dt, settings.clearance_every
     gt = ground_truth or GroundTruth(scene)
-    ds = episode.make_ds(gain=gain, max_speed=max_speed)
+    ds = episode.make_ds(gain=settings.gain, max_speed=settings.max_speed)
     kin = scene.kinematics()
     n_steps = round(episode.duration / dt)
     n, n_arms, n_pairs = scene.n_active, len(scene.arms), len(scene.arm_pairs)
@@ -155,7 +168,7 @@ def run_episode(
     ct: list[float] = []
     cv: list[list[float]] = []
     pairs = scene.arm_pairs
-    lower, upper = scene.lower, scene.upper
+    stepper = ClosedLoopStepper(scene, controller, dt)
     q = episode.q0.astype(float).copy()
     Q[0] = q
     gt_time = 0.0
@@ -166,9 +179,7 @@ def run_episode(
         X = H[k] = kin.task_positions()  # from the same FK pass
         TG[k] = ds.targets(t)
         xdot = ds(X, t)
-        t0 = time.perf_counter()
-        res = controller.step(q, xdot)
-        lat[k] = time.perf_counter() - t0
+        q_next, res, lat[k] = stepper.advance(q, xdot)
         qdot = np.asarray(res.qdot, dtype=float)
         gamma = np.atleast_1d(np.asarray(getattr(res, "gamma", []), dtype=float)).ravel()
         if gamma.size == n_pairs:
@@ -177,8 +188,7 @@ def run_episode(
             G[k] = [m.gamma_from_features(phi) for m in models]
         status.append(_status_name(res.status))
         Qd[k] = qdot
-        q = np.clip(q + dt * qdot, lower, upper)
-        Q[k + 1] = q
+        q = Q[k + 1] = q_next
         t1 = time.perf_counter()
         hit[k] = gt.collided(q)
         gt_time += time.perf_counter() - t1
