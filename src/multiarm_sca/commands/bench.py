@@ -48,15 +48,18 @@ def register(sub: argparse._SubParsersAction) -> None:
         "timed in it and in float64)",
     )
     p.add_argument(
-        "--json", type=Path, default=None, help="also write the numbers to this JSON file (- for stdout)"
+        "--json",
+        type=Path,
+        default=None,
+        help="also write the numbers to this JSON file (- for stdout)",
     )
     p.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
+    from multiarm_sca.bench import benchmark_models, format_report, machine_note
     from multiarm_sca.commands.common import write_json
     from multiarm_sca.errors import UsageError
-    from multiarm_sca.bench import benchmark_models, format_report, machine_note
     from multiarm_sca.runtime import GammaModel, read_model_file
     from multiarm_sca.scene import load_scene
 
