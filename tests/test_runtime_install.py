@@ -77,8 +77,9 @@ def _run(cmd: list[str], timeout: float = 900) -> subprocess.CompletedProcess:
 
 
 def _base_python() -> str:
-    """The interpreter this venv was made from (a venv made from a venv has the same base)."""
-    return str(Path(sys.base_prefix) / "bin" / f"python{sys.version_info[0]}.{sys.version_info[1]}")
+    """The interpreter this venv was made from (``sys.executable`` if it is not found)."""
+    base = Path(sys.base_prefix) / "bin" / f"python{sys.version_info[0]}.{sys.version_info[1]}"
+    return str(base) if base.exists() else sys.executable
 
 
 @pytest.fixture(scope="module")
