@@ -7,7 +7,7 @@ The wheels of the runtime's dependencies are downloaded once into a wheelhouse
 of the checkout itself, so it holds exactly what the checkout's metadata asks for; the fresh
 environment is then installed from it with ``--no-index``: a dependency missing from the
 metadata fails the install. Skipped, with the reason, when pip cannot reach the package index
-(or with ``MULTIARM_SCA_SKIP_INSTALL_TEST=1``).
+(or with ``MULTIARM_SCA_SKIP_INSTALL_TEST=1``); ``pytest -m 'not install'`` deselects it.
 """
 
 from __future__ import annotations
@@ -19,6 +19,8 @@ import sys
 from pathlib import Path
 
 import pytest
+
+pytestmark = pytest.mark.install
 
 ROOT = Path(__file__).resolve().parents[1]
 #: distributions of the data, train, viz and bench layers (and the CLI's progress bars)
