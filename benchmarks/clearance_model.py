@@ -56,8 +56,10 @@ def main() -> None:
         tc.append(_block(clr.clearance_and_grad, Q))
         tg.append(_block(gam.gamma_and_grad, Q))
     c, g = np.concatenate(tc) * 1e6, np.concatenate(tg) * 1e6
-    print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; {len(Q)} configurations x "
-          f"{args.blocks} blocks, interleaved")
+    print(
+        f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; {len(Q)} configurations x "
+        f"{args.blocks} blocks, interleaved"
+    )
     print(f"{'evaluation':<44} {'median [us]':>11} {'p99 [us]':>9}")
     name = f"d̂ + ∇d̂ ({clr.n_pairs} pairs x {clr.n_basis} basis)"
     print(f"{name:<44} {np.median(c):>11.1f} {np.percentile(c, 99):>9.1f}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 
 from multiarm_sca.commands.arguments import arm_pair
 
@@ -120,7 +121,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="label only the collision pairs between arms A and B (names or indices)",
     )
-    g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_generate)
     info = dsub.add_parser(
         "info",
@@ -132,11 +132,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from multiarm_sca.sampling import SamplingError, generate_dataset, make_sampler
+    from multiarm_sca.errors import UsageError
+    from multiarm_sca.sampling import generate_dataset, make_sampler
     from multiarm_sca.scene import load_scene
 
     if args.n <= 0:
-        raise SamplingError(f"--n must be positive, got {args.n}")
+        raise UsageError(f"--n must be positive, got {args.n}")
     settings = {
         "balanced": {"ratio": args.ratio},
         "boundary": {"tol": args.tol},
@@ -157,7 +158,7 @@ def _generate(args: argparse.Namespace) -> int:
         features=args.features,
         arm_pair=args.pair,
         n_threads=args.threads,
-        progress=not args.quiet,
+        progress=logging.getLogger("multiarm_sca").isEnabledFor(logging.INFO),
         clearance=args.clearance,
         clearance_cap=args.clearance_cap,
     )

@@ -41,29 +41,31 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--dataset", action="append", required=True, help="test dataset directory (repeatable)"
     )
     p.add_argument("--scene", help="scene name or TOML (default: the model's scene)")
-    p.add_argument("--json", dest="json_out", help="write the metrics to this JSON file")
+    p.add_argument(
+        "--json", dest="json_out", help="write the metrics to this JSON file (- for stdout)"
+    )
     p.add_argument("--plots", help="write PNG figures into this directory")
     p.add_argument("--max-points", type=int, help="use only the first N rows of each dataset")
     p.set_defaults(func=_evaluate)
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from multiarm_sca.learning.evaluation import evaluate_models, write_report
+    from multiarm_sca.commands.common import write_json
+    from multiarm_sca.errors import UsageError
+    from multiarm_sca.learning.evaluation import evaluate_models
     from multiarm_sca.runtime.model_file import file_kind, read_arrays
 
     kinds = {file_kind(read_arrays(m), m) for m in args.model}
     if kinds == {"clearance"}:
         return _evaluate_clearance(args)
     if len(kinds) > 1:
-        from multiarm_sca.learning.errors import TrainingDataError
-
-        raise TrainingDataError("evaluate Γ and clearance models in separate calls")
+        raise UsageError("evaluate Γ and clearance models in separate calls")
 
     report = evaluate_models(args.model, args.dataset, args.scene, args.max_points)
     print(report.table())
     if args.json_out:
-        write_report(report, args.json_out)
-        print(f"\nmetrics written to {args.json_out}")
+        where = write_json(args.json_out, report.to_json())
+        print(f"\nmetrics written to {where}")
     if args.plots:
         for path in report.plot(args.plots):
             print(f"plot {path}")
@@ -71,16 +73,14 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _evaluate_clearance(args: argparse.Namespace) -> int:
-    import json
-
+    from multiarm_sca.commands.common import write_json
     from multiarm_sca.learning.clearance import evaluate_clearance_models
 
     report = evaluate_clearance_models(args.model, args.dataset, args.scene, args.max_points)
     print(report.table())
     if args.json_out:
-        with open(args.json_out, "w") as fh:
-            json.dump(report.metrics, fh, indent=2, sort_keys=True)
-        print(f"\nmetrics written to {args.json_out}")
+        where = write_json(args.json_out, report.metrics)
+        print(f"\nmetrics written to {where}")
     if args.plots:
         for path in report.plot(args.plots):
             print(f"plot {path}")

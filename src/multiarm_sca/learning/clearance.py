@@ -425,7 +425,8 @@ class ClearanceReport:
             for name, m in per.items():
                 lines.append(
                     f"{Path(model).name} on {Path(name).name} without its offset "
-                    f"{m['offset_mm']:.2f} mm: near MAE {m['uncalibrated_near_clearance_mae_mm']:.2f}"
+                    f"{m['offset_mm']:.2f} mm: near MAE "
+                    f"{m['uncalibrated_near_clearance_mae_mm']:.2f}"
                     f", near p99 {m['uncalibrated_near_clearance_p99_mm']:.2f}, missed@m "
                     f"{m['uncalibrated_missed_at_margin']:.5f}"
                 )

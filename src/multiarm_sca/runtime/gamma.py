@@ -145,7 +145,7 @@ class GammaModel:
         self._g32 = np.empty(self.n_features + 1, dtype=np.float32)
         self._d = self._d1[:-1]  # ψ − μ
         self._v = np.empty(self.n_features)
-        self._gphi = np.empty(self.n_features)
+        self._gphi = self.input.grad  # ∂h/∂ψ
         self._grad = np.zeros(scene.n_active)
         self._kin = scene.kinematics()
         self._check_q = scene.limits.check
@@ -291,7 +291,7 @@ class GammaModel:
             w *= self._sign
             np.dot(self._AT, w, out=g)
             g -= (2.0 * self._rbf_gamma * S) * self._v
-        g = self.input.pullback(g)  # chain rule through the distances: ∂h/∂φ_c
+        g = self.input.pullback()  # chain rule through the distances: ∂h/∂φ_c
         grad = self._grad if out is None else out
         np.dot(g, self.input.restrict(jac), out=grad)
         grad *= f
@@ -381,6 +381,10 @@ def load_model(path: str | Path, scene: Scene, precision: str = "float64") -> Ga
     single-configuration evaluations (``"float64"``, exact; the controller asks for
     ``"float32"``; see the module).
 
+    ``path`` may also be the name of a shipped model (``"panda-pair"``, ``"baxter"``,
+    ``"panda-trio-a-b"``; see :mod:`multiarm_sca.runtime.shipped`) when no file of that name
+    exists.
+
     A file of kind ``"clearance"`` is returned as a
     :class:`~multiarm_sca.runtime.clearance.ClearanceModel` (same checks; ``precision`` does
     not apply): test ``model.kind`` (``"gamma"`` or ``"clearance"``). The annotation stays
@@ -391,7 +395,10 @@ def load_model(path: str | Path, scene: Scene, precision: str = "float64") -> Ga
         ModelFormatError: naming the file and the problem.
     """
     from multiarm_sca.runtime.model_file import read_any_model_file
+    from multiarm_sca.runtime.shipped import is_shipped_name, shipped_model_path
 
+    if is_shipped_name(path):
+        path = shipped_model_path(str(path))
     mf = read_any_model_file(path)
     if isinstance(mf, ModelFile):
         return GammaModel(scene, mf, path, precision=precision)
