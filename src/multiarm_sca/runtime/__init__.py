@@ -14,6 +14,8 @@ res = ctrl.step(q, xdot_des)                    # xdot_des (n_arms, 3); res.qdot
 from __future__ import annotations
 
 from multiarm_sca.runtime.barrier import BarrierSettings
+from multiarm_sca.runtime.clearance import ClearanceModel, load_clearance_model
+from multiarm_sca.runtime.clearance_file import ClearanceModelFile
 from multiarm_sca.runtime.controller import (
     SelfCollisionController,
     StepResult,
@@ -23,7 +25,12 @@ from multiarm_sca.runtime.controller import (
 from multiarm_sca.runtime.errors import ControllerError, ModelFormatError
 from multiarm_sca.runtime.gamma import GammaModel, load_model
 from multiarm_sca.runtime.limits import VelocityBounds
-from multiarm_sca.runtime.model_file import ModelFile, read_model_file, save_model
+from multiarm_sca.runtime.model_file import (
+    ModelFile,
+    read_any_model_file,
+    read_model_file,
+    save_model,
+)
 from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp
 from multiarm_sca.runtime.settings import ControllerSettings
 from multiarm_sca.runtime.shipped import shipped_model_names, shipped_model_path, shipped_models
@@ -31,6 +38,8 @@ from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
 
 __all__ = [
     "BarrierSettings",
+    "ClearanceModel",
+    "ClearanceModelFile",
     "ControlQP",
     "ControllerError",
     "ControllerSettings",
@@ -46,7 +55,9 @@ __all__ = [
     "VelocityBounds",
     "build_fallback_qp",
     "build_qp",
+    "load_clearance_model",
     "load_model",
+    "read_any_model_file",
     "read_model_file",
     "save_model",
     "shipped_model_names",
