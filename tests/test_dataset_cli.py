@@ -124,12 +124,16 @@ def test_bad_input_one_line_errors(tmp_path, capsys):
         ({"scene": missing_urdf}, "nowhere.urdf"),
         ({"scene": missing_mesh}, "missing.stl"),
         ({"scene": invalid}, "invalid TOML"),
-        ({"n": "0"}, "--n must be positive"),
-        ({"n": "-5"}, "--n must be positive"),
     ]
     for kw, msg in cases:
         line = _run_error(capsys, _generate_args(out, **kw))
         assert msg in line, line
+        assert not out.exists()
+    for n in ("0", "-5"):  # usage errors (argparse)
+        with pytest.raises(SystemExit) as exc:
+            main(_generate_args(out, n=n))
+        assert exc.value.code == 2
+        assert f"argument --n: must be an integer >= 1, got '{n}'" in capsys.readouterr().err
         assert not out.exists()
     line = _run_error(capsys, _generate_args(out, "--pair", "a,z", scene=BOXES))
     assert "no arm 'z'" in line
@@ -154,5 +158,5 @@ def test_existing_output_and_foreign_resume_are_refused(tmp_path, capsys):
     other = tmp_path / "file.txt"
     other.write_text("keep me")
     line = _run_error(capsys, _generate_args(other, scene=BOXES, n="5"))
-    assert "already exists" in line and other.read_text() == "keep me"
+    assert "exists and is not a directory" in line and other.read_text() == "keep me"
     assert np.array_equal(open_dataset(out).label.shape, (500,))

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from multiarm_sca.commands.argtypes import count, non_negative_int, positive_int
+
 GENERATE_HELP = """\
 Sample joint configurations of a scene, label them collided/free with exact mesh collision
 checks (Pinocchio + coal, broad phase), and write them chunk by chunk to a zarr dataset
@@ -37,20 +39,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=("uniform", "balanced", "boundary"),
         help="sampling strategy (default %(default)s)",
     )
-    g.add_argument("--n", type=int, required=True, help="number of configurations (> 0)")
+    g.add_argument("--n", type=count, required=True, help="number of configurations (> 0)")
     g.add_argument(
         "--out", required=True, help="dataset directory to create (e.g. datasets/u.zarr)"
     )
-    g.add_argument("--seed", type=int, default=0, help="random seed (default %(default)s)")
+    g.add_argument(
+        "--seed", type=non_negative_int, default=0, help="random seed (default %(default)s)"
+    )
     g.add_argument(
         "--workers",
-        type=int,
+        type=positive_int,
         default=None,
         help="local worker processes (default: number of CPUs; 1 = this process)",
     )
     g.add_argument(
         "--threads",
-        type=int,
+        type=positive_int,
         default=1,
         help="labeller threads per worker (default %(default)s)",
     )
@@ -72,7 +76,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     g.add_argument(
         "--chunk-size",
-        type=int,
+        type=positive_int,
         default=None,
         help="rows per chunk, the unit of work and of resuming (default: about n/16, a multiple "
         "of 1000 between 1000 and 50000)",
@@ -98,6 +102,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     info.add_argument("path", help="dataset directory")
     info.set_defaults(func=_info)
+    verify = dsub.add_parser(
+        "verify",
+        help="check every chunk of a dataset against its checksum",
+        description="Read every finished chunk of every array and compare it with the checksum "
+        "written with it. Exit status 0 if all are intact; otherwise each missing, unreadable "
+        "or damaged chunk is listed, and `dataset generate ... --resume` remakes them.",
+    )
+    verify.add_argument("path", help="dataset directory")
+    verify.set_defaults(func=_verify)
 
 
 def _parse_pair(text: str | None):
@@ -108,11 +121,11 @@ def _parse_pair(text: str | None):
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from multiarm_sca.sampling import SamplingError, generate_dataset, make_sampler
+    from multiarm_sca.outputs import check_new_dir
+    from multiarm_sca.sampling import generate_dataset, make_sampler
     from multiarm_sca.scene import load_scene
 
-    if args.n <= 0:
-        raise SamplingError(f"--n must be positive, got {args.n}")
+    check_new_dir(args.out, "--out")
     settings = {"balanced": {"ratio": args.ratio}, "boundary": {"tol": args.tol}}
     sampler = make_sampler(args.sampler, **settings.get(args.sampler, {}))
     scene = load_scene(args.scene)
@@ -139,4 +152,23 @@ def _info(args: argparse.Namespace) -> int:
     from multiarm_sca.sampling import open_dataset
 
     print(open_dataset(args.path, allow_incomplete=True).summary())
+    return 0
+
+
+def _verify(args: argparse.Namespace) -> int:
+    from multiarm_sca.sampling import DatasetError, open_dataset
+    from multiarm_sca.sampling.store import REMAKE_HINT
+
+    ds = open_dataset(args.path, allow_incomplete=True)
+    problems = ds.verify()
+    checked = len(ds.checked_chunks)
+    if problems:
+        for p in problems:
+            print(p)
+        bad = len({p.chunk for p in problems})
+        raise DatasetError(
+            ds.path, f"{bad} of {checked} chunk(s) missing or damaged; {REMAKE_HINT}"
+        )
+    state = "complete" if ds.complete else "incomplete"
+    print(f"dataset {ds.path}: {checked} chunk(s) intact ({state})")
     return 0

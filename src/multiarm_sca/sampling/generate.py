@@ -9,7 +9,9 @@ was interrupted and resumed.
 
 from __future__ import annotations
 
+import logging
 import os
+import shutil
 import threading
 import time
 from collections.abc import Iterable, Sequence
@@ -29,6 +31,8 @@ from multiarm_sca.sampling.store import (
 )
 from multiarm_sca.scene import Scene, SceneSpec
 
+log = logging.getLogger(__name__)
+
 #: largest default chunk [rows]
 DEFAULT_CHUNK_SIZE = 50_000
 
@@ -39,6 +43,36 @@ def default_chunk_size(n: int) -> int:
     number of workers, so the data stay the same whatever the parallelism."""
     per = -(-int(n) // 16)
     return int(min(DEFAULT_CHUNK_SIZE, max(1000, -(-per // 1000) * 1000)))
+
+
+#: most chunks a dataset may have (its progress attributes list every chunk)
+MAX_CHUNKS = 100_000
+
+
+def check_size(scene: Scene, n: int, chunk_size: int, features: bool, out: Path) -> None:
+    """Refuse, before anything is created, a dataset of more than :data:`MAX_CHUNKS` chunks or
+    one whose arrays, uncompressed, would not fit in the free space at ``out`` (joint vectors
+    compress little)."""
+    chunks = n_chunks(n, chunk_size)
+    if chunks > MAX_CHUNKS:
+        raise SamplingError(
+            f"n = {n} rows in chunks of {chunk_size} makes {chunks} chunks (at most "
+            f"{MAX_CHUNKS}): choose a smaller n or a larger --chunk-size"
+        )
+    row_bytes = 4 * scene.n_active + 1 + (4 * scene.n_features if features else 0)
+    need = n * row_bytes
+    base = out.absolute()
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    try:
+        free = shutil.disk_usage(base).free
+    except OSError:
+        return  # the create step reports an unusable path
+    if need > free:
+        raise SamplingError(
+            f"n = {n} rows need about {need / 1e9:.3g} GB uncompressed, and {base} has "
+            f"{free / 1e9:.3g} GB free"
+        )
 
 
 _scenes: dict[str, Scene] = {}
@@ -71,6 +105,26 @@ def _worker_labeller(scene: Scene, arm_pair, n_threads: int) -> CollisionLabelle
     return cache[key]
 
 
+_watching: list[int] = []
+
+
+def watch_parent(parent_pid: int, period: float = 0.5) -> None:
+    """In a worker process: end this process (``os._exit``) as soon as its parent
+    ``parent_pid`` is gone (the worker is re-parented), checked every ``period`` [s] by a
+    daemon thread. A ``kill -9`` of the main run then leaves no worker labelling on. Started
+    once per process; does nothing in the process ``parent_pid`` itself."""
+    if _watching or os.getpid() == parent_pid:
+        return
+    _watching.append(parent_pid)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(period)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="watch-parent", daemon=True).start()
+
+
 def make_chunk(
     scene: Scene | tuple[SceneSpec, str],
     sampler: Sampler,
@@ -81,6 +135,7 @@ def make_chunk(
     arm_pair: tuple[int, int] | None = None,
     features: bool = False,
     n_threads: int = 1,
+    parent_pid: int | None = None,
 ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray | None, tuple[int, int]]:
     """Make dataset chunk k: ``(k, q, label, features or None, (n_seen, n_seen_collided))``.
 
@@ -93,7 +148,11 @@ def make_chunk(
         arm_pair: restrict labels to this arm pair.
         features: also compute φ(q).
         n_threads: labeller threads.
+        parent_pid: in a local worker process, the pid of the run that started it: the
+            worker ends when that process is gone (:func:`watch_parent`).
     """
+    if parent_pid is not None:
+        watch_parent(parent_pid)
     sc = _worker_scene(*scene) if isinstance(scene, tuple) else scene
     labeller = _worker_labeller(sc, arm_pair, n_threads)
     out = sampler.sample_chunk(sc, labeller, chunk_rng(seed, k), rows)
@@ -119,9 +178,11 @@ def _parallel_results(
     from joblib import Parallel, delayed
 
     ref = (scene.spec, scene.fingerprint)
-    calls = [delayed(make_chunk)(ref, sampler, seed, k, r, **kw) for k, r in tasks]
     if scheduler is None:
+        kw["parent_pid"] = os.getpid()
+        calls = [delayed(make_chunk)(ref, sampler, seed, k, r, **kw) for k, r in tasks]
         return Parallel(n_jobs=workers, return_as="generator_unordered")(calls)
+    calls = [delayed(make_chunk)(ref, sampler, seed, k, r, **kw) for k, r in tasks]
     return _dask_results(calls)
 
 
@@ -221,9 +282,12 @@ def generate_dataset(
 
     if not isinstance(n, int | np.integer) or n <= 0:
         raise SamplingError(f"n must be a positive integer, got {n}")
+    if not isinstance(seed, int | np.integer) or not 0 <= seed < 2**63:
+        raise SamplingError(f"seed must be an integer in [0, 2**63), got {seed}")
     chunk_size = default_chunk_size(n) if chunk_size is None else int(chunk_size)
     if chunk_size <= 0:
         raise SamplingError(f"chunk_size must be positive, got {chunk_size}")
+    check_size(scene, int(n), chunk_size, features, Path(out))
     workers = int(workers or os.cpu_count() or 1)
     if workers < 1 or n_threads < 1:
         raise SamplingError(f"workers and threads must be >= 1, got {workers} and {n_threads}")
@@ -242,18 +306,30 @@ def generate_dataset(
     try:
         if resume and out.exists():
             writer = DatasetWriter.resume(out, attrs)
+            if writer.remade:
+                log.warning(
+                    "dataset %s: remaking %d missing or damaged chunk(s): %s",
+                    out,
+                    len(writer.remade),
+                    ", ".join(map(str, writer.remade)),
+                )
         else:
             writer = DatasetWriter.create(out, attrs)
-        if not writer.attrs.get("complete"):
-            _fill(
-                writer,
-                scene,
-                sampler,
-                workers=workers,
-                scheduler=scheduler,
-                n_threads=n_threads,
-                progress=progress,
-            )
+        try:
+            if not writer.attrs.get("complete"):
+                _fill(
+                    writer,
+                    scene,
+                    sampler,
+                    workers=workers,
+                    scheduler=scheduler,
+                    n_threads=n_threads,
+                    progress=progress,
+                )
+        except BaseException:
+            writer.discard()  # a directory created by this run, with no data, is removed
+            raise
+        writer.close()
     finally:
         if client is not None:
             client.close()

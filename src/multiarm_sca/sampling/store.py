@@ -12,10 +12,19 @@ attributes hold the scene (name, fingerprint), the sampler and its settings, the
 package versions and the progress: ``completed_chunks`` lists the chunks whose data are fully
 written (updated after the data), ``complete`` is set once all are. zarr writes every file
 through a temporary file and a rename, so a killed writer leaves each file either old or new.
+
+Integrity: ``chunk_checksums`` holds a digest of every array's block of every completed chunk
+(:mod:`.integrity`); every read checks the chunks it reads and refuses a missing, unreadable
+or damaged one, :meth:`Dataset.verify` checks them all, and resuming remakes the bad ones.
+One writer at a time: a writer holds an exclusive lock on the dataset directory (``flock``),
+and a new dataset's directory is created with an exclusive ``mkdir``.
 """
 
 from __future__ import annotations
 
+import errno
+import os
+import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cached_property
@@ -26,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from multiarm_sca.sampling.errors import DatasetError
+from multiarm_sca.sampling.integrity import CHECKSUMS, ChunkProblem, block_checksum, read_checked
 
 FORMAT = "multiarm-sca-dataset"
 FORMAT_VERSION = 1
@@ -112,6 +122,21 @@ def _check_layout(path: Path, group) -> dict[str, Any]:
     return attrs
 
 
+REMAKE_HINT = "remake it with `multiarm-sca dataset generate ... --resume` (same arguments)"
+
+
+def _checked_arrays(group, attrs: dict[str, Any]) -> list[str]:
+    """The arrays a chunk check covers: the dataset's own and any other row-chunked array of
+    the group (an array added by a later version is checked too)."""
+    names = list(_array_specs(attrs))
+    n, cs = int(attrs["n"]), int(attrs["chunk_size"])
+    for name in sorted(group.array_keys()):
+        arr = group[name]
+        if name not in names and arr.shape[:1] == (n,) and arr.chunks[:1] == (cs,):
+            names.append(name)
+    return names
+
+
 @dataclass
 class Dataset:
     """A dataset opened for reading (see :func:`open_dataset`).
@@ -140,32 +165,96 @@ class Dataset:
 
     @cached_property
     def q(self) -> np.ndarray:
-        """(N, n_active) float32 joint vectors, scene order [rad or m] (read on first use)."""
-        return self._group["q"][:]
+        """(N, n_active) float32 joint vectors, scene order [rad or m] (read on first use,
+        every chunk checked)."""
+        return self._read_array("q")
 
     @cached_property
     def label(self) -> np.ndarray:
-        """(N,) int8 labels, +1 free / −1 collided."""
-        return self._group["label"][:]
+        """(N,) int8 labels, +1 free / −1 collided (every chunk checked)."""
+        return self._read_array("label")
 
     @cached_property
     def features(self) -> np.ndarray | None:
         """(N, n_features) float32 φ(q), or None if the dataset has no features."""
-        return self._group["features"][:] if self.attrs["features"] else None
+        return self._read_array("features") if self.attrs["features"] else None
+
+    @property
+    def checked_chunks(self) -> set[int]:
+        """The chunks whose data must be present and intact: all of a complete dataset, the
+        completed ones of an incomplete one."""
+        n_ch = int(self.attrs["n_chunks"])
+        return set(range(n_ch)) if self.complete else set(self.attrs.get("completed_chunks", []))
+
+    def _read_chunk(self, name: str, k: int) -> np.ndarray:
+        """Rows of chunk k of array ``name``, checked if the chunk is completed."""
+        a = self.attrs
+        sl = chunk_rows(self.n, int(a["chunk_size"]), k)
+        arr = self._group[name]
+        if k not in self.checked_chunks:
+            return arr[sl]
+        expected = a.get(CHECKSUMS, {}).get(str(k), {}).get(name)
+        block, problem = read_checked(self.path, arr, name, k, sl, expected)
+        if problem is not None:
+            raise DatasetError(self.path, f"{problem}; {REMAKE_HINT}")
+        assert block is not None
+        return block
+
+    def _read_array(self, name: str) -> np.ndarray:
+        arr = self._group[name]
+        out = np.empty(arr.shape, dtype=arr.dtype)
+        cs = int(self.attrs["chunk_size"])
+        for k in range(int(self.attrs["n_chunks"])):
+            out[chunk_rows(self.n, cs, k)] = self._read_chunk(name, k)
+        return out
+
+    def verify(self) -> list[ChunkProblem]:
+        """Check every chunk that must be intact (:attr:`checked_chunks`) of every array:
+        present, readable and equal to its checksum. Returns the problems (empty: intact)."""
+        a = self.attrs
+        sums = a.get(CHECKSUMS, {})
+        cs = int(a["chunk_size"])
+        problems = []
+        for k in sorted(self.checked_chunks):
+            sl = chunk_rows(self.n, cs, k)
+            for name in _checked_arrays(self._group, a):
+                expected = sums.get(str(k), {}).get(name)
+                _, problem = read_checked(self.path, self._group[name], name, k, sl, expected)
+                if problem is not None:
+                    problems.append(problem)
+        return problems
 
     def iter_chunks(
         self, rows: int | None = None
     ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray | None]]:
         """Yield ``(q, label, features or None)`` numpy blocks of ``rows`` rows (default the
-        store's chunk size; the last block may be shorter), in row order."""
-        rows = int(rows or self.attrs["chunk_size"])
+        store's chunk size; the last block may be shorter), in row order. Every stored chunk
+        read is checked (a missing or damaged one raises :class:`DatasetError`)."""
+        cs = int(self.attrs["chunk_size"])
+        rows = int(rows or cs)
         if rows <= 0:
             raise DatasetError(self.path, f"iter_chunks needs rows > 0, got {rows}")
-        g = self._group
-        feats = g["features"] if self.attrs["features"] else None
-        for start in range(0, self.n, rows):
-            sl = slice(start, min(start + rows, self.n))
-            yield g["q"][sl], g["label"][sl], None if feats is None else feats[sl]
+        names = ["q", "label"] + (["features"] if self.attrs["features"] else [])
+        pending: dict[str, list[np.ndarray]] = {name: [] for name in names}
+        have = 0
+        for k in range(int(self.attrs["n_chunks"])):
+            for name in names:
+                pending[name].append(self._read_chunk(name, k))
+            have += len(pending["label"][-1])
+            last = k == int(self.attrs["n_chunks"]) - 1
+            while have >= rows or (last and have > 0):
+                take = min(rows, have)
+                out = {}
+                for name in names:
+                    joined = (
+                        np.concatenate(pending[name])
+                        if len(pending[name]) > 1
+                        else (pending[name][0])
+                    )
+                    out[name], rest = joined[:take], joined[take:]
+                    pending[name] = [rest] if len(rest) else []
+                have -= take
+                yield out["q"], out["label"], out.get("features")
 
     def check_scene(self, scene) -> None:
         """Raise :class:`DatasetError` unless the dataset was made for ``scene``."""
@@ -180,17 +269,22 @@ class Dataset:
         """Human-readable description: size, label balance, scene, sampler, seed, progress."""
         a = self.attrs
         done = len(a.get("completed_chunks", []))
+        problems = self.verify()
+        bad = sorted({p.chunk for p in problems})
+        status = "complete" if self.complete else "INCOMPLETE"
+        if problems:
+            status = f"DAMAGED ({len(bad)} chunk(s) missing or damaged; {REMAKE_HINT})"
         lines = [
             f"dataset     {self.path}",
-            f"status      {'complete' if self.complete else 'INCOMPLETE'} "
-            f"({done}/{a['n_chunks']} chunks of {a['chunk_size']} rows)",
+            f"status      {status} ({done}/{a['n_chunks']} chunks of {a['chunk_size']} rows)",
             f"rows        {self.n}   q {a['n_active']} joints"
             + (f"   features {a['n_features']}" if a["features"] else "   no features"),
             f"scene       {a['scene']}  fingerprint {a['scene_fingerprint']}",
             f"sampler     {a['sampler']} {a['sampler_settings']}   seed {a['seed']}"
             + (f"   arm pair {a['arm_pair']}" if a.get("arm_pair") else ""),
         ]
-        if self.complete:
+        lines += [f"problem     {p}" for p in problems]
+        if self.complete and not problems:
             n_col = int((self.label == -1).sum())
             lines.append(
                 f"labels      collided {n_col} ({n_col / max(self.n, 1):.4f})   "
@@ -231,60 +325,166 @@ def open_dataset(path: str | Path, allow_incomplete: bool = False) -> Dataset:
     return Dataset(path, attrs, group)
 
 
-class DatasetWriter:
-    """Creates or resumes a dataset and records finished chunks (single writer)."""
+def _lock_directory(path: Path) -> int:
+    """An exclusive, non-blocking ``flock`` on the directory ``path``; returns its fd (the
+    lock lasts until the fd is closed or the process ends, however it ends)."""
+    import fcntl
 
-    def __init__(self, path: Path, group, attrs: dict[str, Any]):
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        raise DatasetError(
+            path,
+            "is being written by another process (its lock is held): wait for that run to end, "
+            "or choose another output path",
+        ) from None
+    return fd
+
+
+def _write_failed(path: Path, what: str, exc: OSError, n_done: int) -> DatasetError:
+    reason = exc.strerror or str(exc)
+    if exc.errno == errno.ENOSPC:
+        reason = "no space left on device"
+    return DatasetError(
+        path,
+        f"cannot write {what} ({reason}); the {n_done} chunk(s) finished before are kept: "
+        "fix this and finish it with `multiarm-sca dataset generate ... --resume`",
+    )
+
+
+class DatasetWriter:
+    """Creates or resumes a dataset and records finished chunks. One writer per dataset: it
+    holds the directory's lock until :meth:`close` (or the end of the process).
+
+    Attributes:
+        created: this writer created the directory (it did not exist before).
+        remade: chunks found missing or damaged on resume, dropped to be made again.
+    """
+
+    def __init__(self, path: Path, group, attrs: dict[str, Any], lock_fd: int, created: bool):
         self.path = path
         self.group = group
         self.attrs = attrs
+        self.created = created
+        self.remade: list[int] = []
+        self._lock_fd: int | None = lock_fd
+
+    def close(self) -> None:
+        """Release the directory's lock."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    def __enter__(self) -> DatasetWriter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def discard(self) -> None:
+        """Remove the directory this writer created, if no chunk was finished in it (a run
+        that failed before writing any data leaves nothing behind)."""
+        self.close()
+        if self.created and not self.attrs["completed_chunks"]:
+            shutil.rmtree(self.path, ignore_errors=True)
 
     @classmethod
     def create(cls, path: Path, attrs: dict[str, Any]) -> DatasetWriter:
-        """Create a new dataset directory; ``path`` must not exist."""
+        """Create a new dataset directory; ``path`` must not exist (an exclusive ``mkdir``:
+        of two runs that create the same path at once, one fails)."""
         import zarr
 
+        exists = DatasetError(
+            path, "already exists; pass --resume to continue it or choose another output path"
+        )
         if path.exists():
-            raise DatasetError(
-                path, "already exists; pass --resume to continue it or choose another output path"
-            )
+            raise exists
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            os.mkdir(path)
+        except FileExistsError:
+            raise exists from None
+        except OSError as exc:
+            raise DatasetError(path, f"cannot create ({exc.strerror or exc})") from None
+        fd = _lock_directory(path)
         attrs = {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
             **attrs,
             "completed_chunks": [],
             "chunk_stats": {},
+            CHECKSUMS: {},
             "complete": False,
         }
         try:
             group = zarr.open_group(str(path), mode="w-", attributes=attrs)
+            writer = cls(path, group, attrs, fd, created=True)
+            writer._ensure_arrays()
         except Exception as exc:
+            os.close(fd)
+            shutil.rmtree(path, ignore_errors=True)
+            if isinstance(exc, OSError) and exc.errno == errno.ENOSPC:
+                raise DatasetError(path, "cannot create (no space left on device)") from None
             raise DatasetError(path, f"cannot create ({exc})") from None
-        writer = cls(path, group, attrs)
-        writer._ensure_arrays()
         return writer
 
     @classmethod
     def resume(cls, path: Path, attrs: dict[str, Any]) -> DatasetWriter:
-        """Reopen an existing dataset; every identity attribute must equal ``attrs``."""
-        group = _open_group(path, "r+")
-        old = dict(group.attrs)
-        if old.get("format") != FORMAT:
-            raise DatasetError(path, "cannot resume: not a multiarm-sca dataset")
-        for key, what in IDENTITY_KEYS.items():
-            if old.get(key) != attrs.get(key):
-                mine, theirs = attrs.get(key), old.get(key)
-                if key == "scene_fingerprint":
-                    mine, theirs = (
-                        f"'{attrs['scene']}' ({str(mine)[:12]})",
-                        f"'{old.get('scene')}' ({str(theirs)[:12]})",
+        """Reopen an existing dataset; every identity attribute must equal ``attrs``. Chunks
+        that are missing, unreadable or damaged are dropped from the completed ones (listed in
+        :attr:`remade`), so that the run makes them again."""
+        if not path.is_dir():
+            _open_group(path, "r+")  # raises the right error
+        fd = _lock_directory(path)
+        try:
+            group = _open_group(path, "r+")
+            old = dict(group.attrs)
+            if old.get("format") != FORMAT:
+                raise DatasetError(path, "cannot resume: not a multiarm-sca dataset")
+            for key, what in IDENTITY_KEYS.items():
+                if old.get(key) != attrs.get(key):
+                    mine, theirs = attrs.get(key), old.get(key)
+                    if key == "scene_fingerprint":
+                        mine, theirs = (
+                            f"'{attrs['scene']}' ({str(mine)[:12]})",
+                            f"'{old.get('scene')}' ({str(theirs)[:12]})",
+                        )
+                    raise DatasetError(
+                        path, f"cannot resume: it was made with {what} {theirs}, not {mine}"
                     )
-                raise DatasetError(
-                    path, f"cannot resume: it was made with {what} {theirs}, not {mine}"
-                )
-        writer = cls(path, group, old)
-        writer._ensure_arrays()
+            old.setdefault(CHECKSUMS, {})
+            writer = cls(path, group, old, fd, created=False)
+            writer._ensure_arrays()
+            writer._drop_damaged()
+        except BaseException:
+            os.close(fd)
+            raise
         return writer
+
+    def _drop_damaged(self) -> None:
+        """Forget the chunks that fail :meth:`Dataset.verify`."""
+        problems = Dataset(self.path, dict(self.attrs), self.group).verify()
+        bad = sorted({p.chunk for p in problems})
+        if not bad:
+            return
+        a = self.attrs
+        keep = [k for k in a["completed_chunks"] if k not in bad]
+        if a.get("complete"):
+            keep = [k for k in range(int(a["n_chunks"])) if k not in bad]
+        update = {
+            "completed_chunks": keep,
+            "chunk_stats": {k: v for k, v in a["chunk_stats"].items() if int(k) not in bad},
+            CHECKSUMS: {k: v for k, v in a[CHECKSUMS].items() if int(k) not in bad},
+            "complete": False,
+        }
+        try:
+            self.group.update_attributes(update)  # one atomic write of zarr.json
+        except OSError as exc:
+            raise _write_failed(self.path, "the attributes", exc, len(keep)) from None
+        a.update(update)
+        self.remade = bad
 
     def _ensure_arrays(self) -> None:
         cs = self.attrs["chunk_size"]
@@ -308,23 +508,34 @@ class DatasetWriter:
         stats: tuple[int, int],
         extra: dict[str, Any] | None = None,
     ) -> None:
-        """Write chunk k's rows, then mark it completed in the attributes (with ``extra``)."""
+        """Write chunk k's rows, then mark it completed in the attributes (with ``extra``),
+        together with the checksum of every array's block as stored.
+
+        Raises:
+            DatasetError: a write failed (e.g. a full disk); chunk k stays not completed.
+        """
         a = self.attrs
         sl = chunk_rows(a["n"], a["chunk_size"], k)
-        self.group["q"][sl] = q
-        self.group["label"][sl] = label
+        blocks: dict[str, np.ndarray | None] = {"q": q, "label": label}
         if a["features"]:
-            self.group["features"][sl] = features
-        a["completed_chunks"] = sorted({*a["completed_chunks"], int(k)})
-        a["chunk_stats"] = {**a["chunk_stats"], str(k): [int(stats[0]), int(stats[1])]}
-        a.update(extra or {})
-        self.group.attrs.update(
-            {
-                "completed_chunks": a["completed_chunks"],
-                "chunk_stats": a["chunk_stats"],
+            blocks["features"] = features
+        sums = {}
+        try:
+            for name, block in blocks.items():
+                arr = self.group[name]
+                stored = np.asarray(block, dtype=arr.dtype)
+                arr[sl] = stored
+                sums[name] = block_checksum(stored)
+            update = {
+                "completed_chunks": sorted({*a["completed_chunks"], int(k)}),
+                "chunk_stats": {**a["chunk_stats"], str(k): [int(stats[0]), int(stats[1])]},
+                CHECKSUMS: {**a[CHECKSUMS], str(k): sums},
                 **(extra or {}),
             }
-        )
+            self.group.update_attributes(update)  # one atomic write of zarr.json
+        except OSError as exc:
+            raise _write_failed(self.path, f"chunk {k}", exc, len(a["completed_chunks"])) from None
+        a.update(update)
 
     def finish(self, extra: dict[str, Any]) -> None:
         """Mark the dataset complete (all chunks written) with summary attributes."""
@@ -339,5 +550,10 @@ class DatasetWriter:
             "base_collision_rate": seen_c / seen if seen else None,
             "complete": True,
         }
+        try:
+            self.group.update_attributes(update)  # one atomic write of zarr.json
+        except OSError as exc:
+            raise _write_failed(
+                self.path, "the attributes", exc, len(a["completed_chunks"])
+            ) from None
         a.update(update)
-        self.group.attrs.update(update)
