@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from multiarm_sca.commands.argtypes import count
+
 DESCRIPTION = """\
 Evaluate exported Γ models (multiarm-sca train) on labelled datasets: missed_collision_rate
 (collided configurations with Γ > 1), false_alarm_rate (free ones with Γ ≤ 1) and accuracy,
@@ -37,13 +39,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scene", help="scene name or TOML (default: the model's scene)")
     p.add_argument("--json", dest="json_out", help="write the metrics to this JSON file")
     p.add_argument("--plots", help="write PNG figures into this directory")
-    p.add_argument("--max-points", type=int, help="use only the first N rows of each dataset")
+    p.add_argument("--max-points", type=count, help="use only the first N rows of each dataset")
     p.set_defaults(func=_evaluate)
 
 
 def _evaluate(args: argparse.Namespace) -> int:
     from multiarm_sca.learning.evaluation import evaluate_models, write_report
+    from multiarm_sca.outputs import check_output_dir, check_output_file
 
+    if args.json_out:
+        check_output_file(args.json_out, "--json")
+    if args.plots:
+        check_output_dir(args.plots, "--plots")
     report = evaluate_models(args.model, args.dataset, args.scene, args.max_points)
     print(report.table())
     if args.json_out:

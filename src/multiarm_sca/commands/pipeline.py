@@ -10,6 +10,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from multiarm_sca.commands.argtypes import non_negative_int, positive_int
+
 DESCRIPTION = """\
 Run the whole chain on one scene through the same commands a user calls, and write
 OUT/report.md (step table, every step's output, the closed-loop table and plots).
@@ -79,8 +81,8 @@ def register(subparsers) -> None:
     p.add_argument("--scene", default="panda-pair", help="scene (default panda-pair)")
     p.add_argument("--preset", choices=sorted(PRESETS), default="quick", help="default quick")
     p.add_argument("--out", default="pipeline-out", help="output folder (default pipeline-out)")
-    p.add_argument("--seed", type=int, default=0, help="training-set seed (default 0)")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default 2)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="training-set seed (default 0)")
+    p.add_argument("--jobs", type=positive_int, default=None, help="worker processes (default 2)")
     p.set_defaults(func=run)
 
 
@@ -166,7 +168,9 @@ def run(args) -> int:
     missing = [c for c in needed if c not in (sub.choices or {})]
     if missing:
         raise SimulationError(f"pipeline needs the commands {', '.join(missing)}")
-    out = Path(args.out)
+    from multiarm_sca.outputs import check_output_dir
+
+    out = check_output_dir(args.out, "--out")
     (out / "datasets").mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     steps: list[StepRecord] = []

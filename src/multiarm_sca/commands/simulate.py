@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from multiarm_sca.commands.argtypes import non_negative_int, positive_float, positive_int
+
 DESCRIPTION = """\
 Run closed-loop episodes: a linear task-space DS per hand (gain 3/s, speed cap 0.3 m/s) feeds
 the self-collision QP controller at the control period; q is integrated (explicit Euler, clipped
@@ -36,8 +38,10 @@ def register(subparsers) -> None:
         help="swap|same-point|cross|random|moving|obstacle, a comma list, 'all' (adversarial "
         "four) or 'every'",
     )
-    p.add_argument("--episodes", type=int, default=100, help="episodes per scenario")
-    p.add_argument("--seed", type=int, default=0, help="first seed (seeds seed..seed+N-1)")
+    p.add_argument("--episodes", type=positive_int, default=100, help="episodes per scenario")
+    p.add_argument(
+        "--seed", type=non_negative_int, default=0, help="first seed (seeds seed..seed+N-1)"
+    )
     mode = p.add_mutually_exclusive_group()
     mode.add_argument(
         "--no-sca", action="store_true", help="only the same QP without collision constraints"
@@ -45,10 +49,12 @@ def register(subparsers) -> None:
     mode.add_argument(
         "--compare", action="store_true", help="run every episode with and without the constraint"
     )
-    p.add_argument("--duration", type=float, default=4.0, help="episode time limit [s]")
-    p.add_argument("--dt", type=float, default=0.002, help="control period [s]")
-    p.add_argument("--clearance-every", type=int, default=25, help="exact clearance period [steps]")
-    p.add_argument("--jobs", type=int, default=2, help="worker processes")
+    p.add_argument("--duration", type=positive_float, default=4.0, help="episode time limit [s]")
+    p.add_argument("--dt", type=positive_float, default=0.002, help="control period [s]")
+    p.add_argument(
+        "--clearance-every", type=positive_int, default=25, help="exact clearance period [steps]"
+    )
+    p.add_argument("--jobs", type=positive_int, default=2, help="worker processes")
     p.add_argument("--plot", metavar="DIR", help="write PNGs of the first episode per scenario")
     p.add_argument("--export", metavar="DIR", help="write the kept trajectories as npz")
     p.add_argument("--csv", action="store_true", help="with --export, also write CSV files")
@@ -66,13 +72,17 @@ def run(args) -> int:
     import json
     from pathlib import Path
 
+    from multiarm_sca.outputs import check_output_dir, check_output_file
     from multiarm_sca.sim.errors import SimulationError
     from multiarm_sca.sim.metrics import format_table, metrics_table
     from multiarm_sca.sim.runner import RunSettings, export_records, run_episodes
     from multiarm_sca.sim.scenarios import scenario_names
 
-    if args.episodes < 1:
-        raise SimulationError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.json:
+        check_output_file(args.json, "--json")
+    for option, folder in (("--plot", args.plot), ("--export", args.export)):
+        if folder:
+            check_output_dir(folder, option)
     if not args.model and not args.no_sca:
         raise SimulationError("give --model (one per arm pair), or --no-sca")
     for m in args.model:

@@ -4,6 +4,14 @@ from __future__ import annotations
 
 import argparse
 
+from multiarm_sca.commands.argtypes import (
+    count,
+    fraction,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
+
 DESCRIPTION = """\
 Train the boundary function Γ(q) = 1 + h(ψ(φ(q))) − offset of one arm pair: a budgeted RBF SVM
 on the standardised model input ψ (all rows, streamed through float32 kernel blocks; at most
@@ -56,16 +64,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="arm pair 'a,b' (names or indices); needed "
         "for scenes with more than two arms (dataset labels must be for that pair)",
     )
-    p.add_argument("--budget", type=int, default=3000, help="max basis vectors (default 3000)")
+    p.add_argument(
+        "--budget", type=positive_int, default=3000, help="max basis vectors (default 3000)"
+    )
     add_input_argument(p)
     p.add_argument(
         "--gamma",
-        type=float,
+        type=positive_float,
         help="RBF γ in the standardised input space (default 2.16/n_inputs: 0.03 with "
         "distances, 0.06 without; or the search's best)",
     )
     p.add_argument(
-        "--C", type=float, dest="C", help="squared-hinge weight (default 10, or the search's best)"
+        "--C",
+        type=positive_float,
+        dest="C",
+        help="squared-hinge weight (default 10, or the search's best)",
     )
     p.add_argument(
         "--search",
@@ -74,40 +87,39 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--calibrate-target",
-        type=float,
+        type=fraction,
         default=0.001,
         help="max missed-collision rate on the calibration split (default 0.001)",
     )
     p.add_argument("--no-calibration", action="store_true", help="export with offset 0")
-    p.add_argument("--max-points", type=int, help="use only the first N rows of the dataset")
+    p.add_argument("--max-points", type=count, help="use only the first N rows of the dataset")
     p.add_argument(
         "--calibration-fraction",
-        type=float,
+        type=fraction,
         default=0.05,
         help="rows held out for calibration (default 0.05)",
     )
     p.add_argument(
         "--test-fraction",
-        type=float,
+        type=fraction,
         default=0.02,
         help="rows held out for the closing metrics (default 0.02)",
     )
-    p.add_argument("--jobs", type=int, default=2, help="threads/processes (default 2)")
-    p.add_argument("--seed", type=int, default=0, help="seed of splits, subsample, draws")
+    p.add_argument("--jobs", type=positive_int, default=2, help="threads/processes (default 2)")
+    p.add_argument(
+        "--seed", type=non_negative_int, default=0, help="seed of splits, subsample, draws"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_train)
 
 
 def _train(args: argparse.Namespace) -> int:
     from multiarm_sca.learning.data import input_name, load_pair_data
-    from multiarm_sca.learning.errors import TrainingDataError
     from multiarm_sca.learning.metrics import format_metrics_table
     from multiarm_sca.learning.workflow import train_pair_model
+    from multiarm_sca.outputs import check_output_file
 
-    if args.budget < 1:
-        raise TrainingDataError(f"--budget must be >= 1, got {args.budget}")
-    if (args.gamma is not None and args.gamma <= 0) or (args.C is not None and args.C <= 0):
-        raise TrainingDataError("--gamma and --C must be > 0")
+    check_output_file(args.out, "--out")  # before the data are read and the model fitted
     data = load_pair_data(
         args.dataset,
         args.scene,

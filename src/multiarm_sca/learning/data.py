@@ -147,6 +147,10 @@ def load_pair_data(
     """
     from multiarm_sca.sampling import open_dataset
 
+    if max_points is not None and not (isinstance(max_points, int | np.integer) and max_points > 0):
+        raise TrainingDataError(
+            f"max_points must be a positive integer, got {max_points}", str(path)
+        )
     ds = open_dataset(path, allow_incomplete=allow_incomplete)
     src = str(path)
     chunk = int(ds.attrs["chunk_size"])

@@ -3,6 +3,7 @@ measure on the held-out split, export."""
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +18,7 @@ from multiarm_sca.learning.errors import TrainingDataError
 from multiarm_sca.learning.export import export_model
 from multiarm_sca.learning.metrics import classification_metrics
 from multiarm_sca.learning.search import SearchResult, search_hyperparameters
+from multiarm_sca.outputs import check_output_file
 
 #: defaults of the γ and C of the budgeted SVM (panda-pair, 300k balanced points, see README):
 #: γ = DEFAULT_GAMMA_X_INPUTS / n_inputs (0.06 for the 36 key-point coordinates, 0.03 with the
@@ -61,6 +63,29 @@ class TrainOutcome:
         return self.calibration.offset if self.calibration else 0.0
 
 
+def _check_settings(
+    budget: int,
+    gamma: float | None,
+    C: float | None,
+    calibrate_target: float | None,
+    calibration_fraction: float,
+    test_fraction: float,
+) -> None:
+    """Raise :class:`TrainingDataError` naming the first setting out of its range."""
+    if not (isinstance(budget, int | np.integer) and budget >= 1):
+        raise TrainingDataError(f"budget must be an integer >= 1, got {budget}")
+    for name, value in (("gamma", gamma), ("C", C)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise TrainingDataError(f"{name} must be a finite number > 0, got {value}")
+    for name, value in (
+        ("calibrate_target", calibrate_target),
+        ("calibration_fraction", calibration_fraction),
+        ("test_fraction", test_fraction),
+    ):
+        if value is not None and not (0.0 <= value < 1.0):
+            raise TrainingDataError(f"{name} must be in [0, 1), got {value}")
+
+
 def train_pair_model(
     data: PairData,
     budget: int = 3000,
@@ -82,6 +107,9 @@ def train_pair_model(
     ``estimator``: an unfitted classifier to use instead of the BudgetedSVC built from the
     arguments (e.g. the :class:`~multiarm_sca.learning.baseline.SubsampleSVC` baseline).
     """
+    _check_settings(budget, gamma, C, calibrate_target, calibration_fraction, test_fraction)
+    if out is not None:
+        check_output_file(out, "model file")  # before the fit, not after it
     t0 = time.perf_counter()
     n = data.X.shape[0]
     fractions = [calibration_fraction if calibrate_target is not None else 0.0, test_fraction]

@@ -21,9 +21,10 @@ Version 1 files (no ``distance_pairs``: x from the key points alone) are read as
 are always written as version 2.
 
 The writer (:func:`save_model`) validates before writing and writes atomically; the reader
-(:func:`read_model_file`) validates keys, dtypes, shapes, finiteness, ``feature_scale > 0`` and
-the checksum. Scene checks (fingerprint, arms, feature columns) are done by
-:func:`multiarm_sca.runtime.load_model`.
+(:func:`read_model_file`) refuses archives whose members are implausibly large before it
+inflates them (:mod:`.archive`), then validates keys, dtypes, shapes, finiteness,
+``feature_scale > 0`` and the checksum. Scene checks (fingerprint, arms, feature columns) are
+done by :func:`multiarm_sca.runtime.load_model`.
 """
 
 from __future__ import annotations
@@ -39,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from multiarm_sca.runtime.archive import read_npz_arrays
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.scene.distances import check_pairs, no_pairs
 
@@ -306,11 +308,4 @@ def read_model_file(path: str | Path) -> ModelFile:
         raise ModelFormatError(path, "no such file")
     if not zipfile.is_zipfile(path):
         raise ModelFormatError(path, "not an .npz archive")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {name: npz[name] for name in npz.files}
-    except ValueError as exc:  # object arrays need pickle
-        raise ModelFormatError(path, f"cannot read without pickle: {exc}") from None
-    except (OSError, zipfile.BadZipFile, EOFError) as exc:
-        raise ModelFormatError(path, f"not a readable .npz archive: {exc}") from None
-    return from_arrays(arrays, path)
+    return from_arrays(read_npz_arrays(path), path)

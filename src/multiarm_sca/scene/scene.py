@@ -15,6 +15,7 @@ import pinocchio as pin
 
 from multiarm_sca.scene.distances import inter_arm_pairs
 from multiarm_sca.scene.errors import JointVectorError, SceneError
+from multiarm_sca.scene.fixed import check_fixed_value
 from multiarm_sca.scene.spec import SceneSpec
 from multiarm_sca.scene.urdf import SEP, merge_urdfs, prefixed, srdf_disabled_pairs
 
@@ -111,6 +112,7 @@ class Scene:
                     )
                 if pj in active:
                     raise SceneError(f"scene '{spec.name}': joint '{jname}' is active and fixed")
+                check_fixed_value(full, pj, value, f"scene '{spec.name}': robot '{robot.name}'")
                 fixed_values[pj] = value
         lock = []
         for jid in range(1, full.njoints):

@@ -76,13 +76,18 @@ class SceneSpec:
     source: str = ""
 
 
+def _finite_number(value: Any) -> bool:
+    """An int or float (not a bool) that is finite."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _vec3(value: Any, what: str) -> tuple[float, float, float]:
     if value is None:
         return (0.0, 0.0, 0.0)
     if (
         not isinstance(value, list | tuple)
         or len(value) != 3
-        or not all(isinstance(v, int | float) and math.isfinite(v) for v in value)
+        or not all(_finite_number(v) for v in value)
     ):
         raise SceneError(f"{what} must be a list of 3 finite numbers, got {value!r}")
     return (float(value[0]), float(value[1]), float(value[2]))
@@ -117,10 +122,13 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
         urdf = resolve_path(_require(r, "urdf", what), base_dir)
         srdf = resolve_path(r["srdf"], base_dir) if r.get("srdf") else None
         fixed = r.get("fixed", {})
-        if not isinstance(fixed, dict) or not all(
-            isinstance(v, int | float) for v in fixed.values()
-        ):
+        if not isinstance(fixed, dict):
             raise SceneError(f"{what}: 'fixed' must map joint names to numbers")
+        for jname, v in fixed.items():
+            if not _finite_number(v):
+                raise SceneError(
+                    f"{what}: fixed value of joint '{jname}' must be a finite number, got {v!r}"
+                )
         robots.append(
             RobotSpec(
                 name=rname,
@@ -165,8 +173,10 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
     if mode not in ("mesh", "convex"):
         raise SceneError(f"{source}: geometry.mode must be 'mesh' or 'convex', got {mode!r}")
     inflation = g.get("inflation", 0.0)
-    if not isinstance(inflation, int | float) or inflation < 0:
-        raise SceneError(f"{source}: geometry.inflation must be a number >= 0")
+    if not _finite_number(inflation) or inflation < 0:
+        raise SceneError(
+            f"{source}: geometry.inflation must be a finite number >= 0 [m], got {inflation!r}"
+        )
     geometry = GeometryOptions(
         mode=mode, inflation=float(inflation), intra_arm=bool(g.get("intra_arm", False))
     )
