@@ -49,7 +49,7 @@ def test_bad_numbers_are_usage_errors(capsys, argv, option):
 
 
 def test_counts_accept_scientific_notation():
-    from multiarm_sca.commands.argtypes import count
+    from multiarm_sca.commands.arguments import count
 
     assert count("5.4e6") == 5_400_000 and count("1000") == 1000
     import argparse
@@ -58,13 +58,13 @@ def test_counts_accept_scientific_notation():
         count("1e-3")
 
 
-def test_library_checks_the_same_settings(tmp_path):
-    from multiarm_sca.learning.data import load_pair_data
+def test_library_checks_the_same_settings():
+    from multiarm_sca.learning.data import DataRequest
     from multiarm_sca.learning.errors import TrainingDataError
     from multiarm_sca.learning.workflow import _check_settings
 
     with pytest.raises(TrainingDataError, match="max_points must be a positive integer, got 0"):
-        load_pair_data(tmp_path / "none.zarr", max_points=0)
+        DataRequest(max_points=0)
     with pytest.raises(TrainingDataError, match="gamma must be a finite number > 0, got nan"):
         _check_settings(10, float("nan"), None, 0.001, 0.05, 0.02)
     with pytest.raises(TrainingDataError, match="C must be a finite number > 0, got inf"):

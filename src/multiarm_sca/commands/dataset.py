@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from multiarm_sca.commands.argtypes import count, non_negative_int, positive_int
+from multiarm_sca.commands.arguments import arm_pair, count, non_negative_int, positive_int
 
 GENERATE_HELP = """\
 Sample joint configurations of a scene, label them collided/free with exact mesh collision
@@ -90,6 +90,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--pair",
         metavar="A,B",
+        type=arm_pair,
         default=None,
         help="label only the collision pairs between arms A and B (names or indices)",
     )
@@ -113,13 +114,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     verify.set_defaults(func=_verify)
 
 
-def _parse_pair(text: str | None):
-    if text is None:
-        return None
-    parts = [p.strip() for p in text.split(",")]
-    return [int(p) if p.lstrip("-").isdigit() else p for p in parts]
-
-
 def _generate(args: argparse.Namespace) -> int:
     from multiarm_sca.outputs import check_new_dir
     from multiarm_sca.sampling import generate_dataset, make_sampler
@@ -140,7 +134,7 @@ def _generate(args: argparse.Namespace) -> int:
         scheduler=args.scheduler,
         chunk_size=args.chunk_size,
         features=args.features,
-        arm_pair=_parse_pair(args.pair),
+        arm_pair=args.pair,
         n_threads=args.threads,
         progress=not args.quiet,
     )

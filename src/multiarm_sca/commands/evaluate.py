@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from multiarm_sca.commands.argtypes import count
+from multiarm_sca.commands.arguments import count
 
 DESCRIPTION = """\
 Evaluate exported Γ models (multiarm-sca train) on labelled datasets: missed_collision_rate

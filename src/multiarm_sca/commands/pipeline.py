@@ -10,7 +10,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from multiarm_sca.commands.argtypes import non_negative_int, positive_int
+from multiarm_sca.commands.arguments import non_negative_int, positive_int
 
 DESCRIPTION = """\
 Run the whole chain on one scene through the same commands a user calls, and write

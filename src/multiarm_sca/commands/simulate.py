@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from multiarm_sca.commands.argtypes import non_negative_int, positive_float, positive_int
+from multiarm_sca.commands.arguments import non_negative_int, positive_float, positive_int
 
 DESCRIPTION = """\
 Run closed-loop episodes: a linear task-space DS per hand (gain 3/s, speed cap 0.3 m/s) feeds

@@ -1,8 +1,8 @@
-"""Argument types shared by the commands: numbers checked where they enter (argparse ``type=``).
+"""Argument types shared by the commands (parsed before any heavy import).
 
-A bad value becomes an argparse usage error naming the option and the value (``argument
---gamma: must be a finite number > 0, got 'nan'``) instead of a traceback or a NaN result.
-Output paths are checked by :mod:`multiarm_sca.outputs`.
+Numbers are checked where they enter (argparse ``type=``): a bad value becomes a usage error
+naming the option and the value (``argument --gamma: must be a finite number > 0, got 'nan'``)
+instead of a traceback or a NaN result. Output paths are checked by :mod:`multiarm_sca.outputs`.
 """
 
 from __future__ import annotations
@@ -10,6 +10,15 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+
+
+def arm_pair(text: str) -> list[str | int]:
+    """``--pair a,b``: two arm names or indices, checked against the scene later
+    (:meth:`multiarm_sca.scene.Scene.arm_pair`)."""
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 2 or not all(parts):
+        raise argparse.ArgumentTypeError(f"expected two arms 'a,b', got '{text}'")
+    return [int(p) if p.isdigit() else p for p in parts]
 
 
 def _integer(text: str) -> int:
