@@ -342,9 +342,9 @@ def test_inputs_are_checked(panda_pair, setup):
     with pytest.raises(JointVectorError, match="not finite"):
         ctrl.step(q, setup["xdot"])
     q = panda_pair.home.copy()
-    q[5] = panda_pair.lower[5] - 0.01
-    with pytest.raises(JointVectorError, match="outside the joint limits"):
-        ctrl.step(q, setup["xdot"])
+    q[5] = panda_pair.lower[5] - 0.01  # a measured q beyond the tolerance: stop, no exception
+    res = ctrl.step(q, setup["xdot"])
+    assert res.status == "zero" and np.all(res.qdot == 0.0)
     with pytest.raises(JointVectorError, match="shape"):
         ctrl.step(q[:7], setup["xdot"])
     with pytest.raises(ControllerError, match="not finite"):
@@ -368,7 +368,7 @@ def test_non_finite_gamma_stops_the_arms(panda_pair, setup, monkeypatch):
         out[:] = np.nan
         return np.nan, out
 
-    monkeypatch.setattr(model, "gamma_and_grad_from_features", broken)
+    monkeypatch.setattr(ctrl.models[0], "gamma_and_grad_from_features", broken)  # its copy
     res = ctrl.step(panda_pair.home, setup["xdot"])
     assert res.status == "zero" and res.solver == "non-finite Γ"
     assert np.all(res.qdot == 0.0) and np.isnan(res.gamma[0])

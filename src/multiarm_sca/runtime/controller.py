@@ -17,7 +17,13 @@ control QP is solved (status ``solved``).
 Statuses: ``solved`` (the control QP, verified); ``fallback`` (the control QP failed or was
 infeasible, e.g. two models demanding opposite motions: the velocity of the fallback QP, which
 violates the collision constraints least and ignores the task); ``zero`` (the fallback failed
-too, or a model returned a non-finite Γ: q̇ = 0, which is always inside the velocity box).
+too, a model returned a non-finite Γ, or the measured q lies further than the tolerance past a
+position limit: q̇ = 0, which is always inside the velocity box).
+
+Inputs that could knock the loop out of real time are handled before the QP: a measured q up
+to ``q_tolerance`` past a limit is clamped onto it (``StepResult.q_clamped``), a command faster
+than ``max_task_speed`` is scaled down (``StepResult.command_scale``); a solve that is refused
+is never warm started from (the solver starts on a new proxsuite object).
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ from multiarm_sca.runtime.limits import VelocityBounds
 from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp, fill_collision_rows
 from multiarm_sca.runtime.settings import ControllerSettings
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult, is_diagonal
-from multiarm_sca.scene import Scene
+from multiarm_sca.scene import JointVectorError, Scene
 
 
 class StepStatus(StrEnum):
@@ -71,8 +77,14 @@ class StepResult:
         gamma: (n_models,) Γᵢ(q) of the models at the input q (in the controller's precision).
         timings: :class:`StepTimings`.
         task_error: (n_arms, 3 or 6) slack ``J q̇ − ẋ_des`` (zeros unless ``solved``).
-        solver: proxsuite status of the control QP (and of the fallback, if used).
+        solver: proxsuite status of the control QP (and of the fallback, if used), or why
+            no QP was solved.
         iterations: proxsuite iterations of the control QP.
+        command_scale: factor in (0, 1] the command was scaled by to respect
+            ``max_task_speed`` / ``max_task_rate`` (1.0: passed as given).
+        q_clamped: how far [rad or m] the input q was past a position limit (0.0: inside);
+            within ``q_tolerance`` the step used q clamped onto the limits, beyond it the
+            status is ``zero`` (and ``gamma`` is NaN: not evaluated).
     """
 
     qdot: np.ndarray
@@ -82,6 +94,8 @@ class StepResult:
     task_error: np.ndarray = field(default_factory=lambda: np.zeros(0))
     solver: str = ""
     iterations: int = 0
+    command_scale: float = 1.0
+    q_clamped: float = 0.0
 
     @property
     def ok(self) -> bool:
@@ -138,7 +152,12 @@ class SelfCollisionController:
         except ValueError as exc:
             raise ControllerError(str(exc)) from None
         self.scene = scene
-        self.models = list(models)
+        # each controller evaluates its own copies (own buffers): controllers that share a
+        # model may run in different threads
+        self.models = [m.copy() for m in models]
+        self.max_task_speed = float(s.max_task_speed)
+        self.max_task_rate = float(s.max_task_rate)
+        self.q_tolerance = float(s.q_tolerance)
         self.dt = float(s.dt)
         self.twist = bool(s.twist)
         self.weights = weights = s.weights
@@ -150,6 +169,9 @@ class SelfCollisionController:
         p = len(self.models)
         self._kin = scene.kinematics()
         self._check_q = scene.limits.check
+        self._clamp_q = scene.limits.clamp
+        # |component| below which no arm's linear or angular speed can exceed its bound
+        self._x_small = min(self.max_task_speed, self.max_task_rate) / math.sqrt(3.0)
         self._gammas = np.zeros(p)
         self._grads = np.zeros((p, n))
         try:
@@ -288,20 +310,29 @@ class SelfCollisionController:
         """Joint velocities for one control period.
 
         Args:
-            q: (n_active,) joint positions [rad], scene order, inside the limits.
+            q: (n_active,) measured joint positions [rad], scene order; up to
+                ``q_tolerance`` past a limit it is clamped onto the limit.
             xdot_des: (n_arms, 3) desired linear velocities [m/s] of the task frames, world
-                frame (or (n_arms, 6) twists [m/s, rad/s] with ``twist=True``).
+                frame (or (n_arms, 6) twists [m/s, rad/s] with ``twist=True``); scaled down
+                as a whole if an arm is faster than ``max_task_speed`` / ``max_task_rate``.
 
         Returns:
             :class:`StepResult`; ``qdot`` is always inside the velocity box and comes with its
-            ``status`` (never an unchecked solver output).
+            ``status`` (never an unchecked solver output); q further than ``q_tolerance`` past
+            a limit gives ``zero`` (q̇ = 0).
 
         Raises:
-            JointVectorError: q has the wrong shape, is not finite or is out of the limits.
+            JointVectorError: q has the wrong shape or is not finite.
             ControllerError: xdot_des has the wrong shape or is not finite.
         """
         t_start = time.perf_counter()
-        q = self._check_q(q)  # raises JointVectorError naming the joint
+        q_clamped = 0.0
+        try:
+            q = self._check_q(q)
+        except JointVectorError:
+            q, q_clamped = self._clamp_q(q)  # raises for the shape and non-finite values
+            if q_clamped > self.q_tolerance:
+                return self._stopped(q_clamped, t_start)
         lo, hi = self._lo, self._hi  # views of the QP box
         self.bounds(q, lo, hi)
         x = np.asarray(xdot_des, dtype=float)
@@ -309,8 +340,12 @@ class SelfCollisionController:
             self._check_xdot(xdot_des)  # raises ControllerError
         qp = self._qp
         self._b[...] = x  # the task rows' right-hand side
-        if not math.isfinite(sum(qp.b.tolist())):  # (NaN and ±inf propagate through the sum)
+        values = qp.b.tolist()
+        if not math.isfinite(sum(values)):  # (NaN and ±inf propagate through the sum)
             self._check_xdot(xdot_des)  # raises ControllerError if x is not finite
+        command_scale = 1.0
+        if max(map(abs, values)) > self._x_small:
+            command_scale = self._scale_command()
         timings = StepTimings()
         self._evaluate(q, timings)  # task Jacobians straight into the QP's A
         t1 = time.perf_counter()
@@ -348,4 +383,39 @@ class SelfCollisionController:
             task_error=task_error,
             solver=solver,
             iterations=iterations,
+            command_scale=command_scale,
+            q_clamped=q_clamped,
+        )
+
+    def _scale_command(self) -> float:
+        """Scale the command in the QP's b (finite, some component large) so that no arm's
+        linear speed exceeds ``max_task_speed`` nor its angular speed ``max_task_rate``;
+        returns the factor (1.0: unchanged). Norms are taken of the command divided by its
+        largest component, so that 1e300 does not overflow."""
+        b = self._b
+        big = float(np.max(np.abs(b)))
+        unit = b / big
+        speed = float(np.max(np.linalg.norm(unit[:, :3], axis=1))) * big
+        scale = min(1.0, self.max_task_speed / speed) if speed > 0 else 1.0
+        if self.twist:
+            rate = float(np.max(np.linalg.norm(unit[:, 3:], axis=1))) * big
+            if rate > 0:
+                scale = min(scale, self.max_task_rate / rate)
+        if scale < 1.0:
+            b *= scale
+        return scale
+
+    def _stopped(self, q_clamped: float, t_start: float) -> StepResult:
+        """The result for a q too far past a limit to be trusted: q̇ = 0, Γ not evaluated."""
+        timings = StepTimings()
+        timings.total = time.perf_counter() - t_start
+        return StepResult(
+            qdot=np.zeros(self._q_shape[0]),
+            status=StepStatus.ZERO,
+            gamma=np.full(len(self.models), np.nan),
+            timings=timings,
+            task_error=np.zeros(self._xdot_shape),
+            solver=f"q {q_clamped:.3g} past a position limit, beyond the limit tolerance "
+            f"{self.q_tolerance:g}",
+            q_clamped=q_clamped,
         )

@@ -33,6 +33,7 @@ standardised data) the float64 path is used for that call.
 
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
 
@@ -68,8 +69,9 @@ class GammaModel:
     """Γ of one arm pair, evaluated on full scene joint vectors.
 
     Build it with :func:`load_model` (from a file) or :meth:`from_model_file` (from arrays).
-    Not thread-safe (owns buffers and a kinematics evaluator); the controller shares one
-    forward-kinematics pass between models through :meth:`gamma_and_grad_from_features`.
+    Not thread-safe (owns buffers and a kinematics evaluator): use one :meth:`copy` per thread
+    (each controller makes its own). The controller shares one forward-kinematics pass between
+    models through :meth:`gamma_and_grad_from_features`.
 
     Attributes:
         scene: the scene the model belongs to.
@@ -135,7 +137,12 @@ class GammaModel:
         self._f32_ok = bool(len(sv_gx2) == 0 or sv_gx2.max() <= F32_GX2_MAX)
         self._sign32 = self._sign.astype(np.float32)
         self._const = 1.0 + float(mf.bias) - float(mf.offset)
-        # buffers
+        self._check_q = scene.limits.check
+        self._make_buffers()
+
+    def _make_buffers(self) -> None:
+        """The evaluation buffers (and the kinematics evaluator) this object writes into."""
+        scene = self.scene
         self._d1 = np.ones(self.n_features + 1)  # [ψ − μ; 1]
         self._x1 = np.ones(self.n_features + 1, dtype=np.float32)  # the same in float32
         self._w = np.empty(self.n_support)
@@ -146,7 +153,15 @@ class GammaModel:
         self._gphi = np.empty(self.n_features)
         self._grad = np.zeros(scene.n_active)
         self._kin = scene.kinematics()
-        self._check_q = scene.limits.check
+
+    def copy(self) -> GammaModel:
+        """A model that shares this one's read-only arrays (support vectors, coefficients,
+        scaling) but owns its buffers, its ψ map and its kinematics: the two can be evaluated
+        at the same time in two threads. Cheap (buffers of the model's size)."""
+        new = copy.copy(self)
+        new.input = ModelInput(self.columns, self.distance_pairs, self.scene.n_features)
+        new._make_buffers()
+        return new
 
     # ------------------------------------------------------------------ construction
     @classmethod

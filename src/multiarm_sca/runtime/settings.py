@@ -10,6 +10,7 @@ import numpy as np
 from multiarm_sca.runtime.barrier import BarrierSettings
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import PRECISIONS
+from multiarm_sca.scene.joints import MEASURED_Q_TOLERANCE
 
 
 @dataclass(frozen=True)
@@ -33,6 +34,14 @@ class ControllerSettings:
         keep_duals: keep the QP multipliers in ``last_solve`` (for KKT checks).
         precision: of the models' Γ and ∇Γ in the step, ``"float32"`` (the control loop's
             default, see :mod:`multiarm_sca.runtime.gamma`) or ``"float64"``.
+        max_task_speed: largest linear speed [m/s] of a task frame passed to the QP; a
+            command with a faster arm is scaled down as a whole (direction kept, the scale in
+            ``StepResult.command_scale``). Far faster than an arm moves (a Panda's hand: 1.7
+            m/s), it only stops commands that would wreck the QP's numerics (1e6, 1e300).
+        max_task_rate: the same for the angular part of twists [rad/s].
+        q_tolerance: distance [rad or m] past a position limit within which a measured q is
+            clamped onto the limit (``StepResult.q_clamped``); further out the step returns
+            ``zero`` (q̇ = 0). Default :data:`~multiarm_sca.scene.joints.MEASURED_Q_TOLERANCE`.
     """
 
     dt: float = 0.002
@@ -49,8 +58,19 @@ class ControllerSettings:
     tol: float = 1e-6
     keep_duals: bool = False
     precision: str = "float32"
+    max_task_speed: float = 2.0
+    max_task_rate: float = 6.0
+    q_tolerance: float = MEASURED_Q_TOLERANCE
 
     def __post_init__(self) -> None:
+        for name in ("max_task_speed", "max_task_rate"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ControllerError(f"{name} must be a finite number > 0, got {value}", value)
+        if not (math.isfinite(self.q_tolerance) and self.q_tolerance >= 0):
+            raise ControllerError(
+                f"q_tolerance must be a finite number >= 0 [rad], got {self.q_tolerance}"
+            )
         if not (math.isfinite(self.dt) and self.dt > 0):
             raise ControllerError(f"dt must be > 0 [s], got {self.dt}", self.dt)
         if self.k * self.dt >= 1:

@@ -88,27 +88,38 @@ class DenseQPSolver:
         self.tol = tol
         self.keep_duals = keep_duals
         self.diagonal_hessian = bool(diagonal_hessian)
-        hessian = proxqp.dense.HessianType
-        self._qp = proxqp.dense.QP(
-            n, n_eq, n_in, True, hessian.Diagonal if diagonal_hessian else hessian.Dense,
-            proxqp.dense.DenseBackend.PrimalDualLDLT,
-        )  # fmt: skip
-        s = self._qp.settings
-        s.eps_abs = eps_abs
-        s.eps_rel = 0.0
-        s.max_iter = max_iter
-        s.verbose = False
-        s.initial_guess = proxqp.WARM_START_WITH_PREVIOUS_RESULT
+        self.eps_abs, self.max_iter = eps_abs, max_iter
+        self._qp = self._new_qp()
         self._ready = False
 
+    def _new_qp(self):
+        """A new proxsuite QP object: no previous result, no adapted penalty parameters."""
+        hessian = proxqp.dense.HessianType
+        qp = proxqp.dense.QP(
+            self.n, self.n_eq, self.n_in, True,
+            hessian.Diagonal if self.diagonal_hessian else hessian.Dense,
+            proxqp.dense.DenseBackend.PrimalDualLDLT,
+        )  # fmt: skip
+        s = qp.settings
+        s.eps_abs = self.eps_abs
+        s.eps_rel = 0.0
+        s.max_iter = self.max_iter
+        s.verbose = False
+        s.initial_guess = proxqp.WARM_START_WITH_PREVIOUS_RESULT
+        return qp
+
     def reset(self) -> None:
-        """Forget the previous solution: the next solve initialises from scratch."""
+        """Forget everything of the previous solves: the next solve starts from a new proxsuite
+        object. (Re-initialising the same object is not enough: it keeps the previous result
+        as its warm start, and after a diverged solve, e.g. a command of 1e300, every later
+        solve from it failed.)"""
+        self._qp = self._new_qp()
         self._ready = False
 
     def solve(self, qp: ControlQP, update_hessian: bool = False) -> SolveResult:
         """Solve ``qp`` (same sizes as at construction). The first call, the first after a
-        refused solution, and ``update_hessian`` (re)initialise with H and g; other calls
-        update A, b, C, u and the box only."""
+        refused solution (on a new proxsuite object), and ``update_hessian`` (re)initialise
+        with H and g; other calls update A, b, C, u and the box only."""
         solver = self._qp
         try:
             if self._ready and not update_hessian:
@@ -132,7 +143,7 @@ class DenseQPSolver:
                 self._ready = True
             solver.solve()
         except (RuntimeError, ValueError, TypeError) as exc:
-            self._ready = False
+            self.reset()
             nan = np.full(self.n, np.nan)
             return SolveResult(False, nan, _EMPTY, _EMPTY, f"error: {exc}", 0, math.inf)
         res = solver.results
@@ -151,7 +162,7 @@ class DenseQPSolver:
             name = _STATUS_NAMES.get(status) or str(status).rsplit(".", 1)[-1]
             found = False
         if not found:
-            self._ready = False  # do not warm start from a refused solution
+            self.reset()  # never warm start from a refused solution
         if self.keep_duals:
             y, z = np.array(res.y), np.array(res.z)
         else:

@@ -16,6 +16,10 @@ from multiarm_sca.scene.errors import JointVectorError
 
 #: tolerance [rad or m] when checking joint vectors against the position limits
 LIMIT_TOL = 1e-9
+#: how far [rad or m] a *measured* q (an encoder reading) may lie past a position limit and
+#: still be clamped onto it by the controller (:meth:`JointLimits.clamp`); further out the
+#: controller stops the arms instead (``ControllerSettings.q_tolerance``)
+MEASURED_Q_TOLERANCE = 1e-3
 
 
 class JointLimits:
@@ -58,6 +62,24 @@ class JointLimits:
             )
         self._raise_for_values(arr[None], what)
         return arr  # not reached
+
+    def clamp(self, q, what: str = "q") -> tuple[np.ndarray, float]:
+        """A measured q clamped onto the limits, and how far it was past them.
+
+        The rule for a q that comes from sensors: the shape and finiteness are checked as in
+        :meth:`check` (:class:`JointVectorError`), values past a limit are not an error here.
+
+        Returns:
+            (q clamped into [lower, upper] (a new array), the largest distance [rad or m] of
+            a joint past its limit, 0.0 if q is inside).
+        """
+        arr = np.asarray(q, dtype=float)
+        if arr.shape != self._shape:
+            self.check(arr, what)  # raises for the shape
+        if not np.all(np.isfinite(arr)):
+            self._raise_for_values(arr[None], what)
+        excess = max(float(np.max(self.lower - arr)), float(np.max(arr - self.upper)), 0.0)
+        return np.minimum(np.maximum(arr, self.lower), self.upper), excess
 
     def check_batch(self, Q, what: str = "Q") -> np.ndarray:
         """Q as a float array (N, n), or :class:`JointVectorError` naming the row and joint."""
