@@ -211,6 +211,10 @@ class SelfCollisionController:
             diagonal_hessian=diagonal,
         )  # fmt: skip
         self.last_solve: SolveResult | None = None
+        # q of the last solve: a warm start from a configuration more than _q_jump away
+        # [rad] (ten periods at the fastest joint's limit) is dropped, not used
+        self._q_prev = np.full(n, np.nan)
+        self._q_jump = 10.0 * self.dt * float(np.max(self.bounds.velocity_limit, initial=0.0))
 
     def reset(self) -> None:
         """Drop the warm start (call between episodes): the next step solves from scratch."""
@@ -357,6 +361,9 @@ class SelfCollisionController:
             status, qdot, solver, iterations = StepStatus.ZERO, np.zeros(n), "non-finite Γ", 0
             task_error = np.zeros(self._xdot_shape)
         else:
+            if not float(np.max(np.abs(q - self._q_prev))) <= self._q_jump:  # (NaN: reset)
+                self._solver.reset()
+            self._q_prev[...] = q
             res = self._solver.solve(qp)
             self.last_solve = res
             iterations = res.iterations
@@ -391,16 +398,18 @@ class SelfCollisionController:
         """Scale the command in the QP's b (finite, some component large) so that no arm's
         linear speed exceeds ``max_task_speed`` nor its angular speed ``max_task_rate``;
         returns the factor (1.0: unchanged). Norms are taken of the command divided by its
-        largest component, so that 1e300 does not overflow."""
+        largest component, so that 1e308 does not overflow."""
         b = self._b
         big = float(np.max(np.abs(b)))
-        unit = b / big
-        speed = float(np.max(np.linalg.norm(unit[:, :3], axis=1))) * big
-        scale = min(1.0, self.max_task_speed / speed) if speed > 0 else 1.0
+        unit = b / big  # speed = big · ‖unit‖, never formed (it may exceed the float range)
+        scale = 1.0
+        speed = float(np.max(np.linalg.norm(unit[:, :3], axis=1)))
+        if speed > 0:
+            scale = min(scale, self.max_task_speed / big / speed)
         if self.twist:
-            rate = float(np.max(np.linalg.norm(unit[:, 3:], axis=1))) * big
+            rate = float(np.max(np.linalg.norm(unit[:, 3:], axis=1)))
             if rate > 0:
-                scale = min(scale, self.max_task_rate / rate)
+                scale = min(scale, self.max_task_rate / big / rate)
         if scale < 1.0:
             b *= scale
         return scale

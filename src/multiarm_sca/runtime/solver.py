@@ -119,7 +119,21 @@ class DenseQPSolver:
     def solve(self, qp: ControlQP, update_hessian: bool = False) -> SolveResult:
         """Solve ``qp`` (same sizes as at construction). The first call, the first after a
         refused solution (on a new proxsuite object), and ``update_hessian`` (re)initialise
-        with H and g; other calls update A, b, C, u and the box only."""
+        with H and g; other calls update A, b, C, u and the box only, warm started from the
+        previous solution. A warm-started solve that is refused is retried once from scratch:
+        a warm start far from the new solution (after a jump in q, or a command at the
+        velocity limits) can exhaust the iterations on a problem a cold start solves."""
+        warm = self._ready and not update_hessian
+        res = self._solve_once(qp, update_hessian)
+        if warm and not res.found:  # _solve_once has reset the solver
+            retry = self._solve_once(qp, False)
+            retry.iterations += res.iterations
+            if not retry.found:
+                retry.status = f"{res.status}; from scratch {retry.status}"
+            return retry
+        return res
+
+    def _solve_once(self, qp: ControlQP, update_hessian: bool) -> SolveResult:
         solver = self._qp
         try:
             if self._ready and not update_hessian:
