@@ -95,14 +95,20 @@ def test_damaged_chunk_is_reported_refused_and_remade(fresh, capsys, caplog, cas
 
 
 def test_evaluate_and_train_refuse_a_dataset_with_a_deleted_chunk(fresh, tmp_path, capsys):
-    out, _ = fresh
+    out, ref = fresh
+    argv = ["train", "--scene", str(BOXES), "--input", "points", "--budget", "20", "--quiet"]
+    model = tmp_path / "m.npz"
+    assert main([*argv, "--dataset", str(ref), "--out", str(model), "--no-calibration"]) == 0
     _chunk_file(out, "label", 1).unlink()
     capsys.readouterr()
-    argv = ["train", "--dataset", str(out), "--scene", str(BOXES), "--input", "points"]
-    rc = main([*argv, "--out", str(tmp_path / "m.npz"), "--quiet"])
+    rc = main([*argv, "--dataset", str(out), "--out", str(tmp_path / "m2.npz")])
     err = capsys.readouterr().err
     assert rc == 2 and "chunk 1 of 'label' (rows 100–199) is missing" in err
-    assert not (tmp_path / "m.npz").exists()
+    assert not (tmp_path / "m2.npz").exists()
+    rc = main(["evaluate", "--model", str(model), "--dataset", str(out), "--scene", str(BOXES)])
+    cap = capsys.readouterr()
+    assert rc == 2 and "chunk 1 of 'label' (rows 100–199) is missing" in cap.err
+    assert "missed_collision" not in cap.out  # no table of wrong metrics
 
 
 def test_verify_of_an_intact_dataset(fresh, capsys):
