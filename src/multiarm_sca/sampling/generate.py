@@ -109,10 +109,10 @@ _watching: list[int] = []
 
 
 def watch_parent(parent_pid: int, period: float = 0.5) -> None:
-    """In a worker process: end this process (``os._exit``) as soon as its parent
-    ``parent_pid`` is gone (the worker is re-parented), checked every ``period`` [s] by a
-    daemon thread. A ``kill -9`` of the main run then leaves no worker labelling on. Started
-    once per process; does nothing in the process ``parent_pid`` itself."""
+    """The initializer of every local worker process: end this process (``os._exit``) as soon
+    as its parent ``parent_pid`` is gone (the worker is re-parented), checked every ``period``
+    [s] by a daemon thread. A ``kill -9`` of the main run then leaves no worker behind, busy or
+    idle. Started once per process; does nothing in the process ``parent_pid`` itself."""
     if _watching or os.getpid() == parent_pid:
         return
     _watching.append(parent_pid)
@@ -135,7 +135,6 @@ def make_chunk(
     arm_pair: tuple[int, int] | None = None,
     features: bool = False,
     n_threads: int = 1,
-    parent_pid: int | None = None,
 ) -> tuple[int, np.ndarray, np.ndarray, np.ndarray | None, tuple[int, int]]:
     """Make dataset chunk k: ``(k, q, label, features or None, (n_seen, n_seen_collided))``.
 
@@ -148,11 +147,7 @@ def make_chunk(
         arm_pair: restrict labels to this arm pair.
         features: also compute φ(q).
         n_threads: labeller threads.
-        parent_pid: in a local worker process, the pid of the run that started it: the
-            worker ends when that process is gone (:func:`watch_parent`).
     """
-    if parent_pid is not None:
-        watch_parent(parent_pid)
     sc = _worker_scene(*scene) if isinstance(scene, tuple) else scene
     labeller = _worker_labeller(sc, arm_pair, n_threads)
     out = sampler.sample_chunk(sc, labeller, chunk_rng(seed, k), rows)
@@ -178,11 +173,14 @@ def _parallel_results(
     from joblib import Parallel, delayed
 
     ref = (scene.spec, scene.fingerprint)
-    if scheduler is None:
-        kw["parent_pid"] = os.getpid()
-        calls = [delayed(make_chunk)(ref, sampler, seed, k, r, **kw) for k, r in tasks]
-        return Parallel(n_jobs=workers, return_as="generator_unordered")(calls)
     calls = [delayed(make_chunk)(ref, sampler, seed, k, r, **kw) for k, r in tasks]
+    if scheduler is None:  # every worker process watches this one from its start
+        return Parallel(
+            n_jobs=workers,
+            return_as="generator_unordered",
+            initializer=watch_parent,
+            initargs=(os.getpid(),),
+        )(calls)
     return _dask_results(calls)
 
 
