@@ -155,7 +155,8 @@ def test_after_any_single_bad_input_the_next_100_steps_are_normal(ctrl):
     """After each bad input: 100 normal steps, all ``solved``; prints their p99 wall-clock and
     CPU time (the issue's bar: p99 under 1 ms)."""
     scene = ctrl.scene
-    print(f"\n{'input':<24} {'statuses':<14} {'p99 wall [µs]':>14} {'p99 CPU [µs]':>13}")
+    print(f"\n{'input':<24} {'statuses':<14} {'median wall [µs]':>17} {'p99 wall [µs]':>14} "
+          f"{'p99 CPU [µs]':>13}")  # fmt: skip
     for name, (how, value) in BAD_INPUTS.items():
         q = scene.home if how is None else _bad_q(scene, how, value)
         x = NORMAL if how is not None else value
@@ -172,6 +173,7 @@ def test_after_any_single_bad_input_the_next_100_steps_are_normal(ctrl):
             statuses.append(str(r.status))
         p99w, p99c = np.percentile(wall, 99) * 1e6, np.percentile(cpu, 99) * 1e6
         summary = ",".join(f"{s} {statuses.count(s)}" for s in sorted(set(statuses)))
-        print(f"{name:<24} {summary:<14} {p99w:14.1f} {p99c:13.1f}")
+        medw = np.median(wall) * 1e6
+        print(f"{name:<24} {summary:<14} {medw:17.1f} {p99w:14.1f} {p99c:13.1f}")
         assert statuses == ["solved"] * 100
         assert p99c < 1000.0
