@@ -92,10 +92,10 @@ def test_info(tmp_path, capsys):
     assert "scene       two-boxes" in text and "seed 11" in text and "balanced" in text
 
 
-def _run_error(capsys, argv) -> str:
+def _run_error(capsys, argv, expected: int = 1) -> str:
     rc = main(argv)
     err = capsys.readouterr().err
-    assert rc == 2, err
+    assert rc == expected, err  # 2: usage error, 1: the work failed
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), err
     assert "Traceback" not in err
@@ -126,13 +126,11 @@ def test_bad_input_one_line_errors(tmp_path, capsys):
         ({"scene": invalid}, "invalid TOML"),
     ]
     for kw, msg in cases:
-        line = _run_error(capsys, _generate_args(out, **kw))
+        line = _run_error(capsys, _generate_args(out, **kw), 2 if msg.startswith("--") else 1)
         assert msg in line, line
         assert not out.exists()
     for n in ("0", "-5"):  # usage errors (argparse)
-        with pytest.raises(SystemExit) as exc:
-            main(_generate_args(out, n=n))
-        assert exc.value.code == 2
+        assert main(_generate_args(out, n=n)) == 2
         assert f"argument --n: must be an integer >= 1, got '{n}'" in capsys.readouterr().err
         assert not out.exists()
     line = _run_error(capsys, _generate_args(out, "--pair", "a,z", scene=BOXES))
@@ -157,6 +155,6 @@ def test_existing_output_and_foreign_resume_are_refused(tmp_path, capsys):
     assert tree_snapshot(out) == before
     other = tmp_path / "file.txt"
     other.write_text("keep me")
-    line = _run_error(capsys, _generate_args(other, scene=BOXES, n="5"))
+    line = _run_error(capsys, _generate_args(other, scene=BOXES, n="5"), expected=2)
     assert "exists and is not a directory" in line and other.read_text() == "keep me"
     assert np.array_equal(open_dataset(out).label.shape, (500,))

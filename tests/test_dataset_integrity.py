@@ -61,7 +61,7 @@ DAMAGE = {
 
 
 @pytest.mark.parametrize("case", sorted(DAMAGE))
-def test_damaged_chunk_is_reported_refused_and_remade(fresh, capsys, caplog, case):
+def test_damaged_chunk_is_reported_refused_and_remade(fresh, capsys, case):
     out, ref = fresh
     array, damage, kind = DAMAGE[case]
     damage(_chunk_file(out, array, 2))
@@ -74,7 +74,7 @@ def test_damaged_chunk_is_reported_refused_and_remade(fresh, capsys, caplog, cas
     assert f"chunk 2 of '{array}' (rows 200–299)" in text
 
     # verify lists it and fails with one line
-    assert main(["dataset", "verify", str(out)]) == 2
+    assert main(["dataset", "verify", str(out)]) == 1  # a failure of the work
     cap = capsys.readouterr()
     assert f"chunk 2 of '{array}'" in cap.out
     assert re.search(kind, cap.out), cap.out
@@ -89,7 +89,7 @@ def test_damaged_chunk_is_reported_refused_and_remade(fresh, capsys, caplog, cas
 
     # --resume remakes exactly the data of an undamaged run
     assert _generate(out, "--resume") == 0
-    assert "remaking 1 missing or damaged chunk(s): 2" in caplog.text
+    assert "remaking 1 missing or damaged chunk(s): 2" in capsys.readouterr().err  # a warning
     assert_same_dataset(out, ref)
     assert open_dataset(out).verify() == []
 
@@ -103,11 +103,11 @@ def test_evaluate_and_train_refuse_a_dataset_with_a_deleted_chunk(fresh, tmp_pat
     capsys.readouterr()
     rc = main([*argv, "--dataset", str(out), "--out", str(tmp_path / "m2.npz")])
     err = capsys.readouterr().err
-    assert rc == 2 and "chunk 1 of 'label' (rows 100–199) is missing" in err
+    assert rc == 1 and "chunk 1 of 'label' (rows 100–199) is missing" in err
     assert not (tmp_path / "m2.npz").exists()
     rc = main(["evaluate", "--model", str(model), "--dataset", str(out), "--scene", str(BOXES)])
     cap = capsys.readouterr()
-    assert rc == 2 and "chunk 1 of 'label' (rows 100–199) is missing" in cap.err
+    assert rc == 1 and "chunk 1 of 'label' (rows 100–199) is missing" in cap.err
     assert "missed_collision" not in cap.out  # no table of wrong metrics
 
 
@@ -146,8 +146,8 @@ def test_two_generate_processes_on_one_output_one_fails(tmp_path):
     procs = [subprocess.Popen(argv(s), stderr=subprocess.PIPE) for s in (1, 2)]
     results = [(p.wait(timeout=120), p.stderr.read().decode()) for p in procs]
     codes = sorted(rc for rc, _ in results)
-    assert codes == [0, 2], results
-    err = next(e for rc, e in results if rc == 2)
+    assert codes == [0, 1], results
+    err = next(e for rc, e in results if rc == 1)
     assert "already exists" in err or "being written by another process" in err
     ds = open_dataset(out)
     seed = ds.attrs["seed"]
@@ -198,12 +198,10 @@ def test_impossible_sizes_and_seeds_leave_nothing(tmp_path, monkeypatch, n, seed
 
 def test_cli_huge_n_and_negative_seed(tmp_path, capsys):
     out = tmp_path / "x.zarr"
-    assert _generate(out, n="1e18") == 2
+    assert _generate(out, n="1e18") == 1
     assert "chunks (at most 100000)" in capsys.readouterr().err
     assert not out.exists()
-    with pytest.raises(SystemExit) as exc:
-        _generate(out, "--seed", "-1")
-    assert exc.value.code == 2
+    assert _generate(out, "--seed", "-1") == 2
     assert "argument --seed: must be an integer >= 0, got '-1'" in capsys.readouterr().err
     assert not out.exists()
 
@@ -224,7 +222,7 @@ def test_full_disk_is_one_line_and_resumable(tmp_path, capsys, monkeypatch):
 
     monkeypatch.setattr(local, "_put", put)
     capsys.readouterr()
-    assert _generate(out) == 2
+    assert _generate(out) == 1
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "cannot write chunk 3 (no space left on device)" in err
     assert "Traceback" not in err and "--resume" in err

@@ -38,9 +38,7 @@ USAGE_CASES = [
 
 @pytest.mark.parametrize(("argv", "option"), USAGE_CASES, ids=lambda v: " ".join(v[-2:]))
 def test_bad_numbers_are_usage_errors(capsys, argv, option):
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    assert exc.value.code == 2
+    assert main(argv) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
     last = err.strip().splitlines()[-1]

@@ -11,11 +11,12 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from multiarm_sca.scene.errors import MultiarmScaError
+from multiarm_sca.errors import UsageError
 
 
-class OutputPathError(MultiarmScaError):
-    """An output path that cannot be written (the message names the option and the reason)."""
+class OutputPathError(UsageError):
+    """An output path that cannot be written (the message names the option and the reason;
+    a usage error: found before any work is done)."""
 
 
 def _existing_ancestor(path: Path) -> Path:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 
 from multiarm_sca.commands.arguments import arm_pair, count, non_negative_int, positive_int
 
@@ -94,7 +95,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="label only the collision pairs between arms A and B (names or indices)",
     )
-    g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_generate)
     info = dsub.add_parser(
         "info",
@@ -136,7 +136,7 @@ def _generate(args: argparse.Namespace) -> int:
         features=args.features,
         arm_pair=args.pair,
         n_threads=args.threads,
-        progress=not args.quiet,
+        progress=logging.getLogger("multiarm_sca").isEnabledFor(logging.INFO),
     )
     print(ds.summary())
     return 0
