@@ -146,6 +146,9 @@ class DataRequest:
     n_jobs: int = 1
 
     def __post_init__(self) -> None:
+        mp = self.max_points
+        if mp is not None and not (isinstance(mp, int | np.integer) and mp > 0):
+            raise TrainingDataError(f"max_points must be a positive integer, got {mp}")
         if self.columns not in (*INPUTS, SCENE_COLUMNS):
             raise TrainingDataError(
                 f"columns must be one of {', '.join((*INPUTS, SCENE_COLUMNS))}, "

@@ -10,6 +10,7 @@ import numpy as np
 import pinocchio as pin
 
 from multiarm_sca.scene.errors import SceneError
+from multiarm_sca.scene.fixed import check_fixed_value
 from multiarm_sca.scene.joints import JointOrder
 from multiarm_sca.scene.spec import SceneSpec
 from multiarm_sca.scene.urdf import SEP, merge_urdfs, prefixed
@@ -161,7 +162,7 @@ def _locked_joints(
     spec: SceneSpec, full: pin.Model, active: list[str]
 ) -> tuple[list[int], np.ndarray]:
     """The joint ids to lock and the configuration they are locked at (the spec's fixed
-    values, clipped to the limits; 0 by default)."""
+    values, which must lie inside the limits; 0 by default, clipped to the limits)."""
     q_ref = pin.neutral(full)
     fixed_values: dict[str, float] = {}
     for robot in spec.robots:
@@ -173,6 +174,7 @@ def _locked_joints(
                 )
             if pj in active:
                 raise SceneError(f"scene '{spec.name}': joint '{jname}' is active and fixed")
+            check_fixed_value(full, pj, value, f"scene '{spec.name}': robot '{robot.name}'")
             fixed_values[pj] = value
     lock = []
     for jid in range(1, full.njoints):
