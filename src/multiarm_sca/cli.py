@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 from collections.abc import Sequence
 
@@ -25,6 +26,7 @@ COMMAND_MODULES = (
     "simulate",
     "pipeline",
     "modulation",
+    "view",
 )
 
 
@@ -40,6 +42,12 @@ def build_parser() -> argparse.ArgumentParser:
     from multiarm_sca import __version__
 
     parser.add_argument("--version", action="version", version=f"multiarm-sca {__version__}")
+    parser.add_argument(
+        "-q",
+        "--quiet",
+        action="store_true",
+        help="no progress bars (sets the multiarm_sca logger to WARNING)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
@@ -58,6 +66,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 1
+    logger = logging.getLogger("multiarm_sca")
+    level = logger.level
+    if args.quiet:
+        logger.setLevel(logging.WARNING)
+    elif level == logging.NOTSET:
+        logger.setLevel(logging.INFO)  # a nested call (pipeline) keeps its caller's level
     try:
         rc = args.func(args)
     except MultiarmScaError as exc:
@@ -66,6 +80,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    finally:
+        logger.setLevel(level)
     return int(rc or 0)
 
 

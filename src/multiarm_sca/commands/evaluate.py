@@ -50,6 +50,12 @@ def _evaluate(args: argparse.Namespace) -> int:
         write_report(report, args.json_out)
         print(f"\nmetrics written to {args.json_out}")
     if args.plots:
-        for path in report.plot(args.plots):
+        from multiarm_sca.progress import progress
+
+        with progress(1, "evaluate plots", unit="step") as bar:
+            bar.step(f"figures into {args.plots}")
+            paths = report.plot(args.plots)
+            bar.advance()
+        for path in paths:
             print(f"plot {path}")
     return 0

@@ -154,7 +154,13 @@ def _dataset_step(name, scene_name, sampler, n, seed, out: Path) -> StepRecord:
 
 
 def run(args) -> int:
+    with contextlib.ExitStack() as stack:
+        return _run(args, stack)
+
+
+def _run(args, stack: contextlib.ExitStack) -> int:
     from multiarm_sca.cli import build_parser
+    from multiarm_sca.progress import progress
     from multiarm_sca.scene import load_scene
     from multiarm_sca.sim.errors import SimulationError
 
@@ -171,8 +177,13 @@ def run(args) -> int:
     t_start = time.perf_counter()
     steps: list[StepRecord] = []
 
+    n_steps = 1 + len(preset.test_n) + 4  # datasets, train, evaluate, simulate, bench
+    bar = stack.enter_context(progress(n_steps, "pipeline", unit="step"))
+
     def do(step: StepRecord) -> StepRecord:
+        bar.step(step.name)
         steps.append(_run_step(step))
+        bar.advance()
         if step.rc:
             _write_report(out, args, preset, steps, time.perf_counter() - t_start)
             raise SimulationError(f"pipeline step '{step.name}' failed (exit {step.rc})")
@@ -188,6 +199,7 @@ def run(args) -> int:
     if preset.shared_train and not why:
         train = Path(preset.shared_train)
         steps.append(StepRecord("dataset (train)", [], note=f"reused {train}"))
+        bar.advance()
     else:
         n = preset.train_n
         do(_dataset_step("dataset (train)", args.scene, "balanced", n, args.seed, train))
@@ -197,6 +209,7 @@ def run(args) -> int:
         if shared and not _matches(Path(shared), scene, None, kind):
             tests[kind] = Path(shared)
             steps.append(StepRecord(f"dataset (test {kind})", [], note=f"reused {shared}"))
+            bar.advance()
             continue
         tests[kind] = out / "datasets" / f"test-{kind}.zarr"
         name = f"dataset (test {kind})"

@@ -16,6 +16,7 @@ import numpy as np
 from multiarm_sca.learning.calibration import offset_curve
 from multiarm_sca.learning.data import load_pair_data
 from multiarm_sca.learning.metrics import classification_metrics, format_metrics_table
+from multiarm_sca.progress import progress
 
 
 @dataclass
@@ -103,7 +104,8 @@ def evaluate_models(
     scene=None,
     max_points: int | None = None,
 ) -> EvaluationReport:
-    """Metrics of each model on each dataset (see the module docstring)."""
+    """Metrics of each model on each dataset (see the module docstring); a progress bar on
+    stderr names the dataset being loaded or evaluated."""
     from multiarm_sca.runtime import load_model
     from multiarm_sca.runtime.model_file import read_model_file
     from multiarm_sca.scene import load_scene
@@ -112,22 +114,30 @@ def evaluate_models(
         scene = load_scene(scene or read_model_file(models[0]).metadata.get("scene", "panda-pair"))
     loaded = [(str(p), load_model(p, scene)) for p in models]
     pair = [scene.arm_index(a) for a in loaded[0][1].arms]
-    data = [load_pair_data(d, scene, pair, max_points, all_columns=True) for d in datasets]
     results = []
-    for path, model in loaded:
-        res = ModelResult(
-            path=path,
-            n_basis=int(model.n_support),
-            offset=float(model.model_file.offset),
-            metrics={},
-            model=model,
-        )
-        for d in data:
-            name = dataset_name(d.attrs, d.source)
-            h = model.gamma_batch_from_features(d.X) - 1.0  # = h − offset
-            res.metrics[name] = classification_metrics(d.y, h)
-            res.h_values[name] = (h, d.y)
-        results.append(res)
+    total = len(datasets) * (1 + len(loaded))
+    with progress(total, "evaluate", unit="step") as bar:
+        data = []
+        for source in datasets:
+            bar.step(f"load {Path(source).name}")
+            data.append(load_pair_data(source, scene, pair, max_points, all_columns=True))
+            bar.advance()
+        for path, model in loaded:
+            res = ModelResult(
+                path=path,
+                n_basis=int(model.n_support),
+                offset=float(model.model_file.offset),
+                metrics={},
+                model=model,
+            )
+            for d in data:
+                name = dataset_name(d.attrs, d.source)
+                bar.step(f"Γ of {Path(path).name} on {Path(d.source).name}")
+                h = model.gamma_batch_from_features(d.X) - 1.0  # = h − offset
+                res.metrics[name] = classification_metrics(d.y, h)
+                res.h_values[name] = (h, d.y)
+                bar.advance()
+            results.append(res)
     return EvaluationReport(scene=scene, results=results)
 
 

@@ -13,9 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
+from multiarm_sca.progress import Progress, progress
 from multiarm_sca.sim.episode import CLEARANCE_EVERY, EpisodeRecord, run_episode
 from multiarm_sca.sim.errors import SimulationError
 from multiarm_sca.sim.scenarios import DURATION, ScenarioBuilder
+
+#: most episodes in one worker task (the progress bar moves once per task)
+CHUNK = 8
 
 
 @dataclass(frozen=True)
@@ -59,8 +63,16 @@ def load_models(scene, paths: Sequence[str]) -> list:
     return [load_model(p, scene) for p in paths]
 
 
+def _job_name(job: tuple[str, int, bool]) -> str:
+    scenario, seed, sca = job
+    return f"{scenario} seed {seed} {'sca' if sca else 'no sca'}"
+
+
 def _run_chunk(
-    settings: RunSettings, jobs: Sequence[tuple[str, int, bool]], keep: set
+    settings: RunSettings,
+    jobs: Sequence[tuple[str, int, bool]],
+    keep: set,
+    bar: Progress | None = None,
 ) -> list[tuple[dict, EpisodeRecord | None]]:
     from multiarm_sca.scene import load_scene
 
@@ -70,6 +82,8 @@ def _run_chunk(
     ctrls: dict[bool, object] = {}
     out = []
     for scenario, seed, sca in jobs:
+        if bar is not None:
+            bar.step(_job_name((scenario, seed, sca)))
         if sca not in ctrls:
             ctrls[sca] = build_controller(scene, models, sca, settings)
         reset = getattr(ctrls[sca], "reset", None)
@@ -89,7 +103,15 @@ def _run_chunk(
         )
         rec.summary["ground_truth_us"] = 1e6 * rec.ground_truth_time / max(len(rec.t), 1)
         out.append((rec.summary, rec if (scenario, seed, sca) in keep else None))
+        if bar is not None:
+            bar.advance()
     return out
+
+
+def _indexed_chunk(
+    k: int, settings: RunSettings, jobs: Sequence[tuple[str, int, bool]], keep: set
+) -> tuple[int, list[tuple[dict, EpisodeRecord | None]]]:
+    return k, _run_chunk(settings, jobs, keep)
 
 
 def run_episodes(
@@ -100,7 +122,6 @@ def run_episodes(
     modes: Sequence[bool] = (True,),
     n_jobs: int = 1,
     keep: str | int = 1,
-    progress: bool = False,
 ) -> tuple[list[dict], list[EpisodeRecord]]:
     """Run ``episodes`` seeds (``seed, seed + 1, ...``) of each scenario in each mode
     (``True``: with the SCA constraint, ``False``: without).
@@ -110,6 +131,8 @@ def run_episodes(
             scenario and mode, ``"all"`` keeps all (memory: ≈ 0.5 MB per 4 s episode),
             ``"collided"`` the first ``k=1`` plus every SCA episode that collided.
         n_jobs: worker processes (joblib); 1 runs in this process.
+
+    A progress bar on stderr counts the finished episodes (see :mod:`multiarm_sca.progress`).
 
     Returns:
         (summaries, records), both ordered by scenario, mode, seed.
@@ -123,22 +146,27 @@ def run_episodes(
         k = 1 if keep == "collided" else int(keep)
         kept = {(sc, s, m) for sc, s, m in jobs if s - seed < k}
     n_jobs = max(1, int(n_jobs))
-    if n_jobs == 1 or len(jobs) < 2:
-        results = _run_chunk(settings, jobs, kept)
-    else:
-        from joblib import Parallel, delayed
+    with progress(len(jobs), "simulate", unit="episode") as bar:
+        if n_jobs == 1 or len(jobs) < 2:
+            results = _run_chunk(settings, jobs, kept, bar)
+        else:
+            from joblib import Parallel, delayed
 
-        # interleave so every worker gets a mix of scenarios and modes (similar load)
-        n_chunks = min(len(jobs), n_jobs * 4)
-        chunks = [jobs[i::n_chunks] for i in range(n_chunks)]
-        parts = Parallel(n_jobs=n_jobs, verbose=10 if progress else 0)(
-            delayed(_run_chunk)(settings, c, kept) for c in chunks
-        )
-        by_job = {}
-        for chunk, part in zip(chunks, parts, strict=True):
-            for job, res in zip(chunk, part, strict=True):
-                by_job[job] = res
-        results = [by_job[j] for j in jobs]
+            # interleave so every worker gets a mix of scenarios and modes (similar load); at
+            # least 4 chunks per worker, and chunks of at most CHUNK episodes so that the bar
+            # moves (a chunk rebuilds the scene and the models: cheap next to its episodes)
+            n_chunks = min(len(jobs), max(n_jobs * 4, -(-len(jobs) // CHUNK)))
+            chunks = [jobs[i::n_chunks] for i in range(n_chunks)]
+            parts = Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
+                delayed(_indexed_chunk)(k, settings, c, kept) for k, c in enumerate(chunks)
+            )
+            by_job = {}
+            for k, part in parts:
+                for job, res in zip(chunks[k], part, strict=True):
+                    by_job[job] = res
+                bar.step(_job_name(chunks[k][-1]))
+                bar.advance(len(part))
+            results = [by_job[j] for j in jobs]
     summaries = [s for s, _ in results]
     records = [r for _, r in results if r is not None]
     if keep == "collided":
