@@ -37,12 +37,13 @@ def _parse(path: Path) -> ET.Element:
 def merge_urdfs(spec: SceneSpec) -> tuple[str, dict[str, list[Path]], dict[str, str]]:
     """Build the XML of one URDF holding every robot of ``spec``.
 
-    Visual elements are dropped (only collision geometry is used). Every link and joint name
-    is prefixed with ``<robot>/``; each robot's root link hangs from a common ``world`` link by a
-    fixed joint at its placement.
+    Every link, joint and material name is prefixed with ``<robot>/``; each robot's root link
+    hangs from a common ``world`` link by a fixed joint at its placement. Visual elements are
+    kept for the viewer (``pin.GeometryType.VISUAL``) when their meshes exist, dropped when
+    not; only the collision meshes are checked and returned (they identify the scene).
 
     Returns:
-        (xml, meshes per robot, root link per robot (prefixed)).
+        (xml, collision meshes per robot, root link per robot (prefixed)).
     """
     out = ET.Element("robot", {"name": spec.name})
     ET.SubElement(out, "link", {"name": WORLD})
@@ -59,6 +60,9 @@ def merge_urdfs(spec: SceneSpec) -> tuple[str, dict[str, list[Path]], dict[str, 
         if len(root_links) != 1:
             raise SceneError(f"{robot.urdf}: expected one root link, found {root_links}")
         roots[robot.name] = prefixed(robot.name, root_links[0])
+        for mat in root.findall("material"):
+            mat.set("name", prefixed(robot.name, _name(mat, "name", robot.urdf)))
+            out.append(mat)
         found: list[Path] = []
         for lk in links:
             new = ET.SubElement(
@@ -66,14 +70,19 @@ def merge_urdfs(spec: SceneSpec) -> tuple[str, dict[str, list[Path]], dict[str, 
             )
             for child in lk:
                 if child.tag == "visual":
+                    if _visual_meshes_exist(child, base_dir):
+                        for mat in child.iter("material"):
+                            if mat.get("name"):
+                                mat.set("name", prefixed(robot.name, mat.get("name", "")))
+                        new.append(child)
                     continue
                 new.append(child)
-            for mesh in new.iter("mesh"):
-                path = resolve_path(mesh.get("filename", ""), base_dir)
-                if not path.is_file():
-                    raise SceneError(f"mesh not found: {path} (referenced by {robot.urdf})")
-                mesh.set("filename", str(path))
-                found.append(path)
+                for mesh in child.iter("mesh"):
+                    path = resolve_path(mesh.get("filename", ""), base_dir)
+                    if not path.is_file():
+                        raise SceneError(f"mesh not found: {path} (referenced by {robot.urdf})")
+                    mesh.set("filename", str(path))
+                    found.append(path)
         for jt in joints:
             jt.set("name", prefixed(robot.name, _name(jt, "name", robot.urdf)))
             for tag in ("parent", "child"):
@@ -100,6 +109,16 @@ def merge_urdfs(spec: SceneSpec) -> tuple[str, dict[str, list[Path]], dict[str, 
         )
         meshes[robot.name] = sorted(set(found))
     return ET.tostring(out, encoding="unicode"), meshes, roots
+
+
+def _visual_meshes_exist(visual: ET.Element, base_dir: Path) -> bool:
+    """Resolve the mesh paths of one ``<visual>`` in place; False if one of them is missing."""
+    for mesh in visual.iter("mesh"):
+        path = resolve_path(mesh.get("filename", ""), base_dir)
+        if not path.is_file():
+            return False
+        mesh.set("filename", str(path))
+    return True
 
 
 def srdf_disabled_pairs(path: Path, robot: str) -> set[frozenset[str]]:
