@@ -93,9 +93,20 @@ def test_train_then_evaluate(sets, capsys, panda_pair):
         ]
     )
     assert rc == 0
-    table = capsys.readouterr().out
+    cap = capsys.readouterr()
+    table = cap.out
     assert "missed_collision" in table and "uniform uni" in table
+    # progress on stderr: 2 datasets loaded, 2 models × 2 datasets evaluated, then the plots
+    assert "evaluate" in cap.err and "6/6" in cap.err and "evaluate plots" in cap.err
     doc = json.loads(report.read_text())
+    quiet_argv = ["-q", "evaluate", "--model", str(small), "--model", str(model)]
+    quiet_argv += ["--dataset", str(sets["uniform"]), "--dataset", str(sets["train"])]
+    assert main([*quiet_argv, "--json", str(report)]) == 0
+    quiet = capsys.readouterr()
+    assert quiet.err == ""
+    shown = table[table.rindex(f"model {small}:") :].splitlines()  # after the train output
+    assert quiet.out.splitlines() == [x for x in shown if not x.startswith("plot ")]
+    assert json.loads(report.read_text()) == doc
     ds = open_dataset(sets["uniform"])
     gm = load_model(model, panda_pair)
     expected = classification_metrics(ds.label, gm.gamma_batch(ds.q.astype(float)) - 1.0)

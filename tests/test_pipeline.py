@@ -19,4 +19,7 @@ def test_pipeline_smoke_writes_report_model_and_closed_loop(tmp_path, capsys):
     by = {(r["scenario"], r["sca"]): r for r in rows}
     assert by[("all", True)]["episodes"] == 4 and by[("all", False)]["episodes"] == 4
     assert (out / "plots" / "moving-0.png").exists()
-    assert "pipeline finished" in capsys.readouterr().out
+    cap = capsys.readouterr()
+    assert "pipeline finished" in cap.out
+    # one bar for the chain (4 datasets, train, evaluate, simulate, bench), on stderr only
+    assert "pipeline" in cap.err and "8/8" in cap.err and "\r" not in cap.out
