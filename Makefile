@@ -5,12 +5,12 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv install test demo lint format bench latency clean
+.PHONY: venv install test demo lint format bench latency browser clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,bench]"
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,bench,viz]"
 	touch $(STAMP)
 
 venv install: $(STAMP)
@@ -29,6 +29,11 @@ lint: $(STAMP)
 format: $(STAMP)
 	$(BIN)/ruff format src tests benchmarks
 	$(BIN)/ruff check --fix src tests benchmarks
+
+# the browser of the viewer's screenshots and browser test (Debian's chromium; playwright's own
+# browser downloads are not used)
+browser:
+	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
 
 latency: $(STAMP)
 	$(BIN)/python -m pytest -q -m latency -s

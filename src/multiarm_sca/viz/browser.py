@@ -1,0 +1,99 @@
+"""Screenshots of the viewer in headless Chromium (playwright driving the system's browser).
+
+Chromium renders WebGL in software here (SwiftShader through ANGLE): no GPU is needed. The
+browser is the distribution's package (``make browser`` installs Debian's ``chromium``);
+playwright's own browser downloads are never used.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from pathlib import Path
+
+from multiarm_sca.viz.errors import EXTRA_HINT, ViewerError
+
+#: where to look for the browser, in order (``MULTIARM_SCA_CHROMIUM`` first)
+CANDIDATES = ("chromium", "chromium-browser", "google-chrome")
+#: flags that give headless Chromium a software WebGL context
+GL_FLAGS = (
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--ignore-gpu-blocklist",
+    "--no-sandbox",
+)
+#: hides viser's notifications (e.g. "software WebGL rendering detected") in screenshots
+HIDE_NOTIFICATIONS = ".mantine-Notifications-root { display: none !important; }"
+
+
+def find_chromium() -> str | None:
+    """Path of a Chromium executable, or None."""
+    env = os.environ.get("MULTIARM_SCA_CHROMIUM")
+    if env:
+        return env if Path(env).is_file() else None
+    for name in CANDIDATES:
+        path = shutil.which(name)
+        if path:
+            return path
+    return None
+
+
+def screenshot(
+    url: str,
+    path: str | Path,
+    size: tuple[int, int] = (1280, 800),
+    timeout: float = 90.0,
+    settle: float = 1.5,
+    ready=None,
+) -> Path:
+    """Open ``url`` in headless Chromium and save a PNG once the page has stopped changing.
+
+    Args:
+        url: the viewer's address.
+        path: PNG to write (its folder is created).
+        size: viewport (width, height) [px].
+        timeout: give up after this long [s].
+        settle: the page counts as drawn when two screenshots this far apart [s] are equal.
+        ready: optional callable; screenshots start once it returns True (e.g. the server has
+            a connected client that received the scene).
+
+    Raises:
+        ViewerError: no browser, no playwright, or the page did not settle in time.
+    """
+    exe = find_chromium()
+    if exe is None:
+        raise ViewerError("no Chromium found: run `make browser` (apt-get install chromium)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ModuleNotFoundError:
+        raise ViewerError(
+            f"screenshots need playwright, from the [viz] extra: {EXTRA_HINT}"
+        ) from None
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    deadline = time.monotonic() + timeout
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=exe, headless=True, args=list(GL_FLAGS))
+        try:
+            page = browser.new_page(viewport={"width": size[0], "height": size[1]})
+            page.goto(url, timeout=1000 * timeout)
+            page.wait_for_selector("canvas", timeout=1000 * timeout)
+            page.add_style_tag(content=HIDE_NOTIFICATIONS)
+            while ready is not None and not ready():
+                if time.monotonic() > deadline:
+                    raise ViewerError(f"the viewer at {url} did not get ready in {timeout:g} s")
+                time.sleep(0.2)
+            last = page.screenshot(timeout=1000 * timeout)
+            while True:
+                time.sleep(settle)
+                shot = page.screenshot(timeout=1000 * timeout)
+                if shot == last:
+                    break
+                if time.monotonic() > deadline:
+                    raise ViewerError(f"the page at {url} kept changing for {timeout:g} s")
+                last = shot
+            path.write_bytes(shot)
+        finally:
+            browser.close()
+    return path
