@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from multiarm_sca.learning.calibration import offset_curve
-from multiarm_sca.learning.data import load_pair_data
+from multiarm_sca.learning.data import SCENE_COLUMNS, DataRequest, load_pair_data
 from multiarm_sca.learning.metrics import classification_metrics, format_metrics_table
 from multiarm_sca.progress import progress
 
@@ -114,13 +114,14 @@ def evaluate_models(
         scene = load_scene(scene or read_model_file(models[0]).metadata.get("scene", "panda-pair"))
     loaded = [(str(p), load_model(p, scene)) for p in models]
     pair = [scene.arm_index(a) for a in loaded[0][1].arms]
+    request = DataRequest(pair=pair, max_points=max_points, columns=SCENE_COLUMNS)
     results = []
     total = len(datasets) * (1 + len(loaded))
     with progress(total, "evaluate", unit="step") as bar:
         data = []
         for source in datasets:
             bar.step(f"load {Path(source).name}")
-            data.append(load_pair_data(source, scene, pair, max_points, all_columns=True))
+            data.append(load_pair_data(source, scene, request))
             bar.advance()
         for path, model in loaded:
             res = ModelResult(
