@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 
 from _runtime_helpers import synthetic_model_file
@@ -23,12 +25,28 @@ def test_bench_command_prints_the_tables(tmp_path, panda_pair, capsys):
     rc = main(["bench", "--model", str(path), "--steps", "200", "--peer-repeats", "3",
                "--json", str(out_json)])  # fmt: skip
     assert rc == 0
-    out = capsys.readouterr().out
+    cap = capsys.readouterr()
+    out = cap.out
+    # progress on stderr: one control-loop block, one Γ + ∇Γ block, the peers
+    assert "bench" in cap.err and "3/3" in cap.err and "peers" in cap.err
+    assert "block/s" not in out and "\r" not in out
     assert "| 60 | " in out and "solved 200" in out
     for peer in ("coal distance", "meshes", "convex hulls", "SVC.decision_function",
                  "pink SelfCollisionBarrier"):  # fmt: skip
         assert peer in out
     assert out_json.exists()
+    quiet_json = tmp_path / "quiet.json"
+    rc = main(["-q", "bench", "--model", str(path), "--steps", "200", "--peer-repeats", "3",
+               "--json", str(quiet_json)])  # fmt: skip
+    assert rc == 0
+    quiet = capsys.readouterr()
+    assert quiet.err == "" and "| 60 | " in quiet.out
+    # the same report, apart from the timings
+    assert [line.split("|")[1] for line in quiet.out.splitlines() if line.startswith("|")] == [
+        line.split("|")[1] for line in out.splitlines() if line.startswith("|")
+    ]
+    a, b = json.loads(out_json.read_text()), json.loads(quiet_json.read_text())
+    assert a.keys() == b.keys() and a["results"].keys() == b["results"].keys()
 
 
 def test_bench_command_rejects_bad_input(tmp_path, capsys):
