@@ -25,6 +25,8 @@ KEYS = ("t", "q", "hands", "targets", "gamma", "collided", "clearance_t", "clear
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
 #: frames per second of the playback
 FPS = 25.0
+#: contact markers drawn at most
+MAX_CONTACT_MARKERS = 20
 TARGET_COLORS = ((30, 110, 220), (230, 120, 20), (130, 60, 180), (40, 150, 70))
 
 
@@ -161,28 +163,35 @@ class EpisodeReplay:
     def _add_paths(self) -> None:
         ep, scene = self.ep, self.view.server.scene
         collided = np.concatenate([[False], ep.collided])  # per frame
+        self.paths = []
         for a in range(ep.hands.shape[1]):
             P = ep.hands[:, a]
             seg = np.stack([P[:-1], P[1:]], axis=1).astype(np.float32)
             col = np.where(
                 collided[1:, None], np.array([220, 40, 40]), np.array(TARGET_COLORS[a % 4])
             )
-            scene.add_line_segments(
+            path = scene.add_line_segments(
                 f"/episode/path{a}",
                 seg,
                 np.repeat(col[:, None].astype(np.uint8), 2, axis=1),
                 thickness=3.0,
                 thickness_units="screen",
             )
-        starts = ep.contact_starts()
-        if len(starts):
-            P = ep.hands[starts].reshape(-1, 3).astype(np.float32)
-            scene.add_point_cloud(
-                "/episode/contacts",
-                P,
-                np.array([230, 30, 30], np.uint8),
-                point_size=0.045,
-                point_shape="sparkle",
+            self.paths.append(path)
+        # contacts: where the closest geometry pair touches at the first step of each contact
+        self.contacts = []
+        for n, k in enumerate(ep.contact_starts()[:MAX_CONTACT_MARKERS]):
+            c = self.view.meter(ep.q[k])
+            p = c.points[c.closest(1)[0]].mean(axis=0)
+            self.contacts.append(
+                scene.add_icosphere(
+                    f"/episode/contact{n}",
+                    radius=0.03,
+                    color=(230, 30, 30),
+                    position=p,
+                    cast_shadow=False,
+                    receive_shadow=False,
+                )
             )
         self._targets = [
             scene.add_icosphere(

@@ -163,6 +163,7 @@ class SceneView:
 
     def _add_gui(self) -> None:
         gui, sc = self.server.gui, self.scene
+        gui.configure_theme(control_width="small", show_share_button=False)
         self.status = gui.add_markdown("")
         with gui.add_folder("Display"):
             self.show_visual = gui.add_checkbox("visual meshes", True)
@@ -204,9 +205,11 @@ class SceneView:
         bases = np.array([r.xyz for r in self.scene.spec.robots], dtype=float)
         centre = bases.mean(axis=0) + np.array([0.0, 0.0, 0.45])
         span = max(float(np.ptp(bases[:, :2], axis=0).max()), 0.8)
+        # shifted to the right so that the scene sits left of the control panel
+        centre = centre + np.array([0.3 * span, 0.0, 0.0])
         cam = self.server.initial_camera
         cam.look_at = tuple(centre)
-        cam.position = tuple(centre + span * np.array([0.3, -1.45, 0.65]))
+        cam.position = tuple(centre + span * np.array([0.25, -1.6, 0.7]))
         cam.up = (0.0, 0.0, 1.0)
 
     # ------------------------------------------------------------------ updates
