@@ -70,7 +70,7 @@ def serve(scene: Scene, options: ViewerOptions, host: str = "127.0.0.1", port: i
     except OSError as exc:
         raise ViewerError(f"cannot serve on {host}:{port}: {exc}") from None
     try:
-        view = SceneView(server, scene, models)
+        view = SceneView(server, scene, models, expand_display=episode is None)
         replay = None
         if options.streamlines:
             add_streamlines(server, scene, options)

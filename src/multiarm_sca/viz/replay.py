@@ -232,13 +232,18 @@ class EpisodeReplay:
             data.append(ep.gamma[:, p])
         series.append(uplot.Series(label="contact", stroke="red"))
         data.append(ep.collided.astype(float))
-        gui.add_uplot(tuple(data), tuple(series), title="Γ and contact over time", aspect=1.6)
+        linear = {"x": uplot.Scale(time=False)}
+        gui.add_uplot(
+            tuple(data), tuple(series), title="Γ and contact over time", aspect=1.6, scales=linear
+        )
         cs = [uplot.Series(label="t [s]")]
         cdata = [ep.clearance_t]
         for p in range(ep.clearance.shape[1]):
             cs.append(uplot.Series(label=f"clearance {pairs[p] if p < len(pairs) else p} [m]"))
             cdata.append(ep.clearance[:, p])
-        gui.add_uplot(tuple(cdata), tuple(cs), title="exact clearance [m]", aspect=1.6)
+        gui.add_uplot(
+            tuple(cdata), tuple(cs), title="exact clearance [m]", aspect=1.6, scales=linear
+        )
 
     def show(self, k: int, clearance: bool | None = None) -> None:
         """Show frame k (0 … n_steps)."""

@@ -48,11 +48,19 @@ class SceneView:
         scene: the scene.
         models: ``(label, GammaModel)`` pairs whose Γ is shown live.
         n_closest: geometry pairs drawn as lines (the closest ones).
+        expand_display: open the display options (closed under a replay, to leave room for
+            its plots).
     """
 
     def __init__(
-        self, server, scene: Scene, models: Sequence[tuple[str, object]] = (), n_closest=N_CLOSEST
+        self,
+        server,
+        scene: Scene,
+        models: Sequence[tuple[str, object]] = (),
+        n_closest: int = N_CLOSEST,
+        expand_display: bool = True,
     ):
+        self.expand_display = expand_display
         from multiarm_sca.sim.ground_truth import GroundTruth
 
         self.server = server
@@ -165,7 +173,7 @@ class SceneView:
         gui, sc = self.server.gui, self.scene
         gui.configure_theme(control_width="small", show_share_button=False)
         self.status = gui.add_markdown("")
-        with gui.add_folder("Display"):
+        with gui.add_folder("Display", expand_by_default=self.expand_display):
             self.show_visual = gui.add_checkbox("visual meshes", True)
             self.show_collision = gui.add_checkbox("collision meshes (by clearance)", False)
             self.show_pairs = gui.add_checkbox("closest pairs", True)

@@ -71,11 +71,12 @@ def compute_streamlines(
 
 
 def speed_colors(speed: np.ndarray) -> np.ndarray:
-    """RGB uint8 (S, 3): dark blue (slow) to light yellow (fast), on a log scale."""
+    """RGB uint8 (S, 3): dark blue (slow) to teal (fast), on a log scale (dark enough to show
+    on the viewer's white background)."""
     s = np.log1p(np.asarray(speed, dtype=float))
     s = (s - s.min()) / max(float(np.ptp(s)), 1e-12) if s.size else s
-    lo = np.array([40, 50, 140], float)
-    hi = np.array([250, 220, 80], float)
+    lo = np.array([35, 30, 120], float)
+    hi = np.array([0, 165, 140], float)
     return (lo + s[:, None] * (hi - lo)).round().astype(np.uint8)
 
 
