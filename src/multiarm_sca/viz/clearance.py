@@ -11,7 +11,7 @@ import pinocchio as pin
 from multiarm_sca.scene import Scene
 
 #: clearance [m] at and above which a pair is drawn fully green
-FAR = 0.15
+FAR = 0.3
 
 
 @dataclass
