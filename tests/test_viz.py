@@ -180,19 +180,19 @@ def test_exported_episode_loads_and_bad_files_are_refused(episode_dir, tmp_path,
 
 def test_view_without_viser_names_the_extra(monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "viser", None)
-    assert main(["view", "panda-pair"]) == 2
+    assert main(["view", "panda-pair"]) == 1
     err = capsys.readouterr().err
-    assert err.startswith("error: the viewer needs viser, from the [viz] extra")
+    assert err.startswith("error: the viewer needs viser, from the [viewer] extra")
     assert err.count("\n") == 1
 
 
 def test_view_rejects_bad_options(capsys):
     pytest.importorskip("viser")
-    assert main(["view", "panda-pair", "--size", "big"]) == 2
+    assert main(["view", "panda-pair", "--size", "big"]) == 2  # usage errors
     assert "--size must be WIDTHxHEIGHT" in capsys.readouterr().err
     assert main(["view", "panda-pair", "--q", "1,2,x"]) == 2
     assert "--q must be comma-separated numbers" in capsys.readouterr().err
-    assert main(["view", "no-such-scene"]) == 2
+    assert main(["view", "no-such-scene"]) == 1  # the work failed
     assert "unknown scene" in capsys.readouterr().err
 
 

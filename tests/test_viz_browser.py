@@ -16,8 +16,10 @@ import pytest
 from multiarm_sca.cli import main
 from multiarm_sca.scene import load_scene
 
-pytest.importorskip("viser", reason="the viewer needs the [viz] extra (pip install -e '.[viz]')")
-pytest.importorskip("playwright", reason="the browser test needs playwright (the [viz] extra)")
+pytest.importorskip(
+    "viser", reason="the viewer needs the [viewer] extra (pip install -e '.[viewer]')"
+)
+pytest.importorskip("playwright", reason="the browser test needs playwright (the [viewer] extra)")
 
 from multiarm_sca.viz.browser import find_chromium, screenshot
 

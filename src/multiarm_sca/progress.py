@@ -4,8 +4,9 @@
 A bar is shown only when the ``multiarm_sca`` logger is enabled for INFO (the CLI sets it to
 INFO by default and to WARNING with ``-q/--quiet``) and the environment variable
 ``MULTIARM_SCA_PROGRESS`` is not ``0``. Bars write to stderr only, so stdout and every JSON
-output stay the same with or without them. The runtime layer does not use this module (a
-robot computer has no tqdm); ``sim`` and the commands do.
+output stay the same with or without them. tqdm comes with the ``data`` and ``train`` extras;
+without it there is no bar. The runtime layer does not use this module; ``sim``, ``bench``
+and the commands do.
 
     with progress(total=len(jobs), desc="simulate", unit="episode") as bar:
         for job in jobs:
@@ -44,8 +45,10 @@ class Progress:
     def __init__(self, total: int | None, desc: str, unit: str = "step", enabled: bool = True):
         self._bar: Any = None
         if enabled:
-            from tqdm import tqdm
-
+            try:
+                from tqdm import tqdm
+            except ModuleNotFoundError:  # an install without the data/train extras: no bar
+                return
             self._bar = tqdm(
                 total=total,
                 desc=desc,

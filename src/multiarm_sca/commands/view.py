@@ -1,4 +1,4 @@
-"""``multiarm-sca view``: the 3-D browser viewer (extra ``[viz]``)."""
+"""``multiarm-sca view``: the 3-D browser viewer (extra ``[viewer]``)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ coloured by their exact distance, joint sliders with the exact label and (--mode
 paths red where in contact, Γ and clearance over time). --streamlines draws a linear DS
 modulated around obstacles (--obstacle JSON, as in the modulation module) in 3-D.
 --screenshot PATH opens the viewer in headless Chromium (`make browser`), saves a PNG and
-exits. Needs the [viz] extra: pip install 'multiarm-sca[viz]'."""
+exits. Needs the [viewer] extra: pip install 'multiarm-sca[viewer]'."""
 
 
 def register(subparsers) -> None:
@@ -53,14 +53,14 @@ def register(subparsers) -> None:
 
 
 def _size(text: str) -> tuple[int, int]:
-    from multiarm_sca.viz.errors import ViewerError
+    from multiarm_sca.errors import UsageError
 
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise ViewerError(f"--size must be WIDTHxHEIGHT, got '{text}'") from None
+        raise UsageError(f"--size must be WIDTHxHEIGHT, got '{text}'") from None
     if not (64 <= w <= 8192 and 64 <= h <= 8192):
-        raise ViewerError(f"--size must be within 64..8192 px per side, got '{text}'")
+        raise UsageError(f"--size must be within 64..8192 px per side, got '{text}'")
     return w, h
 
 
@@ -69,15 +69,16 @@ def run(args) -> int:
 
     import numpy as np
 
+    from multiarm_sca.errors import UsageError
     from multiarm_sca.scene import load_scene
-    from multiarm_sca.viz.errors import ViewerError, require_viser
+    from multiarm_sca.viz.errors import require_viser
 
     require_viser()
     from multiarm_sca.viz.app import ViewerOptions, serve
     from multiarm_sca.viz.streamlines import parse_point
 
     if not 0 <= args.port <= 65535:
-        raise ViewerError(f"--port must be in 0..65535, got {args.port}")
+        raise UsageError(f"--port must be in 0..65535, got {args.port}")
     size = _size(args.size)
     scene = load_scene(args.scene)
     q = None
@@ -85,7 +86,7 @@ def run(args) -> int:
         try:
             q = np.array([float(v) for v in args.q.split(",")])
         except ValueError:
-            raise ViewerError(f"--q must be comma-separated numbers, got '{args.q}'") from None
+            raise UsageError(f"--q must be comma-separated numbers, got '{args.q}'") from None
     options = ViewerOptions(
         models=tuple(args.model),
         episode=args.episode,

@@ -1,4 +1,4 @@
-"""The 3-D browser viewer (``multiarm-sca view``, extra ``[viz]``): a scene with its visual and
+"""The 3-D browser viewer (``multiarm-sca view``, extra ``[viewer]``): a scene with its visual and
 collision geometry, bases, frames and key points; the checked geometry pairs coloured by their
 exact clearance; joint sliders with Γ and the exact label; episode replays from
 ``simulate --export``; modulated DS streamlines around obstacles.

@@ -68,7 +68,7 @@ def screenshot(
         from playwright.sync_api import sync_playwright
     except ModuleNotFoundError:
         raise ViewerError(
-            f"screenshots need playwright, from the [viz] extra: {EXTRA_HINT}"
+            f"screenshots need playwright, from the [viewer] extra: {EXTRA_HINT}"
         ) from None
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -7,7 +7,7 @@ from types import ModuleType
 from multiarm_sca.scene.errors import MultiarmScaError
 
 #: what to install for the viewer
-EXTRA_HINT = "pip install 'multiarm-sca[viz]' (or: pip install -e '.[viz]')"
+EXTRA_HINT = "pip install 'multiarm-sca[viewer]'"
 
 
 class ViewerError(MultiarmScaError):
@@ -21,5 +21,7 @@ def require_viser() -> ModuleType:
     except ModuleNotFoundError as exc:
         if exc.name != "viser":
             raise
-        raise ViewerError(f"the viewer needs viser, from the [viz] extra: {EXTRA_HINT}") from None
+        raise ViewerError(
+            f"the viewer needs viser, from the [viewer] extra: {EXTRA_HINT}"
+        ) from None
     return viser
