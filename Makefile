@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: venv install test demo lint format bench latency clean
+.PHONY: venv install test demo lint format bench latency browser clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -37,6 +37,11 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/labelling.py $(BENCH_ARGS)
 	$(BIN)/python benchmarks/runtime.py $(BENCH_ARGS)
 	$(BIN)/python benchmarks/modulation.py $(BENCH_ARGS)
+
+# the browser of the viewer's screenshots and browser test (Debian's chromium; playwright's own
+# browser downloads are not used)
+browser:
+	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
 
 latency: $(STAMP)
 	$(BIN)/python -m pytest -q -m latency -s

@@ -74,7 +74,13 @@ def _evaluate(args: argparse.Namespace) -> int:
         where = write_json(args.json_out, report.to_json())
         print(f"\nmetrics written to {where}")
     if args.plots:
-        for path in report.plot(args.plots):
+        from multiarm_sca.progress import progress
+
+        with progress(1, "evaluate plots", unit="step") as bar:
+            bar.step(f"figures into {args.plots}")
+            paths = report.plot(args.plots)
+            bar.advance()
+        for path in paths:
             print(f"plot {path}")
     return 0
 
