@@ -1,0 +1,96 @@
+# multiarm_sca C++: the header-only Γ evaluator (Eigen), its tests, example, benchmark and
+# (built by scikit-build-core) the Python extension multiarm_sca_native.
+cmake_minimum_required(VERSION 3.18)
+project(multiarm_sca VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+
+if(PROJECT_IS_TOP_LEVEL AND NOT SKBUILD)
+  set(_default_tests ON)
+else()
+  set(_default_tests OFF)
+endif()
+option(MULTIARM_SCA_BUILD_TESTS "Build the C++ tests (CTest)" ${_default_tests})
+option(MULTIARM_SCA_BUILD_EXAMPLES "Build the example and the benchmark" ${_default_tests})
+option(MULTIARM_SCA_BUILD_PYTHON "Build the Python extension multiarm_sca_native" ${SKBUILD})
+option(MULTIARM_SCA_NATIVE_ARCH "Compile tests/benchmarks with -march=native (local use only)" OFF)
+
+# Eigen: a system/CMake-prefix install, else the cmeel-eigen wheel of the Python environment
+find_package(Eigen3 3.3 CONFIG QUIET)
+if(NOT Eigen3_FOUND)
+  find_package(Python 3.10 COMPONENTS Interpreter QUIET)
+  if(Python_EXECUTABLE)
+    execute_process(
+      COMMAND "${Python_EXECUTABLE}" -m cmeel cmake
+      OUTPUT_VARIABLE _cmeel_prefix OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+    list(APPEND CMAKE_PREFIX_PATH ${_cmeel_prefix})
+  endif()
+  find_package(Eigen3 3.3 CONFIG REQUIRED)
+endif()
+
+add_library(multiarm_sca_gamma INTERFACE)
+add_library(multiarm_sca::gamma ALIAS multiarm_sca_gamma)
+target_include_directories(multiarm_sca_gamma INTERFACE
+  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
+target_link_libraries(multiarm_sca_gamma INTERFACE Eigen3::Eigen)
+target_compile_features(multiarm_sca_gamma INTERFACE cxx_std_17)
+set_target_properties(multiarm_sca_gamma PROPERTIES EXPORT_NAME gamma)
+
+if(MULTIARM_SCA_BUILD_TESTS)
+  enable_testing()
+  add_executable(test_gamma tests/test_gamma.cpp)
+  target_link_libraries(test_gamma PRIVATE multiarm_sca::gamma)
+  # Eigen's malloc check and assertions on in the tests (they are off with NDEBUG)
+  target_compile_definitions(test_gamma PRIVATE EIGEN_RUNTIME_NO_MALLOC)
+  target_compile_options(test_gamma PRIVATE -UNDEBUG)
+  set(MULTIARM_SCA_VECTORS "${CMAKE_CURRENT_SOURCE_DIR}/tests/vectors" CACHE PATH
+      "Folder of the shared test vectors (tests/_native_vectors.py)")
+  add_test(NAME gamma_vectors COMMAND test_gamma vectors "${MULTIARM_SCA_VECTORS}")
+  add_test(NAME gamma_refuses_corrupt COMMAND test_gamma corrupt "${MULTIARM_SCA_VECTORS}")
+  add_test(NAME gamma_no_allocation COMMAND test_gamma noalloc "${MULTIARM_SCA_VECTORS}")
+  add_test(NAME sha256 COMMAND test_gamma sha256 "${MULTIARM_SCA_VECTORS}")
+endif()
+
+if(MULTIARM_SCA_BUILD_EXAMPLES)
+  add_executable(bench_gamma bench/bench_gamma.cpp)
+  target_link_libraries(bench_gamma PRIVATE multiarm_sca::gamma)
+  add_subdirectory(examples/control_loop)
+  if(MULTIARM_SCA_NATIVE_ARCH)
+    target_compile_options(bench_gamma PRIVATE -march=native)
+  endif()
+endif()
+
+if(MULTIARM_SCA_BUILD_PYTHON)
+  find_package(Python 3.10 COMPONENTS Interpreter Development.Module REQUIRED)
+  execute_process(
+    COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
+    OUTPUT_VARIABLE nanobind_ROOT OUTPUT_STRIP_TRAILING_WHITESPACE)
+  find_package(nanobind CONFIG REQUIRED)
+  nanobind_add_module(multiarm_sca_native NB_STATIC python/native.cpp)
+  target_link_libraries(multiarm_sca_native PRIVATE multiarm_sca::gamma)
+  install(TARGETS multiarm_sca_native LIBRARY DESTINATION .)
+endif()
+
+# installable CMake package: find_package(multiarm_sca) -> multiarm_sca::gamma
+if(NOT SKBUILD)
+  include(GNUInstallDirs)
+  include(CMakePackageConfigHelpers)
+  install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
+  install(TARGETS multiarm_sca_gamma EXPORT multiarm_scaTargets)
+  install(EXPORT multiarm_scaTargets NAMESPACE multiarm_sca::
+          DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/multiarm_sca)
+  configure_package_config_file(cmake/multiarm_scaConfig.cmake.in
+    ${CMAKE_CURRENT_BINARY_DIR}/multiarm_scaConfig.cmake
+    INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/multiarm_sca)
+  write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/multiarm_scaConfigVersion.cmake
+    COMPATIBILITY SameMajorVersion ARCH_INDEPENDENT)
+  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/multiarm_scaConfig.cmake
+                ${CMAKE_CURRENT_BINARY_DIR}/multiarm_scaConfigVersion.cmake
+          DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/multiarm_sca)
+endif()
