@@ -4,6 +4,8 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+NATIVE_STAMP := $(VENV)/.native
+NATIVE_SRC := $(wildcard cpp/CMakeLists.txt cpp/pyproject.toml cpp/include/multiarm_sca/*.hpp cpp/python/*.cpp)
 
 .PHONY: venv install test demo lint format bench latency clean
 
@@ -13,9 +15,16 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[dev,bench]"
 	touch $(STAMP)
 
-venv install: $(STAMP)
+# the compiled evaluator (cpp/, optional): if it does not build, the numpy path is used
+$(NATIVE_STAMP): $(STAMP) $(NATIVE_SRC) constraints.txt
+	$(BIN)/python -m pip install --quiet -c constraints.txt scikit-build-core nanobind cmeel-eigen
+	$(BIN)/python -m pip install --quiet --no-build-isolation ./cpp \
+		|| echo "note: the compiled evaluator (cpp/) did not build; the numpy path is used"
+	touch $(NATIVE_STAMP)
 
-test: $(STAMP)
+venv install: $(STAMP) $(NATIVE_STAMP)
+
+test: $(STAMP) $(NATIVE_STAMP)
 	$(BIN)/python -m pytest -q
 
 demo: $(STAMP)

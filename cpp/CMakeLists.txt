@@ -11,14 +11,16 @@ if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
 endif()
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 
-if(PROJECT_IS_TOP_LEVEL AND NOT SKBUILD)
+set(_default_tests OFF)
+set(_default_python OFF)
+if(SKBUILD)  # built by scikit-build-core (pip install ./cpp): the extension only
+  set(_default_python ON)
+elseif(PROJECT_IS_TOP_LEVEL)
   set(_default_tests ON)
-else()
-  set(_default_tests OFF)
 endif()
 option(MULTIARM_SCA_BUILD_TESTS "Build the C++ tests (CTest)" ${_default_tests})
 option(MULTIARM_SCA_BUILD_EXAMPLES "Build the example and the benchmark" ${_default_tests})
-option(MULTIARM_SCA_BUILD_PYTHON "Build the Python extension multiarm_sca_native" ${SKBUILD})
+option(MULTIARM_SCA_BUILD_PYTHON "Build the Python extension multiarm_sca_native" ${_default_python})
 option(MULTIARM_SCA_NATIVE_ARCH "Compile tests/benchmarks with -march=native (local use only)" OFF)
 
 # Eigen: a system/CMake-prefix install, else the cmeel-eigen wheel of the Python environment

@@ -43,6 +43,7 @@ import numpy as np
 from multiarm_sca.runtime.checks import JointChecker
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.model_file import ModelFile, read_model_file, to_arrays
+from multiarm_sca.runtime.native import native_gamma
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.distances import DistanceMap, no_pairs, with_distances
 
@@ -86,6 +87,9 @@ class GammaModel:
         precision: default precision of single-configuration evaluations, ``"float64"`` or
             ``"float32"`` (each call may choose; see the module docstring; batches are
             float64).
+        native: evaluate single configurations with the compiled evaluator (``None``: when
+            it is built and not switched off with ``MULTIARM_SCA_NATIVE=0``; ``True``
+            requires it; see :mod:`multiarm_sca.runtime.native`).
     """
 
     def __init__(
@@ -94,6 +98,7 @@ class GammaModel:
         model_file: ModelFile,
         path: str | Path | None = None,
         precision: str = "float64",
+        native: bool | None = None,
     ):
         self.precision = check_precision(precision)
         mf = model_file
@@ -162,6 +167,8 @@ class GammaModel:
         self._grad = np.zeros(scene.n_active)
         self._kin = scene.kinematics()
         self._check_q = JointChecker(scene)
+        # the compiled evaluator for single configurations (None: numpy; see runtime.native)
+        self._native = native_gamma(mf, native)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -278,6 +285,8 @@ class GammaModel:
     def gamma_from_features(self, phi: np.ndarray, precision: str | None = None) -> float:
         """Γ from the full scene feature vector φ (n_features of the scene,), in ``precision``
         (default: the model's)."""
+        if self._native is not None:
+            return self._native.gamma(phi, self._use_f32(precision))
         f, S, _ = self._kernel(self._input(phi), precision)
         return self._const + f * S
 
@@ -301,6 +310,9 @@ class GammaModel:
             (Γ, ∇Γ) with ∇Γ = ∂Γ/∂q in scene order [1/rad or 1/m], zero on the joints of arms
             the model does not cover.
         """
+        if self._native is not None:
+            grad = self._grad if out is None else out
+            return self._native.gamma_and_grad(phi, jac, grad, self._use_f32(precision)), grad
         f, S, f32 = self._kernel(self._input(phi), precision)
         g = self._gphi
         # ∂h/∂ψ = f·(Aᵀ(σ·w) − 2γ S v), v = (ψ − μ)/s²; f is applied to ∇Γ at the end

@@ -1,0 +1,215 @@
+"""The compiled evaluator (cpp/, module multiarm_sca_native) and the numpy path agree, on the
+shared vectors of cpp/tests/vectors and on GammaModel; the C++ tests run under CTest."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _native_vectors import MODELS, reference, write_corrupt
+from _runtime_helpers import synthetic_model_file
+
+from multiarm_sca.runtime import native
+from multiarm_sca.runtime.gamma import GammaModel
+from multiarm_sca.runtime.model_file import read_model_file
+from multiarm_sca.scene.distances import with_distances
+
+ROOT = Path(__file__).resolve().parents[1]
+VECTORS = ROOT / "cpp" / "tests" / "vectors"
+needs_native = pytest.mark.skipif(not native.available(), reason="multiarm_sca_native not built")
+
+
+def _vectors(name: str) -> dict[str, np.ndarray]:
+    with np.load(VECTORS / f"{name}.vectors.npz") as npz:
+        return {k: npz[k] for k in npz.files}
+
+
+def _rel(a, b) -> float:
+    a, b = np.asarray(a), np.asarray(b)
+    return float(np.abs(a - b).max() / max(1.0, np.abs(b).max()))
+
+
+@pytest.mark.parametrize("name", MODELS)
+def test_committed_vectors_are_the_python_truth(panda_pair, name):
+    """The committed expected values are what the current numpy evaluator and the defining
+    formula give on the committed inputs (so the C++ tests check against today's Python)."""
+    mf = read_model_file(VECTORS / f"{name}.npz")
+    v = _vectors(name)
+    g, grad = reference(mf, v["psi"])
+    assert _rel(g, v["gamma_psi"]) < 1e-12 and _rel(grad, v["grad_psi"]) < 1e-12
+    model = GammaModel(
+        panda_pair, replace(mf, scene_fingerprint=panda_pair.fingerprint), native=False
+    )
+    n_q = v["grad_q"].shape[1]
+    for i, phi in enumerate(v["phi"]):
+        jac = v["jac"][i].reshape(len(phi), n_q)
+        value, grad_q = model.gamma_and_grad_from_features(phi, jac, precision="float64")
+        assert value == v["gamma_q"][i]
+        np.testing.assert_array_equal(grad_q, v["grad_q"][i])
+        value32, grad32 = model.gamma_and_grad_from_features(phi, jac, precision="float32")
+        assert value32 == v["gamma_q32"][i]
+    psi = with_distances(v["phi"][:, mf.feature_columns], mf.distance_pairs)
+    np.testing.assert_allclose(psi[:-2], v["psi"][:-2], rtol=0, atol=1e-15)
+
+
+def test_corrupted_files_are_refused_by_python_as_listed(tmp_path):
+    """The corrupted files, written afresh, are refused with the listed problems; the committed
+    list is the same."""
+    cases = write_corrupt(tmp_path, VECTORS / "corrupt" / "good.npz")
+    listed = (VECTORS / "corrupt" / "expected.tsv").read_text().splitlines()
+    assert [f"{f}\t{e}" for f, e in cases] == listed
+
+
+@needs_native
+@pytest.mark.parametrize("name", MODELS)
+def test_native_agrees_with_the_shared_vectors(name):
+    """C++ through Python: 1e-9 relative in float64; float32 within its stated bounds (Γ within
+    1e-6·max(1, Σ|cᵢ|kᵢ), ∇Γ within 1e-4 of its largest entry) and where Python uses it."""
+    mf = read_model_file(VECTORS / f"{name}.npz")
+    ev = native.NativeGamma(mf)
+    assert ev.n_support == int(np.count_nonzero(mf.coef))
+    v = _vectors(name)
+    for i, psi in enumerate(v["psi"]):
+        g, grad = ev.gamma_psi(psi)
+        assert abs(g - v["gamma_psi"][i]) <= 1e-9 * max(1.0, abs(v["gamma_psi"][i]))
+        assert _rel(grad, v["grad_psi"][i]) <= 1e-9
+    n_q = v["grad_q"].shape[1]
+    out = np.empty(n_q)
+    for i, phi in enumerate(v["phi"]):
+        jac = v["jac"][i].reshape(len(phi), n_q)
+        g = ev.gamma_and_grad(phi, jac, out, float32=False)
+        assert abs(g - v["gamma_q"][i]) <= 1e-9 * max(1.0, abs(v["gamma_q"][i]))
+        assert np.abs(out - v["grad_q"][i]).max() <= 1e-9 * np.abs(v["grad_q"][i]).max()
+        assert ev.gamma(phi, False) == g
+        g32 = ev.gamma_and_grad(phi, jac, out, float32=True)
+        assert ev.last_used_float32 == bool(v["used32"][i])
+        assert abs(g32 - v["gamma_q"][i]) <= 1e-6 * max(1.0, v["terms"][i])
+        assert np.abs(out - v["grad_q"][i]).max() <= 1e-4 * np.abs(v["grad_q"][i]).max()
+
+
+@needs_native
+def test_native_reader_reads_and_refuses_as_python():
+    """The C++ reader gives Python's fields for every model and refuses every corrupted or
+    foreign file with the problem Python gives (the message names the file)."""
+    mod = native.module()
+    for name in MODELS:
+        py = read_model_file(VECTORS / f"{name}.npz")
+        cpp = mod.read_model_file(str(VECTORS / f"{name}.npz"))
+        assert cpp["format_version"] == py.format_version
+        for key in ("support_vectors", "coef", "feature_mean", "feature_scale"):
+            np.testing.assert_array_equal(cpp[key], getattr(py, key))
+        np.testing.assert_array_equal(cpp["feature_columns"], py.feature_columns)
+        np.testing.assert_array_equal(cpp["distance_pairs"], py.distance_pairs.reshape(-1, 2))
+        assert (cpp["rbf_gamma"], cpp["bias"], cpp["offset"]) == (py.rbf_gamma, py.bias, py.offset)
+        assert cpp["arms"] == py.arms and cpp["scene_fingerprint"] == py.scene_fingerprint
+    lines = (VECTORS / "corrupt" / "expected.tsv").read_text().splitlines()
+    assert len(lines) >= 20
+    for line in lines:
+        fname, expect = line.split("\t")
+        with pytest.raises(ValueError) as info:
+            mod.read_model_file(str(VECTORS / "corrupt" / fname))
+        assert str(info.value).startswith(f"model file {fname}: {expect}"), str(info.value)
+    with pytest.raises(ValueError, match="does not match the scene"):
+        mod.Evaluator.from_file(str(VECTORS / "points.npz"), "not-this-scene")
+
+
+@needs_native
+@pytest.mark.parametrize("distances", [False, True])
+def test_gamma_model_compiled_and_numpy_paths_agree(panda_pair, rng, distances):
+    """GammaModel with the compiled path and with numpy: Γ and ∇Γ from q and from features to
+    1e-9 (float64) and within the float32 bounds; batches stay numpy."""
+    mf = synthetic_model_file(panda_pair, rng, n_sv=300)
+    if distances:
+        pairs = panda_pair.distance_pairs(["left", "right"])
+        Q = rng.uniform(panda_pair.lower, panda_pair.upper, size=(300, panda_pair.n_active))
+        F = with_distances(panda_pair.features(Q)[:, mf.feature_columns], pairs)
+        mean, scale = F.mean(axis=0), F.std(axis=0) + 0.05
+        mf = replace(
+            mf,
+            support_vectors=(F - mean) / scale,
+            feature_mean=mean,
+            feature_scale=scale,
+            distance_pairs=pairs,
+        )
+    compiled = GammaModel.from_model_file(panda_pair, mf)
+    numpy_ = GammaModel(panda_pair, mf, native=False)
+    assert compiled._native is not None and numpy_._native is None
+    for q in rng.uniform(panda_pair.lower, panda_pair.upper, size=(20, panda_pair.n_active)):
+        g, grad = compiled.gamma_and_grad(q)
+        g_np, grad_np = numpy_.gamma_and_grad(q)
+        assert abs(g - g_np) <= 1e-9 * max(1.0, abs(g_np))
+        assert np.abs(grad - grad_np).max() <= 1e-9 * np.abs(grad_np).max()
+        assert compiled.gamma(q) == g
+        g32, grad32 = compiled.gamma_and_grad(q, precision="float32")
+        g32_np, grad32_np = numpy_.gamma_and_grad(q, precision="float32")
+        assert abs(g32 - g_np) <= 1e-5 * max(1.0, abs(g_np))
+        assert np.abs(grad32 - grad_np).max() <= 1e-4 * np.abs(grad_np).max()
+        assert abs(g32 - g32_np) <= 1e-5 * max(1.0, abs(g_np))
+    Q = rng.uniform(panda_pair.lower, panda_pair.upper, size=(5, panda_pair.n_active))
+    np.testing.assert_array_equal(compiled.gamma_batch(Q), numpy_.gamma_batch(Q))
+    # a Fortran-ordered Jacobian and a strided φ give the same values (converted on the way)
+    phi, jac = panda_pair.kinematics().features_and_jacobian(Q[0])
+    out = np.empty(panda_pair.n_active)
+    value = compiled.gamma_and_grad_from_features(phi, np.asfortranarray(jac), out)[0]
+    assert value == compiled.gamma_and_grad_from_features(phi.copy(), jac.copy())[0]
+
+
+def test_switches_select_the_path(panda_pair, rng, monkeypatch):
+    """MULTIARM_SCA_NATIVE=0 and native=False give numpy; native=True without the extension
+    is refused with ImportError naming it."""
+    mf = synthetic_model_file(panda_pair, rng, n_sv=20)
+    monkeypatch.setenv(native.ENV, "0")
+    assert GammaModel.from_model_file(panda_pair, mf)._native is None
+    monkeypatch.setenv(native.ENV, "1")
+    assert (GammaModel.from_model_file(panda_pair, mf)._native is not None) == native.available()
+    assert GammaModel(panda_pair, mf, native=False)._native is None
+    monkeypatch.setattr(native, "_module", None)
+    assert GammaModel.from_model_file(panda_pair, mf)._native is None  # falls back to numpy
+    with pytest.raises(ImportError, match="multiarm_sca_native is not built"):
+        GammaModel(panda_pair, mf, native=True)
+
+
+def _cmake() -> str | None:
+    return shutil.which("cmake")
+
+
+@pytest.mark.skipif(_cmake() is None, reason="cmake not installed")
+def test_cpp_tests_pass_under_ctest(tmp_path):
+    """Configure and build the C++ tests of cpp/, run CTest; then install the package and
+    build the example against the installed package with find_package."""
+    gen = ["-G", "Ninja"] if shutil.which("ninja") else []
+    build, prefix = tmp_path / "build", tmp_path / "prefix"
+
+    def run(*cmd):
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1200)
+        assert proc.returncode == 0, f"{' '.join(map(str, cmd))}\n{proc.stdout}\n{proc.stderr}"
+        return proc.stdout
+
+    py = f"-DPython_EXECUTABLE={sys.executable}"
+    opts = [py, f"-DCMAKE_INSTALL_PREFIX={prefix}", "-DMULTIARM_SCA_BUILD_EXAMPLES=OFF"]
+    run("cmake", "-S", ROOT / "cpp", "-B", build, *gen, *opts)
+    run("cmake", "--build", build, "--parallel", "2")
+    out = run("ctest", "--test-dir", build, "--output-on-failure")
+    assert "100% tests passed" in out and "0 tests failed out of 4" in out
+    run("cmake", "--install", build)
+    eigen = subprocess.run(
+        [sys.executable, "-m", "cmeel", "cmake"], capture_output=True, text=True
+    ).stdout.strip()
+    example = tmp_path / "example"
+    run(
+        "cmake",
+        "-S",
+        ROOT / "cpp" / "examples" / "control_loop",
+        "-B",
+        example,
+        *gen,
+        f"-DCMAKE_PREFIX_PATH={prefix};{eigen}",
+    )
+    run("cmake", "--build", example)
+    out = run(example / "control_loop", VECTORS / "points.npz", "", "500", "0.05")
+    assert "25 steps" in out and "min Γ" in out
