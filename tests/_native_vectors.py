@@ -218,7 +218,9 @@ def write_corrupt(folder: Path, good_path: Path) -> list[tuple[str, str]]:
             read_model_file(folder / fname)
         except ModelFormatError as exc:
             if not exc.problem.startswith(expect):
-                raise AssertionError(f"{fname}: Python says {exc.problem!r}, not {expect!r}")
+                raise AssertionError(
+                    f"{fname}: Python says {exc.problem!r}, not {expect!r}"
+                ) from None
         else:
             raise AssertionError(f"{fname}: the Python reader accepts it")
     (folder / "expected.tsv").write_text("".join(f"{f}\t{e}\n" for f, e in cases))

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from _native_vectors import MODELS, reference, write_corrupt
 from _runtime_helpers import synthetic_model_file
-
 from multiarm_sca.runtime import native
 from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.model_file import read_model_file
@@ -53,6 +53,7 @@ def test_committed_vectors_are_the_python_truth(panda_pair, name):
         np.testing.assert_array_equal(grad_q, v["grad_q"][i])
         value32, grad32 = model.gamma_and_grad_from_features(phi, jac, precision="float32")
         assert value32 == v["gamma_q32"][i]
+        np.testing.assert_array_equal(grad32, v["grad_q32"][i])
     psi = with_distances(v["phi"][:, mf.feature_columns], mf.distance_pairs)
     np.testing.assert_allclose(psi[:-2], v["psi"][:-2], rtol=0, atol=1e-15)
 
@@ -150,6 +151,7 @@ def test_gamma_model_compiled_and_numpy_paths_agree(panda_pair, rng, distances):
         assert abs(g32 - g_np) <= 1e-5 * max(1.0, abs(g_np))
         assert np.abs(grad32 - grad_np).max() <= 1e-4 * np.abs(grad_np).max()
         assert abs(g32 - g32_np) <= 1e-5 * max(1.0, abs(g_np))
+        assert np.abs(grad32 - grad32_np).max() <= 1e-4 * np.abs(grad_np).max()
     Q = rng.uniform(panda_pair.lower, panda_pair.upper, size=(5, panda_pair.n_active))
     np.testing.assert_array_equal(compiled.gamma_batch(Q), numpy_.gamma_batch(Q))
     # a Fortran-ordered Jacobian and a strided φ give the same values (converted on the way)
