@@ -3,11 +3,12 @@
 //   bench_gamma [N_SV=3000] [N_FEAT=72] [REPEATS=20000]
 //
 // Γ + ∂Γ/∂ψ on a synthetic model (random standardised support vectors) in float64 and float32.
-// The limit: the evaluation is 2·n_sv·(n_feat+1) multiply-adds for the exponents, as many for
-// the gradient and n_sv exponentials. Measured here, on data in the L1 cache: the rate of
-// multiply-adds of a dot product (8 independent accumulators) and the cost of one vectorised
-// exponential; limit = multiply-adds / rate + n_sv × exp cost. A plain loop (the same
-// arithmetic on a row-major block, two passes, no panels) is timed as well.
+// The limit: the evaluation is n_sv·(n_feat+1) multiply-adds for the exponents, as many for
+// the gradient and n_sv exponentials. Measured here: the peak rate of multiply-adds (independent
+// chains in registers, the best vector width of the machine) and the cost of one exponential
+// of the evaluator on data in L1; limit = multiply-adds / peak rate + n_sv × exp cost (no
+// memory traffic at all). A plain loop (the same arithmetic on a row-major block, two passes,
+// compiled for the baseline) is timed as well.
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
@@ -23,6 +24,8 @@ namespace {
 
 volatile double sink = 0;
 
+double last_min = 0;  // the fastest run of the last time_us call
+
 template <class F>
 std::pair<double, double> time_us(F&& f, int repeats) {
   std::vector<double> t(static_cast<size_t>(repeats));
@@ -33,34 +36,74 @@ std::pair<double, double> time_us(F&& f, int repeats) {
     t[size_t(i)] = std::chrono::duration<double, std::micro>(clock_type::now() - a).count();
   }
   std::sort(t.begin(), t.end());
+  last_min = t[0];
   return {t[t.size() / 2], t[t.size() * 99 / 100]};
 }
 
+// Peak multiply-add rate: 8 independent chains of vector-wide multiply-adds in registers,
+// compiled for the best instruction set of the machine like the evaluator's kernel.
+template <class T, int L>
+__attribute__((always_inline)) inline T fma_chains(long iters, T a, T b) {
+  T acc[8][L];
+  for (int j = 0; j < 8; ++j)
+    for (int l = 0; l < L; ++l) acc[j][l] = T(j + l) * T(1e-3);
+  for (long i = 0; i < iters; ++i)
+    for (int j = 0; j < 8; ++j)
+      for (int l = 0; l < L; ++l) acc[j][l] = acc[j][l] * a + b;
+  T s = 0;
+  for (int j = 0; j < 8; ++j)
+    for (int l = 0; l < L; ++l) s += acc[j][l];
+  return s;
+}
+MULTIARM_SCA_CLONES static float fma_f32(long iters) { return fma_chains<float, 16>(iters, 0.999f, 1e-4f); }
+MULTIARM_SCA_CLONES static double fma_f64(long iters) { return fma_chains<double, 8>(iters, 0.999, 1e-4); }
 template <class T>
-double dot_rate(int repeats) {  // multiply-adds per µs of a dot product in L1, 8 accumulators
-  const size_t n = 4096 / sizeof(T) * 4;  // 16 kB
-  std::vector<T> a(n, T(1.0001)), b(n, T(0.9999));
+__attribute__((always_inline)) inline double sum_block(const T* x, long n) {
+  T acc[8][64 / sizeof(T)] = {};
+  constexpr long W = 64 / sizeof(T);
+  for (long i = 0; i + 8 * W <= n; i += 8 * W)
+    for (int j = 0; j < 8; ++j)
+      for (long l = 0; l < W; ++l) acc[j][l] += x[i + j * W + l];
+  double s = 0;
+  for (auto& a : acc)
+    for (T v : a) s += double(v);
+  return s;
+}
+MULTIARM_SCA_CLONES static double read_f32(const float* x, long n) { return sum_block(x, n); }
+MULTIARM_SCA_CLONES static double read_f64(const double* x, long n) { return sum_block(x, n); }
+
+template <class T>
+double read_us(size_t n, int repeats) {  // µs to read n values that stay in the cache (L2)
+  std::vector<T> x(n, T(1));
   auto f = [&] {
-    T acc[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-    for (size_t i = 0; i < n; i += 8)
-      for (int k = 0; k < 8; ++k) acc[k] += a[i + size_t(k)] * b[i + size_t(k)];
-    T s = 0;
-    for (T x : acc) s += x;
-    sink = sink + double(s);
+    if constexpr (sizeof(T) == 4) sink = sink + read_f32(reinterpret_cast<const float*>(x.data()), long(n));
+    else sink = sink + read_f64(reinterpret_cast<const double*>(x.data()), long(n));
   };
-  return double(n) / time_us(f, repeats).first;
+  return time_us(f, repeats).first;
+}
+
+MULTIARM_SCA_CLONES static void exp_f32(float* e, int n) { multiarm_sca::detail::exp_lanes(e, n); }
+MULTIARM_SCA_CLONES static void exp_f64(double* e, int n) { multiarm_sca::detail::exp_lanes(e, n); }
+
+template <class T>
+double fma_rate(int repeats) {  // multiply-adds per µs
+  const long iters = 2000;
+  const double per_call = double(iters) * 8 * (64 / sizeof(T));
+  auto f = [&] { sink = sink + double(sizeof(T) == 4 ? fma_f32(iters) : fma_f64(iters)); };
+  return per_call / time_us(f, std::max(repeats / 10, 100)).first;
 }
 
 template <class T>
-double exp_cost(int repeats) {  // µs per exponential, vectorised (Eigen), data in L1
-  using V = Eigen::Matrix<T, Eigen::Dynamic, 1>;
-  const Eigen::Index n = 2048;
-  V x = V::LinSpaced(n, T(-5), T(1)), y(n);
+double exp_cost(int repeats) {  // µs per exponential (the evaluator's), data in L1
+  std::vector<T> x(2048), y(2048);
+  for (size_t i = 0; i < x.size(); ++i) x[i] = T(-5.0 + 6.0 * double(i) / double(x.size()));
   auto f = [&] {
-    y.array() = x.array().exp();
+    y = x;
+    if constexpr (sizeof(T) == 4) exp_f32(reinterpret_cast<float*>(y.data()), int(y.size()));
+    else exp_f64(reinterpret_cast<double*>(y.data()), int(y.size()));
     sink = sink + double(y[7]);
   };
-  return time_us(f, repeats).first / double(n);
+  return time_us(f, std::max(repeats / 10, 100)).first / double(x.size());
 }
 
 template <class T>
@@ -111,14 +154,17 @@ int main(int argc, char** argv) {
               n_sv, nf, repeats);
   for (auto p : {multiarm_sca::Precision::Float64, multiarm_sca::Precision::Float32}) {
     auto [med, p99] = time_us([&] { sink = sink + ev.gamma_psi(psi.data(), grad.data(), p); }, repeats);
+    const double fastest = last_min;
     const bool f32 = p == multiarm_sca::Precision::Float32;
     if (f32 && !ev.last_used_float32()) std::printf("(float32 not used for this query)\n");
     // the limit, measured on this machine
     const size_t nf1 = nf + 1;
-    const double fma = 2.0 * double(n_sv) * double(nf1);
-    const double rate = f32 ? dot_rate<float>(repeats) : dot_rate<double>(repeats);
+    const double fma = 2.0 * double(n_sv) * double(nf1);  // exponents + gradient
+    const double rate = f32 ? fma_rate<float>(repeats) : fma_rate<double>(repeats);
     const double ecost = f32 ? exp_cost<float>(repeats) : exp_cost<double>(repeats);
-    const double limit = fma / rate + double(n_sv) * ecost;
+    const double compute = fma / rate + double(n_sv) * ecost;
+    const double reading = f32 ? read_us<float>(n_sv * nf1, repeats) : read_us<double>(n_sv * nf1, repeats);
+    const double limit = std::max(compute, reading);
     double plain_med;
     if (f32) {
       std::vector<float> M(n_sv * nf1), sign(n_sv), d1(nf1, 0.01f), e(n_sv), g(nf1);
@@ -132,10 +178,11 @@ int main(int argc, char** argv) {
       plain_med = time_us([&] { sink = sink + plain_loop(M, sign, d1, n_sv, nf1, e, g); }, repeats).first;
     }
     std::printf(
-        "%s: evaluator %.2f / %.2f | plain loop %.2f | limit %.2f (%.2f M multiply-adds at %.0f "
-        "per µs + %zu exp at %.2f ns) | evaluator / limit %.2f\n",
-        f32 ? "float32" : "float64", med, p99, plain_med, limit, fma / 1e6, rate, n_sv,
-        ecost * 1e3, med / limit);
+        "%s: evaluator %.2f / %.2f (fastest %.2f) | plain loop %.2f | arithmetic %.2f (%.2f M "
+        "multiply-adds at %.0f per µs + %zu exp at %.2f ns) | reading the block once %.2f (%.0f kB) | "
+        "evaluator / max(arithmetic, reading) %.2f\n",
+        f32 ? "float32" : "float64", med, p99, fastest, plain_med, compute, fma / 1e6, rate, n_sv,
+        ecost * 1e3, reading, double(n_sv * nf1 * (f32 ? 4 : 8)) / 1e3, med / limit);
   }
   return 0;
 }

@@ -22,6 +22,7 @@
 #include <string>
 #include <vector>
 
+#include "multiarm_sca/kernel.hpp"
 #include "multiarm_sca/model_file.hpp"
 
 namespace multiarm_sca {
@@ -31,8 +32,8 @@ enum class Precision { Float64, Float32 };
 /// Γ evaluator of one model (not thread-safe: it owns its buffers).
 class GammaEvaluator {
  public:
-  /// Rows of the block per panel (float64 and float32: about 19 kB each at 73 columns).
-  static constexpr Eigen::Index kPanel64 = 32, kPanel32 = 64;
+  /// Support vectors per panel (float64 and float32: about 19 kB each at 73 columns).
+  static constexpr Eigen::Index kPanel64 = detail::kLanes64, kPanel32 = detail::kLanes32;
   /// Above this γ‖x‖² the factor exp(−γ‖x‖²) is applied before the exponential.
   static constexpr double kShiftMax = 300.0;
   /// float32 is used while γ‖x‖² of the query and of every support vector stay below this.
@@ -80,19 +81,22 @@ class GammaEvaluator {
     }
     f32_gx2_max_ = std::min(kF32Gx2Max, kF32ExpMax - log_c_max);
     f32_ok_ = n_sv_ == 0 || sv_gx2_max <= kF32Gx2Max;
-    sign32_ = sign_.cast<float>();
-    pack(T, kPanel64, p64_);
-    pack(T.cast<float>(), kPanel32, p32_);
+    pack(T, sign_, kPanel64, p64_, s64_);
+    pack(Eigen::MatrixXf(T.cast<float>()), Eigen::VectorXf(sign_.cast<float>()), kPanel32, p32_,
+         s32_);
+    n_panels64_ = (n_sv_ + kPanel64 - 1) / kPanel64;
+    n_panels32_ = (n_sv_ + kPanel32 - 1) / kPanel32;
     constant_ = 1.0 + m.bias - m.offset;
     d1_ = Eigen::VectorXd::Ones(nf + 1);
     x1_ = Eigen::VectorXf::Ones(nf + 1);
     v_.resize(nf);
     psi_.resize(nf);
     gpsi_.resize(nf);
-    g_.resize(nf + 1);
-    g32_.resize(nf + 1);
-    w_.resize(std::max(kPanel64, kPanel32));
-    w32_.resize(kPanel32);
+    G64_.resize(size_t((nf + 1) * detail::kWidth64));
+    G32_.resize(size_t((nf + 1) * detail::kWidth32));
+    e64_.resize(size_t(kPanel64));
+    e32_.resize(size_t(kPanel32));
+    sacc_.resize(size_t(std::max(kPanel64, kPanel32)));
     gphi_.resize(n_in_);
     diff_.resize(3 * n_pairs_);
     dist_.resize(n_pairs_);
@@ -144,14 +148,18 @@ class GammaEvaluator {
   }
 
  private:
-  template <class M>
-  static void pack(const M& T, Eigen::Index panel, std::vector<typename M::Scalar>& out) {
-    const Eigen::Index n = T.rows(), c = T.cols();
-    out.assign(size_t(n * c), typename M::Scalar(0));
-    for (Eigen::Index r0 = 0; r0 < n; r0 += panel) {
-      const Eigen::Index rows = std::min(panel, n - r0);
-      Eigen::Map<Eigen::Matrix<typename M::Scalar, Eigen::Dynamic, Eigen::Dynamic>>(
-          out.data() + r0 * c, rows, c) = T.middleRows(r0, rows);
+  /// Cut [A | a] into feature-major panels (see kernel.hpp); padding lanes get sign 0.
+  template <class M, class V>
+  static void pack(const M& T, const V& sign, Eigen::Index panel,
+                   std::vector<typename M::Scalar>& out, std::vector<typename M::Scalar>& sgn) {
+    using S = typename M::Scalar;
+    const Eigen::Index n = T.rows(), c = T.cols(), n_p = (n + panel - 1) / panel;
+    out.assign(size_t(n_p * panel * c), S(0));
+    sgn.assign(size_t(n_p * panel), S(0));
+    for (Eigen::Index i = 0; i < n; ++i) {
+      const Eigen::Index p = i / panel, l = i % panel;
+      for (Eigen::Index k = 0; k < c; ++k) out[size_t((p * c + k) * panel + l)] = T(i, k);
+      sgn[size_t(i)] = sign[i];
     }
   }
 
@@ -194,44 +202,31 @@ class GammaEvaluator {
     d1_.head(nf) = psi - mean_;
     v_ = d1_.head(nf).cwiseProduct(inv_s2_);
     const double gx2 = gamma_ * d1_.head(nf).dot(v_);
-    S = 0.0;
     last_f32_ = p == Precision::Float32 && f32_ok_ && gx2 <= f32_gx2_max_;
+    const long n1 = long(nf + 1);
     if (last_f32_) {
       x1_.head(nf) = d1_.head(nf).cast<float>();
-      if (grad) g32_.setZero();
-      for (Eigen::Index r0 = 0; r0 < n_sv_; r0 += kPanel32) {
-        const Eigen::Index rows = std::min(kPanel32, n_sv_ - r0);
-        Eigen::Map<const Eigen::MatrixXf> P(p32_.data() + r0 * (nf + 1), rows, nf + 1);
-        auto w = w32_.head(rows);
-        w.noalias() = P * x1_;
-        w.array() = w.array().exp();
-        S += sign_.segment(r0, rows).dot(w.cast<double>());
-        if (grad) {
-          w.array() *= sign32_.segment(r0, rows).array();
-          g32_.noalias() += P.transpose() * w;
-        }
-      }
+      S = detail::kernel_f32(p32_.data(), s32_.data(), x1_.data(), n1, long(n_panels32_), grad,
+                             G32_.data(), e32_.data(), sacc_.data());
       f = std::exp(-gx2);
-      if (grad) gpsi_ = v_ * (-2.0 * gamma_ * S) + g32_.head(nf).cast<double>();
+      if (grad)
+        for (Eigen::Index k = 0; k < nf; ++k) {
+          float acc = 0.0f;  // summed in float32, as the float32 mat-vec of the Python path
+          for (int l = 0; l < detail::kWidth32; ++l) acc += G32_[size_t(k * detail::kWidth32 + l)];
+          gpsi_[k] = v_[k] * (-2.0 * gamma_ * S) + double(acc);
+        }
       return;
     }
     const bool shift = !(gx2 < kShiftMax);
-    if (grad) g_.setZero();
-    for (Eigen::Index r0 = 0; r0 < n_sv_; r0 += kPanel64) {
-      const Eigen::Index rows = std::min(kPanel64, n_sv_ - r0);
-      Eigen::Map<const Eigen::MatrixXd> P(p64_.data() + r0 * (nf + 1), rows, nf + 1);
-      auto w = w_.head(rows);
-      w.noalias() = P * d1_;
-      if (shift) w.array() -= gx2;
-      w.array() = w.array().exp();
-      S += sign_.segment(r0, rows).dot(w);
-      if (grad) {
-        w.array() *= sign_.segment(r0, rows).array();
-        g_.noalias() += P.transpose() * w;
-      }
-    }
+    S = detail::kernel_f64(p64_.data(), s64_.data(), d1_.data(), n1, long(n_panels64_),
+                           shift ? gx2 : 0.0, grad, G64_.data(), e64_.data(), sacc_.data());
     f = shift ? 1.0 : std::exp(-gx2);
-    if (grad) gpsi_ = g_.head(nf) - (2.0 * gamma_ * S) * v_;
+    if (grad)
+      for (Eigen::Index k = 0; k < nf; ++k) {
+        double acc = 0.0;
+        for (int l = 0; l < detail::kWidth64; ++l) acc += G64_[size_t(k * detail::kWidth64 + l)];
+        gpsi_[k] = acc - (2.0 * gamma_ * S) * v_[k];
+      }
   }
 
   Eigen::Index n_feat_, n_in_, n_pairs_, n_sv_ = 0;
@@ -239,10 +234,11 @@ class GammaEvaluator {
   bool f32_ok_ = false, last_f32_ = false;
   std::vector<int64_t> columns_, pairs_;
   int64_t max_column_ = -1;
-  std::vector<double> p64_;
-  std::vector<float> p32_;
-  Eigen::VectorXd mean_, inv_s2_, sign_, d1_, v_, psi_, gpsi_, g_, w_, gphi_, diff_, dist_;
-  Eigen::VectorXf sign32_, x1_, w32_, g32_;
+  Eigen::Index n_panels64_ = 0, n_panels32_ = 0;
+  std::vector<double> p64_, s64_, G64_, e64_, sacc_;  // panels, their signs, lane sums, scratch
+  std::vector<float> p32_, s32_, G32_, e32_;
+  Eigen::VectorXd mean_, inv_s2_, sign_, d1_, v_, psi_, gpsi_, gphi_, diff_, dist_;
+  Eigen::VectorXf x1_;
 };
 
 /// Read a model file, check its scene fingerprint (if `fingerprint` is not empty) and build
