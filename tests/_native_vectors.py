@@ -93,15 +93,16 @@ def vectors(scene, mf: ModelFile, rng) -> dict[str, np.ndarray]:
     out: dict[str, list] = {k: [] for k in ("phi", "jac", "gamma_q", "grad_q", "gamma_q32")}
     out.update(grad_q32=[], used32=[], terms=[])
     for q in Q:
-        phi, jac = kin.features_and_jacobian(q)
+        kin.update(q, jacobians=True)
+        phi, jac = kin.features(), kin.feature_jacobian()
         g, grad = model.gamma_and_grad_from_features(phi, jac, precision="float64")
         out["gamma_q"].append(g)
         out["grad_q"].append(grad.copy())
         g32, grad32 = model.gamma_and_grad_from_features(phi, jac, precision="float32")
         out["gamma_q32"].append(g32)
         out["grad_q32"].append(grad32.copy())
-        out["used32"].append(int(model._kernel(model._input(phi), "float32")[2]))
-        x = (model._input(phi) - mf.feature_mean) / mf.feature_scale
+        out["used32"].append(int(model._kernel(model.input.value(phi), "float32")[2]))
+        x = (model.input.value(phi) - mf.feature_mean) / mf.feature_scale
         sq = ((x - mf.support_vectors) ** 2).sum(axis=1)
         out["terms"].append(float((np.abs(mf.coef) * np.exp(-mf.rbf_gamma * sq)).sum()))
         out["phi"].append(phi.copy())

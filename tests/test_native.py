@@ -155,7 +155,9 @@ def test_gamma_model_compiled_and_numpy_paths_agree(panda_pair, rng, distances):
     Q = rng.uniform(panda_pair.lower, panda_pair.upper, size=(5, panda_pair.n_active))
     np.testing.assert_array_equal(compiled.gamma_batch(Q), numpy_.gamma_batch(Q))
     # a Fortran-ordered Jacobian and a strided φ give the same values (converted on the way)
-    phi, jac = panda_pair.kinematics().features_and_jacobian(Q[0])
+    kin = panda_pair.kinematics()
+    kin.update(Q[0], jacobians=True)
+    phi, jac = kin.features(), kin.feature_jacobian()
     out = np.empty(panda_pair.n_active)
     value = compiled.gamma_and_grad_from_features(phi, np.asfortranarray(jac), out)[0]
     assert value == compiled.gamma_and_grad_from_features(phi.copy(), jac.copy())[0]
