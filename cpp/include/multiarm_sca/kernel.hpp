@@ -183,6 +183,9 @@ __attribute__((always_inline)) inline double panel_pass(const T* __restrict pane
     if (grad)
       for (long k = 0; k < n_in1; ++k) {
         const T* row = Tp + k * P;
+        if (p + 1 < n_panels)  // the next panel: from L2 while this gradient runs in L1
+          for (int c = 0; c < P * int(sizeof(T)); c += 64)
+            __builtin_prefetch(reinterpret_cast<const char*>(row + n_in1 * P) + c);
         V g = load(G + k * W);
         g += load(row) * e0;
         g += load(row + W) * e1;

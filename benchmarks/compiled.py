@@ -1,0 +1,149 @@
+"""Compiled evaluator against numpy, in the same run: Γ + ∇Γ at 1000–4000 support vectors for
+both model inputs (key points; key points + inter-arm distances), from the features (φ and
+∂φ/∂q given) and from q (check, kinematics, Γ, ∇Γ), in float64 and float32, and the whole
+control step of ``SelfCollisionController`` (float32) with either evaluator.
+
+    .venv/bin/python benchmarks/compiled.py            # 1000, 2000, 3000, 4000 support vectors
+    .venv/bin/python benchmarks/compiled.py --quick    # 1000 and 3000, fewer calls
+    .venv/bin/python benchmarks/compiled.py --cpp BUILD/bench_gamma   # and the C++-only timing
+
+Measurements of the two paths alternate in blocks so that both see the same load of this
+shared host; each table gives medians and p99 in µs and the ratio numpy / compiled. The C++
+benchmark binary is built by ``cmake -S cpp -B BUILD && cmake --build BUILD``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import time
+
+import numpy as np
+
+from multiarm_sca.bench.loop import ClosedLoop
+from multiarm_sca.bench.models import synthetic_model
+from multiarm_sca.bench.timing import gc_paused, machine_note, stats_us
+from multiarm_sca.runtime import native
+from multiarm_sca.runtime.gamma import GammaModel
+from multiarm_sca.scene import load_scene
+
+BLOCK = 250
+
+
+def interleaved(calls: dict[str, list], repeats: int) -> dict[str, dict[str, float]]:
+    """Durations of each named list of zero-argument calls (cycled), alternating blocks of
+    :data:`BLOCK` calls between the names; µs statistics per name."""
+    out = {name: np.empty(repeats) for name in calls}
+    for fns in calls.values():
+        for fn in fns[:20]:
+            fn()
+    with gc_paused():
+        for start in range(0, repeats, BLOCK):
+            for name, fns in calls.items():
+                d = out[name]
+                for i in range(start, min(start + BLOCK, repeats)):
+                    fn = fns[i % len(fns)]
+                    t = time.perf_counter()
+                    fn()
+                    d[i] = time.perf_counter() - t
+    return {name: stats_us(d) for name, d in out.items()}
+
+
+def evaluation_rows(scene, sizes, distances: bool, repeats: int) -> list[str]:
+    """Table rows: Γ + ∇Γ from the features and from q, both precisions, both paths."""
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(scene.lower, scene.upper, size=(200, scene.n_active))
+    kin = scene.kinematics()
+    feats = []
+    for q in Q:
+        kin.update(q, jacobians=True)
+        feats.append((kin.features().copy(), kin.feature_jacobian().copy()))
+    out = np.empty(scene.n_active)
+    rows = []
+    for n in sizes:
+        compiled = synthetic_model(scene, n, seed=n, distances=distances)
+        numpy_ = GammaModel(scene, compiled.model_file, native=False)
+        for prec in ("float64", "float32"):
+            for what in ("features", "q"):
+
+                def calls(m, prec=prec, what=what):
+                    if what == "q":
+                        return [lambda q=q, m=m: m.gamma_and_grad(q, prec) for q in Q]
+                    return [
+                        lambda p=p, j=j, m=m: m.gamma_and_grad_from_features(p, j, out, prec)
+                        for p, j in feats
+                    ]
+
+                r = interleaved({"numpy": calls(numpy_), "compiled": calls(compiled)}, repeats)
+                c, p = r["compiled"], r["numpy"]
+                rows.append(
+                    f"| {n} × {compiled.n_features} | {what} | {prec} | {p['median']:.1f} / "
+                    f"{p['p99']:.1f} | {c['median']:.1f} / {c['p99']:.1f} | "
+                    f"{p['median'] / c['median']:.2f} |"
+                )
+    return rows
+
+
+def step_rows(scene, sizes, distances: bool, steps: int) -> list[str]:
+    """Table rows: the closed-loop control step (float32) with either evaluator."""
+    rows = []
+    for n in sizes:
+        compiled = synthetic_model(scene, n, seed=n, distances=distances)
+        numpy_ = GammaModel(scene, compiled.model_file, native=False)
+        loops = {
+            "numpy": ClosedLoop(scene, [numpy_], steps),
+            "compiled": ClosedLoop(scene, [compiled], steps),
+        }
+        for _ in range(0, steps, BLOCK):
+            for loop in loops.values():
+                loop.run(BLOCK)
+        res = {k: v.result()["step"] for k, v in loops.items()}
+        p, c = res["numpy"]["total"], res["compiled"]["total"]
+        pk, ck = res["numpy"]["gamma"], res["compiled"]["gamma"]
+        rows.append(
+            f"| {n} × {compiled.n_features} | {p['median']:.1f} / {p['p99']:.1f} | "
+            f"{c['median']:.1f} / {c['p99']:.1f} | {p['median'] / c['median']:.2f} | "
+            f"{pk['median']:.1f} | {ck['median']:.1f} |"
+        )
+    return rows
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="1000 and 3000 SVs, fewer calls")
+    parser.add_argument("--cpp", default=None, help="path of the bench_gamma binary to run too")
+    args = parser.parse_args()
+    if not native.available():
+        print("multiarm_sca_native is not built (pip install ./cpp): nothing to compare")
+        return 1
+    sizes = (1000, 3000) if args.quick else (1000, 2000, 3000, 4000)
+    repeats, steps = (1000, 1000) if args.quick else (4000, 4000)
+    scene = load_scene("panda-pair")
+    print(machine_note())
+    for distances in (False, True):
+        name = "key points + distances" if distances else "key points"
+        print(f"\n### Γ + ∇Γ, model input: {name} (µs, median / p99; ratio of medians)\n")
+        print("| size | from | precision | numpy | compiled | numpy / compiled |")
+        print("|---|---|---|---|---|---|")
+        print("\n".join(evaluation_rows(scene, sizes, distances, repeats)))
+        print(f"\n### control step (float32), model input: {name}\n")
+        print(
+            "| size | numpy step | compiled step | numpy / compiled | numpy Γ + ∇Γ | "
+            "compiled Γ + ∇Γ |"
+        )
+        print("|---|---|---|---|---|---|")
+        print("\n".join(step_rows(scene, sizes, distances, steps)))
+    if args.cpp:
+        print("\n### the C++ evaluation from C++ alone\n")
+        for n in sizes:
+            print(
+                subprocess.run(
+                    [args.cpp, str(n), "72", "5000"], capture_output=True, text=True
+                ).stdout
+            )
+    print(machine_note())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
