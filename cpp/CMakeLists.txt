@@ -42,6 +42,8 @@ target_include_directories(multiarm_sca_gamma INTERFACE
   $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/include> $<INSTALL_INTERFACE:include>)
 target_link_libraries(multiarm_sca_gamma INTERFACE Eigen3::Eigen)
 target_compile_features(multiarm_sca_gamma INTERFACE cxx_std_17)
+# GCC notes that 64-byte vectors change the ABI of non-inlined functions; the kernel inlines them
+target_compile_options(multiarm_sca_gamma INTERFACE $<$<CXX_COMPILER_ID:GNU>:-Wno-psabi>)
 set_target_properties(multiarm_sca_gamma PROPERTIES EXPORT_NAME gamma)
 
 if(MULTIARM_SCA_BUILD_TESTS)
