@@ -17,7 +17,8 @@ import multiarm_sca.runtime
 
 FORBIDDEN = ("sklearn", "zarr", "joblib", "dask", "matplotlib", "scipy", "fcl")
 FORBIDDEN_PROJECT = ("multiarm_sca.sampling", "multiarm_sca.learning", "multiarm_sca.sim")
-ALLOWED_THIRD_PARTY = {"numpy", "pinocchio", "proxsuite"}
+# multiarm_sca_native: the project's own optional compiled evaluator (cpp/)
+ALLOWED_THIRD_PARTY = {"numpy", "pinocchio", "proxsuite", "multiarm_sca_native"}
 
 SCRIPT = """
 import json, sys, tempfile

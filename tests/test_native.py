@@ -137,7 +137,7 @@ def test_gamma_model_compiled_and_numpy_paths_agree(panda_pair, rng, distances):
             feature_scale=scale,
             distance_pairs=pairs,
         )
-    compiled = GammaModel.from_model_file(panda_pair, mf)
+    compiled = GammaModel(panda_pair, mf, native=True)
     numpy_ = GammaModel(panda_pair, mf, native=False)
     assert compiled._native is not None and numpy_._native is None
     for q in rng.uniform(panda_pair.lower, panda_pair.upper, size=(20, panda_pair.n_active)):
