@@ -217,3 +217,28 @@ def test_cpp_tests_pass_under_ctest(tmp_path):
     run("cmake", "--build", example)
     out = run(example / "control_loop", VECTORS / "points.npz", "", "500", "0.05")
     assert "25 steps" in out and "min Γ" in out
+
+
+SHIPPED = sorted((ROOT / "src" / "multiarm_sca" / "models").glob("*.npz"))
+
+
+@needs_native
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_native_reads_the_shipped_models_as_python(panda_pair, rng, path):
+    """Every shipped model file: the C++ reader gives Python's arrays and checksum; on the
+    panda-pair model the compiled and numpy paths agree to 1e-9 at random configurations."""
+    py = read_model_file(path)
+    cpp = native.module().read_model_file(str(path))
+    for key in ("support_vectors", "coef", "feature_mean", "feature_scale", "feature_columns"):
+        np.testing.assert_array_equal(cpp[key], getattr(py, key))
+    np.testing.assert_array_equal(cpp["distance_pairs"], py.distance_pairs.reshape(-1, 2))
+    assert cpp["scene_fingerprint"] == py.scene_fingerprint and len(cpp["checksum"]) == 64
+    if py.scene_fingerprint != panda_pair.fingerprint:
+        return
+    compiled = GammaModel(panda_pair, py, native=True)
+    numpy_ = GammaModel(panda_pair, py, native=False)
+    for q in rng.uniform(panda_pair.lower, panda_pair.upper, size=(10, panda_pair.n_active)):
+        g, grad = compiled.gamma_and_grad(q)
+        g_np, grad_np = numpy_.gamma_and_grad(q)
+        assert abs(g - g_np) <= 1e-9 * max(1.0, abs(g_np))
+        assert np.abs(grad - grad_np).max() <= 1e-9 * max(1e-12, np.abs(grad_np).max())
