@@ -4,7 +4,7 @@
 
 Writes, for each model ``NAME`` (``points``: v2 key points; ``distances``: v2 with the
 inter-arm distances; ``v1``: a version-1 file), ``NAME.npz`` (the model file) and
-``NAME.vectors.npz`` with
+``NAME.vectors.npz`` with (``v2``: a version-2 file, no ``kind``)
 
 * ``psi`` (N, n_feat) model inputs (some far from the data) with ``gamma_psi`` (N,) and
   ``grad_psi`` (N, n_feat), computed from the defining formula
@@ -36,7 +36,7 @@ from multiarm_sca.scene.distances import with_distances
 N_SV = 120
 N_ROWS = 12
 SEED = 20261216
-MODELS = ("points", "distances", "v1")
+MODELS = ("points", "distances", "v2", "v1")
 
 
 def _model_file(scene, rng, distances: bool) -> ModelFile:
@@ -146,10 +146,13 @@ def _corruptions(good: dict[str, np.ndarray]) -> dict[str, tuple[dict | bytes, s
         "missing_coef": (changed(coef=None), "missing key(s) coef"),
         "extra_key": (changed(extra=np.zeros(3)), "unexpected key(s) extra"),
         "foreign_format": (changed(format=np.array("other-format")), "format is 'other-format'"),
-        "version3": (
-            changed(format_version=np.array(3, dtype=np.int64)),
-            "format version 3 is not supported",
+        "version4": (
+            changed(format_version=np.array(4, dtype=np.int64)),
+            "format version 4 is not supported",
         ),
+        "v3_without_kind": (changed(kind=None), "missing key(s) kind"),
+        "clearance_kind": (changed(kind=np.array("clearance")), "is a clearance model"),
+        "unknown_kind": (changed(kind=np.array("other")), "unknown model kind 'other'"),
         "float32_sv": (
             changed(support_vectors=good["support_vectors"].astype(np.float32)),
             "'support_vectors' has dtype float32, expected float64",
@@ -180,8 +183,12 @@ def _corruptions(good: dict[str, np.ndarray]) -> dict[str, tuple[dict | bytes, s
             "'feature_columns' (36) and 'distance_pairs' (35) make 71 features",
         ),
         "v1_with_pairs": (
-            changed(format_version=np.array(1, dtype=np.int64)),
+            changed(format_version=np.array(1, dtype=np.int64), kind=None),
             "unexpected key(s) distance_pairs",
+        ),
+        "v2_with_kind": (
+            changed(format_version=np.array(2, dtype=np.int64)),
+            "unexpected key(s) kind",
         ),
         "foreign_npz": ({"weights": np.ones(3), "checksum": np.array("x")}, "missing key(s)"),
         "not_a_zip": (b"this is not a model file\n" * 8, "not an .npz archive"),
@@ -238,14 +245,17 @@ def write_all(folder: Path) -> None:
     for name in MODELS:
         mf = _model_file(scene, rng, distances=name == "distances")
         arrays = to_arrays(mf)
-        if name == "v1":  # version 1: no distance_pairs key
-            arrays.pop("distance_pairs")
+        if name in ("v1", "v2"):  # version 2: no kind key; version 1: no distance_pairs either
+            version = int(name[1])
+            arrays.pop("kind")
+            if version == 1:
+                arrays.pop("distance_pairs")
             arrays.pop("checksum")
-            arrays["format_version"] = np.array(1, dtype=np.int64)
+            arrays["format_version"] = np.array(version, dtype=np.int64)
             arrays["checksum"] = np.array(model_checksum(arrays))
         _save(folder / f"{name}.npz", arrays)
         mf = read_model_file(folder / f"{name}.npz")
-        assert mf.format_version == (1 if name == "v1" else 2)
+        assert mf.format_version == {"v1": 1, "v2": 2}.get(name, 3)
         _save(folder / f"{name}.vectors.npz", vectors(scene, mf, rng))
         if name == "distances":  # the corrupted files start from a small copy of it
             small = replace(mf, support_vectors=mf.support_vectors[:6], coef=mf.coef[:6])

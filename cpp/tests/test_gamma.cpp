@@ -53,13 +53,14 @@ double max_diff(const std::vector<double>& a, const std::vector<double>& b) {
   return m;
 }
 
-const char* const kModels[] = {"points", "distances", "v1"};
+const char* const kModels[] = {"points", "distances", "v2", "v1"};
 
 int test_vectors(const std::string& dir) {
   for (const char* name : kModels) {
     const std::string path = dir + "/" + name + ".npz";
     const ModelFile mf = read_model_file(path);
-    check(mf.format_version == (std::string(name) == "v1" ? 1 : 2), std::string(name) + ": version");
+    const std::string n = name;
+    check(mf.format_version == (n == "v1" ? 1 : n == "v2" ? 2 : 3), n + ": version");
     check((mf.n_pairs() > 0) == (std::string(name) == "distances"), std::string(name) + ": pairs");
     GammaEvaluator ev(mf);
     check(ev.n_support() == Eigen::Index(mf.n_support) - 1, "zero coefficient dropped");

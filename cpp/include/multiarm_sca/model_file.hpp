@@ -1,4 +1,4 @@
-// The Γ model file (format "multiarm-sca-gamma", versions 1 and 2), read and validated exactly
+// The Γ model file (format "multiarm-sca-gamma", versions 1, 2 and 3 of kind "gamma"), read and validated exactly
 // as src/multiarm_sca/runtime/model_file.py reads it: keys, dtypes, shapes, finiteness, value
 // ranges, distance pairs, JSON metadata and the SHA-256 checksum. See that module for the
 // meaning of each field.
@@ -21,7 +21,7 @@
 namespace multiarm_sca {
 
 inline constexpr const char* kFormat = "multiarm-sca-gamma";
-inline constexpr int kFormatVersion = 2;
+inline constexpr int kFormatVersion = 3;
 
 /// A model file (or model arrays) is unreadable, malformed, or does not match its scene.
 /// `what()` is "model file NAME: problem" (or "model arrays: problem").
@@ -218,7 +218,8 @@ inline ModelFile model_from_arrays(const std::map<std::string, NpyArray>& arrays
       {"format", 'U', 0},          {"format_version", 'i', 0}, {"support_vectors", 'f', 2},
       {"coef", 'f', 1},            {"rbf_gamma", 'f', 0},      {"bias", 'f', 0},
       {"offset", 'f', 0},          {"feature_mean", 'f', 1},   {"feature_scale", 'f', 1},
-      {"feature_columns", 'i', 1}, {"distance_pairs", 'i', 2}, {"arms", 'U', 1},
+      {"feature_columns", 'i', 1}, {"distance_pairs", 'i', 2}, {"kind", 'U', 0},
+      {"arms", 'U', 1},
       {"scene_fingerprint", 'U', 0}, {"metadata", 'U', 0}};
   int64_t version = kFormatVersion;
   auto it = arrays.find("format_version");
@@ -226,8 +227,11 @@ inline ModelFile model_from_arrays(const std::map<std::string, NpyArray>& arrays
       it->second.ndim() == 0)
     version = int64_t(it->second.number(0));
   std::vector<Field> schema;
-  for (const Field& f : schema_all)
-    if (version >= 2 || std::string(f.name) != "distance_pairs") schema.push_back(f);
+  for (const Field& f : schema_all) {
+    const std::string name = f.name;
+    if ((version >= 2 || name != "distance_pairs") && (version >= 3 || name != "kind"))
+      schema.push_back(f);
+  }
   std::set<std::string> expected;
   for (const Field& f : schema) expected.insert(f.name);
   expected.insert("checksum");
@@ -246,9 +250,14 @@ inline ModelFile model_from_arrays(const std::map<std::string, NpyArray>& arrays
   const NpyArray& fmt = arrays.at("format");
   if (fmt.kind == 'U' && fmt.ndim() == 0 && fmt.text(0) != kFormat)
     fail("format is '" + fmt.text(0) + "', expected '" + kFormat + "'");
-  if (version != 1 && version != 2)
+  if (version < 1 || version > 3)
     fail("format version " + std::to_string(version) +
-         " is not supported (this package reads versions 1, 2)");
+         " is not supported (this package reads versions 1, 2, 3)");
+  if (version >= 3) {
+    const NpyArray& kind = arrays.at("kind");
+    const std::string k = kind.kind == 'U' && kind.size() > 0 ? kind.text(0) : kind.dtype_str();
+    if (k != "gamma") fail("kind is '" + k + "', expected 'gamma'");
+  }
   for (const Field& f : schema) {
     const NpyArray& a = arrays.at(f.name);
     if (a.kind != f.kind || (f.kind != 'U' && a.itemsize != 8)) {
@@ -403,6 +412,18 @@ inline ModelFile read_model_file(const std::string& path) {
     if (what.find("allow_pickle") != std::string::npos)
       throw ModelFormatError(path, "cannot read without pickle: " + what);
     throw ModelFormatError(path, "not a readable .npz archive: " + what);
+  }
+  // the model kind first (format v3): a clearance model is not a Γ model
+  auto kind = arrays.find("kind");
+  if (kind != arrays.end()) {
+    const NpyArray& k = kind->second;
+    if (k.kind != 'U' || k.ndim() != 0)
+      throw ModelFormatError(path, "'kind' has dtype " + k.dtype_str() + ", expected a str scalar");
+    const std::string name = k.text(0);
+    if (name == "clearance")
+      throw ModelFormatError(path, "is a clearance model, not a Γ model (use load_model)");
+    if (name != "gamma")
+      throw ModelFormatError(path, "unknown model kind '" + name + "' (kinds: gamma, clearance)");
   }
   return model_from_arrays(arrays, path);
 }

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from multiarm_sca.runtime.errors import ModelFormatError
-from multiarm_sca.runtime.model_file import ModelFile, read_model_file, to_arrays
+from multiarm_sca.runtime.model_file import ModelFile, to_arrays
 from multiarm_sca.runtime.native import native_gamma
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.inputs import ModelInput
@@ -88,6 +88,8 @@ class GammaModel:
             it is built and not switched off with ``MULTIARM_SCA_NATIVE=0``; ``True``
             requires it; see :mod:`multiarm_sca.runtime.native`).
     """
+
+    kind = "gamma"
 
     def __init__(
         self,
@@ -395,11 +397,23 @@ def load_model(path: str | Path, scene: Scene, precision: str = "float64") -> Ga
     ``"panda-trio-a-b"``; see :mod:`multiarm_sca.runtime.shipped`) when no file of that name
     exists.
 
+    A file of kind ``"clearance"`` is returned as a
+    :class:`~multiarm_sca.runtime.clearance.ClearanceModel` (same checks; ``precision`` does
+    not apply): test ``model.kind`` (``"gamma"`` or ``"clearance"``). The annotation stays
+    :class:`GammaModel` for the Γ callers; :func:`load_clearance_model` is the typed way to
+    the clearance kind.
+
     Raises:
         ModelFormatError: naming the file and the problem.
     """
+    from multiarm_sca.runtime.model_file import read_any_model_file
     from multiarm_sca.runtime.shipped import is_shipped_name, shipped_model_path
 
     if is_shipped_name(path):
         path = shipped_model_path(str(path))
-    return GammaModel(scene, read_model_file(path), path, precision=precision)
+    mf = read_any_model_file(path)
+    if isinstance(mf, ModelFile):
+        return GammaModel(scene, mf, path, precision=precision)
+    from multiarm_sca.runtime.clearance import ClearanceModel
+
+    return ClearanceModel(scene, mf, path)  # type: ignore[return-value]
