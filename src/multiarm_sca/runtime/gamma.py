@@ -41,6 +41,7 @@ import numpy as np
 
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.model_file import ModelFile, to_arrays
+from multiarm_sca.runtime.native import native_gamma
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.inputs import ModelInput
 
@@ -85,6 +86,9 @@ class GammaModel:
         precision: default precision of single-configuration evaluations, ``"float64"`` or
             ``"float32"`` (each call may choose; see the module docstring; batches are
             float64).
+        native: evaluate single configurations with the compiled evaluator (``None``: when
+            it is built and not switched off with ``MULTIARM_SCA_NATIVE=0``; ``True``
+            requires it; see :mod:`multiarm_sca.runtime.native`).
     """
 
     kind = "gamma"
@@ -95,6 +99,7 @@ class GammaModel:
         model_file: ModelFile,
         path: str | Path | None = None,
         precision: str = "float64",
+        native: bool | None = None,
     ):
         self.precision = check_precision(precision)
         mf = model_file
@@ -140,6 +145,8 @@ class GammaModel:
         self._sign32 = self._sign.astype(np.float32)
         self._const = 1.0 + float(mf.bias) - float(mf.offset)
         self._check_q = scene.limits.check
+        # the compiled evaluator for single configurations (None: numpy; see runtime.native)
+        self._native = native_gamma(mf, native)
         self._make_buffers()
 
     def _make_buffers(self) -> None:
@@ -158,11 +165,14 @@ class GammaModel:
 
     def copy(self) -> GammaModel:
         """A model that shares this one's read-only arrays (support vectors, coefficients,
-        scaling) but owns its buffers, its ψ map and its kinematics: the two can be evaluated
-        at the same time in two threads. Cheap (buffers of the model's size)."""
+        scaling) but owns its buffers, its ψ map, its kinematics and its compiled evaluator:
+        the two can be evaluated at the same time in two threads. Cheap (buffers of the
+        model's size)."""
         new = copy.copy(self)
         new.input = ModelInput(self.columns, self.distance_pairs, self.scene.n_features)
         new._make_buffers()
+        if self._native is not None:
+            new._native = native_gamma(self.model_file, True)
         return new
 
     # ------------------------------------------------------------------ construction
@@ -270,6 +280,8 @@ class GammaModel:
     def gamma_from_features(self, phi: np.ndarray, precision: str | None = None) -> float:
         """Γ from the full scene feature vector φ (n_features of the scene,), in ``precision``
         (default: the model's)."""
+        if self._native is not None:
+            return self._native.gamma(phi, self._use_f32(precision))
         f, S, _ = self._kernel(self.input.value(phi), precision)
         return self._const + f * S
 
@@ -293,6 +305,9 @@ class GammaModel:
             (Γ, ∇Γ) with ∇Γ = ∂Γ/∂q in scene order [1/rad or 1/m], zero on the joints of arms
             the model does not cover.
         """
+        if self._native is not None:
+            grad = self._grad if out is None else out
+            return self._native.gamma_and_grad(phi, jac, grad, self._use_f32(precision)), grad
         f, S, f32 = self._kernel(self.input.value(phi), precision)
         g = self._gphi
         # ∂h/∂ψ = f·(Aᵀ(σ·w) − 2γ S v), v = (ψ − μ)/s²; f is applied to ∇Γ at the end
