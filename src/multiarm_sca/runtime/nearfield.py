@@ -255,8 +255,8 @@ class NearField:
         gb = (W @ data.J) * self._support[self._gj[active]]
         _cross(pa, n, W[:, 3:])
         gb -= (W @ data.J) * self._support[self._gi[active]]
-        sc = self.scene
-        st.grad[:rows] = gb if sc._identity else gb[:, sc._perm]
+        order = self.scene.order
+        st.grad[:rows] = gb if order.identity else gb[:, order.perm]
         self.exact_calls += st.count
         return st
 
