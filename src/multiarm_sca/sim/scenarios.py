@@ -312,3 +312,120 @@ def scenario_names(spec: str) -> list[str]:
         if s not in SCENARIOS:
             raise ScenarioError(f"unknown scenario '{s}' (known: {', '.join(SCENARIOS)}, all)")
     return names
+
+
+# ------------------------------------------------------------------------------ close work
+#: name of the pose scenario (not in SCENARIOS: its targets are poses, run by
+#: :func:`multiarm_sca.sim.close_work.run_pose_episode`)
+CLOSE_WORK = "close-work"
+#: exact clearance [m] of a close-work goal configuration
+CLOSE_CLEARANCE = (0.008, 0.030)
+#: how far [m] each hand starts from its goal, away from the other hand
+CLOSE_START_OFFSET = (0.12, 0.20)
+
+
+@dataclass(frozen=True)
+class PoseEpisode:
+    """One close-work episode: every hand must reach the pose it has in ``q_goal``.
+
+    Attributes:
+        scenario: ``close-work``.
+        seed: the seed it was drawn with.
+        q0: start configuration (n_active,) [rad] (clearance ≥ START_CLEARANCE).
+        q_goal: a collision-free configuration whose exact clearance is ``goal_clearance``.
+        positions: (n_arms, 3) target positions of the task frames [m, world].
+        rotations: (n_arms, 3, 3) target orientations of the task frames (world).
+        goal_clearance: exact minimum inter-arm distance at ``q_goal`` [m].
+        duration: time limit [s].
+    """
+
+    scenario: str
+    seed: int
+    q0: np.ndarray
+    q_goal: np.ndarray
+    positions: np.ndarray
+    rotations: np.ndarray
+    goal_clearance: float
+    duration: float = DURATION
+
+
+def _task_poses(scene: Scene, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (n_arms, 3) and rotations (n_arms, 3, 3) of the task frames at q (world)."""
+    model = scene.model
+    data = model.createData()
+    pin.framesForwardKinematics(model, data, scene.to_pinocchio(q))
+    poses = [data.oMf[model.getFrameId(a.task_frame)] for a in scene.arms]
+    return (
+        np.array([p.translation for p in poses]),
+        np.array([p.rotation for p in poses]),
+    )
+
+
+def _place_hands(
+    sc: Scene, f: _Frame, centre: np.ndarray, lateral: np.ndarray, sep: float, seed_q: np.ndarray
+) -> np.ndarray | None:
+    """Position IK of the first two hands ``sep`` [m] apart along u around ``centre`` (hand 1
+    shifted by ``lateral``), further arms held; None if it does not converge."""
+    goal = _task_poses(sc, seed_q)[0]
+    goal[0] = centre - 0.5 * sep * f.u
+    goal[1] = centre + 0.5 * sep * f.u + lateral
+    res = solve_ik(sc, seed_q, goal)
+    return res.q if res.converged else None
+
+
+def close_work_episode(builder: ScenarioBuilder, seed: int) -> PoseEpisode:
+    """The close-work episode drawn with ``seed`` (same seed, same episode).
+
+    The two hands are placed facing each other around a random point between the shoulders
+    by position IK (from a perturbed ready posture); their separation is bisected until the
+    goal configuration's exact clearance is a value drawn uniformly in ``CLOSE_CLEARANCE``
+    (accepted when it lands in that interval and the configuration is free). The start moves
+    each hand 12–20 cm back from its goal, away from the other, by IK seeded at the goal.
+    """
+    sc, f, gt = builder.scene, builder.frame, builder.gt
+    rng = np.random.default_rng([int(seed), 1000 + len(SCENARIOS)])
+    for _ in range(200):
+        centre = f.p(rng.uniform(-0.05, 0.05), rng.uniform(-0.12, 0.12), rng.uniform(0.0, 0.2))
+        lateral = rng.normal(0.0, 0.03, 3) * [0.0, 1.0, 1.0]
+        want = rng.uniform(*CLOSE_CLEARANCE)
+        q_seed = _ik_seed(sc, rng)
+
+        def place(sep: float, seed_q: np.ndarray, c=centre, lat=lateral) -> np.ndarray | None:
+            return _place_hands(sc, f, c, lat, sep, seed_q)
+
+        lo, hi = 0.0, 0.4
+        q_hi = place(hi, q_seed)
+        if q_hi is None or gt.collided(q_hi) or gt.min_clearance(q_hi) < want:
+            continue
+        best: tuple[np.ndarray, float] | None = None
+        q_ref = q_hi
+        for _ in range(14):
+            mid = 0.5 * (lo + hi)
+            q = place(mid, q_ref)
+            if q is None:
+                break
+            c = -1.0 if gt.collided(q) else gt.min_clearance(q)
+            if c < want:
+                lo = mid
+            else:
+                hi, q_ref = mid, q
+            if CLOSE_CLEARANCE[0] <= c <= CLOSE_CLEARANCE[1]:
+                best = (q, c)
+                if abs(c - want) < 1e-3:
+                    break
+        if best is None:
+            continue
+        q_goal, clearance = best
+        positions, rotations = _task_poses(sc, q_goal)
+        back = rng.uniform(*CLOSE_START_OFFSET, 2)
+        starts = positions.copy()
+        starts[0] -= back[0] * f.u
+        starts[1] += back[1] * f.u
+        res = solve_ik(sc, q_goal, starts)
+        if not res.converged or gt.collided(res.q) or gt.min_clearance(res.q) < START_CLEARANCE:
+            continue
+        return PoseEpisode(
+            CLOSE_WORK, int(seed), res.q, q_goal, positions, rotations, float(clearance),
+            builder.duration,
+        )  # fmt: skip
+    raise ScenarioError(f"scenario '{CLOSE_WORK}', seed {seed}: no valid episode in 200 draws")
