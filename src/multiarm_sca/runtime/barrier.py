@@ -82,3 +82,33 @@ class BarrierSettings:
         """Γ̇_max = Σⱼ max(∇Γⱼ lⱼ, ∇Γⱼ uⱼ) = Σⱼ ∇Γⱼ·(uⱼ if ∇Γⱼ > 0 else lⱼ) for a box
         l ≤ 0 ≤ u [1/s]."""
         return float(np.where(grad > 0.0, hi, lo) @ grad)
+
+    def clearance_bounds(
+        self,
+        distance: np.ndarray,
+        margin: np.ndarray,
+        grads: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+    ) -> np.ndarray:
+        """Right-hand sides of the clearance rows ``−∇dᵢᵀq̇ ≤ bᵢ`` [m/s]:
+        ``bᵢ = max(k·(dᵢ − mᵢ), −η·ḋᵢ_max)``, the cap only where dᵢ < mᵢ.
+
+        Invariant (continuous time): the row is ``ḋ ≥ −k·(d − m)``, so
+        ``d(t) − m ≥ (d(0) − m)·e^{−kt}``, i.e. **d(t) ≥ min(d(0), m)**; below the margin d
+        never decreases and rises at ``min(k·(m − d), η·ḋ_max) > 0`` (where ∇d ≠ 0 and the box
+        allows motion along it). In discrete time (``k·dt < 1``) ``d⁺ − m ≥ (1 − k·dt)(d − m)``
+        to first order, the curvature of d adding an O(dt) deficit, as for Γ.
+
+        Args:
+            distance: (r,) clearances dᵢ [m].
+            margin: (r,) margins mᵢ [m].
+            grads: (r, n) ∇dᵢ [m/rad].
+            lo, hi: (n,) velocity box [rad/s], lo ≤ 0 ≤ hi.
+        """
+        b = self.k * (np.asarray(distance, dtype=float) - margin)
+        below = b < 0.0
+        if below.any():
+            best = np.einsum("ij,ij->i", np.where(grads > 0.0, hi, lo), grads)
+            b = np.where(below, np.maximum(b, -self.push_fraction * best), b)
+        return b

@@ -33,10 +33,17 @@ import numpy as np
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.limits import VelocityBounds
-from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp, fill_collision_rows
+from multiarm_sca.runtime.nearfield import NearField
+from multiarm_sca.runtime.qp import (
+    ControlQP,
+    build_fallback_qp,
+    build_qp,
+    fill_clearance_rows,
+    fill_collision_rows,
+)
 from multiarm_sca.runtime.settings import ControllerSettings
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult, is_diagonal
-from multiarm_sca.scene import Scene
+from multiarm_sca.scene import Scene, SceneError
 
 
 class StepStatus(str, Enum):
@@ -55,7 +62,7 @@ class StepTimings:
     """Wall-clock durations of one step [s]."""
 
     kinematics: float = 0.0  # φ, ∂φ/∂q and task Jacobians (one FK pass)
-    gamma: float = 0.0  # Γ and ∇Γ of every model (chain rule included)
+    gamma: float = 0.0  # Γ, ∇Γ of every model (chain rule included), clearances, near field
     qp_update: float = 0.0  # velocity box, collision bounds, QP matrices
     solve: float = 0.0  # proxsuite (and the fallback, if used)
     total: float = 0.0
@@ -73,6 +80,9 @@ class StepResult:
         task_error: (n_arms, 3 or 6) slack ``J q̇ − ẋ_des`` (zeros unless ``solved``).
         solver: proxsuite status of the control QP (and of the fallback, if used).
         iterations: proxsuite iterations of the control QP.
+        clearance: smallest clearance d [m] of the clearance sources and the near field at
+            the input q (inf if none is near or none is used).
+        near_pairs: geometry pairs the near field computed exactly at the input q.
     """
 
     qdot: np.ndarray
@@ -82,6 +92,8 @@ class StepResult:
     task_error: np.ndarray = field(default_factory=lambda: np.zeros(0))
     solver: str = ""
     iterations: int = 0
+    clearance: float = math.inf
+    near_pairs: int = 0
 
     @property
     def ok(self) -> bool:
@@ -99,7 +111,18 @@ class SelfCollisionController:
         dt: control period [s] (shorthand for ``settings.dt``).
         settings: a :class:`~multiarm_sca.runtime.settings.ControllerSettings` (defaults if
             None).
+        clearance: clearance sources: objects with ``clearance_and_grad(q) -> (d [m],
+            ∇d (n_active,) [m/rad])`` (a learned clearance model, or a
+            :class:`~multiarm_sca.runtime.nearfield.NearField`), each one row
+            ``−∇dᵀq̇ ≤ k·(d − m)``; d = +inf means nothing near (no row). A source's margin is
+            that of its ``arms`` attribute (an arm pair) if it has one.
+        near_field: a :class:`~multiarm_sca.runtime.nearfield.NearField` of this scene: one
+            such row per geometry pair it computes exactly (up to its ``max_rows``), from the
+            controller's own forward-kinematics pass.
         **options: fields of the settings to replace (``k=5.0``, ``twist=True``, ...).
+
+    Γ rows, clearance rows and near-field rows can be mixed freely; each keeps its own
+    invariant (Γ ≥ min(Γ(0), 2), d ≥ min(d(0), m), see :mod:`.barrier`) while the QP is solved.
 
     Raises:
         ControllerError: invalid settings, or a model of another scene.
@@ -111,6 +134,9 @@ class SelfCollisionController:
         models: Sequence[GammaModel],
         dt: float | None = None,
         settings: ControllerSettings | None = None,
+        *,
+        clearance: Sequence = (),
+        near_field: NearField | None = None,
         **options,
     ):
         settings = settings or ControllerSettings()
@@ -127,6 +153,17 @@ class SelfCollisionController:
                     f"not to '{scene.name}'",
                     m,
                 )
+        for i, src in enumerate(clearance):
+            if not callable(getattr(src, "clearance_and_grad", None)):
+                raise ControllerError(
+                    f"clearance source {i} ({type(src).__name__}) has no clearance_and_grad(q)",
+                    src,
+                )
+        if near_field is not None and (
+            not isinstance(near_field, NearField)
+            or near_field.scene.fingerprint != scene.fingerprint
+        ):
+            raise ControllerError("near_field must be a NearField of this scene", near_field)
         self.settings = s = settings
         self.precision = s.precision
         self.barrier = s.barrier
@@ -152,14 +189,28 @@ class SelfCollisionController:
         self._check_q = scene.limits.check
         self._gammas = np.zeros(p)
         self._grads = np.zeros((p, n))
+        # clearance rows after the Γ rows: one per source, then the near field's capacity
+        self.sources = list(clearance)
+        self.near_field = near_field
+        self._pair_margin = self._margins(scene, s)
+        c = len(self.sources)
+        r = near_field.max_rows if near_field is not None else 0
+        self._src_rows = slice(p, p + c)
+        self._near_rows = slice(p + c, p + c + r)
+        self._src_d = np.full(c, math.inf)
+        self._src_g = np.zeros((c, n))
+        self._src_m = np.array([self._source_margin(scene, x) for x in self.sources])
+        self._near_state = None
+        total = p + c + r
         try:
             self._qp = build_qp(
-                np.zeros((self.n_task, n)), np.zeros(self.n_task), self._gammas, self._grads,
-                np.zeros(n), np.zeros(n), weights=weights, rho=rho, barrier=self.barrier,
+                np.zeros((self.n_task, n)), np.zeros(self.n_task), np.zeros(total),
+                np.zeros((total, n)), np.zeros(n), np.zeros(n), weights=weights, rho=rho,
+                barrier=self.barrier,
             )  # fmt: skip
             self._fallback = build_fallback_qp(
-                self._gammas, self._grads, np.zeros(n), np.zeros(n), weights=weights,
-                barrier=self.barrier,
+                np.zeros(total), np.zeros((total, n)), np.zeros(n), np.zeros(n),
+                weights=weights, barrier=self.barrier,
             )  # fmt: skip
         except ValueError as exc:
             raise ControllerError(str(exc)) from None
@@ -189,6 +240,48 @@ class SelfCollisionController:
             diagonal_hessian=diagonal,
         )  # fmt: skip
         self.last_solve: SolveResult | None = None
+
+    def _margins(self, scene: Scene, s: ControllerSettings) -> np.ndarray:
+        """(n_arm_pairs,) margin [m] of each arm pair (``scene.arm_pairs`` order)."""
+        margins = np.full(len(scene.arm_pairs), float(s.margin))
+        for key, m in (s.pair_margins or {}).items():
+            try:
+                pair = scene.arm_pair(key)
+            except SceneError as exc:
+                raise ControllerError(f"pair_margins: {exc}", key) from None
+            margins[scene.arm_pairs.index(pair)] = float(m)
+        return margins
+
+    def _source_margin(self, scene: Scene, src) -> float:
+        arms = getattr(src, "arms", None)
+        if arms is None:
+            return float(self.settings.margin)
+        try:
+            pair = scene.arm_pair(list(arms))
+        except SceneError as exc:
+            raise ControllerError(f"clearance source arms {arms}: {exc}", src) from None
+        return float(self._pair_margin[scene.arm_pairs.index(pair)])
+
+    def _fill_clearance(self, out: ControlQP, lo: np.ndarray, hi: np.ndarray) -> None:
+        """The clearance rows of the sources and the near field (after the Γ rows)."""
+        if self.sources:
+            fill_clearance_rows(
+                self._src_d, self._src_g, self._src_m, lo, hi, self.barrier, out,
+                self._src_rows,
+            )  # fmt: skip
+        st = self._near_state
+        if st is not None:
+            k = st.count
+            fill_clearance_rows(
+                st.distance[:k], st.grad[:k], self._pair_margin[st.arm_pair[:k]], lo, hi,
+                self.barrier, out, self._near_rows,
+            )  # fmt: skip
+
+    def _min_clearance(self) -> float:
+        d = float(self._src_d.min()) if len(self._src_d) else math.inf
+        if self._near_state is not None:
+            d = min(d, self._near_state.min_distance)
+        return d
 
     def reset(self) -> None:
         """Drop the warm start (call between episodes): the next step solves from scratch."""
@@ -224,6 +317,12 @@ class SelfCollisionController:
         gammas, precision = self._gammas, self.precision
         for i, (model, grad) in enumerate(self._evaluators):
             gammas[i] = model.gamma_and_grad_from_features(phi, jac, grad, precision)[0]
+        for j, src in enumerate(self.sources):
+            d, g = src.clearance_and_grad(q)
+            self._src_d[j] = d
+            self._src_g[j] = g
+        if self.near_field is not None:  # from this FK pass's joint placements and Jacobians
+            self._near_state = self.near_field.evaluate_from_data(kin.data)
         timings.kinematics = t1 - t0
         timings.gamma = time.perf_counter() - t1
         return self._A_qdot
@@ -243,20 +342,31 @@ class SelfCollisionController:
         x = self._check_xdot(xdot_des)
         jt = self._evaluate(q, StepTimings()).copy()
         lo, hi = self._box(q)
-        return build_qp(
-            jt, x.ravel(), self._gammas.copy(), self._grads.copy(), lo, hi,
+        qp = build_qp(
+            jt, x.ravel(), self._all(self._gammas), self._all(self._grads), lo, hi,
             weights=self.weights, rho=self.rho, barrier=self.barrier,
         )  # fmt: skip
+        fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp)
+        self._fill_clearance(qp, lo, hi)
+        return qp
+
+    def _all(self, a: np.ndarray) -> np.ndarray:
+        """Γ values or gradients padded with zeros to every collision row (for allocation)."""
+        extra = self._qp.n_in - len(a)
+        return np.concatenate([a, np.zeros((extra, *a.shape[1:]))]) if extra else a.copy()
 
     def build_fallback_qp(self, q: np.ndarray) -> ControlQP:
         """The fallback QP at q (a new object, for inspection)."""
         q = self.scene.check_q(q)
         self._evaluate(q, StepTimings())
         lo, hi = self._box(q)
-        return build_fallback_qp(
-            self._gammas.copy(), self._grads.copy(), lo, hi, weights=self.weights,
+        fb = build_fallback_qp(
+            self._all(self._gammas), self._all(self._grads), lo, hi, weights=self.weights,
             barrier=self.barrier,
         )  # fmt: skip
+        fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, fb)
+        self._fill_clearance(fb, lo, hi)
+        return fb
 
     def _fallback_velocity(
         self, lo: np.ndarray, hi: np.ndarray
@@ -265,6 +375,7 @@ class SelfCollisionController:
         fb = build_fallback_qp(
             self._gammas, self._grads, lo, hi, barrier=self.barrier, out=self._fallback
         )
+        self._fill_clearance(fb, lo, hi)
         fres = self._fallback_solver.solve(fb)
         if fres.found:
             return (
@@ -316,10 +427,12 @@ class SelfCollisionController:
         t1 = time.perf_counter()
         n = self._q_shape[0]
         fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp)
+        self._fill_clearance(qp, lo, hi)
         t2 = time.perf_counter()
         timings.qp_update = t2 - t1
         if not qp.finite:  # a model produced NaN/inf: no QP can be trusted, stop
-            status, qdot, solver, iterations = StepStatus.ZERO, np.zeros(n), "non-finite Γ", 0
+            bad = "d" if np.isfinite(self._gammas).all() and np.isfinite(self._grads).all() else "Γ"
+            status, qdot, solver, iterations = StepStatus.ZERO, np.zeros(n), f"non-finite {bad}", 0
             task_error = np.zeros(self._xdot_shape)
         else:
             res = self._solver.solve(qp)
@@ -348,4 +461,6 @@ class SelfCollisionController:
             task_error=task_error,
             solver=solver,
             iterations=iterations,
+            clearance=self._min_clearance(),
+            near_pairs=self._near_state.count if self._near_state is not None else 0,
         )

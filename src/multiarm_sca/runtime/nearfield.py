@@ -36,9 +36,9 @@ import pinocchio as pin
 from multiarm_sca.scene import Scene
 
 #: default activation distance [m]: pairs whose broad-phase bound is below get exact distances
-ACTIVATION = 0.05
+ACTIVATION = 0.03
 #: default number of constraint rows the near field may fill per step (the closest pairs)
-MAX_ROWS = 24
+MAX_ROWS = 16
 
 
 @dataclass

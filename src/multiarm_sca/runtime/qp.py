@@ -186,6 +186,42 @@ def fill_collision_rows(
     out.finite = finite
 
 
+def fill_clearance_rows(
+    distance: np.ndarray,
+    grads: np.ndarray,
+    margin: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    barrier: BarrierSettings,
+    out: ControlQP,
+    rows: slice,
+) -> None:
+    """Clearance rows ``−∇dᵢᵀ/‖∇dᵢ‖ q̇ ≤ bᵢ/‖∇dᵢ‖`` (b from
+        :meth:`BarrierSettings.clearance_bounds`) into the rows ``rows`` of ``out``, the first
+        ``len(distance)`` of them; the rest of the slice, and rows with d = +inf (a source with
+    nothing near), become inactive (zero row, bound 1). A zero
+        gradient gives a zero row with bound ``max(b, 0)``. ANDs ``out.finite`` with the finiteness
+        of d and ∇d (call after :func:`fill_collision_rows`)."""
+    n = len(lo)
+    count = len(distance)
+    start = rows.start or 0
+    C = out.C[start : start + count, :n]
+    u = out.u[start : start + count]
+    if count:
+        far = np.isposinf(distance)  # a source with nothing near: no row
+        d = np.where(far, 1.0, distance)
+        b = barrier.clearance_bounds(d, margin, grads, lo, hi)
+        norm = np.sqrt(np.einsum("ij,ij->i", grads, grads))
+        ok = norm > 0.0
+        safe = np.where(ok, norm, 1.0)
+        np.divide(grads, -safe[:, None], out=C)
+        C[~ok | far] = 0.0
+        u[:] = np.where(far, 1.0, np.where(ok, b / safe, np.maximum(b, 0.0)))
+        out.finite = out.finite and bool(np.isfinite(u).all() and np.isfinite(C).all())
+    out.C[start + count : rows.stop, :n] = 0.0
+    out.u[start + count : rows.stop] = 1.0
+
+
 def build_fallback_qp(
     gammas: np.ndarray,
     gamma_grads: np.ndarray,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -33,6 +34,10 @@ class ControllerSettings:
         keep_duals: keep the QP multipliers in ``last_solve`` (for KKT checks).
         precision: of the models' Γ and ∇Γ in the step, ``"float32"`` (the control loop's
             default, see :mod:`multiarm_sca.runtime.gamma`) or ``"float64"``.
+        margin: clearance margin m [m] of ``−∇dᵀq̇ ≤ k·(d − m)`` (clearance sources and the
+            near field), for every arm pair not in ``pair_margins``.
+        pair_margins: margins [m] of single arm pairs, ``{"left,right": 0.02}`` (names or
+            indices, as :meth:`Scene.arm_pair` reads them).
     """
 
     dt: float = 0.002
@@ -49,6 +54,8 @@ class ControllerSettings:
     tol: float = 1e-6
     keep_duals: bool = False
     precision: str = "float32"
+    margin: float = 0.01
+    pair_margins: Mapping[str, float] | None = None
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt) and self.dt > 0):
@@ -72,6 +79,9 @@ class ControllerSettings:
                 f"limit_margin must be > 0 and limit_gain in (0, 1], got {self.limit_margin} "
                 f"and {self.limit_gain}"
             )
+        for what, m in [("margin", self.margin), *(self.pair_margins or {}).items()]:
+            if not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
+                raise ControllerError(f"clearance margin of {what} must be ≥ 0 [m], got {m}", m)
         try:
             self.barrier  # noqa: B018 (validates k, delta, push_fraction)
         except ValueError as exc:

@@ -96,6 +96,9 @@ class DenseQPSolver:
         s = self._qp.settings
         s.eps_abs = eps_abs
         s.eps_rel = 0.0
+        # proxsuite's default infeasibility threshold (1e-4) declared feasible QPs with many
+        # near-parallel rows (touching geometry pairs of the near field) infeasible
+        s.eps_primal_inf = eps_abs
         s.max_iter = max_iter
         s.verbose = False
         s.initial_guess = proxqp.WARM_START_WITH_PREVIOUS_RESULT
