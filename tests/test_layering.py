@@ -17,7 +17,7 @@ import multiarm_sca.runtime
 
 FORBIDDEN = ("sklearn", "zarr", "joblib", "dask", "matplotlib", "scipy", "fcl")
 FORBIDDEN_PROJECT = ("multiarm_sca.sampling", "multiarm_sca.learning", "multiarm_sca.sim")
-ALLOWED_THIRD_PARTY = {"numpy", "pinocchio", "proxsuite"}
+ALLOWED_THIRD_PARTY = {"numpy", "pinocchio", "proxsuite", "coal"}
 
 SCRIPT = """
 import json, sys, tempfile

@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from multiarm_sca.runtime.nearfield import NearField, bounding_capsule, segment_distances
+from multiarm_sca.runtime.nearfield import NearField
 from multiarm_sca.sampling import CollisionLabeller
 from multiarm_sca.sim.ground_truth import GroundTruth
 
@@ -108,22 +108,6 @@ def test_far_apart_computes_no_exact_pair(panda_pair):
     assert st.count == 0 and st.min_distance == math.inf
     d, g = nf.clearance_and_grad(q)
     assert d == math.inf and not g.any()
-
-
-def test_capsule_contains_its_points_and_segment_distance():
-    rng = np.random.default_rng(0)
-    pts = rng.normal(size=(200, 3)) * [0.1, 0.02, 0.03]
-    ends, r = bounding_capsule(pts)
-    assert segment_distances(pts, pts, ends=ends).max() <= r + 1e-12
-    # segment distances against dense sampling
-    a = rng.normal(size=(50, 2, 3))
-    b = rng.normal(size=(50, 2, 3))
-    s = np.linspace(0, 1, 401)
-    pa = a[:, :1] + s[None, :, None] * (a[:, 1:] - a[:, :1])
-    pb = b[:, :1] + s[None, :, None] * (b[:, 1:] - b[:, :1])
-    brute = np.linalg.norm(pa[:, :, None] - pb[:, None], axis=3).min(axis=(1, 2))
-    d = segment_distances(a, b)
-    assert np.all(d <= brute + 1e-12) and np.all(brute - d < 5e-3)
 
 
 def test_bad_settings_are_refused(panda_pair):

@@ -1,8 +1,10 @@
 """The exact near field: distances between the arms' convex hulls near contact, with gradients.
 
 Geometry. Every collision geometry of the scene is replaced by the convex hull of its mesh
-(coal ``Convex``, built once; on the Panda the hulls lie within about 0.04 mm of the meshes
-near contact). The distance of two convex bodies is exact (GJK; EPA gives the signed
+(coal ``Convex``, built once; the hulls contain the meshes, so hull distances never exceed
+mesh distances); by default the geometries attached to one link frame are merged into one
+hull (on the Panda: the four finger-pad boxes of each finger), which cuts the pairs from 289
+to 121. The distance of two convex bodies is exact (GJK; EPA gives the signed
 penetration depth when they overlap) and costs a few microseconds.
 
 Broad phase. Each hull has a bounding sphere (centre ``c`` in its geometry frame, radius
@@ -30,6 +32,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import coal
 import numpy as np
 import pinocchio as pin
 
@@ -38,7 +41,7 @@ from multiarm_sca.scene import Scene
 #: default activation distance [m]: pairs whose broad-phase bound is below get exact distances
 ACTIVATION = 0.03
 #: default number of constraint rows the near field may fill per step (the closest pairs)
-MAX_ROWS = 16
+MAX_ROWS = 8
 
 
 @dataclass
@@ -46,12 +49,13 @@ class NearFieldState:
     """The near field at one configuration (buffers reused by the next evaluation).
 
     Attributes:
-        count: number of exact pairs computed (rows ``[:count]`` are valid).
-        overflow: active pairs beyond the row capacity (their rows were dropped, farthest
-            first; 0 in normal operation).
+        count: number of rows (rows ``[:count]`` are valid): the exactly computed pairs whose
+            distance is below the activation distance.
+        overflow: pairs below the activation distance beyond the row capacity (their rows
+            were dropped, farthest first; 0 in normal operation).
         distance: (max_rows,) exact signed distances [m] (negative: penetration depth).
         grad: (max_rows, n_active) ∂d/∂q [m/rad], scene order.
-        pair: (max_rows,) indices into ``scene.collision_pairs``.
+        pair: (max_rows,) indices into ``hull_pairs`` of the near field.
         arm_pair: (max_rows,) index into ``scene.arm_pairs`` of each row.
     """
 
@@ -77,7 +81,10 @@ class NearField:
         activation: broad-phase bound [m] under which a pair's exact distance is computed.
         arm_pairs: restrict to these arm pairs (indices into ``scene.arm_pairs`` or
             ``(a, b)`` arm-index tuples); default every arm pair.
-        max_rows: most pairs returned per evaluation (the closest by bound).
+        max_rows: most rows returned per evaluation (the closest pairs by exact distance).
+        merge_links: one hull per link (the geometries attached to one frame, e.g. the
+            Panda's four finger-pad boxes, merged into their common hull: fewer pairs, slightly
+            conservative where the union is not convex); False: one hull per scene geometry.
 
     Not thread-safe (owns Pinocchio data): one per thread.
     """
@@ -88,6 +95,7 @@ class NearField:
         activation: float = ACTIVATION,
         arm_pairs=None,
         max_rows: int = MAX_ROWS,
+        merge_links: bool = True,
     ):
         if not (math.isfinite(activation) and activation > 0):
             raise ValueError(f"activation must be a distance > 0 [m], got {activation}")
@@ -99,33 +107,7 @@ class NearField:
         model = scene.model
         self.model = model
         self.data = model.createData()
-        self.geom_model = gm = scene.geom_model.copy()
-        centres, radii, ends, cap_r = [], [], [], []
-        for g in gm.geometryObjects:
-            geo = g.geometry
-            if hasattr(geo, "buildConvexHull"):
-                geo = geo.clone()
-                geo.buildConvexHull(True, "Qt")
-                g.geometry = geo.convex
-            pts = _vertices(g.geometry)
-            if pts is None:  # a primitive: the corners of its local AABB
-                g.geometry.computeLocalAABB()
-                lo = np.asarray(g.geometry.aabb_local.min_, dtype=float)
-                hi = np.asarray(g.geometry.aabb_local.max_, dtype=float)
-                pts = np.array([[(lo, hi)[(k >> i) & 1][i] for i in range(3)] for k in range(8)])
-            c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-            centres.append(c)
-            radii.append(float(np.linalg.norm(pts - c, axis=1).max()))
-            e, r = bounding_capsule(pts)
-            ends.append(e)
-            cap_r.append(r)
-        self.geom_data = gm.createData()
-        for req in self.geom_data.distanceRequests:
-            req.enable_signed_distance = True
-        self._centres = np.asarray(centres)  # (n_geom, 3), geometry frames
-        self._radii = np.asarray(radii)
-        self._ends = np.asarray(ends).reshape(-1, 3)  # (2 n_geom, 3): capsule axis endpoints
-        self._cap_r = np.asarray(cap_r)
+        self.merge_links = bool(merge_links)
         # which arm pairs
         all_pairs = list(scene.arm_pairs)
         if arm_pairs is None:
@@ -143,19 +125,56 @@ class NearField:
                         raise ValueError(f"arm pair {p} is not an arm pair of '{scene.name}'")
                     chosen.append(all_pairs.index(key))
         self.arm_pair_indices = tuple(chosen)
-        pair_idx, pair_arm = [], []
+        # the hulls: one per scene geometry, or one per link (geometries of one frame merged)
+        src = scene.geom_model.geometryObjects
+        group_of: dict[int, int] = {}
+        groups: list[list[int]] = []
+        keys: dict[tuple[int, int], int] = {}
+        for k, g in enumerate(src):
+            key = (g.parentJoint, g.parentFrame) if merge_links else (k, -1)
+            if key not in keys:
+                keys[key] = len(groups)
+                groups.append([])
+            groups[keys[key]].append(k)
+            group_of[k] = keys[key]
+        self.geom_model = gm = pin.GeometryModel()
+        centres, radii = [], []
+        for members in groups:
+            first = src[members[0]]
+            M0 = first.placement
+            pts = np.vstack([_local_vertices(src[k], M0.actInv(src[k].placement)) for k in members])
+            geo = _hull(pts) if len(members) > 1 else _convex(src[members[0]].geometry)
+            name = first.name if len(members) == 1 else first.name.rsplit("_", 1)[0]
+            gm.addGeometryObject(
+                pin.GeometryObject(name, first.parentJoint, first.parentFrame, M0, geo)
+            )
+            c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+            centres.append(c)
+            radii.append(float(np.linalg.norm(pts - c, axis=1).max()))
+        #: for each hull, the scene geometries it covers
+        self.hull_members = [tuple(m) for m in groups]
+        pair_arm: dict[tuple[int, int], int] = {}
         for ap in chosen:
-            idx = scene.pair_collision_indices[all_pairs[ap]]
-            pair_idx.extend(int(k) for k in idx)
-            pair_arm.extend([ap] * len(idx))
-        self._pairs = np.asarray(pair_idx, dtype=np.intp)  # indices into collision_pairs
+            for idx in scene.pair_collision_indices[all_pairs[ap]]:
+                gi, gj = scene.collision_pairs[int(idx)]
+                a, b = sorted((group_of[gi], group_of[gj]))
+                pair_arm.setdefault((a, b), ap)
+        hull_pairs = sorted(pair_arm)
+        for a, b in hull_pairs:
+            gm.addCollisionPair(pin.CollisionPair(a, b))
+        self.geom_data = gm.createData()
+        for req in self.geom_data.distanceRequests:
+            req.enable_signed_distance = True
+        self._centres = np.asarray(centres)  # (n_hulls, 3), geometry frames
+        self._radii = np.asarray(radii)
+        #: the checked hull pairs ``(i, j)`` (indices into ``geom_model``), row ids of the state
+        self.hull_pairs = hull_pairs
+        self._pairs = np.arange(len(hull_pairs), dtype=np.intp)
         self.pairs = self._pairs
-        self._pair_arm = np.asarray(pair_arm, dtype=np.intp)
-        cp = np.asarray(scene.collision_pairs, dtype=np.intp)[self._pairs]
-        self._gi, self._gj = cp[:, 0], cp[:, 1]
+        self._pair_arm = np.asarray([pair_arm[k] for k in hull_pairs], dtype=np.intp)
+        hp = np.asarray(hull_pairs, dtype=np.intp).reshape(-1, 2)
+        self._gi, self._gj = hp[:, 0], hp[:, 1]
         self._reach = self._radii[self._gi] + self._radii[self._gj] + self.activation
-        self._cap_reach = self._cap_r[self._gi] + self._cap_r[self._gj] + self.activation
-        # pinocchio's pair index of each checked pair (same order as scene.collision_pairs)
         self._pin_pair = self._pairs
         # supporting joints of each geometry's body, pinocchio velocity order
         nv = model.nv
@@ -176,88 +195,91 @@ class NearField:
             pair=np.zeros(self.max_rows, dtype=np.intp),
             arm_pair=np.zeros(self.max_rows, dtype=np.intp),
         )
-        self._pa = np.zeros((self.max_rows, 3))
-        self._pb = np.zeros((self.max_rows, 3))
-        self._nr = np.zeros((self.max_rows, 3))
-        self._w = np.zeros((self.max_rows, 6))
+        self._w = np.zeros((2 * self.max_rows, 6))
+        self._p2 = np.zeros((2 * self.max_rows, 3))
+        self._n2 = np.zeros((2 * self.max_rows, 3))
+        # hull indices (A then B) of every pair, for the support masks
+        self._sides = np.stack([self._gi, self._gj])  # (2, n_pairs)
         self.exact_calls = 0  # exact pair distances computed so far
 
     # ------------------------------------------------------------------ evaluation
     def bounds(self) -> np.ndarray:
         """Broad-phase lower bounds β [m] of every checked pair (order of ``pairs``) at the
         configuration of the last evaluation."""
-        E = self._world_points(self._ends).reshape(-1, 2, 3)
-        dist = segment_distances(E[self._gi], E[self._gj])
-        return dist - (self._cap_reach - self.activation)
+        C = self._world_centres()
+        dist = np.linalg.norm(C[self._gi] - C[self._gj], axis=1)
+        return dist - (self._reach - self.activation)
 
-    def _world_points(self, local: np.ndarray) -> np.ndarray:
-        """World positions of points given in the geometry frames: (m·n_geom, 3) rows, m per
-        geometry in order (m = len(local) // n_geom)."""
-        ng = len(self._centres)
-        m = len(local) // ng
+    def _world_centres(self) -> np.ndarray:
+        """World positions (n_hulls, 3) of the bounding-sphere centres (one batched product
+        with the strided view of the placements)."""
         view = self._placements
         if view is None:
             oMg = self.geom_data.oMg
-            return np.array(
-                [oMg[k // m].rotation @ p + oMg[k // m].translation for k, p in enumerate(local)]
-            )
-        R = view[:, :9].reshape(-1, 1, 3, 3)  # column-major: R[k][j, i] = R_k[i, j]
-        P = local.reshape(ng, m, 3)
-        return (np.einsum("kmji,kmj->kmi", R, P) + view[:, None, 9:]).reshape(-1, 3)
+            return np.array([oMg[k].act(c) for k, c in enumerate(self._centres)])
+        M = view[:, :9].reshape(-1, 3, 3)  # M_k = R_kᵀ (column-major storage)
+        return np.matmul(self._centres[:, None], M)[:, 0] + view[:, 9:]
 
     def evaluate_from_data(self, data) -> NearFieldState:
         """The near field after a ``computeJointJacobians`` pass on ``data`` (a Data of the
         scene's model: the joint placements ``oMi`` and world joint Jacobians ``J`` are read
         from it). Returns the reused :class:`NearFieldState`."""
         pin.updateGeometryPlacements(self.model, data, self.geom_model, self.geom_data)
-        C = self._world_points(self._centres)
+        C = self._world_centres()
         diff = C[self._gi] - C[self._gj]
         slack = np.einsum("ij,ij->i", diff, diff) - self._reach**2  # < 0: sphere bound < act.
         active = np.flatnonzero(slack < 0.0)
         st = self.state
         st.overflow = 0
-        if active.size:  # second stage: the capsule bound of the sphere-active pairs
-            E = self._world_points(self._ends).reshape(-1, 2, 3)
-            beta = segment_distances(E[self._gi[active]], E[self._gj[active]])
-            beta -= self._cap_reach[active]
-            close = beta < 0.0
-            active, beta = active[close], beta[close]
-        if active.size > self.max_rows:  # keep the closest by bound
-            keep = np.argsort(beta)[: self.max_rows]
-            st.overflow = int(active.size - self.max_rows)
-            active = np.sort(active[keep])
-        st.count = int(active.size)
+        st.count = 0
         if not active.size:
             return st
-        rows = active.size
-        PA, PB, NR, D = self._pa, self._pb, self._nr, st.distance
         gm, gd = self.geom_model, self.geom_data
-        pin_pair = self._pin_pair
-        for row, k in enumerate(active.tolist()):
-            res = pin.computeDistance(gm, gd, int(pin_pair[k]))
-            D[row] = res.min_distance
-            PA[row] = res.getNearestPoint1()
-            PB[row] = res.getNearestPoint2()
-            NR[row] = res.normal
+        compute = pin.computeDistance
+        act = self.activation
+        pairs = self._pin_pair[active].tolist()
+        dist = [compute(gm, gd, k).min_distance for k in pairs]
+        self.exact_calls += len(pairs)
+        # rows only for the pairs whose exact distance is below activation, closest first
+        keep = [i for i, x in enumerate(dist) if x < act]
+        if len(keep) > self.max_rows:
+            keep = sorted(sorted(keep, key=dist.__getitem__)[: self.max_rows])
+            st.overflow = len([x for x in dist if x < act]) - self.max_rows
+        rows = st.count = len(keep)
+        if not rows:
+            return st
+        results = gd.distanceResults
+        pts_a = [results[pairs[i]].getNearestPoint1() for i in keep]
+        pts_b = [results[pairs[i]].getNearestPoint2() for i in keep]
+        dist = [dist[i] for i in keep]
+        active = active[keep]
+        D = st.distance
+        D[:rows] = dist
         st.pair[:rows] = self._pairs[active]
         st.arm_pair[:rows] = self._pair_arm[active]
-        pa, pb, d = PA[:rows], PB[:rows], D[:rows]
-        # unit normal from A to B: (p_B − p_A)/d, coal's normal where the points coincide
-        n = pb - pa
-        norm = np.sqrt(np.einsum("ij,ij->i", n, n))
-        ok = norm > 1e-9
-        n[ok] /= np.where(d[ok] < 0.0, -norm[ok], norm[ok])[:, None]
-        n[~ok] = NR[:rows][~ok]
+        P = self._p2[: 2 * rows]  # witness points of A (rows 0..r−1), then of B
+        P[:rows] = pts_a
+        P[rows:] = pts_b
+        d = D[:rows]
+        # unit normal from A to B: p_B − p_A = d·n (both signs); coal's normal where d ≈ 0
+        n = self._n2[: 2 * rows]
+        if np.all(np.abs(d) > 1e-9):
+            np.divide(P[rows:] - P[:rows], d[:, None], out=n[:rows])
+        else:
+            for r in range(rows):
+                if abs(d[r]) > 1e-9:
+                    n[r] = (P[rows + r] - P[r]) / d[r]
+                else:
+                    n[r] = gd.distanceResults[int(self._pin_pair[active[r]])].normal
+        n[rows:] = n[:rows]
         # ∂d/∂q = nᵀ(J_pB − J_pA), nᵀJ_p = nᵀJ_v + (p × n)ᵀJ_ω on the body's supporting joints
-        W = self._w[:rows]
+        W = self._w[: 2 * rows]
         W[:, :3] = n
-        _cross(pb, n, W[:, 3:])
-        gb = (W @ data.J) * self._support[self._gj[active]]
-        _cross(pa, n, W[:, 3:])
-        gb -= (W @ data.J) * self._support[self._gi[active]]
+        W[:, 3:] = P[:, _I1] * n[:, _I2] - P[:, _I2] * n[:, _I1]  # p × n
+        G = np.matmul(W, data.J) * self._support[self._sides[:, active]].reshape(2 * rows, -1)
+        gb = G[rows:] - G[:rows]
         order = self.scene.order
         st.grad[:rows] = gb if order.identity else gb[:, order.perm]
-        self.exact_calls += st.count
         return st
 
     def evaluate(self, q: np.ndarray) -> NearFieldState:
@@ -276,71 +298,38 @@ class NearField:
         return float(st.distance[i]), st.grad[i].copy()
 
 
-def bounding_capsule(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """A capsule (axis endpoints (2, 3), radius [m]) containing ``points`` (k, 3), hence their
-    convex hull (a capsule is convex): the axis is the principal direction, the radius the
-    largest distance of a point to the axis segment, the segment trimmed to the smallest
-    capsule volume over a few trims."""
-    c = points.mean(axis=0)
-    X = points - c
-    _, _, vt = np.linalg.svd(X, full_matrices=False)
-    axis = vt[0]
-    t = X @ axis
-    perp = np.sqrt(np.maximum(np.einsum("ij,ij->i", X, X) - t * t, 0.0))
-    best: tuple[float, np.ndarray, float] | None = None
-    for trim in np.linspace(0.0, 1.0, 21):
-        lo = t.min() + trim * perp.max()
-        hi = t.max() - trim * perp.max()
-        if hi <= lo:
-            lo = hi = 0.5 * (t.min() + t.max())
-        ends = np.stack([c + lo * axis, c + hi * axis])
-        r = float(segment_distances(points, points, ends=ends).max())
-        length = hi - lo
-        volume = math.pi * r * r * length + 4.0 / 3.0 * math.pi * r**3
-        if best is None or volume < best[0]:
-            best = (volume, ends, r)
-    assert best is not None
-    return best[1], best[2]
+_I1 = np.array([1, 2, 0])
+_I2 = np.array([2, 0, 1])
 
 
-def segment_distances(a: np.ndarray, b: np.ndarray, ends: np.ndarray | None = None) -> np.ndarray:
-    """Distances [m] between segments ``a[i] = (a0, a1)`` and ``b[i]`` ((k, 2, 3) each), or,
-    with ``ends`` (2, 3), between the points ``a`` (k, 3) and that one segment (``b`` unused).
-    Closest points by the clamped closed form (Ericson, Real-Time Collision Detection, 5.1.9)."""
-    if ends is not None:
-        p0, d = ends[0], ends[1] - ends[0]
-        dd = float(d @ d)
-        s = np.clip((a - p0) @ d / dd, 0.0, 1.0) if dd > 0 else np.zeros(len(a))
-        r = a - (p0 + s[:, None] * d)
-        return np.sqrt(np.einsum("ij,ij->i", r, r))
-    p1, p2 = a[:, 0], b[:, 0]
-    d1, d2 = a[:, 1] - p1, b[:, 1] - p2
-    r = p1 - p2
-    aa = np.einsum("ij,ij->i", d1, d1) + 1e-18
-    ee = np.einsum("ij,ij->i", d2, d2) + 1e-18
-    bb = np.einsum("ij,ij->i", d1, d2)
-    cc = np.einsum("ij,ij->i", d1, r)
-    ff = np.einsum("ij,ij->i", d2, r)
-    den = aa * ee - bb * bb
-    s = np.clip((bb * ff - cc * ee) / np.maximum(den, 1e-18), 0.0, 1.0)
-    t = (bb * s + ff) / ee
-    s = np.where(
-        t < 0.0,
-        np.clip(-cc / aa, 0.0, 1.0),
-        np.where(t > 1.0, np.clip((bb - cc) / aa, 0.0, 1.0), s),
-    )
-    t = np.clip(t, 0.0, 1.0)
-    w = r + d1 * s[:, None] - d2 * t[:, None]
-    return np.sqrt(np.einsum("ij,ij->i", w, w))
+def _convex(geometry):
+    """The convex hull (coal ``Convex``) of a mesh geometry, or the primitive itself."""
+    if hasattr(geometry, "buildConvexHull"):
+        geo = geometry.clone()
+        geo.buildConvexHull(True, "Qt")
+        return geo.convex
+    return geometry
 
 
-def _cross(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """Row-wise a × b of (k, 3) arrays into ``out`` (np.cross is slow on small arrays)."""
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    np.subtract(a1 * b2, a2 * b1, out=out[:, 0])
-    np.subtract(a2 * b0, a0 * b2, out=out[:, 1])
-    np.subtract(a0 * b1, a1 * b0, out=out[:, 2])
+def _hull(points: np.ndarray):
+    """A coal convex hull of ``points`` (k, 3)."""
+    v = coal.StdVec_Vec3s()
+    for p in points:
+        v.append(np.asarray(p, dtype=float))
+    return coal.Convex.convexHull(v, False, "Qt")
+
+
+def _local_vertices(g, M) -> np.ndarray:
+    """Vertices (k, 3) of geometry object g's hull (or primitive box corners), expressed by the
+    placement M (an SE3 from g's frame to the frame wanted)."""
+    geo = _convex(g.geometry)
+    pts = _vertices(geo)
+    if pts is None:  # a primitive: the corners of its local AABB
+        geo.computeLocalAABB()
+        lo = np.asarray(geo.aabb_local.min_, dtype=float)
+        hi = np.asarray(geo.aabb_local.max_, dtype=float)
+        pts = np.array([[(lo, hi)[(k >> i) & 1][i] for i in range(3)] for k in range(8)])
+    return pts @ M.rotation.T + M.translation
 
 
 def _vertices(geometry) -> np.ndarray | None:
