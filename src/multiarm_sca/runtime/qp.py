@@ -208,16 +208,22 @@ def fill_clearance_rows(
     C = out.C[start : start + count, :n]
     u = out.u[start : start + count]
     if count:
+        distance = np.asarray(distance, dtype=float)
         far = np.isposinf(distance)  # a source with nothing near: no row
-        d = np.where(far, 1.0, distance)
+        any_far = bool(far.any())
+        d = np.where(far, 1.0, distance) if any_far else distance
         b = barrier.clearance_bounds(d, margin, grads, lo, hi)
         norm = np.sqrt(np.einsum("ij,ij->i", grads, grads))
-        ok = norm > 0.0
-        safe = np.where(ok, norm, 1.0)
-        np.divide(grads, -safe[:, None], out=C)
-        C[~ok | far] = 0.0
-        u[:] = np.where(far, 1.0, np.where(ok, b / safe, np.maximum(b, 0.0)))
-        out.finite = out.finite and bool(np.isfinite(u).all() and np.isfinite(C).all())
+        if not any_far and bool(norm.min() > 0.0):  # the common case
+            np.divide(grads, -norm[:, None], out=C)
+            np.divide(b, norm, out=u)
+        else:
+            ok = norm > 0.0
+            safe = np.where(ok, norm, 1.0)
+            np.divide(grads, -safe[:, None], out=C)
+            C[~ok | far] = 0.0
+            u[:] = np.where(far, 1.0, np.where(ok, b / safe, np.maximum(b, 0.0)))
+        out.finite = out.finite and math.isfinite(float(u.sum()) + float(C.sum()))
     out.C[start + count : rows.stop, :n] = 0.0
     out.u[start + count : rows.stop] = 1.0
 
