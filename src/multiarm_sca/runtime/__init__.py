@@ -23,6 +23,7 @@ from multiarm_sca.runtime.errors import ControllerError, ModelFormatError
 from multiarm_sca.runtime.gamma import GammaModel, load_model
 from multiarm_sca.runtime.limits import VelocityBounds
 from multiarm_sca.runtime.model_file import ModelFile, read_model_file, save_model
+from multiarm_sca.runtime.nearfield import NearField, NearFieldState
 from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp
 from multiarm_sca.runtime.settings import ControllerSettings
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
@@ -36,6 +37,8 @@ __all__ = [
     "GammaModel",
     "ModelFile",
     "ModelFormatError",
+    "NearField",
+    "NearFieldState",
     "SelfCollisionController",
     "SolveResult",
     "StepResult",

@@ -14,6 +14,14 @@ motion along it); in discrete time (``k·dt < 1``) this holds to first order in 
 curvature of Γ adding a deficit O(dt) (see :mod:`.barrier`). The invariant holds while the
 control QP is solved (status ``solved``).
 
+Clearance rows (optional, beside the Γ rows): for each clearance source (``clearance=``, any
+object with ``clearance_and_grad(q)``, e.g. a learned clearance model) and each geometry pair
+of the exact near field (``near_field=``, :mod:`.nearfield`) below its activation distance,
+``−∇dᵀq̇ ≤ max(k·(d − m), −η·ḋ_max)`` with the margin m [m] of its arm pair
+(``ControllerSettings.margin`` / ``pair_margins``). In continuous time it keeps
+**d(t) ≥ min(d(0), m)** and pushes d back up to m from below (see
+:meth:`.barrier.BarrierSettings.clearance_bounds`).
+
 Statuses: ``solved`` (the control QP, verified); ``fallback`` (the control QP failed or was
 infeasible, e.g. two models demanding opposite motions: the velocity of the fallback QP, which
 violates the collision constraints least and ignores the task); ``zero`` (the fallback failed
@@ -33,7 +41,7 @@ import numpy as np
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.limits import VelocityBounds
-from multiarm_sca.runtime.nearfield import NearField
+from multiarm_sca.runtime.nearfield import NearField, NearFieldState
 from multiarm_sca.runtime.qp import (
     ControlQP,
     build_fallback_qp,
@@ -200,7 +208,7 @@ class SelfCollisionController:
         self._src_d = np.full(c, math.inf)
         self._src_g = np.zeros((c, n))
         self._src_m = np.array([self._source_margin(scene, x) for x in self.sources])
-        self._near_state = None
+        self._near_state: NearFieldState | None = None
         total = p + c + r
         try:
             self._qp = build_qp(
