@@ -104,6 +104,7 @@ def main() -> int:
     res: dict = {
         "near_surface": errors_mm(np.array(near_pred), np.array(near_true)),
         "uniform": errors_mm(uni_pred, uni_true),
+        "uniform_below_cap": int(np.sum(uni_true < CAP)),
         "near_surface_conservative": float(
             np.mean(np.array(near_pred) <= np.array(near_true) + 1e-6)
         ),
@@ -132,7 +133,8 @@ def main() -> int:
         v = res[k]
         print(f"| near field, {k.replace('_', '-')} | {v['n']} | {v['mean_mm']:.3f} | "
               f"{v['p99_mm']:.3f} |")  # fmt: skip
-    print(f"\nnear-surface points where near field ≤ exact + 1 µm: "
+    print(f"\nuniform points below the {CAP} m cap: {res['uniform_below_cap']}")
+    print(f"near-surface points where near field ≤ exact + 1 µm: "
           f"{100 * res['near_surface_conservative']:.1f} %")  # fmt: skip
     print("\n| kept level | n | 0.1th [mm] | 1st [mm] | median [mm] | 99th [mm] | in contact |")
     print("|---|---:|---:|---:|---:|---:|---:|")
