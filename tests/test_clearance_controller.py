@@ -175,5 +175,7 @@ def test_bad_clearance_settings_are_refused(panda_pair):
         SelfCollisionController(panda_pair, [], pair_margins={"left,middle": 0.01})
     with pytest.raises(ControllerError, match="clearance_and_grad"):
         SelfCollisionController(panda_pair, [], clearance=[object()])
+    with pytest.raises(ControllerError, match="activation"):
+        SelfCollisionController(panda_pair, [], near_field=NearField(panda_pair), margin=0.03)
     with pytest.raises(ControllerError, match="NearField"):
         SelfCollisionController(panda_pair, [], near_field=object())

@@ -53,6 +53,10 @@ from multiarm_sca.runtime.settings import ControllerSettings
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult, is_diagonal
 from multiarm_sca.scene import Scene, SceneError
 
+#: the near field's activation distance must exceed every margin by this much [m]: a pair
+#: without a row is at least that far from its margin, more than one step can cover
+ACTIVATION_BUFFER = 0.005
+
 
 class StepStatus(StrEnum):
     """How the returned velocity was obtained (compare with strings: ``status == "solved"``)."""
@@ -201,6 +205,14 @@ class SelfCollisionController:
         self.sources = list(clearance)
         self.near_field = near_field
         self._pair_margin = self._margins(scene, s)
+        if near_field is not None:
+            worst = float(self._pair_margin[list(near_field.arm_pair_indices)].max())
+            if near_field.activation < worst + ACTIVATION_BUFFER:
+                raise ControllerError(
+                    f"near-field activation {near_field.activation} m must exceed the margin "
+                    f"{worst} m by at least {ACTIVATION_BUFFER} m (pairs get rows only below it)",
+                    near_field,
+                )
         c = len(self.sources)
         r = near_field.max_rows if near_field is not None else 0
         self._src_rows = slice(p, p + c)
