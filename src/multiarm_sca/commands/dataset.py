@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 
 from multiarm_sca.commands.arguments import arm_pair
 
@@ -18,6 +19,11 @@ samplers:
   balanced  rejection sampling to a collided fraction --ratio (default 0.5); reports the base
             collision rate it saw
   boundary  pairs (free, collided) bisected to within --tol rad of the boundary, both kept
+  near-surface  boundary points (bisected to --tol) perturbed by --sigma rad in joint space,
+            --per-point draws each, both sides kept (for clearance labels near contact)
+
+--clearance also stores the exact signed clearance [m] (minimum mesh distance over the checked
+pairs, minus the convex-hull penetration depth in contact, clipped at --clearance-cap).
 """
 
 
@@ -36,7 +42,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--sampler",
         default="uniform",
-        choices=("uniform", "balanced", "boundary"),
+        choices=("uniform", "balanced", "boundary", "near-surface"),
         help="sampling strategy (default %(default)s)",
     )
     g.add_argument("--n", type=int, required=True, help="number of configurations (> 0)")
@@ -73,6 +79,29 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="boundary: joint-space tolerance, Euclidean norm [rad] (default %(default)s)",
     )
     g.add_argument(
+        "--sigma",
+        type=float,
+        default=0.05,
+        help="near-surface: perturbation scale per joint [rad] (default %(default)s)",
+    )
+    g.add_argument(
+        "--per-point",
+        type=int,
+        default=4,
+        help="near-surface: draws around each boundary point (default %(default)s)",
+    )
+    g.add_argument(
+        "--clearance",
+        action="store_true",
+        help="also store the exact signed clearance [m] (array 'clearance')",
+    )
+    g.add_argument(
+        "--clearance-cap",
+        type=float,
+        default=None,
+        help="clip the clearance above this distance [m] (default 0.2; needs --clearance)",
+    )
+    g.add_argument(
         "--chunk-size",
         type=int,
         default=None,
@@ -92,7 +121,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help="label only the collision pairs between arms A and B (names or indices)",
     )
-    g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=_generate)
     info = dsub.add_parser(
         "info",
@@ -104,12 +132,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from multiarm_sca.sampling import SamplingError, generate_dataset, make_sampler
+    from multiarm_sca.errors import UsageError
+    from multiarm_sca.sampling import generate_dataset, make_sampler
     from multiarm_sca.scene import load_scene
 
     if args.n <= 0:
-        raise SamplingError(f"--n must be positive, got {args.n}")
-    settings = {"balanced": {"ratio": args.ratio}, "boundary": {"tol": args.tol}}
+        raise UsageError(f"--n must be positive, got {args.n}")
+    settings = {
+        "balanced": {"ratio": args.ratio},
+        "boundary": {"tol": args.tol},
+        "near-surface": {"sigma": args.sigma, "per_point": args.per_point, "tol": args.tol},
+    }
     sampler = make_sampler(args.sampler, **settings.get(args.sampler, {}))
     scene = load_scene(args.scene)
     ds = generate_dataset(
@@ -125,7 +158,9 @@ def _generate(args: argparse.Namespace) -> int:
         features=args.features,
         arm_pair=args.pair,
         n_threads=args.threads,
-        progress=not args.quiet,
+        progress=logging.getLogger("multiarm_sca").isEnabledFor(logging.INFO),
+        clearance=args.clearance,
+        clearance_cap=args.clearance_cap,
     )
     print(ds.summary())
     return 0

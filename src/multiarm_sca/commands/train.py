@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 
 from multiarm_sca.commands.arguments import arm_pair
 
@@ -20,13 +21,26 @@ distances between every key point of one arm and every key point of the other (p
 'points' is the key points alone (36 values).
 
 Splits: --calibration-fraction and --test-fraction of the rows are held out; the rest trains.
+
+--kind clearance trains the learned clearance d̂(q) [m] instead (a dataset made with
+`dataset generate --clearance`, best with --sampler near-surface): per pair of bodies of the
+two arms, a capsule distance plus a ridge-regressed RBF residual in the pose of one body in
+the frame of the other; d̂ is their minimum. --budget is then the total number of basis
+functions, split over the body pairs by how often each is near contact (--preset
+quick|paper|smoke takes the budget of that pipeline preset: 1000, 3000, 100). The
+calibration offset makes at most --calibrate-target of the held-out calibration
+configurations predicted at or above --margin [m] be in contact.
 """
 
 
-def add_input_argument(p: argparse.ArgumentParser) -> None:
-    """``--input points+distances|points`` (the model input ψ; also used by the benchmarks)."""
-    from multiarm_sca.learning.data import INPUTS
+#: the names of :data:`multiarm_sca.learning.data.INPUTS` (not imported by ``--help``)
+INPUTS = ("points+distances", "points")
 
+
+def add_input_argument(p: argparse.ArgumentParser) -> None:
+    """``--input points+distances|points`` (the model input ψ; also used by the benchmarks).
+    The names are :data:`multiarm_sca.learning.data.INPUTS`, repeated here so that ``--help``
+    does not import the learning layer (tests check that the two agree)."""
     p.add_argument(
         "--input",
         choices=INPUTS,
@@ -35,12 +49,64 @@ def add_input_argument(p: argparse.ArgumentParser) -> None:
     )
 
 
+def generation_command(attrs: dict) -> str:
+    """The ``multiarm-sca dataset generate`` command line that makes the dataset with these
+    attributes (same scene, sampler and settings, n, seed, chunk size, pair, features): the
+    same rows, since chunk k depends only on the seed and k."""
+    import shlex
+
+    argv = ["multiarm-sca", "dataset", "generate", "--scene", str(attrs.get("scene"))]
+    argv += ["--sampler", str(attrs.get("sampler")), "--n", str(attrs.get("n"))]
+    argv += ["--seed", str(attrs.get("seed")), "--chunk-size", str(attrs.get("chunk_size"))]
+    settings = attrs.get("sampler_settings") or {}
+    for key in ("ratio", "tol"):
+        if key in settings:
+            argv += [f"--{key}", repr(settings[key])]
+    pair = attrs.get("arm_pair")
+    if pair:
+        argv += ["--pair", ",".join(str(a) for a in pair)]
+    if attrs.get("features"):
+        argv.append("--features")
+    return shlex.join(argv) + " --out DATASET"
+
+
+def provenance(args: argparse.Namespace, attrs: dict) -> dict:
+    """What made a model, for its metadata: this ``train`` command line and the command, seed
+    and sampler of its dataset."""
+    import shlex
+
+    argv = getattr(args, "argv", None)
+    return {
+        "command": shlex.join(["multiarm-sca", *argv]) if argv is not None else None,
+        "dataset_command": generation_command(attrs),
+        "dataset_n": attrs.get("n"),
+        "dataset_fingerprint": attrs.get("scene_fingerprint"),
+    }
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "train",
         help="train, calibrate and export a budgeted sparse SVM Γ model",
         description=DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--kind",
+        choices=("gamma", "clearance"),
+        default="gamma",
+        help="model kind: boundary Γ (default) or learned clearance d̂",
+    )
+    p.add_argument(
+        "--preset",
+        choices=("quick", "paper", "smoke"),
+        help="clearance: take --budget from this pipeline preset",
+    )
+    p.add_argument(
+        "--margin",
+        type=float,
+        default=0.01,
+        help="clearance: margin [m] of the calibration (default %(default)s)",
     )
     p.add_argument("--dataset", required=True, help="training dataset directory (zarr)")
     p.add_argument("--out", required=True, help="model file to write (e.g. models/m.npz)")
@@ -89,20 +155,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--jobs", type=int, default=2, help="threads/processes (default 2)")
     p.add_argument("--seed", type=int, default=0, help="seed of splits, subsample, draws")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_train)
 
 
 def _train(args: argparse.Namespace) -> int:
+    from multiarm_sca.errors import UsageError
     from multiarm_sca.learning.data import DataRequest, load_pair_data
-    from multiarm_sca.learning.errors import TrainingDataError
     from multiarm_sca.learning.metrics import format_metrics_table
     from multiarm_sca.learning.workflow import train_pair_model
 
     if args.budget < 1:
-        raise TrainingDataError(f"--budget must be >= 1, got {args.budget}")
+        raise UsageError(f"--budget must be >= 1, got {args.budget}")
+    if args.kind == "clearance":
+        return _train_clearance(args)
     if (args.gamma is not None and args.gamma <= 0) or (args.C is not None and args.C <= 0):
-        raise TrainingDataError("--gamma and --C must be > 0")
+        raise UsageError("--gamma and --C must be > 0")
     request = DataRequest(
         pair=args.pair, max_points=args.max_points, columns=args.input, n_jobs=args.jobs
     )
@@ -125,8 +192,9 @@ def _train(args: argparse.Namespace) -> int:
         test_fraction=args.test_fraction,
         n_jobs=args.jobs,
         seed=args.seed,
-        verbose=0 if args.quiet else 1,
+        verbose=1 if logging.getLogger("multiarm_sca").isEnabledFor(logging.INFO) else 0,
         out=args.out,
+        metadata=provenance(args, data.attrs),
     )
     est = o.estimator
     if o.search is not None:
@@ -153,4 +221,55 @@ def _train(args: argparse.Namespace) -> int:
     if o.held_out:
         print(f"\nheld-out split ({o.n_test} rows):")
         print(format_metrics_table({f"held-out {k}": m for k, m in o.held_out.items()}))
+    return 0
+
+
+def _train_clearance(args: argparse.Namespace) -> int:
+    from multiarm_sca.commands.pipeline import PRESETS
+    from multiarm_sca.errors import UsageError
+    from multiarm_sca.learning.clearance import train_clearance_model
+    from multiarm_sca.scene.bodies import body_pairs, scene_bodies
+
+    budget = PRESETS[args.preset].budget if args.preset else args.budget
+    if not args.margin >= 0:
+        raise UsageError(f"--margin must be >= 0 [m], got {args.margin}")
+    from multiarm_sca.sampling import open_dataset
+    from multiarm_sca.scene import load_scene
+
+    scene = load_scene(args.scene or open_dataset(args.dataset).attrs["scene"])
+    arms = tuple(str(scene.arms[scene.arm_index(a)].name) for a in args.pair) if args.pair else None
+    a, b = sorted(scene.arm_index(x) for x in (arms or (0, 1)))
+    n_pairs = len(body_pairs(scene, scene_bodies(scene), (a, b)))
+    n_basis = max(1, budget // n_pairs)
+    fit, path = train_clearance_model(
+        args.dataset,
+        args.out,
+        scene_name=args.scene,
+        arms=arms,  # type: ignore[arg-type]
+        n_basis=n_basis,
+        max_points=args.max_points,
+        calibration_fraction=max(args.calibration_fraction, 0.05),
+        calibrate_target=None if args.no_calibration else args.calibrate_target,
+        margin=args.margin,
+        gamma=args.gamma or 0.08,
+        n_jobs=args.jobs,
+        seed=args.seed,
+        verbose=logging.getLogger("multiarm_sca").isEnabledFor(logging.INFO),
+    )
+    mf = fit.model_file
+    c = fit.calibration
+    print(
+        f"clearance model {path}: {mf.n_pairs} body pairs, "
+        f"{int((mf.weights[:, : mf.n_basis] != 0).sum())} basis functions (budget {budget}, "
+        f"at most {mf.n_basis} per pair), {mf.n_parameters} stored parameters, "
+        f"{fit.n_rows} pair rows; "
+        f"targets {fit.target_seconds:.1f} s, fit {fit.fit_seconds:.1f} s"
+    )
+    b0, b1 = c["before"], c["after"]
+    print(
+        f"calibration: offset {c['offset_m'] * 1e3:.2f} mm at margin {args.margin * 1e3:.1f} mm: "
+        f"missed_at_margin {b0['missed_at_margin']:.5f} -> {b1['missed_at_margin']:.5f}; near "
+        f"MAE {b0['near_clearance_mae_mm']:.2f} mm, p99 {b0['near_clearance_p99_mm']:.2f} mm "
+        "(before the offset)"
+    )
     return 0
