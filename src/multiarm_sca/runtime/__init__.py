@@ -31,6 +31,7 @@ from multiarm_sca.runtime.model_file import (
     read_model_file,
     save_model,
 )
+from multiarm_sca.runtime.nearfield import NearField, NearFieldState
 from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp
 from multiarm_sca.runtime.settings import ControllerSettings
 from multiarm_sca.runtime.shipped import shipped_model_names, shipped_model_path, shipped_models
@@ -47,6 +48,8 @@ __all__ = [
     "GammaModel",
     "ModelFile",
     "ModelFormatError",
+    "NearField",
+    "NearFieldState",
     "SelfCollisionController",
     "SolveResult",
     "StepResult",

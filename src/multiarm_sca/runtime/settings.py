@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 
 import numpy as np
@@ -42,6 +43,10 @@ class ControllerSettings:
         q_tolerance: distance [rad or m] past a position limit within which a measured q is
             clamped onto the limit (``StepResult.q_clamped``); further out the step returns
             ``zero`` (q̇ = 0). Default :data:`~multiarm_sca.scene.joints.MEASURED_Q_TOLERANCE`.
+        margin: clearance margin m [m] of ``−∇dᵀq̇ ≤ k·(d − m)`` (clearance sources and the
+            near field), for every arm pair not in ``pair_margins``.
+        pair_margins: margins [m] of single arm pairs, ``{"left,right": 0.02}`` (names or
+            indices, as :meth:`Scene.arm_pair` reads them).
     """
 
     dt: float = 0.002
@@ -61,6 +66,8 @@ class ControllerSettings:
     max_task_speed: float = 2.0
     max_task_rate: float = 6.0
     q_tolerance: float = MEASURED_Q_TOLERANCE
+    margin: float = 0.01
+    pair_margins: Mapping[str, float] | None = None
 
     def __post_init__(self) -> None:
         for name in ("max_task_speed", "max_task_rate"):
@@ -92,6 +99,9 @@ class ControllerSettings:
                 f"limit_margin must be > 0 and limit_gain in (0, 1], got {self.limit_margin} "
                 f"and {self.limit_gain}"
             )
+        for what, m in [("margin", self.margin), *(self.pair_margins or {}).items()]:
+            if not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
+                raise ControllerError(f"clearance margin of {what} must be ≥ 0 [m], got {m}", m)
         try:
             self.barrier  # noqa: B018 (validates k, delta, push_fraction)
         except ValueError as exc:

@@ -1,0 +1,374 @@
+"""The exact near field: distances between the arms' convex hulls near contact, with gradients.
+
+Geometry. Every collision geometry of the scene is replaced by the convex hull of its mesh
+(coal ``Convex``, built once; the hulls contain the meshes, so hull distances never exceed
+mesh distances); by default the geometries attached to one link frame are merged into one
+hull (on the Panda: the four finger-pad boxes of each finger), which cuts the pairs from 289
+to 121. The distance of two convex bodies is exact (GJK; EPA gives the signed
+penetration depth when they overlap) and costs a few microseconds.
+
+Broad phase. Each hull has a bounding sphere (centre ``c`` in its geometry frame, radius
+``r``). After one forward-kinematics pass the world centres of all spheres are computed at
+once from one strided view of Pinocchio's geometry placements, and every checked pair's lower
+bound ``β_ij = ‖c_i − c_j‖ − r_i − r_j ≤ d_ij`` in one numpy expression. Only the pairs with
+``β_ij < activation`` get an exact distance; when no pair is that close the near field costs
+only the broad phase.
+
+Gradient. For a pair (A, B) with witness points ``p_A``, ``p_B`` (world) and the unit normal
+``n`` from A to B (``p_B − p_A = d·n``), the distance is differentiable where the witness
+points are unique, with
+
+    ∂d/∂q = nᵀ (J_{p_B} − J_{p_A}),
+
+``J_p = J_v − [p]× J_ω`` the Jacobian of the point p moving with its body (from Pinocchio's
+world-frame joint Jacobians, restricted to the joints supporting that body). Row by row this
+is ``(nᵀJ_v + (p × n)ᵀ J_ω)`` over the supporting joints: one (6,) wrench times ``data.J``.
+
+Units: metres and radians; gradients in m/rad, scene joint order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from multiarm_sca.scene import Scene
+
+#: default activation distance [m]: pairs whose broad-phase bound is below get exact distances
+ACTIVATION = 0.03
+#: default number of constraint rows the near field may fill per step (the closest pairs)
+MAX_ROWS = 8
+
+
+@dataclass
+class NearFieldState:
+    """The near field at one configuration (buffers reused by the next evaluation).
+
+    Attributes:
+        count: number of rows (rows ``[:count]`` are valid): the exactly computed pairs whose
+            distance is below the activation distance.
+        overflow: pairs below the activation distance beyond the row capacity (their rows
+            were dropped, farthest first; 0 in normal operation).
+        distance: (max_rows,) exact signed distances [m] (negative: penetration depth).
+        grad: (max_rows, n_active) ∂d/∂q [m/rad], scene order.
+        pair: (max_rows,) indices into ``hull_pairs`` of the near field.
+        arm_pair: (max_rows,) index into ``scene.arm_pairs`` of each row.
+    """
+
+    count: int
+    overflow: int
+    distance: np.ndarray
+    grad: np.ndarray
+    pair: np.ndarray
+    arm_pair: np.ndarray
+
+    @property
+    def min_distance(self) -> float:
+        """Smallest exact distance [m] of the computed pairs (inf if none)."""
+        return float(self.distance[: self.count].min()) if self.count else math.inf
+
+
+class NearField:
+    """Exact hull distances and their gradients for the geometry pairs of a scene that are
+    within ``activation`` by the bounding-sphere bound.
+
+    Args:
+        scene: the scene (its geometry is not modified: the hulls live in a copy).
+        activation: broad-phase bound [m] under which a pair's exact distance is computed.
+        arm_pairs: restrict to these arm pairs (indices into ``scene.arm_pairs`` or
+            ``(a, b)`` arm-index tuples); default every arm pair.
+        max_rows: most rows returned per evaluation (the closest pairs by exact distance).
+        merge_links: one hull per link (the geometries attached to one frame, e.g. the
+            Panda's four finger-pad boxes, merged into their common hull: fewer pairs, slightly
+            conservative where the union is not convex); False: one hull per scene geometry.
+
+    Not thread-safe (owns Pinocchio data): one per thread.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        activation: float = ACTIVATION,
+        arm_pairs=None,
+        max_rows: int = MAX_ROWS,
+        merge_links: bool = True,
+    ):
+        if not (math.isfinite(activation) and activation > 0):
+            raise ValueError(f"activation must be a distance > 0 [m], got {activation}")
+        if int(max_rows) < 1:
+            raise ValueError(f"max_rows must be ≥ 1, got {max_rows}")
+        self.scene = scene
+        self.activation = float(activation)
+        self.max_rows = int(max_rows)
+        model = scene.model
+        self.model = model
+        self.data = model.createData()
+        self.merge_links = bool(merge_links)
+        # which arm pairs
+        all_pairs = list(scene.arm_pairs)
+        if arm_pairs is None:
+            chosen = list(range(len(all_pairs)))
+        else:
+            chosen = []
+            for p in arm_pairs:
+                if isinstance(p, (int, np.integer)):
+                    if not 0 <= int(p) < len(all_pairs):
+                        raise ValueError(f"arm pair index {p} not in 0..{len(all_pairs) - 1}")
+                    chosen.append(int(p))
+                else:
+                    key = tuple(sorted(int(a) for a in p))
+                    if key not in all_pairs:
+                        raise ValueError(f"arm pair {p} is not an arm pair of '{scene.name}'")
+                    chosen.append(all_pairs.index(key))
+        self.arm_pair_indices = tuple(chosen)
+        # the hulls: one per scene geometry, or one per link (geometries of one frame merged)
+        src = scene.geom_model.geometryObjects
+        group_of: dict[int, int] = {}
+        groups: list[list[int]] = []
+        keys: dict[tuple[int, int], int] = {}
+        for k, g in enumerate(src):
+            key = (g.parentJoint, g.parentFrame) if merge_links else (k, -1)
+            if key not in keys:
+                keys[key] = len(groups)
+                groups.append([])
+            groups[keys[key]].append(k)
+            group_of[k] = keys[key]
+        self.geom_model = gm = pin.GeometryModel()
+        centres, radii = [], []
+        for members in groups:
+            first = src[members[0]]
+            M0 = first.placement
+            pts = np.vstack([_local_vertices(src[k], M0.actInv(src[k].placement)) for k in members])
+            geo = _hull(pts) if len(members) > 1 else _convex(src[members[0]].geometry)
+            name = first.name if len(members) == 1 else first.name.rsplit("_", 1)[0]
+            gm.addGeometryObject(
+                pin.GeometryObject(name, first.parentJoint, first.parentFrame, M0, geo)
+            )
+            c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+            centres.append(c)
+            radii.append(float(np.linalg.norm(pts - c, axis=1).max()))
+        #: for each hull, the scene geometries it covers
+        self.hull_members = [tuple(m) for m in groups]
+        pair_arm: dict[tuple[int, int], int] = {}
+        for ap in chosen:
+            for idx in scene.pair_collision_indices[all_pairs[ap]]:
+                gi, gj = scene.collision_pairs[int(idx)]
+                a, b = sorted((group_of[gi], group_of[gj]))
+                pair_arm.setdefault((a, b), ap)
+        hull_pairs = sorted(pair_arm)
+        for a, b in hull_pairs:
+            gm.addCollisionPair(pin.CollisionPair(a, b))
+        self.geom_data = gm.createData()
+        for req in self.geom_data.distanceRequests:
+            req.enable_signed_distance = True
+        self._centres = np.asarray(centres)  # (n_hulls, 3), geometry frames
+        self._radii = np.asarray(radii)
+        #: the checked hull pairs ``(i, j)`` (indices into ``geom_model``), row ids of the state
+        self.hull_pairs = hull_pairs
+        self._pairs = np.arange(len(hull_pairs), dtype=np.intp)
+        self.pairs = self._pairs
+        self._pair_arm = np.asarray([pair_arm[k] for k in hull_pairs], dtype=np.intp)
+        hp = np.asarray(hull_pairs, dtype=np.intp).reshape(-1, 2)
+        self._gi, self._gj = hp[:, 0], hp[:, 1]
+        self._reach = self._radii[self._gi] + self._radii[self._gj] + self.activation
+        self._pin_pair = self._pairs
+        # supporting joints of each geometry's body, pinocchio velocity order
+        nv = model.nv
+        support = np.zeros((len(gm.geometryObjects), nv))
+        for k, g in enumerate(gm.geometryObjects):
+            for s in model.supports[g.parentJoint]:
+                if s > 0:
+                    j = model.joints[s]
+                    support[k, j.idx_v : j.idx_v + j.nv] = 1.0
+        self._support = support
+        self._placements = _placement_view(model, self.data, gm, self.geom_data)
+        n = scene.n_active
+        self.state = NearFieldState(
+            count=0,
+            overflow=0,
+            distance=np.zeros(self.max_rows),
+            grad=np.zeros((self.max_rows, n)),
+            pair=np.zeros(self.max_rows, dtype=np.intp),
+            arm_pair=np.zeros(self.max_rows, dtype=np.intp),
+        )
+        self._w = np.zeros((2 * self.max_rows, 6))
+        self._p2 = np.zeros((2 * self.max_rows, 3))
+        self._n2 = np.zeros((2 * self.max_rows, 3))
+        # hull indices (A then B) of every pair, for the support masks
+        self._sides = np.stack([self._gi, self._gj])  # (2, n_pairs)
+        self.exact_calls = 0  # exact pair distances computed so far
+
+    # ------------------------------------------------------------------ evaluation
+    def bounds(self) -> np.ndarray:
+        """Broad-phase lower bounds β [m] of every checked pair (order of ``pairs``) at the
+        configuration of the last evaluation."""
+        C = self._world_centres()
+        dist = np.linalg.norm(C[self._gi] - C[self._gj], axis=1)
+        return dist - (self._reach - self.activation)
+
+    def _world_centres(self) -> np.ndarray:
+        """World positions (n_hulls, 3) of the bounding-sphere centres (one batched product
+        with the strided view of the placements)."""
+        view = self._placements
+        if view is None:
+            oMg = self.geom_data.oMg
+            return np.array([oMg[k].act(c) for k, c in enumerate(self._centres)])
+        M = view[:, :9].reshape(-1, 3, 3)  # M_k = R_kᵀ (column-major storage)
+        return np.matmul(self._centres[:, None], M)[:, 0] + view[:, 9:]
+
+    def evaluate_from_data(self, data) -> NearFieldState:
+        """The near field after a ``computeJointJacobians`` pass on ``data`` (a Data of the
+        scene's model: the joint placements ``oMi`` and world joint Jacobians ``J`` are read
+        from it). Returns the reused :class:`NearFieldState`."""
+        pin.updateGeometryPlacements(self.model, data, self.geom_model, self.geom_data)
+        C = self._world_centres()
+        diff = C[self._gi] - C[self._gj]
+        slack = np.einsum("ij,ij->i", diff, diff) - self._reach**2  # < 0: sphere bound < act.
+        active = np.flatnonzero(slack < 0.0)
+        st = self.state
+        st.overflow = 0
+        st.count = 0
+        if not active.size:
+            return st
+        gm, gd = self.geom_model, self.geom_data
+        compute = pin.computeDistance
+        act = self.activation
+        pairs = self._pin_pair[active].tolist()
+        dist = [compute(gm, gd, k).min_distance for k in pairs]
+        self.exact_calls += len(pairs)
+        # rows only for the pairs whose exact distance is below activation, closest first
+        keep = [i for i, x in enumerate(dist) if x < act]
+        if len(keep) > self.max_rows:
+            keep = sorted(sorted(keep, key=dist.__getitem__)[: self.max_rows])
+            st.overflow = len([x for x in dist if x < act]) - self.max_rows
+        rows = st.count = len(keep)
+        if not rows:
+            return st
+        results = gd.distanceResults
+        pts_a = [results[pairs[i]].getNearestPoint1() for i in keep]
+        pts_b = [results[pairs[i]].getNearestPoint2() for i in keep]
+        dist = [dist[i] for i in keep]
+        active = active[keep]
+        D = st.distance
+        D[:rows] = dist
+        st.pair[:rows] = self._pairs[active]
+        st.arm_pair[:rows] = self._pair_arm[active]
+        P = self._p2[: 2 * rows]  # witness points of A (rows 0..r−1), then of B
+        P[:rows] = pts_a
+        P[rows:] = pts_b
+        d = D[:rows]
+        # unit normal from A to B: p_B − p_A = d·n (both signs); coal's normal where d ≈ 0
+        n = self._n2[: 2 * rows]
+        if np.all(np.abs(d) > 1e-9):
+            np.divide(P[rows:] - P[:rows], d[:, None], out=n[:rows])
+        else:
+            for r in range(rows):
+                if abs(d[r]) > 1e-9:
+                    n[r] = (P[rows + r] - P[r]) / d[r]
+                else:
+                    n[r] = gd.distanceResults[int(self._pin_pair[active[r]])].normal
+        n[rows:] = n[:rows]
+        # ∂d/∂q = nᵀ(J_pB − J_pA), nᵀJ_p = nᵀJ_v + (p × n)ᵀJ_ω on the body's supporting joints
+        W = self._w[: 2 * rows]
+        W[:, :3] = n
+        W[:, 3:] = P[:, _I1] * n[:, _I2] - P[:, _I2] * n[:, _I1]  # p × n
+        G = np.matmul(W, data.J) * self._support[self._sides[:, active]].reshape(2 * rows, -1)
+        gb = G[rows:] - G[:rows]
+        order = self.scene.order
+        st.grad[:rows] = gb if order.identity else gb[:, order.perm]
+        return st
+
+    def evaluate(self, q: np.ndarray) -> NearFieldState:
+        """The near field at q (scene order, unchecked): one FK pass with joint Jacobians on
+        the near field's own data, then :meth:`evaluate_from_data`."""
+        pin.computeJointJacobians(self.model, self.data, self.scene.to_pinocchio(q))
+        return self.evaluate_from_data(self.data)
+
+    def clearance_and_grad(self, q: np.ndarray) -> tuple[float, np.ndarray]:
+        """The smallest exact hull distance [m] over the active pairs and its gradient (scene
+        order, m/rad); ``(inf, zeros)`` when no pair is within the activation distance."""
+        st = self.evaluate(q)
+        if not st.count:
+            return math.inf, np.zeros(self.scene.n_active)
+        i = int(np.argmin(st.distance[: st.count]))
+        return float(st.distance[i]), st.grad[i].copy()
+
+
+_I1 = np.array([1, 2, 0])
+_I2 = np.array([2, 0, 1])
+
+
+def _convex(geometry):
+    """The convex hull (coal ``Convex``) of a mesh geometry, or the primitive itself."""
+    if hasattr(geometry, "buildConvexHull"):
+        geo = geometry.clone()
+        geo.buildConvexHull(True, "Qt")
+        return geo.convex
+    return geometry
+
+
+def _hull(points: np.ndarray):
+    """A coal convex hull of ``points`` (k, 3)."""
+    v = coal.StdVec_Vec3s()
+    for p in points:
+        v.append(np.asarray(p, dtype=float))
+    return coal.Convex.convexHull(v, False, "Qt")
+
+
+def _local_vertices(g, M) -> np.ndarray:
+    """Vertices (k, 3) of geometry object g's hull (or primitive box corners), expressed by the
+    placement M (an SE3 from g's frame to the frame wanted)."""
+    geo = _convex(g.geometry)
+    pts = _vertices(geo)
+    if pts is None:  # a primitive: the corners of its local AABB
+        geo.computeLocalAABB()
+        lo = np.asarray(geo.aabb_local.min_, dtype=float)
+        hi = np.asarray(geo.aabb_local.max_, dtype=float)
+        pts = np.array([[(lo, hi)[(k >> i) & 1][i] for i in range(3)] for k in range(8)])
+    return pts @ M.rotation.T + M.translation
+
+
+def _vertices(geometry) -> np.ndarray | None:
+    """(k, 3) vertices of a coal Convex (or BVH) geometry, or None for a primitive."""
+    pts = getattr(geometry, "points", None)
+    if pts is None:
+        return None
+    pts = pts() if callable(pts) else pts
+    arr = np.asarray(pts, dtype=float)
+    return arr if arr.ndim == 2 and arr.shape[1] == 3 and len(arr) else None
+
+
+def _placement_view(model, data, gm, gd) -> np.ndarray | None:
+    """A read-only (n_geom, 12) view of the geometry placements ``gd.oMg`` (rotation
+    column-major, then translation), or None if Pinocchio does not store them as one evenly
+    strided block of 12 doubles (checked here, values included, after one placement pass)."""
+    oMg = gd.oMg
+    ng = len(gm.geometryObjects)
+    if ng == 0:
+        return None
+    rot = [oMg[k].rotation for k in range(ng)]
+    addr = np.array([r.__array_interface__["data"][0] for r in rot], dtype=np.int64)
+    first = rot[0]
+    if first.strides != (8, 24) or first.dtype != np.float64:
+        return None
+    t_addr = oMg[0].translation.__array_interface__["data"][0]
+    if t_addr != addr[0] + 72:
+        return None
+    stride = int(addr[1] - addr[0]) if ng > 1 else 96
+    if stride < 96 or stride % 8 or np.any(addr != addr[0] + stride * np.arange(ng)):
+        return None
+    base = np.lib.stride_tricks.as_strided(
+        first.T.reshape(-1)[:1], shape=(ng, 12), strides=(stride, 8), writeable=False
+    )
+    q = 0.5 * (model.lowerPositionLimit + model.upperPositionLimit)
+    pin.updateGeometryPlacements(model, data, gm, gd, np.where(np.isfinite(q), q, 0.0))
+    ref = np.array(
+        [np.concatenate([oMg[k].rotation.T.ravel(), oMg[k].translation]) for k in range(ng)]
+    )
+    if not np.array_equal(base, ref):
+        return None
+    return base
