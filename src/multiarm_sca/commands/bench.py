@@ -57,13 +57,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     from multiarm_sca.bench import benchmark_models, format_report, machine_note
     from multiarm_sca.runtime import GammaModel, read_model_file
+    from multiarm_sca.runtime.model_file import scene_of_model
     from multiarm_sca.runtime.errors import ControllerError
     from multiarm_sca.scene import load_scene
 
     if args.steps < 100:
         raise ControllerError(f"--steps must be at least 100, got {args.steps}")
     model_file = read_model_file(args.model)  # read once: its metadata names the scene
-    scene = load_scene(args.scene or model_file.metadata.get("scene", "panda-pair"))
+    scene = load_scene(args.scene) if args.scene else scene_of_model(model_file, args.model)
     model = GammaModel(scene, model_file, args.model)  # what load_model does, without re-reading
     results, peers = benchmark_models(
         scene, {model.n_support: model}, args.steps, args.peer_repeats, args.precision

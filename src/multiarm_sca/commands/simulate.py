@@ -22,7 +22,12 @@ def register(subparsers) -> None:
         description=DESCRIPTION,
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--scene", default="panda-pair", help="built-in scene name or TOML path")
+    p.add_argument(
+        "--scene",
+        default=None,
+        help="built-in scene name or TOML path (default: the first model's scene, else "
+        "panda-pair)",
+    )
     p.add_argument(
         "--model",
         action="append",
@@ -78,9 +83,14 @@ def run(args) -> int:
     for m in args.model:
         if not Path(m).is_file():
             raise SimulationError(f"model file '{m}' not found")
+    scene = args.scene
+    if scene is None and args.model:
+        from multiarm_sca.runtime.model_file import read_model_file, scene_of_model
+
+        scene = scene_of_model(read_model_file(args.model[0]), args.model[0])
     modes = (True, False) if args.compare else ((False,) if args.no_sca else (True,))
     settings = RunSettings(
-        scene=args.scene,
+        scene=scene or "panda-pair",
         models=tuple(args.model),
         dt=args.dt,
         duration=args.duration,

@@ -18,6 +18,7 @@ import numpy as np
 
 from multiarm_sca.learning.errors import TrainingDataError
 from multiarm_sca.scene import load_scene
+from multiarm_sca.scene.record import scene_from_record
 from multiarm_sca.scene.distances import no_pairs
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.inputs import ModelInput
@@ -175,13 +176,22 @@ def load_pair_data(
     chunk = int(ds.attrs["chunk_size"])
     done = set(range(-(-ds.n // chunk))) if ds.complete else set(ds.attrs["completed_chunks"])
     n_done = sum(min(chunk, ds.n - k * chunk) for k in done)
-    if scene is None or isinstance(scene, str):
-        name = str(scene or ds.attrs.get("scene"))
+    if scene is None:
         try:
-            scene = load_scene(name)
+            scene = scene_from_record(
+                ds.attrs.get("scene"),
+                ds.attrs.get("scene_record"),
+                ds.scene_fingerprint,
+                f"dataset {src}",
+            )
+        except SceneError as exc:
+            raise TrainingDataError(str(exc), src) from None
+    elif isinstance(scene, str):
+        try:
+            scene = load_scene(scene)
         except SceneError as exc:
             raise TrainingDataError(
-                f"cannot load its scene '{name}' ({exc}); pass --scene", src
+                f"cannot load its scene '{scene}' ({exc}); pass --scene", src
             ) from None
     ds.check_scene(scene)
     a, b = resolve_pair(scene, req.pair, ds.attrs.get("arm_pair"), src)

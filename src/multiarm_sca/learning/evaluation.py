@@ -106,10 +106,13 @@ def evaluate_models(
     """Metrics of each model on each dataset (see the module docstring)."""
     from multiarm_sca.runtime import load_model
     from multiarm_sca.runtime.model_file import read_model_file
+    from multiarm_sca.runtime.model_file import scene_of_model
     from multiarm_sca.scene import load_scene
 
-    if scene is None or isinstance(scene, str):
-        scene = load_scene(scene or read_model_file(models[0]).metadata.get("scene", "panda-pair"))
+    if scene is None:
+        scene = scene_of_model(read_model_file(models[0]), str(models[0]))
+    elif isinstance(scene, str):
+        scene = load_scene(scene)
     loaded = [(str(p), load_model(p, scene)) for p in models]
     pair = [scene.arm_index(a) for a in loaded[0][1].arms]
     request = DataRequest(pair=pair, max_points=max_points, columns=SCENE_COLUMNS)

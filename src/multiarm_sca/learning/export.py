@@ -16,6 +16,7 @@ import numpy as np
 from multiarm_sca.learning.errors import LearningError
 from multiarm_sca.runtime.model_file import ModelFile, save_model
 from multiarm_sca.scene.distances import no_pairs
+from multiarm_sca.scene.record import scene_record
 from multiarm_sca.scene.scene import Scene
 
 
@@ -54,6 +55,7 @@ def to_model_file(
 
     meta = {
         "scene": scene.name,
+        "scene_record": scene_record(scene),
         "feature_spec": scene.feature_spec(),
         "estimator": type(estimator).__name__,
         "training": {k: _plain(v) for k, v in estimator.get_params().items()},

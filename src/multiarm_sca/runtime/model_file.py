@@ -41,6 +41,8 @@ import numpy as np
 
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.scene.distances import check_pairs, no_pairs
+from multiarm_sca.scene.errors import SceneError
+from multiarm_sca.scene.scene import Scene
 
 FORMAT = "multiarm-sca-gamma"
 FORMAT_VERSION = 2
@@ -322,3 +324,24 @@ def read_model_file(path: str | Path) -> ModelFile:
     except (OSError, zipfile.BadZipFile, EOFError) as exc:
         raise ModelFormatError(path, f"not a readable .npz archive: {exc}") from None
     return parse_arrays(arrays, path)
+
+
+def scene_of_model(model: ModelFile, path: str | Path) -> Scene:
+    """The scene a model file was trained for, from its metadata: a built-in by name, else its
+    scene file or recorded spec (:func:`multiarm_sca.scene.record.scene_from_record`).
+
+    Raises:
+        ModelFormatError: the scene cannot be found or changed since (fingerprint differs).
+    """
+    from multiarm_sca.scene.record import scene_from_record
+
+    meta = model.metadata
+    try:
+        return scene_from_record(
+            meta.get("scene", "panda-pair"),
+            meta.get("scene_record"),
+            model.scene_fingerprint,
+            f"model {path}",
+        )
+    except SceneError as exc:
+        raise ModelFormatError(path, str(exc)) from None

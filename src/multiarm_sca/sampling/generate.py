@@ -28,6 +28,7 @@ from multiarm_sca.sampling.store import (
     package_versions,
 )
 from multiarm_sca.scene import Scene, SceneSpec
+from multiarm_sca.scene.record import scene_record
 
 #: largest default chunk [rows]
 DEFAULT_CHUNK_SIZE = 50_000
@@ -161,6 +162,7 @@ def dataset_attributes(
     return {
         "scene": scene.name,
         "scene_fingerprint": scene.fingerprint,
+        "scene_record": scene_record(scene),
         "sampler": sampler.name,
         "sampler_settings": sampler.settings(),
         "seed": int(seed),

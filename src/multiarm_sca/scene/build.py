@@ -12,7 +12,7 @@ import pinocchio as pin
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.joints import JointOrder
 from multiarm_sca.scene.spec import SceneSpec
-from multiarm_sca.scene.urdf import SEP, merge_urdfs, prefixed
+from multiarm_sca.scene.urdf import SEP, MergedUrdf, merge_urdfs, prefixed
 
 
 @dataclass(frozen=True)
@@ -46,6 +46,7 @@ class BuiltModel:
         xml: the merged URDF.
         meshes: the mesh files of each robot.
         roots: the root link of each robot.
+        urdf_hashes: SHA-256 of each robot's URDF (of its expansion for ``.xacro``).
         fixed_values: value of every locked 1-DoF joint (prefixed name) [rad or m].
         arms: the arms in scene order.
         joint_names: ``arm/joint`` names of q.
@@ -59,6 +60,7 @@ class BuiltModel:
     xml: str
     meshes: dict[str, list[Path]]
     roots: dict[str, str]
+    urdf_hashes: dict[str, str]
     fixed_values: dict[str, float]
     arms: list[Arm]
     joint_names: list[str]
@@ -76,14 +78,12 @@ def build_model(spec: SceneSpec) -> BuiltModel:
         SceneError: Pinocchio cannot build the merged model, or an arm, joint or fixed value
             of the spec does not fit it.
     """
-    xml, meshes, roots = merge_urdfs(spec)
-    try:
-        full = pin.buildModelFromXML(xml)
-        geom_full = pin.buildGeomFromUrdfString(full, xml, pin.GeometryType.COLLISION)
-    except (RuntimeError, ValueError) as exc:
-        raise SceneError(f"Pinocchio cannot build scene '{spec.name}': {exc}") from None
+    merged = merge_urdfs(spec)
+    xml, meshes, roots = merged.xml, merged.meshes, merged.roots
+    full, geom_full = _build_pinocchio(spec, merged)
     active = _active_joints(spec, full)
-    lock, q_ref = _locked_joints(spec, full, active)
+    _check_mimic(spec, merged, active)
+    lock, q_ref = _locked_joints(spec, full, active, merged.mimic)
     fixed_values = {
         full.names[j]: float(q_ref[full.joints[j].idx_q]) for j in lock if full.joints[j].nq == 1
     }
@@ -122,6 +122,7 @@ def build_model(spec: SceneSpec) -> BuiltModel:
         xml=xml,
         meshes=meshes,
         roots=roots,
+        urdf_hashes=merged.urdf_hashes,
         fixed_values=fixed_values,
         arms=arms,
         joint_names=joint_names,
@@ -131,6 +132,58 @@ def build_model(spec: SceneSpec) -> BuiltModel:
         velocity=velocity,
         joint_arm=_joint_arms(spec, model),
     )
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _build_pinocchio(spec: SceneSpec, merged: MergedUrdf) -> tuple[pin.Model, pin.GeometryModel]:
+    """The full model and collision geometry of the merged URDF; on failure, one line naming
+    the robot file (and the mesh) Pinocchio or the mesh loader refused."""
+    try:
+        full = pin.buildModelFromXML(merged.xml)
+    except (RuntimeError, ValueError) as exc:
+        raise SceneError(
+            f"Pinocchio cannot build scene '{spec.name}' "
+            f"({', '.join(str(r.urdf) for r in spec.robots)}): {_one_line(exc)}"
+        ) from None
+    try:
+        geom = pin.buildGeomFromUrdfString(full, merged.xml, pin.GeometryType.COLLISION)
+    except (RuntimeError, ValueError) as exc:
+        import coal
+
+        for robot in spec.robots:
+            for path in merged.meshes[robot.name]:
+                try:
+                    coal.MeshLoader().load(str(path), np.ones(3))
+                except (RuntimeError, ValueError) as mesh_exc:
+                    raise SceneError(
+                        f"{robot.urdf}: cannot load mesh {path}: {_one_line(mesh_exc)}"
+                    ) from None
+        raise SceneError(
+            f"Pinocchio cannot build the collision geometry of scene '{spec.name}': "
+            f"{_one_line(exc)}"
+        ) from None
+    return full, geom
+
+
+def _check_mimic(spec: SceneSpec, merged: MergedUrdf, active: list[str]) -> None:
+    """A mimic joint follows another joint: it cannot be active, nor mimic an active one (the
+    locked model would not follow it)."""
+    urdf = {r.name: r.urdf for r in spec.robots}
+    for joint, (source, _, _) in merged.mimic.items():
+        robot, name = joint.split(SEP, 1)
+        if joint in active:
+            raise SceneError(
+                f"{urdf[robot]}: joint '{name}' mimics '{source.split(SEP, 1)[1]}' and cannot "
+                "be an active joint of an arm"
+            )
+        if source in active:
+            raise SceneError(
+                f"{urdf[robot]}: joint '{name}' mimics the active joint "
+                f"'{source.split(SEP, 1)[1]}'; list only unmimicked joints as active"
+            )
 
 
 def _active_joints(spec: SceneSpec, full: pin.Model) -> list[str]:
@@ -158,10 +211,14 @@ def _active_joints(spec: SceneSpec, full: pin.Model) -> list[str]:
 
 
 def _locked_joints(
-    spec: SceneSpec, full: pin.Model, active: list[str]
+    spec: SceneSpec,
+    full: pin.Model,
+    active: list[str],
+    mimic: dict[str, tuple[str, float, float]] | None = None,
 ) -> tuple[list[int], np.ndarray]:
     """The joint ids to lock and the configuration they are locked at (the spec's fixed
-    values, clipped to the limits; 0 by default)."""
+    values, clipped to the limits; 0 by default; a mimic joint without a fixed value follows
+    its source: multiplier × value + offset)."""
     q_ref = pin.neutral(full)
     fixed_values: dict[str, float] = {}
     for robot in spec.robots:
@@ -174,6 +231,9 @@ def _locked_joints(
             if pj in active:
                 raise SceneError(f"scene '{spec.name}': joint '{jname}' is active and fixed")
             fixed_values[pj] = value
+    for joint, (source, multiplier, offset) in (mimic or {}).items():
+        if joint not in fixed_values and full.existJointName(joint):
+            fixed_values[joint] = multiplier * fixed_values.get(source, 0.0) + offset
     lock = []
     for jid in range(1, full.njoints):
         jname = full.names[jid]

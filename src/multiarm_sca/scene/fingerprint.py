@@ -28,12 +28,15 @@ def scene_fingerprint(
     fixed_values: dict[str, float],
     geom_model: pin.GeometryModel,
     pairs: Sequence[tuple[int, int]],
+    urdf_hashes: dict[str, str] | None = None,
 ) -> str:
-    """The fingerprint of a built scene (see the module docstring)."""
+    """The fingerprint of a built scene (see the module docstring); ``urdf_hashes`` gives the
+    SHA-256 of each robot's URDF (of its expansion for ``.xacro``; default: of the file)."""
+    hashes = urdf_hashes or {}
     robots = [
         {
             "name": r.name,
-            "urdf": _sha256_file(r.urdf),
+            "urdf": hashes.get(r.name) or _sha256_file(r.urdf),
             "meshes": sorted(_sha256_file(p) for p in meshes[r.name]),
             "xyz": [round(v, 12) for v in r.xyz],
             "rpy": [round(v, 12) for v in r.rpy],

@@ -97,7 +97,13 @@ class Scene:
         self.n_points = self.key_points.n_points
         self.n_features = 3 * self.n_points
         self.fingerprint = scene_fingerprint(
-            spec, built.meshes, self.arms, self.fixed_values, self.geom_model, self.collision_pairs
+            spec,
+            built.meshes,
+            self.arms,
+            self.fixed_values,
+            self.geom_model,
+            self.collision_pairs,
+            built.urdf_hashes,
         )
 
     def _with_key_point_frames(self, arm: Arm) -> Arm:

@@ -16,6 +16,7 @@ A scene file is TOML::
     xyz = [0.0, 0.0, 0.0]                           # [m] base placement in the world
     rpy = [0.0, 0.0, 0.0]                           # [rad] roll pitch yaw
     fixed = { panda_finger_joint1 = 0.0 }           # values of inactive joints (default 0)
+    xacro_args = { arm_id = "fr3" }                 # optional; arguments of a .xacro file
 
     [[arms]]
     name = "left"
@@ -47,6 +48,7 @@ class RobotSpec:
     xyz: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)
     fixed: dict[str, float] = field(default_factory=dict)
+    xacro_args: dict[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -112,7 +114,11 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
     robots = []
     for i, r in enumerate(robots_raw):
         what = f"{source}: robots[{i}]"
+        if not isinstance(r, dict):
+            raise SceneError(f"{what} must be a table")
         rname = _require(r, "name", what)
+        if not rname or "/" in rname:
+            raise SceneError(f"{what}: 'name' must be non-empty and without '/', got {rname!r}")
         urdf = resolve_path(_require(r, "urdf", what), base_dir)
         srdf = resolve_path(r["srdf"], base_dir) if r.get("srdf") else None
         fixed = r.get("fixed", {})
@@ -120,6 +126,11 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
             isinstance(v, int | float) for v in fixed.values()
         ):
             raise SceneError(f"{what}: 'fixed' must map joint names to numbers")
+        xacro_args = r.get("xacro_args", {})
+        if not isinstance(xacro_args, dict) or not all(
+            isinstance(v, str | int | float | bool) for v in xacro_args.values()
+        ):
+            raise SceneError(f"{what}: 'xacro_args' must map argument names to values")
         robots.append(
             RobotSpec(
                 name=rname,
@@ -128,6 +139,10 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
                 xyz=_vec3(r.get("xyz"), f"{what}.xyz"),
                 rpy=_vec3(r.get("rpy"), f"{what}.rpy"),
                 fixed={k: float(v) for k, v in fixed.items()},
+                xacro_args={
+                    k: (str(v).lower() if isinstance(v, bool) else str(v))
+                    for k, v in xacro_args.items()
+                },
             )
         )
     names = [r.name for r in robots]
@@ -136,7 +151,11 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
     arms = []
     for i, a in enumerate(arms_raw):
         what = f"{source}: arms[{i}]"
+        if not isinstance(a, dict):
+            raise SceneError(f"{what} must be a table")
         aname = _require(a, "name", what)
+        if not aname or "/" in aname:
+            raise SceneError(f"{what}: 'name' must be non-empty and without '/', got {aname!r}")
         robot = a.get("robot", aname if len(robots) > 1 else robots[0].name)
         if robot not in names:
             raise SceneError(f"{what}: unknown robot '{robot}' (robots: {', '.join(names)})")

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
 import xml.etree.ElementTree as ET
+from dataclasses import dataclass
 from pathlib import Path
 
 from multiarm_sca.scene.errors import SceneError
@@ -18,64 +20,200 @@ def prefixed(robot: str, name: str) -> str:
     return f"{robot}{SEP}{name}"
 
 
-def _name(el: ET.Element | None, attr: str, where: Path) -> str:
+#: mesh formats the collision loader (assimp, through coal) reads
+MESH_FORMATS = (".stl", ".dae", ".obj", ".ply")
+#: URDF joint types
+JOINT_TYPES = ("revolute", "continuous", "prismatic", "fixed", "floating", "planar")
+
+
+def _name(el: ET.Element | None, attr: str, where: Path, element: str = "element") -> str:
     value = el.get(attr) if el is not None else None
     if not value:
-        raise SceneError(f"{where}: malformed URDF element (missing '{attr}')")
+        raise SceneError(f"{where}: malformed URDF {element} (missing '{attr}')")
     return value
 
 
-def _parse(path: Path) -> ET.Element:
+def _one_line(text: str) -> str:
+    return " ".join(str(text).split())
+
+
+def expand_xacro(path: Path, args: dict[str, str]) -> str:
+    """The URDF XML a ``.xacro`` file expands to with the given arguments (``xacro`` package).
+
+    Raises:
+        SceneError: the package is missing or the expansion fails (one line naming the file).
+    """
+    try:
+        import xacro  # type: ignore[import-untyped]
+    except ImportError:
+        raise SceneError(
+            f"{path}: reading .xacro files needs the 'xacro' package (pip install xacro)"
+        ) from None
+    try:
+        doc = xacro.process_file(str(path), mappings=dict(args))
+    except (Exception, SystemExit) as exc:  # xacro raises its own XacroException, or exits
+        raise SceneError(f"{path}: xacro failed: {_one_line(exc) or type(exc).__name__}") from None
+    return str(doc.toxml())
+
+
+def read_urdf(path: Path, xacro_args: dict[str, str] | None = None) -> tuple[ET.Element, str]:
+    """The root element of a URDF (``.xacro`` files are expanded first) and the SHA-256 that
+    identifies it: of the file itself, or of its expansion for a ``.xacro`` file.
+
+    Raises:
+        SceneError: the file is missing, is not XML, or is not a ``<robot>``.
+    """
     if not path.is_file():
         raise SceneError(f"URDF not found: {path}")
     try:
-        return ET.parse(path).getroot()
+        if path.suffix == ".xacro":
+            text = expand_xacro(path, xacro_args or {})
+            digest = hashlib.sha256(text.encode()).hexdigest()
+            root = ET.fromstring(text)
+        else:
+            data = path.read_bytes()
+            digest = hashlib.sha256(data).hexdigest()
+            root = ET.fromstring(data)
     except ET.ParseError as exc:
         raise SceneError(f"invalid URDF XML in {path}: {exc}") from None
+    if root.tag != "robot":
+        raise SceneError(f"{path}: not a URDF (root element <{root.tag}>, expected <robot>)")
+    return root, digest
 
 
-def merge_urdfs(spec: SceneSpec) -> tuple[str, dict[str, list[Path]], dict[str, str]]:
+def _check_structure(root: ET.Element, where: Path) -> tuple[list[ET.Element], list[ET.Element], str]:
+    """The links and joints of one URDF, checked (unique names, known types, parents and
+    children and mimicked joints that exist, one tree), and its root link."""
+    links = root.findall("link")
+    joints = root.findall("joint")
+    link_names = [_name(lk, "name", where, "<link>") for lk in links]
+    joint_names = [_name(jt, "name", where, "<joint>") for jt in joints]
+    for kind, names in (("link", link_names), ("joint", joint_names)):
+        seen: set[str] = set()
+        for n in names:
+            if n in seen:
+                raise SceneError(f"{where}: duplicate {kind} name '{n}'")
+            seen.add(n)
+    known = set(link_names)
+    children: set[str] = set()
+    for jt, jname in zip(joints, joint_names, strict=True):
+        jtype = jt.get("type")
+        if jtype not in JOINT_TYPES:
+            raise SceneError(f"{where}: joint '{jname}' has unknown type {jtype!r}")
+        for tag in ("parent", "child"):
+            link = _name(jt.find(tag), "link", where, f"<{tag}> of joint '{jname}'")
+            if link not in known:
+                raise SceneError(f"{where}: joint '{jname}' names unknown {tag} link '{link}'")
+        child = _name(jt.find("child"), "link", where)
+        if child in children:
+            raise SceneError(f"{where}: link '{child}' is the child of two joints")
+        children.add(child)
+        mimic = jt.find("mimic")
+        if mimic is not None:
+            src = _name(mimic, "joint", where, f"<mimic> of joint '{jname}'")
+            if src not in joint_names:
+                raise SceneError(f"{where}: joint '{jname}' mimics unknown joint '{src}'")
+    if not links:
+        raise SceneError(f"{where}: URDF has no <link>")
+    roots = [n for n in link_names if n not in children]
+    if len(roots) != 1:
+        raise SceneError(f"{where}: expected one root link, found {roots}")
+    return links, joints, roots[0]
+
+
+@dataclass(frozen=True)
+class MergedUrdf:
+    """The URDF that holds every robot of a scene.
+
+    Attributes:
+        xml: its text.
+        meshes: the mesh files of each robot.
+        roots: the root link of each robot (prefixed).
+        urdf_hashes: SHA-256 of each robot's URDF (of the expansion for ``.xacro``).
+        mimic: for each mimic joint (prefixed): (mimicked joint (prefixed), multiplier, offset).
+    """
+
+    xml: str
+    meshes: dict[str, list[Path]]
+    roots: dict[str, str]
+    urdf_hashes: dict[str, str]
+    mimic: dict[str, tuple[str, float, float]]
+
+
+def _mount_joint_name(robot: str, taken: set[str]) -> str:
+    """``<robot>/world_joint``, or, if the robot already has a joint of that name (every UR
+    URDF of example-robot-data does), ``<robot>/world_joint_1`` etc."""
+    name, k = prefixed(robot, "world_joint"), 0
+    while name in taken:
+        k += 1
+        name = prefixed(robot, f"world_joint_{k}")
+    return name
+
+
+def _float_attr(el: ET.Element, attr: str, default: float, where: Path, what: str) -> float:
+    raw = el.get(attr)
+    if raw is None:
+        return default
+    try:
+        value = float(raw)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value):
+        raise SceneError(f"{where}: {what} has a non-numeric {attr} {raw!r}")
+    return value
+
+
+def merge_urdfs(spec: SceneSpec) -> MergedUrdf:
     """Build the XML of one URDF holding every robot of ``spec``.
 
     Visual elements are dropped (only collision geometry is used). Every link and joint name
-    is prefixed with ``<robot>/``; each robot's root link hangs from a common ``world`` link by a
-    fixed joint at its placement.
+    is prefixed with ``<robot>/``; each robot's root link (whatever its name: ``world``,
+    ``base``...) hangs from a common ``world`` link by a fixed joint at its placement. Mesh
+    paths are made absolute.
 
-    Returns:
-        (xml, meshes per robot, root link per robot (prefixed)).
+    Raises:
+        SceneError: one line naming the file and the element at fault.
     """
     out = ET.Element("robot", {"name": spec.name})
     ET.SubElement(out, "link", {"name": WORLD})
     meshes: dict[str, list[Path]] = {}
     roots: dict[str, str] = {}
+    hashes: dict[str, str] = {}
+    mimics: dict[str, tuple[str, float, float]] = {}
     for robot in spec.robots:
-        root = _parse(robot.urdf)
+        root, hashes[robot.name] = read_urdf(robot.urdf, robot.xacro_args)
         base_dir = robot.urdf.parent
-        links = root.findall("link")
-        joints = root.findall("joint")
-        children = {_name(j.find("child"), "link", robot.urdf) for j in joints}
-        root_links = [_name(lk, "name", robot.urdf) for lk in links]
-        root_links = [name for name in root_links if name not in children]
-        if len(root_links) != 1:
-            raise SceneError(f"{robot.urdf}: expected one root link, found {root_links}")
-        roots[robot.name] = prefixed(robot.name, root_links[0])
+        links, joints, root_link = _check_structure(root, robot.urdf)
+        roots[robot.name] = prefixed(robot.name, root_link)
         found: list[Path] = []
         for lk in links:
-            new = ET.SubElement(
-                out, "link", {"name": prefixed(robot.name, _name(lk, "name", robot.urdf))}
-            )
+            lname = _name(lk, "name", robot.urdf)
+            new = ET.SubElement(out, "link", {"name": prefixed(robot.name, lname)})
             for child in lk:
                 if child.tag == "visual":
                     continue
                 new.append(child)
             for mesh in new.iter("mesh"):
-                path = resolve_path(mesh.get("filename", ""), base_dir)
+                filename = mesh.get("filename", "")
+                if not filename:
+                    raise SceneError(f"{robot.urdf}: link '{lname}' has a <mesh> without filename")
+                path = resolve_path(filename, base_dir)
                 if not path.is_file():
-                    raise SceneError(f"mesh not found: {path} (referenced by {robot.urdf})")
+                    raise SceneError(
+                        f"{robot.urdf}: link '{lname}': mesh not found: {path}"
+                    )
+                if path.suffix.lower() not in MESH_FORMATS:
+                    raise SceneError(
+                        f"{robot.urdf}: mesh of link '{lname}' has an unsupported format "
+                        f"{path.suffix!r} (supported: {', '.join(MESH_FORMATS)})"
+                    )
                 mesh.set("filename", str(path))
                 found.append(path)
+        taken = set()
         for jt in joints:
-            jt.set("name", prefixed(robot.name, _name(jt, "name", robot.urdf)))
+            jname = _name(jt, "name", robot.urdf)
+            jt.set("name", prefixed(robot.name, jname))
+            taken.add(jt.get("name"))
             for tag in ("parent", "child"):
                 el = jt.find(tag)
                 link = _name(el, "link", robot.urdf)
@@ -83,10 +221,17 @@ def merge_urdfs(spec: SceneSpec) -> tuple[str, dict[str, list[Path]], dict[str, 
                 el.set("link", prefixed(robot.name, link))
             mimic = jt.find("mimic")
             if mimic is not None:
-                mimic.set("joint", prefixed(robot.name, _name(mimic, "joint", robot.urdf)))
+                src = prefixed(robot.name, _name(mimic, "joint", robot.urdf))
+                mimic.set("joint", src)
+                what = f"<mimic> of joint '{jname}'"
+                mimics[prefixed(robot.name, jname)] = (
+                    src,
+                    _float_attr(mimic, "multiplier", 1.0, robot.urdf, what),
+                    _float_attr(mimic, "offset", 0.0, robot.urdf, what),
+                )
             out.append(jt)
         fix = ET.SubElement(
-            out, "joint", {"name": prefixed(robot.name, "world_joint"), "type": "fixed"}
+            out, "joint", {"name": _mount_joint_name(robot.name, taken), "type": "fixed"}
         )
         ET.SubElement(fix, "parent", {"link": WORLD})
         ET.SubElement(fix, "child", {"link": roots[robot.name]})
@@ -99,7 +244,13 @@ def merge_urdfs(spec: SceneSpec) -> tuple[str, dict[str, list[Path]], dict[str, 
             },
         )
         meshes[robot.name] = sorted(set(found))
-    return ET.tostring(out, encoding="unicode"), meshes, roots
+    return MergedUrdf(
+        xml=ET.tostring(out, encoding="unicode"),
+        meshes=meshes,
+        roots=roots,
+        urdf_hashes=hashes,
+        mimic=mimics,
+    )
 
 
 def srdf_disabled_pairs(path: Path, robot: str) -> set[frozenset[str]]:

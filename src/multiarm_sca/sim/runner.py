@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from multiarm_sca.sim.episode import EpisodeRecord, EpisodeSettings, run_episode
+from multiarm_sca.scene import Scene
 from multiarm_sca.sim.errors import SimulationError
 from multiarm_sca.sim.scenarios import DURATION, ScenarioBuilder
 
@@ -23,13 +24,14 @@ class RunSettings(EpisodeSettings):
     """What every episode of a run shares: the :class:`EpisodeSettings`, and
 
     Attributes:
-        scene: scene name or TOML path.
+        scene: scene name or TOML path, or the scene itself (it travels to workers as its
+            spec).
         models: Γ model files, one per arm pair (may be empty only with ``sca=False``).
         duration: episode time limit [s].
         controller_options: settings of the controller (fields of ``ControllerSettings``).
     """
 
-    scene: str
+    scene: str | Scene
     models: tuple[str, ...] = ()
     duration: float = DURATION
     controller_options: dict = field(default_factory=dict)
@@ -57,7 +59,7 @@ def _run_chunk(
 ) -> list[tuple[dict, EpisodeRecord | None]]:
     from multiarm_sca.scene import load_scene
 
-    scene = load_scene(settings.scene)
+    scene = settings.scene if isinstance(settings.scene, Scene) else load_scene(settings.scene)
     models = load_models(scene, settings.models)
     builder = ScenarioBuilder(scene, duration=settings.duration)
     ctrls: dict[bool, object] = {}
