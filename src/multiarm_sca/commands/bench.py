@@ -57,8 +57,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     from multiarm_sca.bench import benchmark_models, format_report, machine_note
     from multiarm_sca.runtime import GammaModel, read_model_file
-    from multiarm_sca.runtime.model_file import scene_of_model
     from multiarm_sca.runtime.errors import ControllerError
+    from multiarm_sca.runtime.model_file import scene_of_model
     from multiarm_sca.scene import load_scene
 
     if args.steps < 100:

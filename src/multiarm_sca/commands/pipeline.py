@@ -178,50 +178,87 @@ def run(args) -> int:
             raise SimulationError(f"pipeline step '{step.name}' failed (exit {step.rc})")
         return step
 
-    # ---- data
-    train = out / "datasets" / "train.zarr"
-    why = "no shared dataset"
-    if preset.shared_train:
-        why = _matches(Path(preset.shared_train), scene, preset.train_n, "balanced")
-        if why:
-            print(f"not reusing {preset.shared_train}: {why}")
-    if preset.shared_train and not why:
-        train = Path(preset.shared_train)
-        steps.append(StepRecord("dataset (train)", [], note=f"reused {train}"))
-    else:
-        n = preset.train_n
-        do(_dataset_step("dataset (train)", args.scene, "balanced", n, args.seed, train))
-    tests: dict[str, Path] = {}
-    for kind, n in preset.test_n.items():
-        shared = preset.shared_tests.get(kind)
-        if shared and not _matches(Path(shared), scene, None, kind):
-            tests[kind] = Path(shared)
-            steps.append(StepRecord(f"dataset (test {kind})", [], note=f"reused {shared}"))
-            continue
-        tests[kind] = out / "datasets" / f"test-{kind}.zarr"
-        name = f"dataset (test {kind})"
-        do(_dataset_step(name, args.scene, kind, n, TEST_SEEDS[kind], tests[kind]))
-    # ---- model
-    model = out / "models" / f"{args.preset}-b{preset.budget}.npz"
-    train_argv = ["train", "--dataset", str(train), "--budget", str(preset.budget)]
-    train_argv += ["--out", str(model), "--jobs", str(jobs), "--seed", str(args.seed), "--quiet"]
-    do(StepRecord("train", train_argv))
-    ev = ["evaluate", "--model", str(model)]
-    for path in tests.values():
-        ev += ["--dataset", str(path)]
-    ev += ["--plots", str(out / "evaluate"), "--json", str(out / "evaluate.json")]
-    do(StepRecord("evaluate", ev))
+    # ---- data and models: one per arm pair that can touch (all of them for two arms)
+    from multiarm_sca.scene.reach import reachable_pairs
+
+    pairs = reachable_pairs(scene)
+    for a, b in scene.arm_pairs:
+        if (a, b) not in pairs:
+            note = f"skipped: arms {scene.arms[a].name} and {scene.arms[b].name} cannot touch"
+            print(f"pair {scene.arms[a].name},{scene.arms[b].name} {note}")
+            steps.append(
+                StepRecord(f"pair {scene.arms[a].name}-{scene.arms[b].name}", [], note=note)
+            )
+    if not pairs:
+        raise SimulationError(f"scene '{scene.name}': no two arms can touch; nothing to learn")
+    models = []
+    for a, b in pairs:
+        tag = "" if len(scene.arms) == 2 else f"{scene.arms[a].name}-{scene.arms[b].name}"
+        pair_arg = [] if not tag else ["--pair", f"{scene.arms[a].name},{scene.arms[b].name}"]
+        models.append(_pair_steps(args, preset, scene, out, tag, pair_arg, jobs, do, steps))
     # ---- closed loop and latency
-    sim = ["simulate", "--scene", args.scene, "--model", str(model), "--scenario", "all"]
+    sim = ["simulate", "--scene", args.scene, "--scenario", "all"]
+    for model in models:
+        sim += ["--model", str(model)]
     sim += ["--episodes", str(preset.episodes), "--duration", str(preset.duration)]
     sim += ["--compare", "--jobs", str(jobs)]
     sim += ["--plot", str(out / "plots"), "--json", str(out / "closed_loop.json"), "--markdown"]
     do(StepRecord("simulate", sim))
-    bench = ["bench", "--model", str(model), "--json", str(out / "bench.json")]
+    bench = ["bench", "--model", str(models[0]), "--json", str(out / "bench.json")]
     do(StepRecord("bench", bench + preset.bench_args))
     path = _write_report(out, args, preset, steps, time.perf_counter() - t_start)
     print(f"\npipeline finished in {time.perf_counter() - t_start:.1f} s; report {path}")
     return 0
+
+
+def _pair_steps(
+    args, preset: Preset, scene, out: Path, tag: str, pair_arg, jobs, do, steps
+) -> Path:
+    """Training set, test sets, model and evaluation of one arm pair (``tag`` names it in
+    file and step names; empty for a two-arm scene); returns the model path."""
+    suffix = f" {tag}" if tag else ""
+    folder = out / "datasets" / tag if tag else out / "datasets"
+    folder.mkdir(parents=True, exist_ok=True)
+    train = folder / "train.zarr"
+    why = "no shared dataset"
+    if preset.shared_train and not tag:
+        why = _matches(Path(preset.shared_train), scene, preset.train_n, "balanced")
+        if why:
+            print(f"not reusing {preset.shared_train}: {why}")
+    if preset.shared_train and not tag and not why:
+        train = Path(preset.shared_train)
+        steps.append(StepRecord("dataset (train)", [], note=f"reused {train}"))
+    else:
+        step = _dataset_step(
+            f"dataset (train{suffix})", args.scene, "balanced", preset.train_n, args.seed, train
+        )
+        step.argv += pair_arg
+        do(step)
+    tests: dict[str, Path] = {}
+    for kind, n in preset.test_n.items():
+        shared = preset.shared_tests.get(kind)
+        if shared and not tag and not _matches(Path(shared), scene, None, kind):
+            tests[kind] = Path(shared)
+            steps.append(StepRecord(f"dataset (test {kind})", [], note=f"reused {shared}"))
+            continue
+        tests[kind] = folder / f"test-{kind}.zarr"
+        step = _dataset_step(
+            f"dataset (test {kind}{suffix})", args.scene, kind, n, TEST_SEEDS[kind], tests[kind]
+        )
+        step.argv += pair_arg
+        do(step)
+    name = f"{args.preset}-b{preset.budget}" + (f"-{tag}" if tag else "")
+    model = out / "models" / f"{name}.npz"
+    train_argv = ["train", "--dataset", str(train), "--budget", str(preset.budget)]
+    train_argv += ["--out", str(model), "--jobs", str(jobs), "--seed", str(args.seed), "--quiet"]
+    do(StepRecord(f"train{suffix}", train_argv))
+    ev = ["evaluate", "--model", str(model)]
+    for path in tests.values():
+        ev += ["--dataset", str(path)]
+    ev_name = f"evaluate-{tag}" if tag else "evaluate"
+    ev += ["--plots", str(out / ev_name), "--json", str(out / f"{ev_name}.json")]
+    do(StepRecord(f"evaluate{suffix}", ev))
+    return model
 
 
 def _write_report(out: Path, args, preset: Preset, steps: list[StepRecord], total: float) -> Path:
@@ -248,10 +285,11 @@ def _write_report(out: Path, args, preset: Preset, steps: list[StepRecord], tota
             lines.append(s.output.strip())
             plots = sorted((out / "plots").glob("*.png"))
             lines += [""] + [f"![{p.stem}](plots/{p.name})" for p in plots]
-        elif s.name == "evaluate":
+        elif s.name.startswith("evaluate"):
+            folder = "evaluate" + s.name[len("evaluate") :].replace(" ", "-")
             lines += ["```", s.output.strip(), "```"]
-            plots = sorted((out / "evaluate").glob("*.png"))
-            lines += [""] + [f"![{p.stem}](evaluate/{p.name})" for p in plots]
+            plots = sorted((out / folder).glob("*.png"))
+            lines += [""] + [f"![{p.stem}]({folder}/{p.name})" for p in plots]
         else:
             lines += ["```", s.output.strip(), "```"]
     path = out / "report.md"

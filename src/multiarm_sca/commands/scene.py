@@ -18,6 +18,29 @@ def register(sub: argparse._SubParsersAction) -> None:
     show.set_defaults(func=_show)
     lst = ssub.add_parser("list", help="list the built-in scenes")
     lst.set_defaults(func=_list)
+    init = ssub.add_parser(
+        "init",
+        help="write a scene TOML from one or more URDFs (arms detected; place the bases)",
+        description="Write a scene TOML from URDF (or .xacro) files: one robot per file, one "
+        "arm per serial chain found (several for a dual-arm URDF), with joints, task frame and "
+        "key-point frames proposed, and bases 1 m apart along x as placeholders. Edit the "
+        "placements (xyz, rpy), then check it with `multiarm-sca scene show FILE`.",
+    )
+    init.add_argument("urdf", nargs="+", metavar="URDF", help="URDF or .xacro file, or erd:PATH")
+    init.add_argument("--out", required=True, help="scene TOML to write (not overwritten)")
+    init.add_argument("--name", help="scene name (default: the output file's stem)")
+    init.add_argument(
+        "--spacing", type=float, default=1.0, help="base spacing along x [m] (default 1.0)"
+    )
+    init.add_argument(
+        "--xacro-arg",
+        action="append",
+        default=[],
+        metavar="NAME:=VALUE",
+        help="argument of the .xacro files (repeatable)",
+    )
+    init.add_argument("--force", action="store_true", help="overwrite --out if it exists")
+    init.set_defaults(func=_init)
 
 
 def _show(args: argparse.Namespace) -> int:
@@ -32,4 +55,28 @@ def _list(args: argparse.Namespace) -> int:
 
     for name in builtin_scenes():
         print(name)
+    return 0
+
+
+def _init(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from multiarm_sca.scene import SceneError
+    from multiarm_sca.scene.init import init_scene
+    from multiarm_sca.scene.paths import resolve_path
+
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise SceneError(f"{out} exists; pass --force to overwrite it")
+    xacro_args = {}
+    for item in args.xacro_arg:
+        name, sep, value = item.partition(":=")
+        if not sep or not name:
+            raise SceneError(f"--xacro-arg must be NAME:=VALUE, got {item!r}")
+        xacro_args[name] = value
+    urdfs = [resolve_path(u, Path.cwd()) for u in args.urdf]
+    text = init_scene(urdfs, args.name or out.stem, args.spacing, xacro_args)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(f"wrote {out}: place the bases (xyz, rpy), then `multiarm-sca scene show {out}`")
     return 0

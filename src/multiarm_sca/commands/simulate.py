@@ -25,8 +25,7 @@ def register(subparsers) -> None:
     p.add_argument(
         "--scene",
         default=None,
-        help="built-in scene name or TOML path (default: the first model's scene, else "
-        "panda-pair)",
+        help="built-in scene name or TOML path (default: the first model's scene, else panda-pair)",
     )
     p.add_argument(
         "--model",

@@ -18,10 +18,10 @@ import numpy as np
 
 from multiarm_sca.learning.errors import TrainingDataError
 from multiarm_sca.scene import load_scene
-from multiarm_sca.scene.record import scene_from_record
 from multiarm_sca.scene.distances import no_pairs
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.inputs import ModelInput
+from multiarm_sca.scene.record import scene_from_record
 from multiarm_sca.scene.scene import Scene
 
 #: names of the model inputs ψ (``--input``): with the inter-arm distances (default), or not

@@ -105,8 +105,7 @@ def evaluate_models(
 ) -> EvaluationReport:
     """Metrics of each model on each dataset (see the module docstring)."""
     from multiarm_sca.runtime import load_model
-    from multiarm_sca.runtime.model_file import read_model_file
-    from multiarm_sca.runtime.model_file import scene_of_model
+    from multiarm_sca.runtime.model_file import read_model_file, scene_of_model
     from multiarm_sca.scene import load_scene
 
     if scene is None:

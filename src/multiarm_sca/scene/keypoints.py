@@ -52,6 +52,19 @@ class KeyPoints:
         )
 
 
+_FRAME_PREFERENCE = ("BODY", "JOINT", "FIXED_JOINT", "OP_FRAME", "SENSOR")
+
+
+def frame_id(model: pin.Model, name: str) -> int | None:
+    """The id of the frame ``name``; when a link and a joint share that name (URDFs may do
+    this), the link's. None if there is none."""
+    ids = [i for i, f in enumerate(model.frames) if f.name == name]
+    if not ids:
+        return None
+    rank = {t: k for k, t in enumerate(_FRAME_PREFERENCE)}
+    return min(ids, key=lambda i: (rank.get(str(model.frames[i].type).split(".")[-1], 9), i))
+
+
 def support_mask(model: pin.Model, joint_id: int) -> np.ndarray:
     """(nv,) 1 on the velocity indices of the joints that move ``joint_id``, else 0."""
     mask = np.zeros(model.nv)
@@ -79,7 +92,7 @@ def auto_feature_frames(
     for _ in range(2):
         q = rng.uniform(lower, upper)
         pin.framesForwardKinematics(model, data, order.to_pinocchio(q))
-        pos.append([data.oMf[model.getFrameId(n)].translation.copy() for n in names])
+        pos.append([data.oMf[frame_id(model, n)].translation.copy() for n in names])
     p0, p1 = np.asarray(pos[0]), np.asarray(pos[1])
     keep: list[int] = []
     for k in range(len(names)):
@@ -93,11 +106,12 @@ def auto_feature_frames(
 
 
 def _frame_id(model: pin.Model, scene: str, arm: Arm, name: str, what: str) -> int:
-    if not model.existFrame(name):
+    fid = frame_id(model, name)
+    if fid is None:
         raise SceneError(
             f"scene '{scene}': arm '{arm.name}' has no {what} '{name.split(SEP, 1)[1]}'"
         )
-    return int(model.getFrameId(name))
+    return fid
 
 
 def build_key_points(
@@ -114,11 +128,12 @@ def build_key_points(
             fids.append(_frame_id(model, scene, arm, fname, "frame"))
             owners.append(a)
     tids = [_frame_id(model, scene, arm, arm.task_frame, "task frame") for arm in arms]
-    if not model.existFrame(base_frame):
+    base_id = frame_id(model, base_frame)
+    if base_id is None:
         raise SceneError(f"scene '{scene}': no base frame '{base_frame}'")
     data = model.createData()
     pin.framesForwardKinematics(model, data, pin.neutral(model))
-    base = data.oMf[model.getFrameId(base_frame)]
+    base = data.oMf[base_id]
 
     def mask(ids):
         return np.array([support_mask(model, model.frames[f].parentJoint) for f in ids]).reshape(

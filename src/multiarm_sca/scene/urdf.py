@@ -81,7 +81,9 @@ def read_urdf(path: Path, xacro_args: dict[str, str] | None = None) -> tuple[ET.
     return root, digest
 
 
-def _check_structure(root: ET.Element, where: Path) -> tuple[list[ET.Element], list[ET.Element], str]:
+def _check_structure(
+    root: ET.Element, where: Path
+) -> tuple[list[ET.Element], list[ET.Element], str]:
     """The links and joints of one URDF, checked (unique names, known types, parents and
     children and mimicked joints that exist, one tree), and its root link."""
     links = root.findall("link")
@@ -163,6 +165,18 @@ def _float_attr(el: ET.Element, attr: str, default: float, where: Path, what: st
     return value
 
 
+def _as_revolute(joint: ET.Element) -> None:
+    """Make an active continuous joint a revolute one (one coordinate, as q needs): within its
+    ``<limit>`` lower/upper if the URDF gives them, else [−π, π] [rad]."""
+    joint.set("type", "revolute")
+    limit = joint.find("limit")
+    if limit is None:
+        limit = ET.SubElement(joint, "limit", {"effort": "0", "velocity": "0"})
+    if limit.get("lower") is None or limit.get("upper") is None:
+        limit.set("lower", repr(-math.pi))
+        limit.set("upper", repr(math.pi))
+
+
 def merge_urdfs(spec: SceneSpec) -> MergedUrdf:
     """Build the XML of one URDF holding every robot of ``spec``.
 
@@ -199,9 +213,7 @@ def merge_urdfs(spec: SceneSpec) -> MergedUrdf:
                     raise SceneError(f"{robot.urdf}: link '{lname}' has a <mesh> without filename")
                 path = resolve_path(filename, base_dir)
                 if not path.is_file():
-                    raise SceneError(
-                        f"{robot.urdf}: link '{lname}': mesh not found: {path}"
-                    )
+                    raise SceneError(f"{robot.urdf}: link '{lname}': mesh not found: {path}")
                 if path.suffix.lower() not in MESH_FORMATS:
                     raise SceneError(
                         f"{robot.urdf}: mesh of link '{lname}' has an unsupported format "
@@ -210,8 +222,11 @@ def merge_urdfs(spec: SceneSpec) -> MergedUrdf:
                 mesh.set("filename", str(path))
                 found.append(path)
         taken = set()
+        active = {j for arm in spec.arms if arm.robot == robot.name for j in arm.joints}
         for jt in joints:
             jname = _name(jt, "name", robot.urdf)
+            if jname in active and jt.get("type") == "continuous":
+                _as_revolute(jt)
             jt.set("name", prefixed(robot.name, jname))
             taken.add(jt.get("name"))
             for tag in ("parent", "child"):

@@ -127,6 +127,11 @@ def summarize(rec: EpisodeRecord) -> dict:
     }
 
 
+def _pair_columns(scene: Scene, models) -> list[int]:
+    """The index in ``scene.arm_pairs`` of each model's arm pair."""
+    return [scene.arm_pairs.index(scene.arm_pair(list(m.arms))) for m in models]
+
+
 def run_episode(
     scene: Scene,
     controller,
@@ -168,6 +173,11 @@ def run_episode(
     ct: list[float] = []
     cv: list[list[float]] = []
     pairs = scene.arm_pairs
+    # the column of G each model fills (models need not cover every pair, nor in pair order)
+    model_cols = _pair_columns(scene, models or [])
+    ctrl_cols = _pair_columns(scene, getattr(controller, "models", None) or models or [])
+    if not ctrl_cols:
+        ctrl_cols = list(range(n_pairs))
     stepper = ClosedLoopStepper(scene, controller, dt)
     q = episode.q0.astype(float).copy()
     Q[0] = q
@@ -182,10 +192,10 @@ def run_episode(
         q_next, res, lat[k] = stepper.advance(q, xdot)
         qdot = np.asarray(res.qdot, dtype=float)
         gamma = np.atleast_1d(np.asarray(getattr(res, "gamma", []), dtype=float)).ravel()
-        if gamma.size == n_pairs:
-            G[k] = gamma
+        if gamma.size == len(ctrl_cols):
+            G[k, ctrl_cols] = gamma
         elif models:  # Γ from the features of the FK pass above (same q)
-            G[k] = [m.gamma_from_features(phi) for m in models]
+            G[k, model_cols] = [m.gamma_from_features(phi) for m in models]
         status.append(_status_name(res.status))
         Qd[k] = qdot
         q = Q[k + 1] = q_next

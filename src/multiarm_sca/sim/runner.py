@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from multiarm_sca.sim.episode import EpisodeRecord, EpisodeSettings, run_episode
 from multiarm_sca.scene import Scene
+from multiarm_sca.sim.episode import EpisodeRecord, EpisodeSettings, run_episode
 from multiarm_sca.sim.errors import SimulationError
 from multiarm_sca.sim.scenarios import DURATION, ScenarioBuilder
 
