@@ -14,7 +14,7 @@ from typing import Any
 
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.scene import Scene
-from multiarm_sca.scene.spec import SceneSpec, spec_from_dict
+from multiarm_sca.scene.spec import SceneSpec, read_scene_file, spec_from_dict
 
 RECORD_VERSION = 1
 
@@ -104,7 +104,8 @@ def scene_from_record(
         if not fingerprint or scene.fingerprint == fingerprint:
             return scene
     if source and Path(source).is_file():
-        return checked(load_scene(source), f"its scene file {source}")
+        # read afresh, not from load_scene's cache: the file may have been edited since
+        return checked(Scene(read_scene_file(Path(source))), f"its scene file {source}")
     spec_table = record.get("spec")
     if not isinstance(spec_table, dict):
         raise SceneError(f"{what}: its scene file {source or '?'} is gone and no spec is stored")

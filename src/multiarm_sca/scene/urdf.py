@@ -216,7 +216,7 @@ def merge_urdfs(spec: SceneSpec) -> MergedUrdf:
                     raise SceneError(f"{robot.urdf}: link '{lname}': mesh not found: {path}")
                 if path.suffix.lower() not in MESH_FORMATS:
                     raise SceneError(
-                        f"{robot.urdf}: mesh of link '{lname}' has an unsupported format "
+                        f"{robot.urdf}: link '{lname}': mesh {path.name} has an unsupported format "
                         f"{path.suffix!r} (supported: {', '.join(MESH_FORMATS)})"
                     )
                 mesh.set("filename", str(path))
