@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 
 from multiarm_sca.commands.arguments import arm_pair
 
@@ -23,16 +24,55 @@ Splits: --calibration-fraction and --test-fraction of the rows are held out; the
 """
 
 
-def add_input_argument(p: argparse.ArgumentParser) -> None:
-    """``--input points+distances|points`` (the model input ψ; also used by the benchmarks)."""
-    from multiarm_sca.learning.data import INPUTS
+#: the names of :data:`multiarm_sca.learning.data.INPUTS` (not imported by ``--help``)
+INPUTS = ("points+distances", "points")
 
+
+def add_input_argument(p: argparse.ArgumentParser) -> None:
+    """``--input points+distances|points`` (the model input ψ; also used by the benchmarks).
+    The names are :data:`multiarm_sca.learning.data.INPUTS`, repeated here so that ``--help``
+    does not import the learning layer (tests check that the two agree)."""
     p.add_argument(
         "--input",
         choices=INPUTS,
         default=INPUTS[0],
         help="model input: key points and inter-arm distances (default), or key points only",
     )
+
+
+def generation_command(attrs: dict) -> str:
+    """The ``multiarm-sca dataset generate`` command line that makes the dataset with these
+    attributes (same scene, sampler and settings, n, seed, chunk size, pair, features): the
+    same rows, since chunk k depends only on the seed and k."""
+    import shlex
+
+    argv = ["multiarm-sca", "dataset", "generate", "--scene", str(attrs.get("scene"))]
+    argv += ["--sampler", str(attrs.get("sampler")), "--n", str(attrs.get("n"))]
+    argv += ["--seed", str(attrs.get("seed")), "--chunk-size", str(attrs.get("chunk_size"))]
+    settings = attrs.get("sampler_settings") or {}
+    for key in ("ratio", "tol"):
+        if key in settings:
+            argv += [f"--{key}", repr(settings[key])]
+    pair = attrs.get("arm_pair")
+    if pair:
+        argv += ["--pair", ",".join(str(a) for a in pair)]
+    if attrs.get("features"):
+        argv.append("--features")
+    return shlex.join(argv) + " --out DATASET"
+
+
+def provenance(args: argparse.Namespace, attrs: dict) -> dict:
+    """What made a model, for its metadata: this ``train`` command line and the command, seed
+    and sampler of its dataset."""
+    import shlex
+
+    argv = getattr(args, "argv", None)
+    return {
+        "command": shlex.join(["multiarm-sca", *argv]) if argv is not None else None,
+        "dataset_command": generation_command(attrs),
+        "dataset_n": attrs.get("n"),
+        "dataset_fingerprint": attrs.get("scene_fingerprint"),
+    }
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -89,20 +129,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--jobs", type=int, default=2, help="threads/processes (default 2)")
     p.add_argument("--seed", type=int, default=0, help="seed of splits, subsample, draws")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_train)
 
 
 def _train(args: argparse.Namespace) -> int:
+    from multiarm_sca.errors import UsageError
     from multiarm_sca.learning.data import DataRequest, load_pair_data
-    from multiarm_sca.learning.errors import TrainingDataError
     from multiarm_sca.learning.metrics import format_metrics_table
     from multiarm_sca.learning.workflow import train_pair_model
 
     if args.budget < 1:
-        raise TrainingDataError(f"--budget must be >= 1, got {args.budget}")
+        raise UsageError(f"--budget must be >= 1, got {args.budget}")
     if (args.gamma is not None and args.gamma <= 0) or (args.C is not None and args.C <= 0):
-        raise TrainingDataError("--gamma and --C must be > 0")
+        raise UsageError("--gamma and --C must be > 0")
     request = DataRequest(
         pair=args.pair, max_points=args.max_points, columns=args.input, n_jobs=args.jobs
     )
@@ -125,8 +164,9 @@ def _train(args: argparse.Namespace) -> int:
         test_fraction=args.test_fraction,
         n_jobs=args.jobs,
         seed=args.seed,
-        verbose=0 if args.quiet else 1,
+        verbose=1 if logging.getLogger("multiarm_sca").isEnabledFor(logging.INFO) else 0,
         out=args.out,
+        metadata=provenance(args, data.attrs),
     )
     est = o.estimator
     if o.search is not None:
