@@ -180,9 +180,18 @@ def test_package_paths_from_ros_and_ament(tmp_path, monkeypatch):
 def test_xacro_with_arguments(tmp_path):
     pytest.importorskip("xacro")
     body = arm_urdf().replace('<cylinder radius="0.04"', '<cylinder radius="${radius}"')
-    body = body.replace('<robot name="toy">', '<robot name="toy" xmlns:xacro="http://www.ros.org/wiki/xacro">\n  <xacro:arg name="r" default="0.04"/>\n  <xacro:property name="radius" value="$(arg r)"/>')
+    body = body.replace(
+        '<robot name="toy">',
+        (
+            '<robot name="toy" xmlns:xacro="http://www.ros.org/wiki/xacro">\n'
+            '  <xacro:arg name="r" default="0.04"/>\n'
+            '  <xacro:property name="radius" value="$(arg r)"/>'
+        ),
+    )
     path = write_scene(tmp_path, body, urdf_name="toy.urdf.xacro")
-    text = path.read_text().replace('urdf = "toy.urdf.xacro"', 'urdf = "toy.urdf.xacro"\nxacro_args = { r = 0.06 }', 1)
+    text = path.read_text().replace(
+        'urdf = "toy.urdf.xacro"', 'urdf = "toy.urdf.xacro"\nxacro_args = { r = 0.06 }', 1
+    )
     path.write_text(text)
     scene = Scene(read_scene_file(path))
     radii = sorted(
@@ -192,7 +201,9 @@ def test_xacro_with_arguments(tmp_path):
     )
     assert radii == [0.04, 0.06]  # robot a with r = 0.06, robot b with the default
     bad = tmp_path / "bad.urdf.xacro"
-    bad.write_text('<robot xmlns:xacro="http://www.ros.org/wiki/xacro"><xacro:nope/>${undefined_thing}</robot>')
+    bad.write_text(
+        '<robot xmlns:xacro="http://www.ros.org/wiki/xacro"><xacro:nope/>${undefined_thing}</robot>'
+    )
     path.write_text(text.replace("toy.urdf.xacro", "bad.urdf.xacro"))
     with pytest.raises(SceneError, match=r"bad\.urdf\.xacro: xacro failed") as info:
         Scene(read_scene_file(path))
@@ -208,7 +219,10 @@ MALFORMED = {
         r"toy\.urdf: duplicate link name 'l1'",
     ),
     "unknown parent": (
-        arm_urdf(extra='<joint name="x" type="fixed"><parent link="nope"/><child link="fb2"/></joint><link name="fb2"/>'),
+        arm_urdf(
+            extra='<joint name="x" type="fixed"><parent link="nope"/><child link="fb2"/></joint>'
+            '<link name="fb2"/>'
+        ),
         r"toy\.urdf: joint 'x' names unknown parent link 'nope'",
     ),
     "joint without child": (
@@ -216,11 +230,20 @@ MALFORMED = {
         r"toy\.urdf: malformed URDF <child> of joint 'x' \(missing 'link'\)",
     ),
     "unknown type": (
-        arm_urdf(extra='<joint name="x" type="hinge"><parent link="l1"/><child link="c"/></joint><link name="c"/>'),
+        arm_urdf(
+            extra='<joint name="x" type="hinge"><parent link="l1"/><child link="c"/></joint>'
+            '<link name="c"/>'
+        ),
         r"toy\.urdf: joint 'x' has unknown type 'hinge'",
     ),
-    "two roots": (arm_urdf(extra='<link name="floating_thing"/>'), r"toy\.urdf: expected one root link"),
-    "mesh missing": (arm_urdf(mesh="meshes/nope.stl"), r"toy\.urdf: link 'l3': mesh not found: .*nope\.stl"),
+    "two roots": (
+        arm_urdf(extra='<link name="floating_thing"/>'),
+        r"toy\.urdf: expected one root link",
+    ),
+    "mesh missing": (
+        arm_urdf(mesh="meshes/nope.stl"),
+        r"toy\.urdf: link 'l3': mesh not found: .*nope\.stl",
+    ),
     "mesh format": (arm_urdf(mesh="meshes/cube.step"), r"toy\.urdf: .*link 'l3'.*"),
     "unknown package": (
         arm_urdf(mesh="package://no_such_pkg/m.stl"),
@@ -277,8 +300,14 @@ def test_scene_init_detects_arms(tmp_path):
     scene = load_scene(out)
     assert [a.joints for a in scene.arms] == [
         tuple(f"panda_joint{k}" for k in range(1, 8)),
-        ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
-         "wrist_2_joint", "wrist_3_joint"),
+        (
+            "shoulder_pan_joint",
+            "shoulder_lift_joint",
+            "elbow_joint",
+            "wrist_1_joint",
+            "wrist_2_joint",
+            "wrist_3_joint",
+        ),
     ]
     assert [a.task_frame for a in scene.arms] == ["panda/panda_hand_tcp", "ur5/tool0"]
     assert 'srdf = "erd:panda_description/srdf/panda.srdf"' in text

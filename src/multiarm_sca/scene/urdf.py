@@ -33,7 +33,7 @@ def _name(el: ET.Element | None, attr: str, where: Path, element: str = "element
     return value
 
 
-def _one_line(text: str) -> str:
+def _one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
@@ -221,14 +221,14 @@ def merge_urdfs(spec: SceneSpec) -> MergedUrdf:
                     )
                 mesh.set("filename", str(path))
                 found.append(path)
-        taken = set()
+        taken: set[str] = set()
         active = {j for arm in spec.arms if arm.robot == robot.name for j in arm.joints}
         for jt in joints:
             jname = _name(jt, "name", robot.urdf)
             if jname in active and jt.get("type") == "continuous":
                 _as_revolute(jt)
             jt.set("name", prefixed(robot.name, jname))
-            taken.add(jt.get("name"))
+            taken.add(prefixed(robot.name, jname))
             for tag in ("parent", "child"):
                 el = jt.find(tag)
                 link = _name(el, "link", robot.urdf)
