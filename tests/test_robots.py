@@ -95,3 +95,35 @@ def test_unreachable_pair_never_collides():
     Q = scene.to_pinocchio(rng.uniform(scene.lower, scene.upper, size=(300, scene.n_active)))
     data, gd = scene.model.createData(), gm.createData()
     assert not any(pin.computeCollisions(scene.model, data, gm, gd, q, False) for q in Q)
+
+
+def test_link_centre_key_points(tmp_path):
+    src = (EXAMPLES / "xarm7-kinova.toml").read_text()
+    text = src.replace(
+        'feature_frames = ["joint3", "joint4", "joint6", "link_eef"]',
+        'feature_frames = ["link3@centre", "joint4", "link_eef"]',
+    )
+    assert text != src
+    path = tmp_path / "centres.toml"
+    path.write_text(text)
+    base = load_scene(EXAMPLES / "xarm7-kinova.toml")
+    scene = load_scene(path)
+    assert scene.fingerprint == base.fingerprint  # same robots, other key points
+    assert scene.arms[0].feature_frames[0] == "xarm7/link3@centre"
+    # the point is the centre of link3's collision box: it moves with joint 3 and lies inside
+    # the box of the link's geometry, away from both joint origins
+    fid = int(scene.key_points.frame_ids[0])
+    frame = scene.model.frames[fid]
+    geoms = [
+        g
+        for g in scene.geom_model.geometryObjects
+        if scene.model.frames[g.parentFrame].name == "xarm7/link3"
+    ]
+    assert frame.parentJoint == geoms[0].parentJoint
+    assert np.linalg.norm(frame.placement.translation) > 0.01
+    phi = scene.features(scene.home)
+    assert np.all(np.isfinite(phi)) and phi.shape == (scene.n_features,)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("link3@centre", "nolink@centre"))
+    with pytest.raises(Exception, match=r"key point 'nolink@centre' needs link 'nolink'"):
+        load_scene(bad)

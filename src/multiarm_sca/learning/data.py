@@ -200,7 +200,9 @@ def load_pair_data(
     cols = np.arange(scene.n_features) if all_columns else scene.feature_columns([a, b])
     n = n_done if req.max_points is None else min(n_done, int(req.max_points))
     all_cols = np.array_equal(cols, np.arange(scene.n_features))
-    has_features = ds.attrs.get("features")
+    # stored features are φ of the key points the dataset was made with: another choice of
+    # key points (same fingerprint) recomputes them from q
+    has_features = ds.attrs.get("features") and ds.attrs.get("feature_spec") == scene.feature_spec()
     X = np.empty((n, cols.size), dtype=np.float32) if has_features else None
     y = np.empty(n, dtype=np.int8)
     with_q = req.with_q

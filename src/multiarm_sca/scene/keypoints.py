@@ -105,6 +105,50 @@ def auto_feature_frames(
     return tuple(names[k] for k in keep[-n_points:])
 
 
+#: suffix of a key-point frame at the centre of a link's collision geometry (``link3@centre``)
+CENTRE = "@centre"
+
+
+def add_centre_frames(
+    model: pin.Model, geom_model: pin.GeometryModel, names: Sequence[str], scene: str
+) -> None:
+    """Add a frame for each ``<link>@centre`` name: at the centre of the bounding box of the
+    link's collision geometry (in the link's joint frame), so that a key point can sit in the
+    middle of a long link rather than at a joint origin that may coincide with the next.
+
+    Raises:
+        SceneError: the link does not exist or has no collision geometry.
+    """
+    for name in names:
+        if not name.endswith(CENTRE) or frame_id(model, name) is not None:
+            continue
+        link = name[: -len(CENTRE)]
+        objects = [
+            g for g in geom_model.geometryObjects if model.frames[g.parentFrame].name == link
+        ]
+        if not objects:
+            raise SceneError(
+                f"scene '{scene}': key point '{name.split(SEP, 1)[-1]}' needs link "
+                f"'{link.split(SEP, 1)[-1]}' with collision geometry"
+            )
+        corners = []
+        for g in objects:
+            shape = g.geometry
+            shape.computeLocalAABB()
+            lo, hi = np.asarray(shape.aabb_local.min_), np.asarray(shape.aabb_local.max_)
+            box = np.array(
+                [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+            )
+            corners.append(box @ g.placement.rotation.T + g.placement.translation)
+        pts = np.concatenate(corners)
+        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        joint = objects[0].parentJoint
+        parent = objects[0].parentFrame
+        model.addFrame(
+            pin.Frame(name, joint, parent, pin.SE3(np.eye(3), centre), pin.FrameType.OP_FRAME)
+        )
+
+
 def _frame_id(model: pin.Model, scene: str, arm: Arm, name: str, what: str) -> int:
     fid = frame_id(model, name)
     if fid is None:

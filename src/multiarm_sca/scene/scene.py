@@ -22,7 +22,7 @@ from multiarm_sca.scene.distances import inter_arm_pairs
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.fingerprint import scene_fingerprint
 from multiarm_sca.scene.joints import JointLimits
-from multiarm_sca.scene.keypoints import auto_feature_frames, build_key_points
+from multiarm_sca.scene.keypoints import add_centre_frames, auto_feature_frames, build_key_points
 from multiarm_sca.scene.kinematics import Kinematics
 from multiarm_sca.scene.pairs import checked_pairs, geometry_owners, make_convex, pairs_of_arm_pairs
 from multiarm_sca.scene.spec import SceneSpec
@@ -85,6 +85,12 @@ class Scene:
             self.collision_pairs, self.geometry_owner, n_arms
         )
 
+        add_centre_frames(
+            self.model,
+            self.geom_model,
+            [f for arm in built.arms for f in arm.feature_frames],
+            spec.name,
+        )
         self.arms = [self._with_key_point_frames(arm) for arm in built.arms]
         first = spec.arms[0]
         base = (
