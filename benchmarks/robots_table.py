@@ -45,6 +45,10 @@ def row(run: Path) -> list[str]:
         bal.append(f"{1 - (u['missed_collision_rate'] + u['false_alarm_rate']) / 2:.4f}")
         missed.append(f"{u['missed_collision_rate']:.4f}")
     closed = run / "closed_loop.json"
+    mark = ""
+    if not closed.exists() and (run / "closed_loop_partial.json").exists():
+        # a separate `simulate --json closed_loop_partial.json` on fewer scenarios
+        closed, mark = run / "closed_loop_partial.json", " (partial)"
     contacts = "-"
     if closed.exists():
         rows = json.loads(closed.read_text())
@@ -53,6 +57,7 @@ def row(run: Path) -> list[str]:
         contacts = f"{on['collisions']} / {on['episodes']}"
         if off is not None:
             contacts += f" (off: {off['collisions']} / {off['episodes']})"
+        contacts += mark
     n_models = f"{len(evals)} of {len(scene.arm_pairs)}"
     lines = [
         scene.name,
