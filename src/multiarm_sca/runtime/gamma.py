@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from multiarm_sca.runtime.errors import ModelFormatError
-from multiarm_sca.runtime.model_file import ModelFile, read_model_file, to_arrays
+from multiarm_sca.runtime.model_file import ModelFile, to_arrays
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.inputs import ModelInput
 
@@ -84,6 +84,8 @@ class GammaModel:
             ``"float32"`` (each call may choose; see the module docstring; batches are
             float64).
     """
+
+    kind = "gamma"
 
     def __init__(
         self,
@@ -383,11 +385,23 @@ def load_model(path: str | Path, scene: Scene, precision: str = "float64") -> Ga
     ``"panda-trio-a-b"``; see :mod:`multiarm_sca.runtime.shipped`) when no file of that name
     exists.
 
+    A file of kind ``"clearance"`` is returned as a
+    :class:`~multiarm_sca.runtime.clearance.ClearanceModel` (same checks; ``precision`` does
+    not apply): test ``model.kind`` (``"gamma"`` or ``"clearance"``). The annotation stays
+    :class:`GammaModel` for the Γ callers; :func:`load_clearance_model` is the typed way to
+    the clearance kind.
+
     Raises:
         ModelFormatError: naming the file and the problem.
     """
+    from multiarm_sca.runtime.model_file import read_any_model_file
     from multiarm_sca.runtime.shipped import is_shipped_name, shipped_model_path
 
     if is_shipped_name(path):
         path = shipped_model_path(str(path))
-    return GammaModel(scene, read_model_file(path), path, precision=precision)
+    mf = read_any_model_file(path)
+    if isinstance(mf, ModelFile):
+        return GammaModel(scene, mf, path, precision=precision)
+    from multiarm_sca.runtime.clearance import ClearanceModel
+
+    return ClearanceModel(scene, mf, path)  # type: ignore[return-value]
