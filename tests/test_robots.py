@@ -127,3 +127,22 @@ def test_link_centre_key_points(tmp_path):
     bad.write_text(text.replace("link3@centre", "nolink@centre"))
     with pytest.raises(Exception, match=r"key point 'nolink@centre' needs link 'nolink'"):
         load_scene(bad)
+
+
+def test_ur5_pair_is_scene_init_with_placed_bases(tmp_path):
+    from multiarm_sca.scene.init import init_scene
+    from multiarm_sca.scene.paths import resolve_path
+
+    ur5 = resolve_path("erd:ur_description/urdf/ur5_robot.urdf", None)
+    text = init_scene([ur5, ur5], "ur5-pair")
+    # the edits: robot and arm names, the second base 1 m away facing the first
+    text = text.replace('"ur5-2"', '"right"').replace('"ur5"', '"left"')
+    text = text.replace(
+        "xyz = [1.0, 0.0, 0.0]   # [m] place the base\nrpy = [0.0, 0.0, 0.0]",
+        "xyz = [1.0, 0.0, 0.0]\nrpy = [0.0, 0.0, 3.141592653589793]",
+    )
+    path = tmp_path / "ur5-pair.toml"
+    path.write_text(text)
+    edited, shipped = load_scene(path), load_scene(EXAMPLES / "ur5-pair.toml")
+    assert edited.fingerprint == shipped.fingerprint
+    assert edited.feature_spec() == shipped.feature_spec()
