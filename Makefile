@@ -4,8 +4,10 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+NATIVE_STAMP := $(VENV)/.native
+NATIVE_SRC := $(wildcard cpp/CMakeLists.txt cpp/pyproject.toml cpp/include/multiarm_sca/*.hpp cpp/python/*.cpp)
 
-.PHONY: venv install test demo lint format bench latency clean
+.PHONY: venv install test demo lint format bench latency browser clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -13,9 +15,16 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e ".[all,dev]"
 	touch $(STAMP)
 
-venv install: $(STAMP)
+# the compiled evaluator (cpp/, optional): if it does not build, the numpy path is used
+$(NATIVE_STAMP): $(STAMP) $(NATIVE_SRC) constraints.txt
+	$(BIN)/python -m pip install --quiet -c constraints.txt scikit-build-core nanobind cmeel-eigen
+	$(BIN)/python -m pip install --quiet --no-build-isolation ./cpp \
+		|| echo "note: the compiled evaluator (cpp/) did not build; the numpy path is used"
+	touch $(NATIVE_STAMP)
 
-test: $(STAMP)
+venv install: $(STAMP) $(NATIVE_STAMP)
+
+test: $(STAMP) $(NATIVE_STAMP)
 	$(BIN)/python -m pytest -q
 
 demo: $(STAMP)
@@ -37,6 +46,11 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/labelling.py $(BENCH_ARGS)
 	$(BIN)/python benchmarks/runtime.py $(BENCH_ARGS)
 	$(BIN)/python benchmarks/modulation.py $(BENCH_ARGS)
+
+# the browser of the viewer's screenshots and browser test (Debian's chromium; playwright's own
+# browser downloads are not used)
+browser:
+	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
 
 latency: $(STAMP)
 	$(BIN)/python -m pytest -q -m latency -s

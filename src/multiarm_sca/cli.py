@@ -47,6 +47,7 @@ COMMAND_MODULES = (
     "simulate",
     "pipeline",
     "modulation",
+    "view",
 )
 
 #: optional extras each command needs (beyond the runtime install), checked before it runs
@@ -59,6 +60,7 @@ COMMAND_EXTRAS: dict[str, tuple[str, ...]] = {
     "simulate": ("data",),
     "pipeline": ("data", "train", "viz", "bench"),
     "modulation": ("viz",),
+    "view": ("data", "viewer"),
 }
 
 #: exit status of a usage error (as argparse's own) and of a failure of the work

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from multiarm_sca.commands.arguments import count
+
 DESCRIPTION = """\
 Evaluate exported Γ models (multiarm-sca train) on labelled datasets: missed_collision_rate
 (collided configurations with Γ > 1), false_alarm_rate (free ones with Γ ≤ 1) and accuracy,
@@ -45,7 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--json", dest="json_out", help="write the metrics to this JSON file (- for stdout)"
     )
     p.add_argument("--plots", help="write PNG figures into this directory")
-    p.add_argument("--max-points", type=int, help="use only the first N rows of each dataset")
+    p.add_argument("--max-points", type=count, help="use only the first N rows of each dataset")
     p.set_defaults(func=_evaluate)
 
 
@@ -60,14 +62,25 @@ def _evaluate(args: argparse.Namespace) -> int:
         return _evaluate_clearance(args)
     if len(kinds) > 1:
         raise UsageError("evaluate Γ and clearance models in separate calls")
+    from multiarm_sca.outputs import check_output_dir, check_output_file
 
+    if args.json_out and args.json_out != "-":
+        check_output_file(args.json_out, "--json")
+    if args.plots:
+        check_output_dir(args.plots, "--plots")
     report = evaluate_models(args.model, args.dataset, args.scene, args.max_points)
     print(report.table())
     if args.json_out:
         where = write_json(args.json_out, report.to_json())
         print(f"\nmetrics written to {where}")
     if args.plots:
-        for path in report.plot(args.plots):
+        from multiarm_sca.progress import progress
+
+        with progress(1, "evaluate plots", unit="step") as bar:
+            bar.step(f"figures into {args.plots}")
+            paths = report.plot(args.plots)
+            bar.advance()
+        for path in paths:
             print(f"plot {path}")
     return 0
 

@@ -10,6 +10,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from multiarm_sca.commands.arguments import non_negative_int, positive_int
+
 DESCRIPTION = """\
 Run the whole chain on one scene through the same commands a user calls, and write
 OUT/report.md (step table, every step's output, the closed-loop table and plots).
@@ -79,8 +81,8 @@ def register(subparsers) -> None:
     p.add_argument("--scene", default="panda-pair", help="scene (default panda-pair)")
     p.add_argument("--preset", choices=sorted(PRESETS), default="quick", help="default quick")
     p.add_argument("--out", default="pipeline-out", help="output folder (default pipeline-out)")
-    p.add_argument("--seed", type=int, default=0, help="training-set seed (default 0)")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default 2)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="training-set seed (default 0)")
+    p.add_argument("--jobs", type=positive_int, default=None, help="worker processes (default 2)")
     p.set_defaults(func=run)
 
 
@@ -154,7 +156,13 @@ def _dataset_step(name, scene_name, sampler, n, seed, out: Path) -> StepRecord:
 
 
 def run(args) -> int:
+    with contextlib.ExitStack() as stack:
+        return _run(args, stack)
+
+
+def _run(args, stack: contextlib.ExitStack) -> int:
     from multiarm_sca.cli import build_parser
+    from multiarm_sca.progress import progress
     from multiarm_sca.scene import load_scene
     from multiarm_sca.sim.errors import SimulationError
 
@@ -166,22 +174,30 @@ def run(args) -> int:
     missing = [c for c in needed if c not in (sub.choices or {})]
     if missing:
         raise SimulationError(f"pipeline needs the commands {', '.join(missing)}")
-    out = Path(args.out)
+    from multiarm_sca.outputs import check_output_dir
+
+    out = check_output_dir(args.out, "--out")
     (out / "datasets").mkdir(parents=True, exist_ok=True)
     t_start = time.perf_counter()
     steps: list[StepRecord] = []
 
+    from multiarm_sca.scene.reach import reachable_pairs
+
+    pairs = reachable_pairs(scene)
+    # per arm pair: datasets, train, evaluate; then simulate, bench
+    n_steps = len(pairs) * (1 + len(preset.test_n) + 2) + 2
+    bar = stack.enter_context(progress(n_steps, "pipeline", unit="step"))
+
     def do(step: StepRecord) -> StepRecord:
+        bar.step(step.name)
         steps.append(_run_step(step))
+        bar.advance()
         if step.rc:
             _write_report(out, args, preset, steps, time.perf_counter() - t_start)
             raise SimulationError(f"pipeline step '{step.name}' failed (exit {step.rc})")
         return step
 
     # ---- data and models: one per arm pair that can touch (all of them for two arms)
-    from multiarm_sca.scene.reach import reachable_pairs
-
-    pairs = reachable_pairs(scene)
     for a, b in scene.arm_pairs:
         if (a, b) not in pairs:
             note = f"skipped: arms {scene.arms[a].name} and {scene.arms[b].name} cannot touch"
@@ -195,7 +211,7 @@ def run(args) -> int:
     for a, b in pairs:
         tag = "" if len(scene.arms) == 2 else f"{scene.arms[a].name}-{scene.arms[b].name}"
         pair_arg = [] if not tag else ["--pair", f"{scene.arms[a].name},{scene.arms[b].name}"]
-        models.append(_pair_steps(args, preset, scene, out, tag, pair_arg, jobs, do, steps))
+        models.append(_pair_steps(args, preset, scene, out, tag, pair_arg, jobs, do, steps, bar))
     # ---- closed loop and latency
     sim = ["simulate", "--scene", args.scene, "--scenario", "all"]
     for model in models:
@@ -212,7 +228,7 @@ def run(args) -> int:
 
 
 def _pair_steps(
-    args, preset: Preset, scene, out: Path, tag: str, pair_arg, jobs, do, steps
+    args, preset: Preset, scene, out: Path, tag: str, pair_arg, jobs, do, steps, bar
 ) -> Path:
     """Training set, test sets, model and evaluation of one arm pair (``tag`` names it in
     file and step names; empty for a two-arm scene); returns the model path."""
@@ -228,6 +244,7 @@ def _pair_steps(
     if preset.shared_train and not tag and not why:
         train = Path(preset.shared_train)
         steps.append(StepRecord("dataset (train)", [], note=f"reused {train}"))
+        bar.advance()
     else:
         step = _dataset_step(
             f"dataset (train{suffix})", args.scene, "balanced", preset.train_n, args.seed, train
@@ -240,6 +257,7 @@ def _pair_steps(
         if shared and not tag and not _matches(Path(shared), scene, None, kind):
             tests[kind] = Path(shared)
             steps.append(StepRecord(f"dataset (test {kind})", [], note=f"reused {shared}"))
+            bar.advance()
             continue
         tests[kind] = folder / f"test-{kind}.zarr"
         step = _dataset_step(

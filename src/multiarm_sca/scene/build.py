@@ -10,6 +10,7 @@ import numpy as np
 import pinocchio as pin
 
 from multiarm_sca.scene.errors import SceneError
+from multiarm_sca.scene.fixed import check_fixed_value
 from multiarm_sca.scene.joints import JointOrder
 from multiarm_sca.scene.spec import SceneSpec
 from multiarm_sca.scene.urdf import SEP, MergedUrdf, merge_urdfs, prefixed
@@ -217,8 +218,8 @@ def _locked_joints(
     mimic: dict[str, tuple[str, float, float]] | None = None,
 ) -> tuple[list[int], np.ndarray]:
     """The joint ids to lock and the configuration they are locked at (the spec's fixed
-    values, clipped to the limits; 0 by default; a mimic joint without a fixed value follows
-    its source: multiplier × value + offset)."""
+    values, which must lie inside the limits; 0 by default, clipped to the limits; a mimic
+    joint without a fixed value follows its source: multiplier × value + offset)."""
     q_ref = pin.neutral(full)
     fixed_values: dict[str, float] = {}
     for robot in spec.robots:
@@ -230,6 +231,7 @@ def _locked_joints(
                 )
             if pj in active:
                 raise SceneError(f"scene '{spec.name}': joint '{jname}' is active and fixed")
+            check_fixed_value(full, pj, value, f"scene '{spec.name}': robot '{robot.name}'")
             fixed_values[pj] = value
     for joint, (source, multiplier, offset) in (mimic or {}).items():
         if joint not in fixed_values and full.existJointName(joint):

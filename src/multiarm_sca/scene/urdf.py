@@ -180,10 +180,11 @@ def _as_revolute(joint: ET.Element) -> None:
 def merge_urdfs(spec: SceneSpec) -> MergedUrdf:
     """Build the XML of one URDF holding every robot of ``spec``.
 
-    Visual elements are dropped (only collision geometry is used). Every link and joint name
-    is prefixed with ``<robot>/``; each robot's root link (whatever its name: ``world``,
-    ``base``...) hangs from a common ``world`` link by a fixed joint at its placement. Mesh
-    paths are made absolute.
+    Every link, joint and material name is prefixed with ``<robot>/``; each robot's root link
+    (whatever its name: ``world``, ``base``...) hangs from a common ``world`` link by a fixed
+    joint at its placement. Visual elements are kept for the viewer
+    (``pin.GeometryType.VISUAL``) when their meshes exist, dropped when not; only the collision
+    meshes are checked and returned (they identify the scene). Mesh paths are made absolute.
 
     Raises:
         SceneError: one line naming the file and the element at fault.
@@ -199,28 +200,38 @@ def merge_urdfs(spec: SceneSpec) -> MergedUrdf:
         base_dir = robot.urdf.parent
         links, joints, root_link = _check_structure(root, robot.urdf)
         roots[robot.name] = prefixed(robot.name, root_link)
+        for mat in root.findall("material"):
+            mat.set("name", prefixed(robot.name, _name(mat, "name", robot.urdf)))
+            out.append(mat)
         found: list[Path] = []
         for lk in links:
             lname = _name(lk, "name", robot.urdf)
             new = ET.SubElement(out, "link", {"name": prefixed(robot.name, lname)})
             for child in lk:
                 if child.tag == "visual":
+                    if _visual_meshes_exist(child, base_dir):
+                        for mat in child.iter("material"):
+                            if mat.get("name"):
+                                mat.set("name", prefixed(robot.name, mat.get("name", "")))
+                        new.append(child)
                     continue
                 new.append(child)
-            for mesh in new.iter("mesh"):
-                filename = mesh.get("filename", "")
-                if not filename:
-                    raise SceneError(f"{robot.urdf}: link '{lname}' has a <mesh> without filename")
-                path = resolve_path(filename, base_dir)
-                if not path.is_file():
-                    raise SceneError(f"{robot.urdf}: link '{lname}': mesh not found: {path}")
-                if path.suffix.lower() not in MESH_FORMATS:
-                    raise SceneError(
-                        f"{robot.urdf}: link '{lname}': mesh {path.name} has an unsupported format "
-                        f"{path.suffix!r} (supported: {', '.join(MESH_FORMATS)})"
-                    )
-                mesh.set("filename", str(path))
-                found.append(path)
+                for mesh in child.iter("mesh"):
+                    filename = mesh.get("filename", "")
+                    if not filename:
+                        raise SceneError(
+                            f"{robot.urdf}: link '{lname}' has a <mesh> without filename"
+                        )
+                    path = resolve_path(filename, base_dir)
+                    if not path.is_file():
+                        raise SceneError(f"{robot.urdf}: link '{lname}': mesh not found: {path}")
+                    if path.suffix.lower() not in MESH_FORMATS:
+                        raise SceneError(
+                            f"{robot.urdf}: link '{lname}': mesh {path.name} has an unsupported "
+                            f"format {path.suffix!r} (supported: {', '.join(MESH_FORMATS)})"
+                        )
+                    mesh.set("filename", str(path))
+                    found.append(path)
         taken: set[str] = set()
         active = {j for arm in spec.arms if arm.robot == robot.name for j in arm.joints}
         for jt in joints:
@@ -266,6 +277,16 @@ def merge_urdfs(spec: SceneSpec) -> MergedUrdf:
         urdf_hashes=hashes,
         mimic=mimics,
     )
+
+
+def _visual_meshes_exist(visual: ET.Element, base_dir: Path) -> bool:
+    """Resolve the mesh paths of one ``<visual>`` in place; False if one of them is missing."""
+    for mesh in visual.iter("mesh"):
+        path = resolve_path(mesh.get("filename", ""), base_dir)
+        if not path.is_file():
+            return False
+        mesh.set("filename", str(path))
+    return True
 
 
 def srdf_disabled_pairs(path: Path, robot: str) -> set[frozenset[str]]:
