@@ -141,6 +141,10 @@ class MergedUrdf:
     urdf_hashes: dict[str, str]
     mimic: dict[str, tuple[str, float, float]]
 
+    def __iter__(self):
+        """``xml, meshes, roots = merge_urdfs(spec)`` as before the other fields."""
+        return iter((self.xml, self.meshes, self.roots))
+
 
 def _mount_joint_name(robot: str, taken: set[str]) -> str:
     """``<robot>/world_joint``, or, if the robot already has a joint of that name (every UR
