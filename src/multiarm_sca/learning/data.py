@@ -21,6 +21,7 @@ from multiarm_sca.scene import load_scene
 from multiarm_sca.scene.distances import no_pairs
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.inputs import ModelInput
+from multiarm_sca.scene.record import scene_from_record
 from multiarm_sca.scene.scene import Scene
 
 #: names of the model inputs ψ (``--input``): with the inter-arm distances (default), or not
@@ -178,13 +179,22 @@ def load_pair_data(
     chunk = int(ds.attrs["chunk_size"])
     done = set(range(-(-ds.n // chunk))) if ds.complete else set(ds.attrs["completed_chunks"])
     n_done = sum(min(chunk, ds.n - k * chunk) for k in done)
-    if scene is None or isinstance(scene, str):
-        name = str(scene or ds.attrs.get("scene"))
+    if scene is None:
         try:
-            scene = load_scene(name)
+            scene = scene_from_record(
+                ds.attrs.get("scene"),
+                ds.attrs.get("scene_record"),
+                ds.scene_fingerprint,
+                f"dataset {src}",
+            )
+        except SceneError as exc:
+            raise TrainingDataError(str(exc), src) from None
+    elif isinstance(scene, str):
+        try:
+            scene = load_scene(scene)
         except SceneError as exc:
             raise TrainingDataError(
-                f"cannot load its scene '{name}' ({exc}); pass --scene", src
+                f"cannot load its scene '{scene}' ({exc}); pass --scene", src
             ) from None
     ds.check_scene(scene)
     a, b = resolve_pair(scene, req.pair, ds.attrs.get("arm_pair"), src)
@@ -193,7 +203,9 @@ def load_pair_data(
     cols = np.arange(scene.n_features) if all_columns else scene.feature_columns([a, b])
     n = n_done if req.max_points is None else min(n_done, int(req.max_points))
     all_cols = np.array_equal(cols, np.arange(scene.n_features))
-    has_features = ds.attrs.get("features")
+    # stored features are φ of the key points the dataset was made with: another choice of
+    # key points (same fingerprint) recomputes them from q
+    has_features = ds.attrs.get("features") and ds.attrs.get("feature_spec") == scene.feature_spec()
     X = np.empty((n, cols.size), dtype=np.float32) if has_features else None
     y = np.empty(n, dtype=np.int8)
     with_q = req.with_q

@@ -47,6 +47,8 @@ import numpy as np
 from multiarm_sca.runtime.archive import read_npz_arrays
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.scene.distances import check_pairs, no_pairs
+from multiarm_sca.scene.errors import SceneError
+from multiarm_sca.scene.scene import Scene
 
 if TYPE_CHECKING:
     from multiarm_sca.runtime.clearance_file import ClearanceModelFile
@@ -379,3 +381,24 @@ def read_any_model_file(path: str | Path) -> ModelFile | ClearanceModelFile:
 
         return clearance_file.from_arrays(arrays, Path(path))
     return parse_arrays(arrays, Path(path))
+
+
+def scene_of_model(model: ModelFile, path: str | Path) -> Scene:
+    """The scene a model file was trained for, from its metadata: a built-in by name, else its
+    scene file or recorded spec (:func:`multiarm_sca.scene.record.scene_from_record`).
+
+    Raises:
+        ModelFormatError: the scene cannot be found or changed since (fingerprint differs).
+    """
+    from multiarm_sca.scene.record import scene_from_record
+
+    meta = model.metadata
+    try:
+        return scene_from_record(
+            meta.get("scene", "panda-pair"),
+            meta.get("scene_record"),
+            model.scene_fingerprint,
+            f"model {path}",
+        )
+    except SceneError as exc:
+        raise ModelFormatError(path, str(exc)) from None

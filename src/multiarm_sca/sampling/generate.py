@@ -31,6 +31,7 @@ from multiarm_sca.sampling.store import (
     package_versions,
 )
 from multiarm_sca.scene import Scene, SceneSpec
+from multiarm_sca.scene.record import scene_record
 
 log = logging.getLogger(__name__)
 
@@ -252,6 +253,7 @@ def dataset_attributes(
         **extra,
         "scene": scene.name,
         "scene_fingerprint": scene.fingerprint,
+        "scene_record": scene_record(scene),
         "sampler": sampler.name,
         "sampler_settings": sampler.settings(),
         "seed": int(seed),

@@ -52,6 +52,19 @@ class KeyPoints:
         )
 
 
+_FRAME_PREFERENCE = ("BODY", "JOINT", "FIXED_JOINT", "OP_FRAME", "SENSOR")
+
+
+def frame_id(model: pin.Model, name: str) -> int | None:
+    """The id of the frame ``name``; when a link and a joint share that name (URDFs may do
+    this), the link's. None if there is none."""
+    ids = [i for i, f in enumerate(model.frames) if f.name == name]
+    if not ids:
+        return None
+    rank = {t: k for k, t in enumerate(_FRAME_PREFERENCE)}
+    return min(ids, key=lambda i: (rank.get(str(model.frames[i].type).split(".")[-1], 9), i))
+
+
 def support_mask(model: pin.Model, joint_id: int) -> np.ndarray:
     """(nv,) 1 on the velocity indices of the joints that move ``joint_id``, else 0."""
     mask = np.zeros(model.nv)
@@ -79,7 +92,7 @@ def auto_feature_frames(
     for _ in range(2):
         q = rng.uniform(lower, upper)
         pin.framesForwardKinematics(model, data, order.to_pinocchio(q))
-        pos.append([data.oMf[model.getFrameId(n)].translation.copy() for n in names])
+        pos.append([data.oMf[frame_id(model, n)].translation.copy() for n in names])
     p0, p1 = np.asarray(pos[0]), np.asarray(pos[1])
     keep: list[int] = []
     for k in range(len(names)):
@@ -92,12 +105,57 @@ def auto_feature_frames(
     return tuple(names[k] for k in keep[-n_points:])
 
 
+#: suffix of a key-point frame at the centre of a link's collision geometry (``link3@centre``)
+CENTRE = "@centre"
+
+
+def add_centre_frames(
+    model: pin.Model, geom_model: pin.GeometryModel, names: Sequence[str], scene: str
+) -> None:
+    """Add a frame for each ``<link>@centre`` name: at the centre of the bounding box of the
+    link's collision geometry (in the link's joint frame), so that a key point can sit in the
+    middle of a long link rather than at a joint origin that may coincide with the next.
+
+    Raises:
+        SceneError: the link does not exist or has no collision geometry.
+    """
+    for name in names:
+        if not name.endswith(CENTRE) or frame_id(model, name) is not None:
+            continue
+        link = name[: -len(CENTRE)]
+        objects = [
+            g for g in geom_model.geometryObjects if model.frames[g.parentFrame].name == link
+        ]
+        if not objects:
+            raise SceneError(
+                f"scene '{scene}': key point '{name.split(SEP, 1)[-1]}' needs link "
+                f"'{link.split(SEP, 1)[-1]}' with collision geometry"
+            )
+        corners = []
+        for g in objects:
+            shape = g.geometry
+            shape.computeLocalAABB()
+            lo, hi = np.asarray(shape.aabb_local.min_), np.asarray(shape.aabb_local.max_)
+            box = np.array(
+                [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+            )
+            corners.append(box @ g.placement.rotation.T + g.placement.translation)
+        pts = np.concatenate(corners)
+        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        joint = objects[0].parentJoint
+        parent = objects[0].parentFrame
+        model.addFrame(
+            pin.Frame(name, joint, parent, pin.SE3(np.eye(3), centre), pin.FrameType.OP_FRAME)
+        )
+
+
 def _frame_id(model: pin.Model, scene: str, arm: Arm, name: str, what: str) -> int:
-    if not model.existFrame(name):
+    fid = frame_id(model, name)
+    if fid is None:
         raise SceneError(
             f"scene '{scene}': arm '{arm.name}' has no {what} '{name.split(SEP, 1)[1]}'"
         )
-    return int(model.getFrameId(name))
+    return fid
 
 
 def build_key_points(
@@ -114,11 +172,12 @@ def build_key_points(
             fids.append(_frame_id(model, scene, arm, fname, "frame"))
             owners.append(a)
     tids = [_frame_id(model, scene, arm, arm.task_frame, "task frame") for arm in arms]
-    if not model.existFrame(base_frame):
+    base_id = frame_id(model, base_frame)
+    if base_id is None:
         raise SceneError(f"scene '{scene}': no base frame '{base_frame}'")
     data = model.createData()
     pin.framesForwardKinematics(model, data, pin.neutral(model))
-    base = data.oMf[model.getFrameId(base_frame)]
+    base = data.oMf[base_id]
 
     def mask(ids):
         return np.array([support_mask(model, model.frames[f].parentJoint) for f in ids]).reshape(

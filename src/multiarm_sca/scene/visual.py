@@ -23,7 +23,7 @@ def visual_geometry_model(scene: Scene) -> pin.GeometryModel:
         SceneError: Pinocchio cannot load the visual meshes, or the reduced model it gives
             differs from the scene's.
     """
-    xml, _, _ = merge_urdfs(scene.spec)
+    xml = merge_urdfs(scene.spec).xml
     try:
         full = pin.buildModelFromXML(xml)
         geom = pin.buildGeomFromUrdfString(full, xml, pin.GeometryType.VISUAL)
