@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from _runtime_helpers import synthetic_model_file
 from multiarm_sca.bench import stats_us
@@ -68,3 +69,27 @@ def test_synthetic_benchmark_models_of_both_inputs(panda_pair):
         r = loop.result()
         assert r["status"] == {"solved": 30}
         assert r["step"]["total"]["n"] == 30
+
+
+def test_a_failing_pink_step_is_reported_as_the_peer_s_failure(panda_pair, monkeypatch):
+    """pink raising NoSolutionFound at the peers' configuration gives an error row, not a crash
+    of the benchmark; an error of our own code still propagates."""
+    from pink.exceptions import NoSolutionFound
+
+    from multiarm_sca.bench import peers
+
+    def no_solution(*args, **kwargs):
+        raise NoSolutionFound("QP", None)
+
+    monkeypatch.setattr(peers, "time_coal_distance", lambda *a, **k: {"median": 1.0})
+    monkeypatch.setattr(peers, "time_svc", lambda *a, **k: {"median": 1.0})
+    monkeypatch.setattr(peers, "time_pink", no_solution)
+    out = peers.time_peers(panda_pair, [10], repeats=5)
+    assert "NoSolutionFound" in out["pink"]["error"]
+
+    def ours(*args, **kwargs):
+        raise ZeroDivisionError
+
+    monkeypatch.setattr(peers, "time_pink", ours)
+    with pytest.raises(ZeroDivisionError):
+        peers.time_peers(panda_pair, [10], repeats=5)

@@ -125,4 +125,8 @@ def time_peers(scene, n_svs: Sequence[int], repeats: int) -> dict[str, Any]:
         peers["pink"] = time_pink(convex, q, max(20, repeats // 4))
     except ImportError as exc:
         peers["pink"] = {"error": f"pink not installed ({exc}); pip install -e '.[bench]'"}
+    except Exception as exc:  # pink's NoSolutionFound and the like: a peer's failure, not ours
+        if type(exc).__module__.split(".")[0] not in ("pink", "qpsolvers"):
+            raise
+        peers["pink"] = {"error": f"pink step failed at this configuration ({type(exc).__name__})"}
     return peers

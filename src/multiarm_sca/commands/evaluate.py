@@ -55,19 +55,18 @@ def _evaluate(args: argparse.Namespace) -> int:
     from multiarm_sca.commands.common import write_json
     from multiarm_sca.errors import UsageError
     from multiarm_sca.learning.evaluation import evaluate_models
+    from multiarm_sca.outputs import check_output_dir, check_output_file
     from multiarm_sca.runtime.model_file import file_kind, read_arrays
 
+    if args.json_out and args.json_out != "-":  # before any work
+        check_output_file(args.json_out, "--json")
+    if args.plots:
+        check_output_dir(args.plots, "--plots")
     kinds = {file_kind(read_arrays(m), m) for m in args.model}
     if kinds == {"clearance"}:
         return _evaluate_clearance(args)
     if len(kinds) > 1:
         raise UsageError("evaluate Γ and clearance models in separate calls")
-    from multiarm_sca.outputs import check_output_dir, check_output_file
-
-    if args.json_out and args.json_out != "-":
-        check_output_file(args.json_out, "--json")
-    if args.plots:
-        check_output_dir(args.plots, "--plots")
     report = evaluate_models(args.model, args.dataset, args.scene, args.max_points)
     print(report.table())
     if args.json_out:

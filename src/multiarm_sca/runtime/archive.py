@@ -95,7 +95,9 @@ def read_npz_arrays(path: str | Path, max_bytes: int = MAX_ARCHIVE_BYTES) -> dic
             except (OSError, zipfile.BadZipFile, EOFError, ValueError) as exc:
                 if isinstance(exc, ModelFormatError):
                     raise
-                raise ModelFormatError(path, f"member '{name}' is unreadable: {exc}") from None
+                raise ModelFormatError(
+                    path, f"not a readable .npz archive: member '{name}': {exc}"
+                ) from None
             if len(data) != nbytes:
                 raise ModelFormatError(path, f"member '{name}' is truncated")
             flat = np.frombuffer(data, dtype=dtype, count=count)
