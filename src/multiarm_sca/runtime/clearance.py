@@ -29,6 +29,7 @@ import pinocchio as pin
 
 from multiarm_sca.runtime.clearance_file import N_INPUTS, ClearanceModelFile, to_arrays
 from multiarm_sca.runtime.errors import ModelFormatError
+from multiarm_sca.runtime.file_checks import check_scene_identity
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.bodies import joint_placements
 
@@ -263,15 +264,7 @@ def _check_scene(scene: Scene, mf: ClearanceModelFile, path: Path | None) -> Non
     def fail(problem: str) -> None:
         raise ModelFormatError(path, problem)
 
-    if mf.scene_fingerprint != scene.fingerprint:
-        fail(
-            f"scene fingerprint {mf.scene_fingerprint[:8]}… does not match scene "
-            f"'{scene.name}' ({scene.fingerprint[:8]}…)"
-        )
-    names = [a.name for a in scene.arms]
-    for arm in mf.arms:
-        if arm not in names:
-            fail(f"arm '{arm}' is not in scene '{scene.name}' (arms: {', '.join(names)})")
+    check_scene_identity(scene, mf.scene_fingerprint, mf.arms, path)
     if np.any(np.asarray(mf.body_joint) >= scene.model.njoints):
         fail(f"'body_joint' names joints beyond the {scene.model.njoints} of scene '{scene.name}'")
     if np.shape(mf.centres)[2] != N_INPUTS:

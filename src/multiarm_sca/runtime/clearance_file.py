@@ -142,37 +142,24 @@ def to_arrays(model: ClearanceModelFile, path: str | Path | None = None) -> dict
         }
     except (TypeError, ValueError) as exc:
         raise ModelFormatError(path, f"cannot convert a field to its array type: {exc}") from None
-    validate_arrays(arrays, path, check_sum=False)
+    validate_arrays(arrays, path)
     arrays["checksum"] = np.array(model_checksum(arrays))
     return arrays
 
 
-def validate_arrays(
-    arrays: Mapping[str, np.ndarray], path: str | Path | None = None, check_sum: bool = True
-) -> None:
-    """Check keys, dtypes, shapes, values and (``check_sum``) the checksum of a clearance
-    model; raise :class:`ModelFormatError` naming the first problem."""
+def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = None) -> None:
+    """Check keys, dtypes, shapes and values of a clearance model (a ``checksum`` may be
+    present; see ``model_file.verify_checksum``); raise :class:`ModelFormatError` naming the
+    first problem."""
     from multiarm_sca.runtime.model_file import FORMAT
 
     def fail(problem: str) -> None:
         raise ModelFormatError(path, problem)
 
-    expected = set(SCHEMA) | ({"checksum"} if check_sum else set())
-    missing = sorted(expected - set(arrays))
-    if missing:
-        fail(f"missing key(s) {', '.join(missing)}")
-    extra = sorted(set(arrays) - expected - {"checksum"})
-    if extra:
-        fail(f"unexpected key(s) {', '.join(extra)}")
-    for name, (kind, ndim) in SCHEMA.items():
-        a = arrays[name]
-        if a.dtype.kind != kind or (kind != "U" and a.dtype.itemsize != 8):
-            want = {"f": "float64", "i": "int64", "U": "str"}[kind]
-            fail(f"'{name}' has dtype {a.dtype}, expected {want}")
-        if a.ndim != ndim:
-            fail(f"'{name}' has shape {a.shape}, expected {ndim} dimension(s)")
-        if kind == "f" and not np.all(np.isfinite(a)):
-            fail(f"'{name}' contains non-finite values")
+    from multiarm_sca.runtime.file_checks import check_fields, check_keys
+
+    check_keys(arrays, SCHEMA, fail)
+    check_fields(arrays, SCHEMA, fail)
     if str(arrays["format"]) != FORMAT:
         fail(f"format is '{arrays['format']}', expected '{FORMAT}'")
     if int(arrays["format_version"]) < 3:
@@ -235,17 +222,16 @@ def validate_arrays(
         fail(f"'metadata' is not valid JSON: {exc}")
     if not isinstance(meta, dict):
         fail("'metadata' must be a JSON object")
-    if check_sum:
-        from multiarm_sca.runtime.model_file import verify_checksum
-
-        verify_checksum(arrays, path)
 
 
 def from_arrays(
     arrays: Mapping[str, np.ndarray], path: str | Path | None = None
 ) -> ClearanceModelFile:
-    """Validate stored arrays and build the :class:`ClearanceModelFile`."""
+    """Validate stored arrays (fields and checksum) and build the :class:`ClearanceModelFile`."""
+    from multiarm_sca.runtime.model_file import verify_checksum
+
     validate_arrays(arrays, path)
+    verify_checksum(arrays, path)
     arms = arrays["arms"]
     return ClearanceModelFile(
         body_joint=np.array(arrays["body_joint"]),

@@ -40,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from multiarm_sca.runtime.errors import ModelFormatError
+from multiarm_sca.runtime.file_checks import check_scene_identity
 from multiarm_sca.runtime.model_file import ModelFile, to_arrays
 from multiarm_sca.runtime.native import native_gamma
 from multiarm_sca.scene import Scene
@@ -378,15 +379,7 @@ def _check_scene(scene: Scene, mf: ModelFile, path: Path | None, require_spec: b
     def fail(problem: str) -> None:
         raise ModelFormatError(path, problem)
 
-    if mf.scene_fingerprint != scene.fingerprint:
-        fail(
-            f"scene fingerprint {mf.scene_fingerprint[:8]}… does not match scene "
-            f"'{scene.name}' ({scene.fingerprint[:8]}…)"
-        )
-    names = [a.name for a in scene.arms]
-    for arm in mf.arms:
-        if arm not in names:
-            fail(f"arm '{arm}' is not in scene '{scene.name}' (arms: {', '.join(names)})")
+    check_scene_identity(scene, mf.scene_fingerprint, mf.arms, path)
     expected = scene.feature_columns(list(mf.arms))
     cols = np.asarray(mf.feature_columns)
     if cols.shape != expected.shape or not np.array_equal(cols, expected):

@@ -46,6 +46,7 @@ import numpy as np
 
 from multiarm_sca.runtime.archive import read_npz_arrays
 from multiarm_sca.runtime.errors import ModelFormatError
+from multiarm_sca.runtime.file_checks import check_fields, check_keys
 from multiarm_sca.scene.distances import check_pairs, no_pairs
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.scene import Scene
@@ -199,13 +200,7 @@ def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = 
         for k, v in _SCHEMA.items()
         if (version >= 2 or k not in _NEW_IN_V2) and (version >= 3 or k not in _NEW_IN_V3)
     }
-    expected = set(schema)
-    missing = sorted(expected - set(arrays))
-    if missing:
-        fail(f"missing key(s) {', '.join(missing)}")
-    extra = sorted(set(arrays) - expected - {"checksum"})
-    if extra:
-        fail(f"unexpected key(s) {', '.join(extra)}")
+    check_keys(arrays, schema, fail)
     if arrays["format"].dtype.kind == "U" and arrays["format"].ndim == 0:
         if str(arrays["format"]) != FORMAT:
             fail(f"format is '{arrays['format']}', expected '{FORMAT}'")
@@ -216,15 +211,7 @@ def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = 
         )
     if "kind" in schema and str(arrays["kind"]) != "gamma":
         fail(f"kind is '{arrays['kind']}', expected 'gamma'")
-    for name, (kind, ndim) in schema.items():
-        a = arrays[name]
-        if a.dtype.kind != kind or (kind != "U" and a.dtype.itemsize != 8):
-            want = {"f": "float64", "i": "int64", "U": "str"}[kind]
-            fail(f"'{name}' has dtype {a.dtype}, expected {want}")
-        if a.ndim != ndim:
-            fail(f"'{name}' has shape {a.shape}, expected {ndim} dimension(s)")
-        if kind == "f" and not np.all(np.isfinite(a)):
-            fail(f"'{name}' contains non-finite values")
+    check_fields(arrays, schema, fail)
     sv = arrays["support_vectors"]
     n_sv, n_feat = sv.shape
     if n_sv == 0 or n_feat == 0:
