@@ -151,17 +151,11 @@ class ClearanceLabeller:
         same rule as :meth:`clearance` per pair (mesh distance when apart, minus the hull
         depth in contact; the cap where the sphere bound is at or above it). For training
         per-pair models."""
-        Q = self.scene.check_batch(Q) if check else np.asarray(Q, dtype=float)
-        Qp = self.scene.to_pinocchio(Q)
-        out = np.full((len(Qp), len(self.pairs)), self.cap)
+        out = np.full((len(Q), len(self.pairs)), self.cap)
         limit = self.cap + self.inflation
-        for n, q in enumerate(Qp):
-            bound = self._place(q)
-            for k in np.flatnonzero(bound < limit).tolist():
-                i, j = int(self.pairs[k, 0]), int(self.pairs[k, 1])
-                h = self._distance(self._hulls[i], self._hulls[j], i, j)
-                if h < limit:
-                    out[n, k] = min(self._pair_value(i, j, h) - self.inflation, self.cap)
+        for n, k, i, j, h in self._hull_distances(Q, check):
+            if h < limit:
+                out[n, k] = min(self._pair_value(i, j, h) - self.inflation, self.cap)
         return out
 
     def hull_pair_distances(self, Q: np.ndarray, check: bool = True) -> np.ndarray:
@@ -169,17 +163,21 @@ class ClearanceLabeller:
         minus the inflation, capped; the cap where the sphere bound is at or above it): a
         lower bound of the mesh distances, within a fraction of a millimetre of them near
         contact on the Panda meshes, and several times cheaper (training targets)."""
+        out = np.full((len(Q), len(self.pairs)), self.cap)
+        for n, k, _, _, h in self._hull_distances(Q, check):
+            out[n, k] = min(h - self.inflation, self.cap)
+        return out
+
+    def _hull_distances(self, Q: np.ndarray, check: bool):
+        """``(row, pair, i, j, hull distance)`` of every pair of every row of Q whose sphere
+        bound is below the cap (plus the inflation)."""
         Q = self.scene.check_batch(Q) if check else np.asarray(Q, dtype=float)
-        Qp = self.scene.to_pinocchio(Q)
-        out = np.full((len(Qp), len(self.pairs)), self.cap)
         limit = self.cap + self.inflation
-        for n, q in enumerate(Qp):
+        for n, q in enumerate(self.scene.to_pinocchio(Q)):
             bound = self._place(q)
             for k in np.flatnonzero(bound < limit).tolist():
                 i, j = int(self.pairs[k, 0]), int(self.pairs[k, 1])
-                h = self._distance(self._hulls[i], self._hulls[j], i, j)
-                out[n, k] = min(h - self.inflation, self.cap)
-        return out
+                yield n, k, i, j, self._distance(self._hulls[i], self._hulls[j], i, j)
 
 
 def plain_clearance(scene: Scene, Q: np.ndarray, cap: float = DEFAULT_CAP) -> np.ndarray:
