@@ -59,3 +59,15 @@ def approach_velocity(scene, speed=0.2):
     xdot = np.zeros((len(scene.arms), 3))
     xdot[0], xdot[1] = speed * d, -speed * d
     return xdot
+
+
+def rollout(ctrl, q, xdot, steps, dt=0.002):
+    """Integrate q̇ of ``ctrl`` for ``steps`` periods of ``dt`` [s] from q, with a constant
+    command; return the configurations (steps + 1, n) and the step results."""
+    qs, results = [q.copy()], []
+    for _ in range(steps):
+        res = ctrl.step(q, xdot)
+        q = np.clip(q + dt * res.qdot, ctrl.scene.lower, ctrl.scene.upper)
+        qs.append(q.copy())
+        results.append(res)
+    return np.array(qs), results

@@ -9,24 +9,13 @@ import math
 import numpy as np
 import pytest
 
-from _runtime_helpers import bump_model
+from _runtime_helpers import bump_model, rollout
 from multiarm_sca.runtime import ControllerError, SelfCollisionController
 from multiarm_sca.runtime.nearfield import NearField
 from multiarm_sca.sim.ground_truth import GroundTruth
 from multiarm_sca.sim.scenarios import ScenarioBuilder, close_work_episode
 
-DT = 0.002
 STEPS = 800
-
-
-def rollout(ctrl, q, xdot, steps):
-    qs, results = [q.copy()], []
-    for _ in range(steps):
-        res = ctrl.step(q, xdot)
-        q = np.clip(q + DT * res.qdot, ctrl.scene.lower, ctrl.scene.upper)
-        qs.append(q.copy())
-        results.append(res)
-    return np.array(qs), results
 
 
 class HandDistance:

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from _runtime_helpers import approach_velocity, bump_model
+from _runtime_helpers import approach_velocity, bump_model, rollout
 from multiarm_sca.runtime import (
     BarrierSettings,
     ControllerError,
@@ -20,17 +20,6 @@ from multiarm_sca.runtime import (
 from multiarm_sca.scene import JointVectorError, load_scene
 
 DT = 0.002
-
-
-def rollout(ctrl, q, xdot, steps):
-    """Integrate q̇ for ``steps`` periods; return the configurations and the results."""
-    qs, results = [q.copy()], []
-    for _ in range(steps):
-        res = ctrl.step(q, xdot)
-        q = np.clip(q + DT * res.qdot, ctrl.scene.lower, ctrl.scene.upper)
-        qs.append(q.copy())
-        results.append(res)
-    return np.array(qs), results
 
 
 @pytest.fixture(scope="module")
