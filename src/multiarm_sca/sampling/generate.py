@@ -96,26 +96,24 @@ def _worker_scene(spec: SceneSpec, fingerprint: str) -> Scene:
     return scene
 
 
-def _worker_labeller(scene: Scene, arm_pair, n_threads: int) -> CollisionLabeller:
-    """One labeller per thread (labellers are not thread-safe), reused across chunks."""
+def _per_thread(make, scene: Scene, arm_pair, option):
+    """The labeller ``make(scene, option, arm_pair)`` of this thread for these arguments, made
+    once and reused across chunks (labellers are not thread-safe)."""
     cache = getattr(_local, "labellers", None)
     if cache is None:
         cache = _local.labellers = {}
-    key = (scene.fingerprint, None if arm_pair is None else tuple(arm_pair), n_threads)
+    key = (make, scene.fingerprint, None if arm_pair is None else tuple(arm_pair), option)
     if key not in cache:
-        cache[key] = CollisionLabeller(scene, n_threads=n_threads, arm_pair=arm_pair)
+        cache[key] = make(scene, option, arm_pair)
     return cache[key]
 
 
-def _worker_clearance(scene: Scene, arm_pair, cap: float) -> ClearanceLabeller:
-    """One clearance labeller per thread, reused across chunks."""
-    cache = getattr(_local, "clearance", None)
-    if cache is None:
-        cache = _local.clearance = {}
-    key = (scene.fingerprint, None if arm_pair is None else tuple(arm_pair), float(cap))
-    if key not in cache:
-        cache[key] = ClearanceLabeller(scene, cap=cap, arm_pair=arm_pair)
-    return cache[key]
+def _collision_labeller(scene: Scene, n_threads: int, arm_pair) -> CollisionLabeller:
+    return CollisionLabeller(scene, n_threads=n_threads, arm_pair=arm_pair)
+
+
+def _clearance_labeller(scene: Scene, cap: float, arm_pair) -> ClearanceLabeller:
+    return ClearanceLabeller(scene, cap=cap, arm_pair=arm_pair)
 
 
 _watching: list[int] = []
@@ -166,13 +164,14 @@ def make_chunk(
         clearance_cap: also compute the clearance, clipped at this cap [m].
     """
     sc = _worker_scene(*scene) if isinstance(scene, tuple) else scene
-    labeller = _worker_labeller(sc, arm_pair, n_threads)
+    labeller = _per_thread(_collision_labeller, sc, arm_pair, n_threads)
     out = sampler.sample_chunk(sc, labeller, chunk_rng(seed, k), rows)
     feats = sc.features(out.q, check=False, dtype=np.float32) if features else None
     result = (k, out.q, out.label, feats, (out.n_seen, out.n_seen_collided))
     if clearance_cap is None:
         return result
-    clr = _worker_clearance(sc, arm_pair, clearance_cap).clearance(out.q, check=False)
+    clearance = _per_thread(_clearance_labeller, sc, arm_pair, float(clearance_cap))
+    clr = clearance.clearance(out.q, check=False)
     return (*result, clr.astype(np.float32))  # type: ignore[return-value]
 
 
