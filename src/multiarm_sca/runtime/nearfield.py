@@ -243,8 +243,8 @@ class NearField:
         # rows only for the pairs whose exact distance is below activation, closest first
         keep = [i for i, x in enumerate(dist) if x < act]
         if len(keep) > self.max_rows:
+            st.overflow = len(keep) - self.max_rows
             keep = sorted(sorted(keep, key=dist.__getitem__)[: self.max_rows])
-            st.overflow = len([x for x in dist if x < act]) - self.max_rows
         rows = st.count = len(keep)
         if not rows:
             return st
