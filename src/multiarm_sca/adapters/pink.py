@@ -107,9 +107,8 @@ class GammaBarrier(Barrier):
         about 1e-6 rad) are
         put on it, larger excursions are left for the model to refuse."""
         q = np.asarray(configuration.q, dtype=float)[self._idx_q]
-        lo, hi = self.scene.lower, self.scene.upper
-        near = (q >= lo - LIMIT_SLACK) & (q <= hi + LIMIT_SLACK)
-        return np.where(near, np.clip(q, lo, hi), q)
+        clamped, excess = self.scene.limits.clamp(q)
+        return clamped if excess <= LIMIT_SLACK else q
 
     def gamma(self, configuration) -> np.ndarray:
         """Γ_i at the configuration, one per model."""
@@ -122,19 +121,24 @@ class GammaBarrier(Barrier):
 
     def compute_jacobian(self, configuration) -> np.ndarray:
         """∂h_i/∂q in pink's tangent space, (dim, nv): ∇Γ_i on the scene joints' columns."""
+        return self._barrier_and_jacobian(configuration)[1]
+
+    def _barrier_and_jacobian(self, configuration) -> tuple[np.ndarray, np.ndarray]:
+        """(h (dim,), ∂h/∂q (dim, nv)) from one ``gamma_and_grad`` per model."""
         q = self.scene_q(configuration)
+        h = np.empty(self.dim)
         J = np.zeros((self.dim, self.nv))
         for i, m in enumerate(self.models):
-            _, grad = m.gamma_and_grad(q)
+            gamma, grad = m.gamma_and_grad(q)
+            h[i] = gamma - self.level
             J[i, self._idx_v] = grad
-        return J
+        return h, J
 
     def compute_qp_inequalities(self, configuration, dt: float = 1e-3):
         """``G Δq ≤ h`` with ``G = −∂h/∂q / dt`` and ``h = gain·α(h(q))`` as pink's
         :class:`Barrier`, each row scaled to unit norm (a row with zero gradient is kept as is:
         it constrains nothing where h ≥ 0)."""
-        J = self.compute_jacobian(configuration)
-        value = self.compute_barrier(configuration)
+        value, J = self._barrier_and_jacobian(configuration)
         G = -J / dt
         h = np.array([self.gain[i] * self.gain_function(value[i]) for i in range(self.dim)])
         norm = np.linalg.norm(G, axis=1)
