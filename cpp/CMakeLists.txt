@@ -46,6 +46,8 @@ target_compile_features(multiarm_sca_gamma INTERFACE cxx_std_17)
 target_compile_options(multiarm_sca_gamma INTERFACE $<$<CXX_COMPILER_ID:GNU>:-Wno-psabi>)
 set_target_properties(multiarm_sca_gamma PROPERTIES EXPORT_NAME gamma)
 
+include(cmake/step.cmake)  # multiarm_sca::step (kinematics + QP step) if proxsuite is found
+
 if(MULTIARM_SCA_BUILD_TESTS)
   enable_testing()
   add_executable(test_gamma tests/test_gamma.cpp)
@@ -79,6 +81,11 @@ if(MULTIARM_SCA_BUILD_PYTHON)
   # NOMINSIZE: -O3 as the rest (nanobind would compile for size)
   nanobind_add_module(multiarm_sca_native NB_STATIC NOMINSIZE python/native.cpp)
   target_link_libraries(multiarm_sca_native PRIVATE multiarm_sca::gamma)
+  if(TARGET multiarm_sca_step)
+    target_sources(multiarm_sca_native PRIVATE python/step_bindings.cpp)
+    target_link_libraries(multiarm_sca_native PRIVATE multiarm_sca::step)
+    target_compile_definitions(multiarm_sca_native PRIVATE MULTIARM_SCA_WITH_STEP)
+  endif()
   install(TARGETS multiarm_sca_native LIBRARY DESTINATION .)
 endif()
 

@@ -7,6 +7,10 @@
 #include "multiarm_sca/gamma.hpp"
 
 namespace nb = nanobind;
+
+#ifdef MULTIARM_SCA_WITH_STEP
+void register_step(nb::module_& mod);  // step_bindings.cpp: Kinematics, Step
+#endif
 using multiarm_sca::GammaEvaluator;
 using multiarm_sca::ModelFile;
 using multiarm_sca::Precision;
@@ -56,6 +60,9 @@ nb::dict model_dict(const ModelFile& m) {
 NB_MODULE(multiarm_sca_native, mod) {
   mod.doc() = "Compiled Γ evaluator of multiarm-sca (see multiarm_sca.runtime.native)";
   nb::exception<multiarm_sca::ModelFormatError>(mod, "ModelFormatError", PyExc_ValueError);
+#ifdef MULTIARM_SCA_WITH_STEP
+  register_step(mod);
+#endif
 
   mod.def(
       "read_model_file",

@@ -1,0 +1,238 @@
+// Python bindings (nanobind) of the C++ kinematics and control step: the classes Kinematics
+// and Step of multiarm_sca_native, used by multiarm_sca.runtime.native_step. Registered from
+// native.cpp. The QP and result buffers of a Step are returned as numpy views of its memory
+// (valid while the Step lives; the views keep it alive).
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/vector.h>
+
+#include "multiarm_sca/step.hpp"
+
+namespace nb = nanobind;
+using multiarm_sca::ControlStep;
+using multiarm_sca::GammaEvaluator;
+using multiarm_sca::KinematicTree;
+using multiarm_sca::Precision;
+using multiarm_sca::SceneKinematics;
+
+namespace {
+
+using Vec = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using OutVec = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using Mat = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using OutMat = nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using IVec = nb::ndarray<const int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using View1 = nb::ndarray<nb::numpy, double, nb::ndim<1>>;
+using View2 = nb::ndarray<nb::numpy, double, nb::ndim<2>>;
+
+void need(bool ok, const char* what) {
+  if (!ok) throw nb::value_error(what);
+}
+
+template <class V>
+std::vector<std::remove_const_t<typename V::Scalar>> to_vector(const V& a) {
+  return {a.data(), a.data() + a.size()};
+}
+
+View1 view(Eigen::VectorXd& v) { return View1(v.data(), {size_t(v.size())}, nb::handle()); }
+View1 view(const Eigen::VectorXd& v) {
+  return View1(const_cast<double*>(v.data()), {size_t(v.size())}, nb::handle());
+}
+View2 view(ControlStep::RowMat& m) {
+  return View2(m.data(), {size_t(m.rows()), size_t(m.cols())}, nb::handle());
+}
+
+/// A numpy copy of v (owned by the array).
+View1 copy(const Eigen::VectorXd& v) {
+  auto* c = new Eigen::VectorXd(v);
+  nb::capsule owner(c, [](void* p) noexcept { delete static_cast<Eigen::VectorXd*>(p); });
+  return View1(c->data(), {size_t(c->size())}, owner);
+}
+
+constexpr auto internal = nb::rv_policy::reference_internal;
+
+}  // namespace
+
+void register_step(nb::module_& mod) {
+  nb::class_<SceneKinematics>(mod, "Kinematics")
+      .def(
+          "__init__",
+          [](SceneKinematics* self, IVec parent, IVec kind, Vec axis, Vec placement,
+             IVec q_index, IVec frame_joint, Vec frame_placement, int64_t n_points, Vec base) {
+            KinematicTree t;
+            t.parent = to_vector(parent);
+            t.kind = to_vector(kind);
+            t.axis = to_vector(axis);
+            t.placement = to_vector(placement);
+            t.q_index = to_vector(q_index);
+            t.frame_joint = to_vector(frame_joint);
+            t.frame_placement = to_vector(frame_placement);
+            t.n_points = n_points;
+            t.base = to_vector(base);
+            try {
+              new (self) SceneKinematics(t);
+            } catch (const std::invalid_argument& e) {
+              throw nb::value_error(e.what());
+            }
+          },
+          nb::arg("parent"), nb::arg("kind"), nb::arg("axis"), nb::arg("placement"),
+          nb::arg("q_index"), nb::arg("frame_joint"), nb::arg("frame_placement"),
+          nb::arg("n_points"), nb::arg("base"),
+          "The kinematic tree (flat arrays, see kinematics.hpp).")
+      .def_prop_ro("n_q", &SceneKinematics::n_q)
+      .def_prop_ro("n_features", &SceneKinematics::n_features)
+      .def_prop_ro("n_tasks", &SceneKinematics::n_tasks)
+      .def(
+          "update",
+          [](SceneKinematics& k, Vec q, bool jacobians) {
+            need(int64_t(q.shape(0)) == k.n_q(), "q must have one entry per joint");
+            k.update(q.data(), jacobians);
+          },
+          nb::arg("q"), nb::arg("jacobians") = false, "Forward kinematics at q (scene order).")
+      .def(
+          "features",
+          [](SceneKinematics& k) { return view(k.features()); }, internal,
+          "φ (a view that the next update overwrites).")
+      .def(
+          "feature_jacobian",
+          [](SceneKinematics& k) {
+            auto& J = const_cast<SceneKinematics::RowMat&>(k.feature_jacobian());
+            return View2(J.data(), {size_t(J.rows()), size_t(J.cols())}, nb::handle());
+          },
+          internal, "∂φ/∂q (a view that the next update overwrites).")
+      .def(
+          "task_positions",
+          [](SceneKinematics& k) {
+            auto* P = new Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>(
+                k.task_positions());
+            nb::capsule owner(P, [](void* p) noexcept {
+              delete static_cast<Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>*>(p);
+            });
+            return View2(P->data(), {size_t(P->rows()), 3}, owner);
+          },
+          "Task-frame origins (n_tasks, 3), world (a copy).")
+      .def(
+          "task_jacobian_into",
+          [](SceneKinematics& k, OutMat out, bool twist) {
+            need(int64_t(out.shape(0)) == k.n_tasks() * (twist ? 6 : 3) &&
+                     int64_t(out.shape(1)) == k.n_q(),
+                 "out must have shape (n_tasks * (6 if twist else 3), n_q)");
+            k.task_jacobian_into(out.data(), k.n_q(), twist);
+          },
+          nb::arg("out"), nb::arg("twist") = false, "The stacked task Jacobians into out.");
+
+  mod.def(
+      "gamma_and_grad_q",
+      [](GammaEvaluator& e, SceneKinematics& k, Vec q, OutVec out, bool f32) {
+        need(int64_t(q.shape(0)) == k.n_q() && int64_t(out.shape(0)) == k.n_q(),
+             "q and out must have one entry per joint");
+        need(e.max_column() < k.n_features(), "the model reads features the scene does not have");
+        k.update(q.data(), true);
+        return e.gamma_scene(k.features().data(), k.feature_jacobian().data(), k.n_q(),
+                             out.data(), f32 ? Precision::Float32 : Precision::Float64);
+      },
+      nb::arg("evaluator"), nb::arg("kinematics"), nb::arg("q"), nb::arg("out"),
+      nb::arg("float32") = false, "Γ(q), ∇Γ(q) into out: forward kinematics and Γ in one call.");
+  mod.def(
+      "gamma_q",
+      [](GammaEvaluator& e, SceneKinematics& k, Vec q, bool f32) {
+        need(int64_t(q.shape(0)) == k.n_q(), "q must have one entry per joint");
+        need(e.max_column() < k.n_features(), "the model reads features the scene does not have");
+        k.update(q.data(), false);
+        return e.gamma_scene(k.features().data(), nullptr, k.n_q(), nullptr,
+                             f32 ? Precision::Float32 : Precision::Float64);
+      },
+      nb::arg("evaluator"), nb::arg("kinematics"), nb::arg("q"), nb::arg("float32") = false,
+      "Γ(q): forward kinematics and Γ in one call.");
+
+  nb::class_<ControlStep>(mod, "Step")
+      .def(
+          "__init__",
+          [](ControlStep* self, const SceneKinematics& kin, std::vector<GammaEvaluator*> models,
+             std::vector<bool> float32, double k, double delta, double push_fraction, Vec lower,
+             Vec upper, Vec velocity, Vec kappa, bool twist, int64_t extra_rows,
+             double eps_abs, int64_t max_iter, bool diagonal_hessian) {
+            std::vector<GammaEvaluator> copies;
+            for (auto* m : models) copies.push_back(*m);
+            multiarm_sca::StepSettings s;
+            s.k = k;
+            s.delta = delta;
+            s.push_fraction = push_fraction;
+            s.lower = to_vector(lower);
+            s.upper = to_vector(upper);
+            s.velocity = to_vector(velocity);
+            s.kappa = to_vector(kappa);
+            s.twist = twist;
+            s.extra_rows = extra_rows;
+            s.eps_abs = eps_abs;
+            s.max_iter = max_iter;
+            s.diagonal_hessian = diagonal_hessian;
+            try {
+              new (self) ControlStep(kin.tree(), copies, float32, s);
+            } catch (const std::invalid_argument& e) {
+              throw nb::value_error(e.what());
+            }
+          },
+          nb::arg("kinematics"), nb::arg("models"), nb::arg("float32"), nb::arg("k"),
+          nb::arg("delta"), nb::arg("push_fraction"), nb::arg("lower"), nb::arg("upper"),
+          nb::arg("velocity"), nb::arg("kappa"), nb::arg("twist"), nb::arg("extra_rows"),
+          nb::arg("eps_abs"), nb::arg("max_iter"), nb::arg("diagonal_hessian"),
+          "The control step (copies of the kinematics and the evaluators).")
+      .def(
+          "configure",
+          [](ControlStep& s, Mat W, double rho) {
+            need(int64_t(W.shape(0)) == s.n_q() && int64_t(W.shape(1)) == s.n_q(),
+                 "W must have shape (n, n)");
+            Eigen::MatrixXd Wm = Eigen::Map<const ControlStep::RowMat>(
+                W.data(), Eigen::Index(W.shape(0)), Eigen::Index(W.shape(1)));
+            s.configure(Wm, rho);
+          },
+          nb::arg("W"), nb::arg("rho"), "H = diag(W, ρI), g = 0, A's slack columns −I.")
+      .def_prop_ro("n_variables", &ControlStep::n_variables)
+      .def_prop_ro("n_inequalities", &ControlStep::n_inequalities)
+      .def_prop_ro("H", [](ControlStep& s) { return view(s.H()); }, internal)
+      .def_prop_ro("g", [](ControlStep& s) { return view(s.g()); }, internal)
+      .def_prop_ro("A", [](ControlStep& s) { return view(s.A()); }, internal)
+      .def_prop_ro("b", [](ControlStep& s) { return view(s.b()); }, internal)
+      .def_prop_ro("C", [](ControlStep& s) { return view(s.C()); }, internal)
+      .def_prop_ro("l", [](ControlStep& s) { return view(s.l()); }, internal)
+      .def_prop_ro("u", [](ControlStep& s) { return view(s.u()); }, internal)
+      .def_prop_ro("l_box", [](ControlStep& s) { return view(s.l_box()); }, internal)
+      .def_prop_ro("u_box", [](ControlStep& s) { return view(s.u_box()); }, internal)
+      .def_prop_ro("gammas", [](ControlStep& s) { return view(s.gammas()); }, internal)
+      .def_prop_ro("grads", [](ControlStep& s) { return view(s.grads()); }, internal)
+      .def_prop_ro("x", [](ControlStep& s) { return view(s.x()); }, internal)
+      .def_prop_ro("y", [](ControlStep& s) { return copy(s.y()); }, "equality multipliers")
+      .def_prop_ro("z", [](ControlStep& s) { return copy(s.z()); },
+                   "inequality, then box multipliers")
+      .def("evaluate",
+           [](ControlStep& s, Vec q) {
+             need(int64_t(q.shape(0)) == s.n_q(), "q must have one entry per joint");
+             nb::gil_scoped_release release;
+             return s.evaluate(q.data());
+           },
+           nb::arg("q"), "Velocity box, kinematics, task Jacobians and Γ rows at q; finite.")
+      .def("solve",
+           [](ControlStep& s) {
+             nb::gil_scoped_release release;
+             return s.solve();
+           },
+           "Solve the QP (warm started unless reset); proxsuite's status code.")
+      .def("step",
+           [](ControlStep& s, Vec q, bool reset_first) {
+             need(int64_t(q.shape(0)) == s.n_q(), "q must have one entry per joint");
+             nb::gil_scoped_release release;
+             return s.step(q.data(), reset_first);
+           },
+           nb::arg("q"), nb::arg("reset"), "evaluate(q), then (if finite) solve(); finite.")
+      .def("reset", &ControlStep::reset, "Forget the warm start.")
+      .def_prop_ro("status", &ControlStep::status)
+      .def_prop_ro("iterations", &ControlStep::iterations)
+      .def_prop_ro("primal_residual", &ControlStep::primal_residual)
+      .def_prop_ro("error", &ControlStep::error)
+      .def_prop_ro("timings", [](ControlStep& s) {
+        const auto& t = s.timings();
+        return nb::make_tuple(t.kinematics, t.gamma, t.qp_update, t.solve);
+      });
+}
