@@ -131,3 +131,32 @@ def test_unsupported_joints_are_named():
         native_step._joint(pin.JointModelFreeFlyer())
     with pytest.raises(Unsupported, match="JointModelRUBZ has 2"):
         native_step._joint(pin.JointModelRUBZ())
+
+
+@needs_step
+@pytest.mark.parametrize("distances", [False, True])
+def test_gamma_from_q_in_one_call_agrees_with_numpy(distances):
+    """GammaModel.gamma and gamma_and_grad from q run the compiled kinematics and Γ in one
+    call; they agree with the numpy path (Pinocchio kinematics) to 1e-9 relative in float64
+    and within the float32 path's bounds in float32, on two scenes."""
+    from multiarm_sca.bench.models import synthetic_model
+    from multiarm_sca.runtime.gamma import GammaModel
+
+    for name in ("panda-pair", "examples/scenes/baxter-arms.toml"):
+        scene = load_scene(name)
+        compiled = synthetic_model(scene, 300, seed=1, distances=distances)
+        assert compiled._nkin is not None and compiled.copy()._nkin is not None
+        numpy_ = GammaModel(scene, compiled.model_file, native=False)
+        rng = np.random.default_rng(2)
+        for q in rng.uniform(scene.lower, scene.upper, size=(10, scene.n_active)):
+            g, grad = compiled.gamma_and_grad(q, "float64")
+            g0, grad0 = numpy_.gamma_and_grad(q, "float64")
+            scale = max(1.0, abs(g0))
+            assert abs(g - g0) <= 1e-9 * scale
+            np.testing.assert_allclose(grad, grad0, rtol=0, atol=1e-9 * max(1, abs(grad0).max()))
+            assert compiled.gamma(q, "float64") == pytest.approx(g0, rel=1e-9, abs=1e-9)
+            g32, grad32 = compiled.gamma_and_grad(q, "float32")
+            assert abs(g32 - g0) <= 1e-5 * scale
+            np.testing.assert_allclose(grad32, grad0, rtol=0, atol=1e-4 * max(1, abs(grad0).max()))
+        with pytest.raises(Exception, match="shape"):
+            compiled.gamma_and_grad(np.zeros(scene.n_active + 1))

@@ -43,6 +43,7 @@ from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.file_checks import check_scene_identity
 from multiarm_sca.runtime.model_file import ModelFile, to_arrays
 from multiarm_sca.runtime.native import native_gamma
+from multiarm_sca.runtime.native_step import native_kinematics
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.inputs import ModelInput
 
@@ -163,6 +164,11 @@ class GammaModel:
         self._gphi = self.input.grad  # ∂h/∂ψ
         self._grad = np.zeros(scene.n_active)
         self._kin = scene.kinematics()
+        # Γ(q) in one compiled call (kinematics too) when the scene's joints are supported
+        self._nkin = None
+        if self._native is not None:
+            nk = native_kinematics(scene)
+            self._nkin = None if nk is None else nk.impl
 
     def copy(self) -> GammaModel:
         """A model that shares this one's read-only arrays (support vectors, coefficients,
@@ -331,6 +337,8 @@ class GammaModel:
     def gamma(self, q: np.ndarray, precision: str | None = None) -> float:
         """Γ(q) for a full scene joint vector q (n_active,) [rad or m] (checked), in
         ``precision`` (default: the model's)."""
+        if self._nkin is not None:
+            return self._native.gamma_q(self._nkin, self._check_q(q), self._use_f32(precision))
         kin = self._kin
         kin.update(self._check_q(q))
         return self.gamma_from_features(kin.features(), precision)
@@ -340,6 +348,10 @@ class GammaModel:
     ) -> tuple[float, np.ndarray]:
         """(Γ(q), ∇Γ(q)): the exact joint-space gradient (n_active,), not normalised (a copy),
         in ``precision`` (default: the model's)."""
+        if self._nkin is not None:
+            grad = np.empty(self.scene.n_active)
+            f32 = self._use_f32(precision)
+            return self._native.gamma_and_grad_q(self._nkin, self._check_q(q), grad, f32), grad
         kin = self._kin
         kin.update(self._check_q(q), jacobians=True)
         value, grad = self.gamma_and_grad_from_features(

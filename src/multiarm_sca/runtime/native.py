@@ -74,6 +74,7 @@ class NativeGamma:
             np.ascontiguousarray(np.asarray(mf.distance_pairs).reshape(-1, 2), dtype=np.int64),
         )
         self.n_support = int(self._ev.n_support)
+        self._module = module()
 
     @property
     def last_used_float32(self) -> bool:
@@ -103,6 +104,18 @@ class NativeGamma:
             )
             out[...] = buf
             return float(value)
+
+    def gamma_q(self, kin: Any, q: np.ndarray, float32: bool) -> float:
+        """Γ(q): the compiled kinematics ``kin`` (``multiarm_sca_native.Kinematics``) and Γ
+        in one call; q (n_active,) scene order, checked by the caller."""
+        return float(self._module.gamma_q(self._ev, kin, np.ascontiguousarray(q), float32))
+
+    def gamma_and_grad_q(self, kin: Any, q: np.ndarray, out: np.ndarray, float32: bool) -> float:
+        """Γ(q), and ∇Γ(q) (n_active,) written into ``out`` (C-contiguous float64): the
+        compiled kinematics and Γ in one call."""
+        return float(
+            self._module.gamma_and_grad_q(self._ev, kin, np.ascontiguousarray(q), out, float32)
+        )
 
     def gamma_psi(self, psi: np.ndarray, float32: bool = False) -> tuple[float, np.ndarray]:
         """Γ and ∂Γ/∂ψ (n_feat,) at the model input ψ."""
