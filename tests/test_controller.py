@@ -351,7 +351,7 @@ def test_inputs_are_checked(panda_pair, setup):
 
 def test_non_finite_gamma_stops_the_arms(panda_pair, setup, monkeypatch):
     model = setup["model"]
-    ctrl = SelfCollisionController(panda_pair, [model])
+    ctrl = SelfCollisionController(panda_pair, [model], native=False)  # (patched: Python)
 
     def broken(phi, jac, out=None, precision=None):
         out[:] = np.nan

@@ -67,16 +67,18 @@ def test_twists_scale_linear_and_angular_parts(panda_pair, model):
 
 
 def test_reset_starts_from_a_new_solver(panda_pair, model):
-    """After a solve that failed, reset() gives exactly a new controller's first step."""
+    """After a solve that failed, reset() gives exactly a new controller's first step (the
+    Python solver; tests/test_native_step.py has the compiled one)."""
     q = panda_pair.home
-    ctrl = _fresh(panda_pair, model)
+    ctrl = _fresh(panda_pair, model, native=False)
     ctrl.step(q, NORMAL)
     solver = ctrl._solver
     old = solver._qp
     ctrl.reset()
     assert solver._qp is not old  # a new proxsuite object: no warm start, no adapted penalties
     first = ctrl.step(q, NORMAL)
-    np.testing.assert_array_equal(first.qdot, _fresh(panda_pair, model).step(q, NORMAL).qdot)
+    fresh = _fresh(panda_pair, model, native=False)
+    np.testing.assert_array_equal(first.qdot, fresh.step(q, NORMAL).qdot)
 
 
 def test_a_refused_solution_is_not_warm_started_from(panda_pair, model):

@@ -160,3 +160,174 @@ def test_gamma_from_q_in_one_call_agrees_with_numpy(distances):
             np.testing.assert_allclose(grad32, grad0, rtol=0, atol=1e-4 * max(1, abs(grad0).max()))
         with pytest.raises(Exception, match="shape"):
             compiled.gamma_and_grad(np.zeros(scene.n_active + 1))
+
+
+# ---------------------------------------------------------------------- the control step
+STEP_SCENES = ("panda-pair", "examples/scenes/baxter-arms.toml", "examples/scenes/mixed-trio.toml")
+
+
+def _step_setup(name: str, twist: bool):
+    """A scene, two models (a Γ bump on the path of an approach, a synthetic ψ model with
+    distances) and the approach command (zero angular rates with ``twist``)."""
+    from _runtime_helpers import approach_velocity, bump_model, rollout
+    from multiarm_sca.bench.models import synthetic_model
+    from multiarm_sca.runtime.controller import SelfCollisionController
+
+    scene = load_scene(name)
+    xdot = approach_velocity(scene, 0.3)
+    free = SelfCollisionController(scene, [], dt=0.002, native=False)
+    path, _ = rollout(free, scene.home, xdot, 200)
+    bump = bump_model(scene, path[160], scene.home, gamma_far=3.0, gamma_center=0.5)
+    models = [bump, synthetic_model(scene, 200, seed=2, distances=True)]
+    if twist:
+        xdot = np.hstack([xdot, np.zeros_like(xdot)])
+    return scene, models, xdot
+
+
+def _pair(scene, models, twist, **kw):
+    from multiarm_sca.runtime.controller import SelfCollisionController
+
+    opts = {"dt": 0.002, "twist": twist, "precision": "float64", "eps_abs": 1e-12, **kw}
+    py = SelfCollisionController(scene, models, native=False, **opts)
+    cc = SelfCollisionController(scene, models, native=True, **opts)
+    assert cc.compiled and not py.compiled and cc.compiled_reason == ""
+    return py, cc
+
+
+def _same_qp(py, cc, atol=1e-12) -> None:
+    for name in ("H", "g", "A", "b", "C", "l", "u", "l_box", "u_box"):
+        np.testing.assert_allclose(
+            getattr(cc._qp, name), getattr(py._qp, name), rtol=1e-12, atol=atol, err_msg=name
+        )
+
+
+@needs_step
+@pytest.mark.parametrize("twist", [False, True])
+@pytest.mark.parametrize("name", STEP_SCENES)
+def test_compiled_step_gives_the_python_velocity(name, twist):
+    """The compiled step builds the same QP as the Python step (H, g, A, b, C, bounds, box to
+    1e-12) and returns the same q̇ (1e-8, both solved to eps_abs 1e-12) and Γ, along a closed
+    loop that drives into a Γ bump (barrier rows active) and at random configurations (cold
+    starts after each jump), with position and twist tasks, on three scenes."""
+    scene, models, xdot = _step_setup(name, twist)
+    py, cc = _pair(scene, models, twist)
+    q, active = scene.home.copy(), 0
+    for _ in range(220):
+        rp, rc = py.step(q, xdot), cc.step(q, xdot)
+        assert rp.status == rc.status == "solved"
+        np.testing.assert_allclose(rc.gamma, rp.gamma, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(rc.qdot, rp.qdot, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(rc.task_error, rp.task_error, rtol=0, atol=1e-8)
+        _same_qp(py, cc)
+        C, u = cc._qp.C[: len(models), : scene.n_active], cc._qp.u[: len(models)]
+        active += int(np.any(np.abs(C @ rc.qdot - u) < 1e-7))
+        q = np.clip(q + 0.002 * rp.qdot, scene.lower, scene.upper)
+    assert active >= 20  # the barrier shaped the motion, not only the task
+    rng = np.random.default_rng(5)
+    for q in rng.uniform(scene.lower, scene.upper, size=(15, scene.n_active)):
+        rp, rc = py.step(q, 3 * xdot), cc.step(q, 3 * xdot)
+        assert rp.status == rc.status
+        np.testing.assert_allclose(rc.qdot, rp.qdot, rtol=0, atol=1e-8)
+        _same_qp(py, cc)
+
+
+class _Source:
+    """A clearance source of fixed distance [m] and gradient."""
+
+    def __init__(self, d: float, grad: np.ndarray):
+        self.d, self.grad = d, grad
+
+    def clearance_and_grad(self, q):
+        return self.d, self.grad.copy()
+
+
+@needs_step
+def test_clearance_rows_from_python_and_the_fallback():
+    """Clearance sources keep the compiled step (their rows are filled in Python between the
+    compiled evaluation and the solve): the same q̇ as Python; two sources demanding opposite
+    motions make the control QP infeasible, and both paths return the Python fallback's q̇;
+    a non-finite clearance stops both (q̇ = 0); the next step solves again."""
+    scene, models, xdot = _step_setup("panda-pair", False)
+    e = np.zeros(scene.n_active)
+    e[1] = 1.0
+    near = _Source(0.05, e)
+    py, cc = _pair(scene, models, False, clearance=[near])
+    q = scene.home
+    for _ in range(3):
+        rp, rc = py.step(q, xdot), cc.step(q, xdot)
+        assert rp.status == rc.status == "solved" and rc.clearance == 0.05
+        np.testing.assert_allclose(rc.qdot, rp.qdot, rtol=0, atol=1e-8)
+        _same_qp(py, cc)
+    opposite = [_Source(0.0, e), _Source(0.0, -e)]
+    py, cc = _pair(scene, models, False, clearance=opposite, eps_abs=1e-9)
+    rp, rc = py.step(q, xdot), cc.step(q, xdot)
+    assert rp.status == rc.status == "fallback"
+    assert rc.solver.split(";")[0] == rp.solver.split(";")[0]  # the same refusal
+    np.testing.assert_allclose(rc.qdot, rp.qdot, rtol=0, atol=1e-8)
+    py, cc = _pair(scene, models, False, clearance=[near])
+    near.d = np.nan
+    rp, rc = py.step(q, xdot), cc.step(q, xdot)
+    assert rp.status == rc.status == "zero" and rc.solver == rp.solver == "non-finite d"
+    assert not rc.qdot.any()
+    near.d = 0.05
+    assert cc.step(q, xdot).status == "solved"
+
+
+@needs_step
+def test_non_finite_gamma_in_the_compiled_step_stops_the_arms():
+    """A model whose Γ overflows (coefficients of 1e308) gives status zero on both paths."""
+    from multiarm_sca.runtime.gamma import GammaModel
+
+    scene = load_scene("panda-pair")
+    phi = scene.features(scene.home)[scene.feature_columns([0, 1])]
+    huge = GammaModel.from_arrays(scene, np.stack([phi, phi]), np.array([1e308, 1e308]), 1.0)
+    py, cc = _pair(scene, [huge], False)
+    x = np.zeros((2, 3))
+    rp, rc = py.step(scene.home, x), cc.step(scene.home, x)
+    assert rp.status == rc.status == "zero" and rc.solver == rp.solver == "non-finite Γ"
+
+
+@needs_step
+def test_compiled_reset_and_warm_start():
+    """reset() makes the next compiled step exactly a new controller's first; a jump in q
+    drops the warm start as in Python."""
+    scene, models, xdot = _step_setup("panda-pair", False)
+    _, cc = _pair(scene, models, False)
+    q = scene.home
+    first = cc.step(q, xdot)
+    for _ in range(3):
+        cc.step(q, 2 * xdot)
+    assert cc._solver._ready
+    cc.reset()
+    assert not cc._solver._ready
+    np.testing.assert_array_equal(cc.step(q, xdot).qdot, first.qdot)
+    _, fresh = _pair(scene, models, False)
+    far = scene.lower + 0.3 * (scene.upper - scene.lower)
+    np.testing.assert_array_equal(cc.step(far, xdot).qdot, fresh.step(far, xdot).qdot)
+
+
+@needs_step
+def test_compiled_step_switches(monkeypatch):
+    """native=None uses the compiled step when it can and says why not otherwise; native=True
+    refuses what it cannot run; MULTIARM_SCA_NATIVE=0 and native=False keep Python."""
+    from multiarm_sca.runtime.controller import SelfCollisionController
+    from multiarm_sca.runtime.errors import ControllerError
+    from multiarm_sca.runtime.gamma import GammaModel
+    from multiarm_sca.runtime.nearfield import NearField
+
+    scene, models, _ = _step_setup("panda-pair", False)
+    assert SelfCollisionController(scene, models).compiled
+    assert SelfCollisionController(scene, []).compiled  # no model: the task QP alone
+    off = SelfCollisionController(scene, models, native=False)
+    assert not off.compiled and "switched off" in off.compiled_reason
+    nf = NearField(scene)
+    ctrl = SelfCollisionController(scene, models, near_field=nf)
+    assert not ctrl.compiled and "near field" in ctrl.compiled_reason
+    with pytest.raises(ControllerError, match="compiled step is not available: the near field"):
+        SelfCollisionController(scene, models, near_field=nf, native=True)
+    numpy_model = GammaModel(scene, models[0].model_file, native=False)
+    ctrl = SelfCollisionController(scene, [numpy_model])
+    assert not ctrl.compiled and "model 0 has no compiled evaluator" in ctrl.compiled_reason
+    monkeypatch.setenv("MULTIARM_SCA_NATIVE", "0")
+    ctrl = SelfCollisionController(scene, models)
+    assert not ctrl.compiled and "MULTIARM_SCA_NATIVE=0" in ctrl.compiled_reason

@@ -203,9 +203,8 @@ void register_step(nb::module_& mod) {
       .def_prop_ro("gammas", [](ControlStep& s) { return view(s.gammas()); }, internal)
       .def_prop_ro("grads", [](ControlStep& s) { return view(s.grads()); }, internal)
       .def_prop_ro("x", [](ControlStep& s) { return view(s.x()); }, internal)
-      .def_prop_ro("y", [](ControlStep& s) { return copy(s.y()); }, "equality multipliers")
-      .def_prop_ro("z", [](ControlStep& s) { return copy(s.z()); },
-                   "inequality, then box multipliers")
+      .def("duals", [](ControlStep& s) { return nb::make_tuple(copy(s.y()), copy(s.z())); },
+           "(y, z) of the last solve: equality, then inequality and box multipliers (copies)")
       .def("evaluate",
            [](ControlStep& s, Vec q) {
              need(int64_t(q.shape(0)) == s.n_q(), "q must have one entry per joint");

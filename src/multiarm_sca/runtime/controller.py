@@ -39,7 +39,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -47,6 +47,9 @@ import numpy as np
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.limits import VelocityBounds
+from multiarm_sca.runtime.native import ENV as NATIVE_ENV
+from multiarm_sca.runtime.native import wanted as native_wanted
+from multiarm_sca.runtime.native_step import NativeQPSolver, NativeStep, Unsupported
 from multiarm_sca.runtime.nearfield import NearField, NearFieldState
 from multiarm_sca.runtime.qp import (
     ControlQP,
@@ -145,6 +148,12 @@ class SelfCollisionController:
         near_field: a :class:`~multiarm_sca.runtime.nearfield.NearField` of this scene: one
             such row per geometry pair it computes exactly (up to its ``max_rows``), from the
             controller's own forward-kinematics pass.
+        native: run the step in C++ (:mod:`.native_step`): ``None`` (default) when the
+            extension is built with the step, ``MULTIARM_SCA_NATIVE`` is not ``0`` and the
+            configuration is supported (every model compiled, no ``near_field``, the scene's
+            joints revolute or prismatic); ``True`` requires it (``ControllerError`` with the
+            reason); ``False`` keeps Python. ``compiled`` says which runs, ``compiled_reason``
+            why not. Clearance sources are supported (their rows are filled in Python).
         **options: fields of the settings to replace (``k=5.0``, ``twist=True``, ...).
 
     Γ rows, clearance rows and near-field rows can be mixed freely; each keeps its own
@@ -163,6 +172,7 @@ class SelfCollisionController:
         *,
         clearance: Sequence = (),
         near_field: NearField | None = None,
+        native: bool | None = None,
         **options,
     ):
         settings = settings or ControllerSettings()
@@ -271,7 +281,7 @@ class SelfCollisionController:
         if not (np.allclose(H, H.T) and np.all(np.linalg.eigvalsh(H) > 0)):
             raise ControllerError("weights must be symmetric positive definite")
         diagonal = is_diagonal(H)  # W diagonal: so are both Hs
-        self._solver = DenseQPSolver(
+        self._solver: DenseQPSolver | NativeQPSolver = DenseQPSolver(
             self._qp.n, self._qp.n_eq, self._qp.n_in, s.eps_abs, tol=s.tol,
             keep_duals=s.keep_duals,
             diagonal_hessian=diagonal,
@@ -286,6 +296,57 @@ class SelfCollisionController:
         # [rad] (ten periods at the fastest joint's limit) is dropped, not used
         self._q_prev = np.full(n, np.nan)
         self._q_jump = 10.0 * self.dt * float(np.max(self.bounds.velocity_limit, initial=0.0))
+        self._native: NativeStep | None = None
+        self.compiled, self.compiled_reason = False, ""
+        self._attach_native(native)
+
+    def _attach_native(self, native: bool | None) -> None:
+        """Run the step in C++ if wanted and supported: the QP, Γ and ∇Γ buffers become views
+        of the compiled step's memory (filled with the QP built above), so that the Python
+        code around the step (command, clearance rows, checks, fallback) reads the same QP."""
+        try:
+            if not native_wanted(native):
+                self.compiled_reason = f"switched off (native=False or {NATIVE_ENV}=0)"
+                return
+            if self.near_field is not None:
+                raise Unsupported("the near field reads the Pinocchio data of the Python step")
+            evaluators = []
+            for i, m in enumerate(self.models):
+                if m._native is None:
+                    raise Unsupported(f"model {i} has no compiled evaluator (native=False)")
+                evaluators.append(m._native._ev)
+            s, b = self.settings, self.bounds
+            step = NativeStep(
+                self.scene, evaluators,
+                [m._use_f32(self.precision) for m in self.models], b.lower, b.upper,
+                b.velocity_limit, b.kappa, self.barrier, self.twist,
+                len(self.sources) + (self.near_field.max_rows if self.near_field else 0),
+                s.eps_abs, self._solver.max_iter, self._solver.diagonal_hessian,
+            )  # fmt: skip
+        except (Unsupported, ImportError) as exc:
+            if native:
+                raise ControllerError(f"the compiled step is not available: {exc}") from None
+            self.compiled_reason = str(exc)
+            return
+        views = step.qp_arrays
+        for name, view in views.items():
+            view[...] = getattr(self._qp, name)
+        self._qp = qp = replace(self._qp, **views)
+        n = self.scene.n_active
+        self._native = step
+        self._gammas, self._grads = step.gammas, step.grads
+        self._evaluators = [(m, self._grads[i]) for i, m in enumerate(self.models)]
+        self._lo, self._hi = qp.l_box[:n], qp.u_box[:n]
+        self._C_qdot = qp.C[:, :n]
+        self._C_rows = list(self._C_qdot)
+        self._A_qdot = qp.A[:, :n]
+        self._b = qp.b.reshape(self._xdot_shape)
+        old = self._solver
+        self._solver = NativeQPSolver(
+            step.impl, qp.n, old.tol, old.keep_duals, old.eps_abs, old.max_iter,
+            old.diagonal_hessian,
+        )  # fmt: skip
+        self.compiled, self.compiled_reason = True, ""
 
     def _margins(self, scene: Scene, s: ControllerSettings) -> np.ndarray:
         """(n_arm_pairs,) margin [m] of each arm pair (``scene.arm_pairs`` order)."""
@@ -353,8 +414,14 @@ class SelfCollisionController:
     # ------------------------------------------------------------------ QP
     def _evaluate(self, q: np.ndarray, timings: StepTimings) -> np.ndarray:
         """One FK pass, the task Jacobians into the QP's A, then Γ/∇Γ of every model into the
-        buffers; returns J_task (m, n) (the view of A)."""
+        buffers (in C++ when the step is compiled); returns J_task (m, n) (the view of A)."""
         t0 = time.perf_counter()
+        if self._native is not None:  # the compiled kinematics and Γ, as the step uses them
+            self._native.impl.evaluate(q)
+            for j, src in enumerate(self.sources):
+                self._src_d[j], self._src_g[j] = src.clearance_and_grad(q)
+            timings.kinematics, timings.gamma = self._native.impl.timings[:2]
+            return self._A_qdot
         kin = self._kin
         kin.update(q, jacobians=True)
         self._task_into(self._A_qdot, self.twist)
@@ -469,7 +536,9 @@ class SelfCollisionController:
             if q_clamped > self.q_tolerance:
                 return self._stopped(q_clamped, t_start)
         lo, hi = self._lo, self._hi  # views of the QP box
-        self.bounds(q, lo, hi)
+        native = self._native
+        if native is None:  # (the compiled step computes the box)
+            self.bounds(q, lo, hi)
         x = np.asarray(xdot_des, dtype=float)
         if x.shape != self._xdot_shape:
             self._check_xdot(xdot_des)  # raises ControllerError
@@ -482,22 +551,27 @@ class SelfCollisionController:
         if max(map(abs, values)) > self._x_small:
             command_scale = self._scale_command()
         timings = StepTimings()
-        self._evaluate(q, timings)  # task Jacobians straight into the QP's A
-        t1 = time.perf_counter()
-        n = self._q_shape[0]
-        fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp)
-        self._fill_clearance(qp, lo, hi)
+        res: SolveResult | None = None
+        if native is None:
+            self._evaluate(q, timings)  # task Jacobians straight into the QP's A
+            t1 = time.perf_counter()
+            fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp)
+            self._fill_clearance(qp, lo, hi)
+            timings.qp_update = time.perf_counter() - t1
+        else:
+            res = self._step_native(q, timings)
         t2 = time.perf_counter()
-        timings.qp_update = t2 - t1
+        n = self._q_shape[0]
         if not qp.finite:  # a model produced NaN/inf: no QP can be trusted, stop
             bad = "d" if np.isfinite(self._gammas).all() and np.isfinite(self._grads).all() else "Γ"
             status, qdot, solver, iterations = StepStatus.ZERO, np.zeros(n), f"non-finite {bad}", 0
             task_error = np.zeros(self._xdot_shape)
         else:
-            if not float(np.max(np.abs(q - self._q_prev))) <= self._q_jump:  # (NaN: reset)
-                self._solver.reset()
-            self._q_prev[...] = q
-            res = self._solver.solve(qp)
+            if res is None:
+                if not float(np.max(np.abs(q - self._q_prev))) <= self._q_jump:  # (NaN: reset)
+                    self._solver.reset()
+                self._q_prev[...] = q
+                res = self._solver.solve(qp)
             self.last_solve = res
             iterations = res.iterations
             qdot = np.minimum(np.maximum(res.x[:n], lo), hi)
@@ -513,7 +587,7 @@ class SelfCollisionController:
                 solver = f"{res.status}; fallback {fb_status}"
                 task_error = np.zeros(self._xdot_shape)
         t3 = time.perf_counter()
-        timings.solve = t3 - t2
+        timings.solve += t3 - t2
         timings.total = t3 - t_start
         return StepResult(
             qdot=qdot,
@@ -528,6 +602,36 @@ class SelfCollisionController:
             command_scale=command_scale,
             q_clamped=q_clamped,
         )
+
+    def _step_native(self, q: np.ndarray, timings: StepTimings) -> SolveResult | None:
+        """The compiled part of the step: velocity box, kinematics, Γ rows into the shared QP
+        and, without clearance sources, the solve in the same call (else the sources' rows are
+        filled here and the caller solves). Sets ``qp.finite``; returns the checked solve
+        result, or None if the caller is to solve (or not: ``qp.finite`` false)."""
+        native, solver, qp = self._native, self._solver, self._qp
+        assert native is not None and isinstance(solver, NativeQPSolver)
+        impl = native.impl
+        if not float(np.max(np.abs(q - self._q_prev))) <= self._q_jump:  # (NaN: reset)
+            solver.reset()
+        warm = solver._ready
+        if self.sources:
+            qp.finite = bool(impl.evaluate(q))
+            for j, src in enumerate(self.sources):
+                d, g = src.clearance_and_grad(q)
+                self._src_d[j] = d
+                self._src_g[j] = g
+            self._fill_clearance(qp, self._lo, self._hi)
+            if qp.finite:
+                impl.solve()
+        else:
+            qp.finite = bool(impl.step(q, False))
+        timings.kinematics, timings.gamma, timings.qp_update, solve = impl.timings
+        if not qp.finite:
+            return None
+        self._q_prev[...] = q
+        res = solver.finish(warm)
+        timings.solve = solve
+        return res
 
     def _scale_command(self) -> float:
         """Scale the command in the QP's b (finite, some component large) so that no arm's

@@ -337,8 +337,9 @@ class GammaModel:
     def gamma(self, q: np.ndarray, precision: str | None = None) -> float:
         """Γ(q) for a full scene joint vector q (n_active,) [rad or m] (checked), in
         ``precision`` (default: the model's)."""
-        if self._nkin is not None:
-            return self._native.gamma_q(self._nkin, self._check_q(q), self._use_f32(precision))
+        nat = self._native
+        if self._nkin is not None and nat is not None:
+            return nat.gamma_q(self._nkin, self._check_q(q), self._use_f32(precision))
         kin = self._kin
         kin.update(self._check_q(q))
         return self.gamma_from_features(kin.features(), precision)
@@ -348,10 +349,11 @@ class GammaModel:
     ) -> tuple[float, np.ndarray]:
         """(Γ(q), ∇Γ(q)): the exact joint-space gradient (n_active,), not normalised (a copy),
         in ``precision`` (default: the model's)."""
-        if self._nkin is not None:
+        nat = self._native
+        if self._nkin is not None and nat is not None:
             grad = np.empty(self.scene.n_active)
             f32 = self._use_f32(precision)
-            return self._native.gamma_and_grad_q(self._nkin, self._check_q(q), grad, f32), grad
+            return nat.gamma_and_grad_q(self._nkin, self._check_q(q), grad, f32), grad
         kin = self._kin
         kin.update(self._check_q(q), jacobians=True)
         value, grad = self.gamma_and_grad_from_features(

@@ -163,9 +163,20 @@ class NativeQPSolver:
     :class:`~multiarm_sca.runtime.solver.DenseQPSolver` (``solve(qp)`` solves the step's own
     QP, which ``qp`` must view)."""
 
-    def __init__(self, step: Any, n: int, tol: float, keep_duals: bool):
+    def __init__(
+        self,
+        step: Any,
+        n: int,
+        tol: float,
+        keep_duals: bool,
+        eps_abs: float,
+        max_iter: int,
+        diagonal_hessian: bool,
+    ):
         self._step = step
         self.n = n
+        self.eps_abs, self.max_iter = eps_abs, max_iter
+        self.diagonal_hessian = diagonal_hessian
         self.tol = tol
         self.keep_duals = keep_duals
         self._ready = False
@@ -219,7 +230,7 @@ class NativeQPSolver:
         else:
             self.reset()
         if self.keep_duals:
-            y, z = step.y, step.z
+            y, z = step.duals()
         else:
             y = z = _EMPTY
         return SolveResult(found, x, y, z, name, int(step.iterations), violation)
