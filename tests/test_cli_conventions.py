@@ -108,7 +108,7 @@ def test_write_json_to_a_file(tmp_path):
         (["scene", "show"], 2),  # argparse: missing argument
         (["dataset", "generate", "--sampler", "nope", "--n", "1", "--out", "x"], 2),
         (["train", "--dataset", "d.zarr", "--out", "m.npz", "--budget", "0"], 2),  # UsageError
-        (["simulate", "--scenario", "swap"], 2),  # UsageError: no model, no --no-sca
+        (["simulate", "--scenario", "swap", "--near-field"], 2),  # UsageError: no --model
         ([], 2),  # no command
         (["scene", "show", "no-such-scene"], 1),  # the work failed
         (["train", "--dataset", "absent.zarr", "--out", "m.npz"], 1),

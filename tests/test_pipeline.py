@@ -11,7 +11,14 @@ def test_pipeline_smoke_writes_report_model_and_closed_loop(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["pipeline", "--preset", "smoke", "--out", str(out)]) == 0
     report = (out / "report.md").read_text()
-    for step in ("dataset (train)", "train", "evaluate", "simulate", "bench"):
+    for step in (
+        "dataset (train)",
+        "train",
+        "evaluate",
+        "simulate",
+        "simulate (near field)",
+        "bench",
+    ):
         assert f"| {step} |" in report
     assert "| all | on |" in report and "![swap-0](plots/swap-0.png)" in report
     assert (out / "models" / "smoke-b100.npz").stat().st_size > 1000
@@ -19,7 +26,14 @@ def test_pipeline_smoke_writes_report_model_and_closed_loop(tmp_path, capsys):
     by = {(r["scenario"], r["sca"]): r for r in rows}
     assert by[("all", True)]["episodes"] == 4 and by[("all", False)]["episodes"] == 4
     assert (out / "plots" / "moving-0.png").exists()
+    # the default controller (the near field, no model): close work and the adversarial four
+    near = {
+        (r["scenario"], r["sca"]): r
+        for r in json.loads((out / "closed_loop_near_field.json").read_text())
+    }
+    assert near[("close-work", True)]["episodes"] == 1 and near[("all", True)]["episodes"] == 5
+    assert near[("all", True)]["collisions"] == 0
     cap = capsys.readouterr()
     assert "pipeline finished" in cap.out
-    # one bar for the chain (4 datasets, train, evaluate, simulate, bench), on stderr only
-    assert "pipeline" in cap.err and "8/8" in cap.err and "\r" not in cap.out
+    # one bar for the chain (4 datasets, train, evaluate, simulate ×2, bench), on stderr only
+    assert "pipeline" in cap.err and "9/9" in cap.err and "\r" not in cap.out

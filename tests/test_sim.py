@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -173,4 +175,25 @@ def test_simulate_cli_writes_table_plots_and_exports(small_model, tmp_path, caps
     assert (tmp_path / "e" / "cross-0-nosca.csv").exists()
     assert (tmp_path / "m.json").exists()
     assert main(["simulate", "--model", str(tmp_path / "missing.npz")]) == 1
-    assert main(["simulate", "--scenario", "swap"]) == 2  # no model and no --no-sca
+    assert main(["simulate", "--scenario", "swap", "--near-field"]) == 2  # near field + no model
+    assert main(["simulate", "--scenario", "close-work,dance", "--no-sca"]) == 1
+
+
+def test_simulate_default_is_the_near_field_with_close_work(tmp_path, capsys):
+    """Without --model the controller is the exact near field (margin 10 mm); close work is a
+    scenario of simulate, and its success is counted among the episodes reached without SCA."""
+    out = tmp_path / "m.json"
+    argv = ["simulate", "--scenario", "close-work,swap", "--episodes", "1", "--compare",
+            "--jobs", "1", "--json", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "close-work success: 1 of the 1 episodes" in text
+    rows = {(r["scenario"], r["sca"]): r for r in json.loads(out.read_text())}
+    near, free = rows[("close-work", True)], rows[("close-work", False)]
+    assert near["collisions"] == 0 and near["goal_reached"] == 1
+    # the close-work goal lies 8–30 mm from contact; the near field keeps ≥ margin − 0.5 mm
+    assert 0.0095 <= near["min_clearance"] <= 0.03
+    assert (
+        rows[("swap", True)]["collisions"] == 0 and rows[("swap", True)]["min_clearance"] >= 0.0095
+    )
+    assert free["goal_reached"] == 1 and "final clear. [mm]" in text

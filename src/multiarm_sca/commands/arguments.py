@@ -73,6 +73,14 @@ def positive_float(text: str) -> float:
     return value
 
 
+def non_negative_float(text: str) -> float:
+    """A finite number ≥ 0 (e.g. a margin [m])."""
+    value = _real(text)
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got '{text}'")
+    return value
+
+
 def fraction(text: str) -> float:
     """A number in [0, 1)."""
     value = _real(text)

@@ -19,7 +19,8 @@ OUT/report.md (step table, every step's output, the closed-loop table and plots)
 presets:
   quick  balanced training set of 60 k points, budget 1000, test sets 20 k uniform / 10 k
          balanced / 2 k boundary, 5 closed-loop episodes per adversarial scenario with and
-         without SCA (a few minutes on 2 cores; what `make demo` runs)
+         without SCA with the classifier, and the same plus close work with the exact
+         near field (a few minutes on 2 cores; what `make demo` runs)
   paper  the original's scale: 5.4 M balanced points (reuses datasets/paper-balanced.zarr if it
          exists and matches the scene, n and sampler), budget 3000, test sets reused from
          datasets/test-{uniform,balanced,boundary}.zarr when they match, 100 episodes per
@@ -185,7 +186,7 @@ def _run(args, stack: contextlib.ExitStack) -> int:
 
     pairs = reachable_pairs(scene)
     # per arm pair: datasets, train, evaluate; then simulate, bench
-    n_steps = len(pairs) * (1 + len(preset.test_n) + 2) + 2
+    n_steps = len(pairs) * (1 + len(preset.test_n) + 2) + 3
     bar = stack.enter_context(progress(n_steps, "pipeline", unit="step"))
 
     def do(step: StepRecord) -> StepRecord:
@@ -220,6 +221,12 @@ def _run(args, stack: contextlib.ExitStack) -> int:
     sim += ["--compare", "--jobs", str(jobs)]
     sim += ["--plot", str(out / "plots"), "--json", str(out / "closed_loop.json"), "--markdown"]
     do(StepRecord("simulate", sim))
+    # the default controller, the exact near field (no model): close work and the adversarial four
+    near = ["simulate", "--scene", args.scene, "--scenario", "close-work,all"]
+    near += ["--episodes", str(preset.episodes), "--duration", str(preset.duration)]
+    near += ["--compare", "--jobs", str(jobs), "--markdown"]
+    near += ["--json", str(out / "closed_loop_near_field.json")]
+    do(StepRecord("simulate (near field)", near))
     bench = ["bench", "--model", str(models[0]), "--json", str(out / "bench.json")]
     do(StepRecord("bench", bench + preset.bench_args))
     path = _write_report(out, args, preset, steps, time.perf_counter() - t_start)
@@ -299,9 +306,9 @@ def _write_report(out: Path, args, preset: Preset, steps: list[StepRecord], tota
         if not s.argv:
             continue
         lines += ["", f"## {s.name}", ""]
-        if s.name == "simulate":
+        if s.name.startswith("simulate"):
             lines.append(s.output.strip())
-            plots = sorted((out / "plots").glob("*.png"))
+            plots = sorted((out / "plots").glob("*.png")) if s.name == "simulate" else []
             lines += [""] + [f"![{p.stem}](plots/{p.name})" for p in plots]
         elif s.name.startswith("evaluate"):
             folder = "evaluate" + s.name[len("evaluate") :].replace(" ", "-")

@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import argparse
 
-from multiarm_sca.commands.arguments import non_negative_int, positive_float, positive_int
+from multiarm_sca.commands.arguments import (
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 
 DESCRIPTION = """\
 Run closed-loop episodes: a linear task-space DS per hand (gain 3/s, speed cap 0.3 m/s) feeds
@@ -14,7 +19,18 @@ distance every --clearance-every steps). Scenarios: swap, same-point, cross, ran
 obstacle (a sphere between the hands, DS modulated around it); 'all' = the adversarial four
 (swap, same-point, cross, moving). Prints collision rate, goal-reached rate (all arms within
 2 cm), final distance, stalls (> 5 cm away with mean |qdot| < 0.05 rad/s over the last 0.5 s),
-minimum clearance and step latency, per scenario and mode."""
+minimum clearance and step latency, per scenario and mode.
+
+Scenario close-work: pose targets (position and orientation of every hand) taken from a
+collision-free goal configuration whose exact clearance is 8-30 mm; reached = every hand within
+1 cm and 5 deg of its target pose (the success to read is the reached rate with SCA among the
+episodes reached without it: use --compare).
+
+Controller: without --model, the exact near field (clearance rows -grad(d).qdot <= k(d - m) of
+the convex-hull pairs below the activation distance, margin m = --margin); this is the default,
+as it keeps the true clearance at the margin and reaches close-work goals. Each --model adds its
+Gamma rows (the classifier, which keeps Gamma >= 2, centimetres from contact); --near-field adds
+the near field to them."""
 
 
 def register(subparsers) -> None:
@@ -45,6 +61,23 @@ def register(subparsers) -> None:
     p.add_argument("--episodes", type=positive_int, default=100, help="episodes per scenario")
     p.add_argument(
         "--seed", type=non_negative_int, default=0, help="first seed (seeds seed..seed+N-1)"
+    )
+    p.add_argument(
+        "--near-field",
+        action="store_true",
+        help="with --model: also the exact near field (it is the default without --model)",
+    )
+    p.add_argument(
+        "--margin",
+        type=non_negative_float,
+        default=0.01,
+        help="clearance margin m [m] of the near-field and clearance rows",
+    )
+    p.add_argument(
+        "--activation",
+        type=positive_float,
+        default=None,
+        help="near-field activation distance [m] (default 0.03; must exceed margin + 5 mm)",
     )
     mode = p.add_mutually_exclusive_group()
     mode.add_argument(
@@ -79,7 +112,7 @@ def run(args) -> int:
     from multiarm_sca.errors import UsageError
     from multiarm_sca.outputs import check_output_dir, check_output_file
     from multiarm_sca.sim.errors import SimulationError
-    from multiarm_sca.sim.metrics import format_table, metrics_table
+    from multiarm_sca.sim.metrics import close_work_success, format_table, metrics_table
     from multiarm_sca.sim.runner import RunSettings, export_records, run_episodes
     from multiarm_sca.sim.scenarios import scenario_names
 
@@ -88,8 +121,8 @@ def run(args) -> int:
     for option, folder in (("--plot", args.plot), ("--export", args.export)):
         if folder:
             check_output_dir(folder, option)
-    if not args.model and not args.no_sca:
-        raise UsageError("give --model (one per arm pair), or --no-sca")
+    if args.near_field and not args.model:
+        raise UsageError("--near-field adds the near field to --model; without --model it is on")
     for m in args.model:
         if not Path(m).is_file():
             raise SimulationError(f"model file '{m}' not found")
@@ -102,6 +135,9 @@ def run(args) -> int:
     settings = RunSettings(
         scene=scene or "panda-pair",
         models=tuple(args.model),
+        near_field=args.near_field or not args.model,
+        near_field_options={} if args.activation is None else {"activation": args.activation},
+        controller_options={"margin": args.margin},
         dt=args.dt,
         duration=args.duration,
         clearance_every=args.clearance_every,
@@ -120,6 +156,13 @@ def run(args) -> int:
     )
     rows = metrics_table(summaries)
     print(format_table(rows, markdown=args.markdown))
+    success = close_work_success(summaries)
+    if success is not None:
+        hit, base = success
+        print(
+            f"close-work success: {hit} of the {base} episodes reached without the constraint "
+            f"are reached with it ({100 * hit / max(base, 1):.1f} %)"
+        )
     for r in rows:
         if r["sca"] and r["collisions"] and r["scenario"] != "all":
             print(f"collided with SCA: {r['scenario']} seeds {r['collided_seeds']}")

@@ -139,3 +139,32 @@ def run_pose_episode(
         latency=lat,
         status_counts=statuses,
     )
+
+
+def pose_summary(rec: PoseRecord, sca: bool) -> dict:
+    """The episode summary of :func:`multiarm_sca.sim.episode.summarize` for a close-work
+    record, so that :mod:`multiarm_sca.sim.metrics` tables it beside the other scenarios:
+    *reached* is the pose tolerance (1 cm and 5°), ``final_distance`` the position error [m];
+    close work has no stall criterion (its goals are near contact by design)."""
+    reached = (rec.position_error < POSITION_TOLERANCE) & (rec.angle_error < ANGLE_TOLERANCE)
+    return {
+        "scenario": "close-work",
+        "seed": rec.seed,
+        "sca": sca,
+        "collided": rec.contact_steps > 0,
+        "collision_steps": rec.contact_steps,
+        "first_collision_t": float("nan"),
+        "final_distance": rec.position_error.tolist(),
+        "final_angle": rec.angle_error.tolist(),
+        "reached_arms": reached.tolist(),
+        "reached": rec.reached,
+        "stalled": False,
+        "final_speed": float("nan"),
+        "min_clearance": rec.min_clearance,
+        "final_clearance": rec.final_clearance,
+        "goal_clearance": rec.goal_clearance,
+        "min_gamma": float("nan"),
+        "min_obstacle_distance": float("nan"),
+        "latency": rec.latency,
+        "status_counts": dict(rec.status_counts),
+    }

@@ -116,6 +116,9 @@ def summarize(rec: EpisodeRecord) -> dict:
         "stalled": bool(far.any() and speed < STALL_SPEED),
         "final_speed": speed,
         "min_clearance": float(np.nanmin(rec.clearance)) if rec.clearance.size else float("nan"),
+        "final_clearance": (
+            float(np.nanmin(rec.clearance[-1])) if rec.clearance.size else float("nan")
+        ),
         "min_gamma": float(np.nanmin(rec.gamma)) if np.isfinite(rec.gamma).any() else float("nan"),
         "min_obstacle_distance": (
             float(rec.obstacle_distance.min())

@@ -11,6 +11,8 @@ Per group of episodes (one scenario, one controller setting):
   joint speed over the last 0.5 s is below 0.05 rad/s (a spurious equilibrium).
 * ``min_clearance``: smallest recorded exact clearance [m] over the group (and the median of
   the per-episode minima).
+* ``median_final_clearance``: median over the episodes of the exact clearance at the last
+  step [m] (close work: how near the goal pose let the hands come).
 * ``min_obstacle_distance``: smallest distance [m] of a hand point to the true surface of an
   external obstacle (``obstacle`` scenario; < 0 means the hand entered it).
 * ``latency``: median and p99 of the wall time of ``ctrl.step`` over all steps [µs].
@@ -31,6 +33,8 @@ def aggregate(summaries: Sequence[dict]) -> dict:
     lat = np.concatenate([np.asarray(s["latency"]) for s in summaries]) * 1e6
     arms = np.asarray([s["reached_arms"] for s in summaries], dtype=float)
     clear = np.asarray([s["min_clearance"] for s in summaries], dtype=float)
+    final = np.asarray([s.get("final_clearance", np.nan) for s in summaries], dtype=float)
+    nan = float("nan")
     status: dict[str, int] = {}
     for s in summaries:
         for k, v in s["status_counts"].items():
@@ -47,13 +51,26 @@ def aggregate(summaries: Sequence[dict]) -> dict:
         "final_distance": float(np.mean([np.mean(s["final_distance"]) for s in summaries])),
         "stalls": sum(s["stalled"] for s in summaries),
         "min_clearance": _nanmin(clear),
-        "median_min_clearance": float(np.nanmedian(clear)),
+        "median_min_clearance": float(np.nanmedian(clear)) if np.isfinite(clear).any() else nan,
+        "median_final_clearance": float(np.nanmedian(final)) if np.isfinite(final).any() else nan,
         "min_obstacle_distance": _nanmin([s["min_obstacle_distance"] for s in summaries]),
         "latency_median_us": float(np.median(lat)),
         "latency_p99_us": float(np.percentile(lat, 99)),
         "steps": int(lat.size),
         "status": status,
     }
+
+
+def close_work_success(summaries: Sequence[dict]) -> tuple[int, int] | None:
+    """Close-work success: ``(reached with SCA, reached without)`` over the seeds that the run
+    without the constraint reaches (its reference), or None if the summaries do not hold
+    close-work episodes in both modes."""
+    pose = [s for s in summaries if s["scenario"] == "close-work"]
+    ref = {s["seed"] for s in pose if not s["sca"] and s["reached"]}
+    with_sca = {s["seed"]: s["reached"] for s in pose if s["sca"]}
+    if not pose or not with_sca or all(s["sca"] for s in pose):
+        return None
+    return sum(bool(with_sca.get(seed)) for seed in ref), len(ref)
 
 
 def _nanmin(values) -> float:
@@ -93,6 +110,7 @@ COLUMNS = (
     ("final_distance", "final dist [m]", "{:.3f}"),
     ("stalls", "stalls", "{}"),
     ("min_clearance", "min clear. [mm]", "{:.1f}"),
+    ("median_final_clearance", "final clear. [mm]", "{:.1f}"),
     ("min_obstacle_distance", "hand-obst. [mm]", "{:.1f}"),
     ("latency_median_us", "step p50 [µs]", "{:.0f}"),
     ("latency_p99_us", "step p99 [µs]", "{:.0f}"),
@@ -109,7 +127,7 @@ def format_table(rows: Sequence[dict], markdown: bool = False) -> str:
             v = r.get(key, "")
             if key == "sca":
                 v = "on" if v else "off"
-            elif key in ("min_clearance", "min_obstacle_distance"):
+            elif key in ("min_clearance", "median_final_clearance", "min_obstacle_distance"):
                 v = 1e3 * v
             if isinstance(v, float) and not np.isfinite(v):
                 cells.append("-")

@@ -17,7 +17,8 @@ from multiarm_sca.progress import Progress, progress
 from multiarm_sca.scene import Scene
 from multiarm_sca.sim.episode import EpisodeRecord, EpisodeSettings, run_episode
 from multiarm_sca.sim.errors import SimulationError
-from multiarm_sca.sim.scenarios import DURATION, ScenarioBuilder
+from multiarm_sca.sim.close_work import pose_summary, run_pose_episode
+from multiarm_sca.sim.scenarios import CLOSE_WORK, DURATION, ScenarioBuilder, close_work_episode
 
 #: most episodes in one worker task (the progress bar moves once per task)
 CHUNK = 8
@@ -30,24 +31,39 @@ class RunSettings(EpisodeSettings):
     Attributes:
         scene: scene name or TOML path, or the scene itself (it travels to workers as its
             spec).
-        models: Γ model files, one per arm pair (may be empty only with ``sca=False``).
+        models: Γ model files, one per arm pair (may be empty with ``sca=False`` or with
+            the near field).
+        near_field: with ``sca``, add the exact near field's clearance rows (a
+            :class:`~multiarm_sca.runtime.nearfield.NearField` of the scene).
+        near_field_options: arguments of the ``NearField`` (e.g. ``activation`` [m]).
         duration: episode time limit [s].
-        controller_options: settings of the controller (fields of ``ControllerSettings``).
+        controller_options: settings of the controller (fields of ``ControllerSettings``,
+            e.g. the clearance ``margin`` [m]).
     """
 
     scene: str | Scene
     models: tuple[str, ...] = ()
+    near_field: bool = False
+    near_field_options: dict = field(default_factory=dict)
     duration: float = DURATION
     controller_options: dict = field(default_factory=dict)
 
 
-def build_controller(scene, models: Sequence, sca: bool, settings: RunSettings):
-    """The runtime controller: with the models' constraints (``sca``) or the same QP without
-    any collision constraint."""
+def build_controller(
+    scene, models: Sequence, sca: bool, settings: RunSettings, twist: bool = False
+):
+    """The runtime controller: with the models' constraints and, if ``settings.near_field``,
+    the exact near field (``sca``), or the same QP without any collision constraint.
+    ``twist``: pose (twist) tasks, as the close-work scenario needs."""
     from multiarm_sca.runtime import SelfCollisionController
+    from multiarm_sca.runtime.nearfield import NearField
 
     opts = dict(settings.controller_options)
-    return SelfCollisionController(scene, list(models) if sca else [], dt=settings.dt, **opts)
+    opts["twist"] = twist
+    near = NearField(scene, **settings.near_field_options) if sca and settings.near_field else None
+    return SelfCollisionController(
+        scene, list(models) if sca else [], dt=settings.dt, near_field=near, **opts
+    )
 
 
 def load_models(scene, paths: Sequence[str]) -> list:
@@ -74,27 +90,42 @@ def _run_chunk(
     scene = settings.scene if isinstance(settings.scene, Scene) else load_scene(settings.scene)
     models = load_models(scene, settings.models)
     builder = ScenarioBuilder(scene, duration=settings.duration)
-    ctrls: dict[bool, object] = {}
-    out = []
+    ctrls: dict[tuple[bool, bool], object] = {}
+    out: list[tuple[dict, EpisodeRecord | None]] = []
     for scenario, seed, sca in jobs:
         if bar is not None:
             bar.step(_job_name((scenario, seed, sca)))
-        if sca not in ctrls:
-            ctrls[sca] = build_controller(scene, models, sca, settings)
-        reset = getattr(ctrls[sca], "reset", None)
+        pose = scenario == CLOSE_WORK
+        if (sca, pose) not in ctrls:
+            ctrls[sca, pose] = build_controller(scene, models, sca, settings, twist=pose)
+        ctrl = ctrls[sca, pose]
+        reset = getattr(ctrl, "reset", None)
         if callable(reset):
             reset()
-        rec = run_episode(
-            scene,
-            ctrls[sca],
-            builder.episode(scenario, seed),
-            settings,
-            sca=sca,
-            models=models,
-            ground_truth=builder.gt,
-        )
-        rec.summary["ground_truth_us"] = 1e6 * rec.ground_truth_time / max(len(rec.t), 1)
-        out.append((rec.summary, rec if (scenario, seed, sca) in keep else None))
+        if pose:
+            pose_rec = run_pose_episode(
+                scene,
+                ctrl,
+                close_work_episode(builder, seed),
+                dt=settings.dt,
+                ground_truth=builder.gt,
+                gain=settings.gain,
+                max_speed=settings.max_speed,
+                clearance_every=settings.clearance_every,
+            )
+            out.append((pose_summary(pose_rec, sca), None))
+        else:
+            rec = run_episode(
+                scene,
+                ctrl,
+                builder.episode(scenario, seed),
+                settings,
+                sca=sca,
+                models=models,
+                ground_truth=builder.gt,
+            )
+            rec.summary["ground_truth_us"] = 1e6 * rec.ground_truth_time / max(len(rec.t), 1)
+            out.append((rec.summary, rec if (scenario, seed, sca) in keep else None))
         if bar is not None:
             bar.advance()
     return out
@@ -129,8 +160,10 @@ def run_episodes(
     Returns:
         (summaries, records), both ordered by scenario, mode, seed.
     """
-    if not settings.models and any(modes):
-        raise SimulationError("the SCA constraint needs at least one model (--model)")
+    if not settings.models and not settings.near_field and any(modes):
+        raise SimulationError(
+            "the SCA constraint needs a model (--model) or the near field (--near-field)"
+        )
     jobs = [(sc, seed + i, sca) for sc in scenarios for sca in modes for i in range(episodes)]
     if keep == "all":
         kept = set(jobs)

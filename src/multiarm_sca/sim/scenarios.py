@@ -300,15 +300,23 @@ class ScenarioBuilder:
 
 
 def scenario_names(spec: str) -> list[str]:
-    """``all`` (the adversarial four), ``every`` (all scenarios) or a comma-separated list."""
-    if spec == "all":
-        return list(ADVERSARIAL)
-    if spec == "every":
-        return list(SCENARIOS)
-    names = [s.strip() for s in spec.split(",") if s.strip()]
-    for s in names:
-        if s not in SCENARIOS:
-            raise ScenarioError(f"unknown scenario '{s}' (known: {', '.join(SCENARIOS)}, all)")
+    """``all`` (the adversarial four), ``every`` (all scenarios and close work) or a
+    comma-separated list of names (``all`` may appear in it)."""
+    known = (*SCENARIOS, CLOSE_WORK)
+    names: list[str] = []
+    for s in (x.strip() for x in spec.split(",")):
+        if not s:
+            continue
+        if s == "all":
+            names += [x for x in ADVERSARIAL if x not in names]
+        elif s == "every":
+            names += [x for x in known if x not in names]
+        elif s not in known:
+            raise ScenarioError(f"unknown scenario '{s}' (known: {', '.join(known)}, all, every)")
+        elif s not in names:
+            names.append(s)
+    if not names:
+        raise ScenarioError(f"no scenario in '{spec}'")
     return names
 
 
