@@ -1,16 +1,19 @@
 """Close work and the adversarial scenarios with every clearance source, against exact mesh
 ground truth, and the control step of each on the very same states.
 
-    .venv/bin/python benchmarks/close_work.py --model M.npz [--close 40] [--adversarial 25]
-        [--controllers classifier,near-field,mix,pink] [--pink-close 5] [--pink-adversarial 2]
+    .venv/bin/python benchmarks/close_work.py --model M.npz [--clearance-model C.npz]
+        [--close 40] [--adversarial 25] [--controllers classifier,near-field,learned,mix,pink]
+        [--pink-close 5] [--pink-adversarial 2]
         [--json out.json]
 
 Controllers (all at the control period 2 ms, gain k = 10/s):
 
 * ``none``: no collision constraint (the reference of the close-work success);
 * ``classifier``: the Γ model M, ``−∇Γᵀq̇ ≤ k·log(Γ − 1)`` (keeps Γ ≥ 2);
-* ``near-field``: the exact near field (convex hulls), ``−∇dᵀq̇ ≤ k·(d − m)``, m = 10 mm;
-* ``mix``: both sets of rows in one QP;
+* ``near-field``: the exact near field (convex hulls), ``−∇dᵀq̇ ≤ k·(d − m)``, m = 10 mm
+  (the default controller: ``multiarm-sca simulate`` without ``--model``);
+* ``learned``: a learned clearance model d̂ (``--clearance-model``), ``−∇d̂ᵀq̇ ≤ k·(d̂ − m)``;
+* ``mix``: the classifier's and the near field's rows in one QP;
 * ``pink``: pink's ``SelfCollisionBarrier`` (d_min = m) over every pair of the same convex
   hulls, one differential-IK step per period whose frame targets are the current poses moved
   by dt times the desired twist (so it tracks the same DS).
@@ -105,8 +108,11 @@ class PinkController:
         return PinkResult(qdot, status, np.zeros(0))
 
 
-def make_controllers(scene, model, names, twist: bool) -> dict:
+def make_controllers(scene, models: dict, names, twist: bool) -> dict:
+    """The named controllers; ``models``: ``classifier`` (a Γ model) and optionally
+    ``learned`` (a clearance model)."""
     out = {}
+    model, learned = models["classifier"], models.get("learned")
     for name in names:
         if name == "none":
             out[name] = SelfCollisionController(scene, [], twist=twist)
@@ -115,6 +121,12 @@ def make_controllers(scene, model, names, twist: bool) -> dict:
         elif name == "near-field":
             out[name] = SelfCollisionController(
                 scene, [], twist=twist, near_field=NearField(scene), margin=MARGIN
+            )
+        elif name == "learned":
+            if learned is None:
+                raise SystemExit("controller 'learned' needs --clearance-model")
+            out[name] = SelfCollisionController(
+                scene, [], twist=twist, clearance=[learned], margin=MARGIN
             )
         elif name == "mix":
             out[name] = SelfCollisionController(
@@ -297,6 +309,7 @@ def report(res: dict) -> str:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", required=True, help="Γ model file of panda-pair (the classifier)")
+    p.add_argument("--clearance-model", help="learned clearance model (controller 'learned')")
     p.add_argument("--controllers", default="classifier,near-field,mix,pink")
     p.add_argument("--close", type=int, default=40, help="close-work episodes")
     p.add_argument("--adversarial", type=int, default=25, help="episodes per scenario")
@@ -306,7 +319,9 @@ def main() -> int:
     p.add_argument("--json", help="write the raw results here")
     args = p.parse_args()
     scene = load_scene("panda-pair")
-    model = load_model(args.model, scene)
+    model = {"classifier": load_model(args.model, scene)}
+    if args.clearance_model:
+        model["learned"] = load_model(args.clearance_model, scene)
     builder = ScenarioBuilder(scene)
     names = [x.strip() for x in args.controllers.split(",") if x.strip()]
     skip = set(args.skip.split(","))
