@@ -1,7 +1,10 @@
 """Compiled evaluator against numpy, in the same run: Γ + ∇Γ at 1000–4000 support vectors for
 both model inputs (key points; key points + inter-arm distances), from the features (φ and
-∂φ/∂q given) and from q (check, kinematics, Γ, ∇Γ), in float64 and float32, and the whole
-control step of ``SelfCollisionController`` (float32) with either evaluator.
+∂φ/∂q given) and from q (check, kinematics, Γ, ∇Γ; compiled: one call into the C++
+kinematics and evaluator), in float64 and float32, and the whole control step of
+``SelfCollisionController`` (float32, closed loop, median / p99): in Python with the numpy
+evaluator, in Python with the compiled evaluator, and compiled (``native=True``: C++
+kinematics, Γ and the proxsuite solve).
 
     .venv/bin/python benchmarks/compiled.py            # 1000, 2000, 3000, 4000 support vectors
     .venv/bin/python benchmarks/compiled.py --quick    # 1000 and 3000, fewer calls
@@ -85,25 +88,26 @@ def evaluation_rows(scene, sizes, distances: bool, repeats: int) -> list[str]:
 
 
 def step_rows(scene, sizes, distances: bool, steps: int) -> list[str]:
-    """Table rows: the closed-loop control step (float32) with either evaluator."""
+    """Table rows: the closed-loop control step (float32) in Python with the numpy evaluator,
+    in Python with the compiled evaluator, and the compiled step (C++ kinematics, Γ, QP)."""
     rows = []
     for n in sizes:
         compiled = synthetic_model(scene, n, seed=n, distances=distances)
         numpy_ = GammaModel(scene, compiled.model_file, native=False)
         loops = {
             "numpy": ClosedLoop(scene, [numpy_], steps),
-            "compiled": ClosedLoop(scene, [compiled], steps),
+            "evaluator": ClosedLoop(scene, [compiled], steps, native=False),
+            "step": ClosedLoop(scene, [compiled], steps, native=True),
         }
         for _ in range(0, steps, BLOCK):
             for loop in loops.values():
                 loop.run(BLOCK)
         res = {k: v.result()["step"] for k, v in loops.items()}
-        p, c = res["numpy"]["total"], res["compiled"]["total"]
-        pk, ck = res["numpy"]["gamma"], res["compiled"]["gamma"]
+        p, e, c = (res[k]["total"] for k in ("numpy", "evaluator", "step"))
         rows.append(
             f"| {n} × {compiled.n_features} | {p['median']:.1f} / {p['p99']:.1f} | "
-            f"{c['median']:.1f} / {c['p99']:.1f} | {p['median'] / c['median']:.2f} | "
-            f"{pk['median']:.1f} | {ck['median']:.1f} |"
+            f"{e['median']:.1f} / {e['p99']:.1f} | {c['median']:.1f} / {c['p99']:.1f} | "
+            f"{p['median'] / c['median']:.2f} | {res['step']['solve']['median']:.1f} |"
         )
     return rows
 
@@ -128,8 +132,8 @@ def main() -> int:
         print("\n".join(evaluation_rows(scene, sizes, distances, repeats)))
         print(f"\n### control step (float32), model input: {name}\n")
         print(
-            "| size | numpy step | compiled step | numpy / compiled | numpy Γ + ∇Γ | "
-            "compiled Γ + ∇Γ |"
+            "| size | Python step, numpy Γ | Python step, compiled Γ | compiled step | "
+            "numpy / compiled step | compiled solve |"
         )
         print("|---|---|---|---|---|---|")
         print("\n".join(step_rows(scene, sizes, distances, steps)))

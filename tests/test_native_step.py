@@ -158,8 +158,24 @@ def test_gamma_from_q_in_one_call_agrees_with_numpy(distances):
             g32, grad32 = compiled.gamma_and_grad(q, "float32")
             assert abs(g32 - g0) <= 1e-5 * scale
             np.testing.assert_allclose(grad32, grad0, rtol=0, atol=1e-4 * max(1, abs(grad0).max()))
-        with pytest.raises(Exception, match="shape"):
+        # off the common path the scene's own check decides: its errors, other array types
+        from multiarm_sca.scene import JointVectorError
+
+        with pytest.raises(JointVectorError, match="shape"):
             compiled.gamma_and_grad(np.zeros(scene.n_active + 1))
+        bad = scene.upper + 0.1
+        with pytest.raises(JointVectorError, match="limit"):
+            compiled.gamma_and_grad(bad)
+        with pytest.raises(JointVectorError, match="limit"):
+            compiled.gamma(bad)
+        with pytest.raises(JointVectorError):
+            compiled.gamma(np.full(scene.n_active, np.nan))
+        q = scene.home
+        want = compiled.gamma_and_grad(q)
+        for other in (list(q), np.repeat(q, 2)[::2]):  # a list, a strided view
+            got = compiled.gamma_and_grad(other)
+            assert got[0] == pytest.approx(want[0], rel=1e-12)
+            assert compiled.gamma(other) == pytest.approx(want[0], rel=1e-6)
 
 
 # ---------------------------------------------------------------------- the control step
@@ -304,6 +320,15 @@ def test_compiled_reset_and_warm_start():
     _, fresh = _pair(scene, models, False)
     far = scene.lower + 0.3 * (scene.upper - scene.lower)
     np.testing.assert_array_equal(cc.step(far, xdot).qdot, fresh.step(far, xdot).qdot)
+    # a q slightly past a limit is clamped as in Python, a list is checked in Python
+    py, cc = _pair(scene, models, False)
+    past = scene.home.copy()
+    past[0] = scene.upper[0] + 5e-4
+    rp, rc = py.step(past, xdot), cc.step(past, xdot)
+    assert rc.q_clamped == rp.q_clamped == pytest.approx(5e-4) and rc.status == "solved"
+    np.testing.assert_allclose(rc.qdot, rp.qdot, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(cc.step(list(past), xdot).qdot, rc.qdot, rtol=0, atol=1e-8)
+    assert cc.step(scene.upper + 1.0, xdot).status == "zero"
 
 
 @needs_step

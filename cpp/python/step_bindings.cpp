@@ -80,6 +80,21 @@ void register_step(nb::module_& mod) {
           nb::arg("q_index"), nb::arg("frame_joint"), nb::arg("frame_placement"),
           nb::arg("n_points"), nb::arg("base"),
           "The kinematic tree (flat arrays, see kinematics.hpp).")
+      .def(
+          "set_limits",
+          [](SceneKinematics& k, Vec mid, Vec half) {
+            need(int64_t(mid.shape(0)) == k.n_q() && int64_t(half.shape(0)) == k.n_q(),
+                 "mid and half need one entry per joint");
+            k.set_limits(mid.data(), half.data());
+          },
+          nb::arg("mid"), nb::arg("half"),
+          "The valid joint vectors: |q − mid| ≤ half (gamma_q and gamma_and_grad_q refuse others).")
+      .def(
+          "within",
+          [](SceneKinematics& k, Vec q) {
+            return int64_t(q.shape(0)) == k.n_q() && k.within_limits(q.data());
+          },
+          nb::arg("q"), "Whether q has one entry per joint and is within the limits.")
       .def_prop_ro("n_q", &SceneKinematics::n_q)
       .def_prop_ro("n_features", &SceneKinematics::n_features)
       .def_prop_ro("n_tasks", &SceneKinematics::n_tasks)
@@ -128,6 +143,7 @@ void register_step(nb::module_& mod) {
         need(int64_t(q.shape(0)) == k.n_q() && int64_t(out.shape(0)) == k.n_q(),
              "q and out must have one entry per joint");
         need(e.max_column() < k.n_features(), "the model reads features the scene does not have");
+        need(k.within_limits(q.data()), "q is outside the joint limits");
         k.update(q.data(), true);
         return e.gamma_scene(k.features().data(), k.feature_jacobian().data(), k.n_q(),
                              out.data(), f32 ? Precision::Float32 : Precision::Float64);
@@ -139,6 +155,7 @@ void register_step(nb::module_& mod) {
       [](GammaEvaluator& e, SceneKinematics& k, Vec q, bool f32) {
         need(int64_t(q.shape(0)) == k.n_q(), "q must have one entry per joint");
         need(e.max_column() < k.n_features(), "the model reads features the scene does not have");
+        need(k.within_limits(q.data()), "q is outside the joint limits");
         k.update(q.data(), false);
         return e.gamma_scene(k.features().data(), nullptr, k.n_q(), nullptr,
                              f32 ? Precision::Float32 : Precision::Float64);
@@ -169,7 +186,7 @@ void register_step(nb::module_& mod) {
             s.max_iter = max_iter;
             s.diagonal_hessian = diagonal_hessian;
             try {
-              new (self) ControlStep(kin.tree(), copies, float32, s);
+              new (self) ControlStep(kin, copies, float32, s);
             } catch (const std::invalid_argument& e) {
               throw nb::value_error(e.what());
             }
@@ -226,6 +243,12 @@ void register_step(nb::module_& mod) {
            },
            nb::arg("q"), nb::arg("reset"), "evaluate(q), then (if finite) solve(); finite.")
       .def("reset", &ControlStep::reset, "Forget the warm start.")
+      .def(
+          "within",
+          [](ControlStep& s, Vec q) {
+            return int64_t(q.shape(0)) == s.n_q() && s.kinematics().within_limits(q.data());
+          },
+          nb::arg("q"), "Whether q has one entry per joint and is within the limits.")
       .def_prop_ro("status", &ControlStep::status)
       .def_prop_ro("iterations", &ControlStep::iterations)
       .def_prop_ro("primal_residual", &ControlStep::primal_residual)

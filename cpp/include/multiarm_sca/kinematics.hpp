@@ -102,6 +102,20 @@ class SceneKinematics {
     frame_rot_.resize(size_t(nf_));
   }
 
+  /// The joint-vector rule of the scene (scene/joints.py): q is valid when every
+  /// |qⱼ − midⱼ| ≤ halfⱼ (NaN is not); without limits every q is.
+  void set_limits(const double* mid, const double* half) {
+    mid_.assign(mid, mid + nj_);
+    half_.assign(half, half + nj_);
+  }
+  bool within_limits(const double* q) const {
+    if (mid_.empty()) return true;
+    bool ok = true;
+    for (Eigen::Index j = 0; j < nj_; ++j)
+      ok &= std::abs(q[j] - mid_[size_t(j)]) <= half_[size_t(j)];
+    return ok;
+  }
+
   Eigen::Index n_q() const { return nj_; }
   Eigen::Index n_features() const { return 3 * np_; }
   Eigen::Index n_tasks() const { return nf_ - np_; }
@@ -219,6 +233,7 @@ class SceneKinematics {
   }
 
   KinematicTree tree_;
+  std::vector<double> mid_, half_;
   Eigen::Index nj_ = 0, nf_ = 0, np_ = 0;
   std::vector<Mat3> R_, M_R_, F_R_, frame_rot_;
   std::vector<Vec3> p_, w_, M_p_, F_p_;

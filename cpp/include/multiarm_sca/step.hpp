@@ -59,9 +59,11 @@ class ControlStep {
     double kinematics = 0, gamma = 0, qp_update = 0, solve = 0;
   };
 
-  ControlStep(const KinematicTree& tree, const std::vector<GammaEvaluator>& models,
+  /// `kinematics` (copied, with its limits) of the scene, the Γ evaluators (copied) and per
+  /// model whether it evaluates in float32.
+  ControlStep(const SceneKinematics& kinematics, const std::vector<GammaEvaluator>& models,
               const std::vector<bool>& float32, const StepSettings& s)
-      : kin_(tree), models_(models), f32_(float32), s_(s) {
+      : kin_(kinematics), models_(models), f32_(float32), s_(s) {
     n_ = kin_.n_q();
     const auto need = [](bool ok, const std::string& what) {
       if (!ok) throw std::invalid_argument("control step: " + what);

@@ -55,9 +55,19 @@ class ClosedLoop:
     interleaved; :meth:`result` gives the per-step timings, status counts, Γ range and the
     configurations visited."""
 
-    def __init__(self, scene, models, steps: int, dt: float = 0.002, precision: str = "float32"):
+    def __init__(
+        self,
+        scene,
+        models,
+        steps: int,
+        dt: float = 0.002,
+        precision: str = "float32",
+        native: bool | None = None,
+    ):
         self.scene, self.steps, self.dt = scene, steps, dt
-        self.ctrl = SelfCollisionController(scene, models, dt=dt, precision=precision)
+        self.ctrl = SelfCollisionController(
+            scene, models, dt=dt, precision=precision, native=native
+        )
         self.stepper = ClosedLoopStepper(scene, self.ctrl, dt)
         self.q = start_configuration(scene, models)
         self.times = {f: np.empty(steps) for f in STEP_FIELDS}

@@ -529,14 +529,17 @@ class SelfCollisionController:
         """
         t_start = time.perf_counter()
         q_clamped = 0.0
-        try:
-            q = self._check_q(q)
-        except JointVectorError:
-            q, q_clamped = self._clamp_q(q)  # raises for the shape and non-finite values
-            if q_clamped > self.q_tolerance:
-                return self._stopped(q_clamped, t_start)
-        lo, hi = self._lo, self._hi  # views of the QP box
         native = self._native
+        if native is None or not native.valid(q):  # (compiled: the common case in C++)
+            try:
+                q = self._check_q(q)
+            except JointVectorError:
+                q, q_clamped = self._clamp_q(q)  # raises for the shape and non-finite values
+                if q_clamped > self.q_tolerance:
+                    return self._stopped(q_clamped, t_start)
+            if native is not None:
+                q = np.ascontiguousarray(q, dtype=np.float64)
+        lo, hi = self._lo, self._hi  # views of the QP box
         if native is None:  # (the compiled step computes the box)
             self.bounds(q, lo, hi)
         x = np.asarray(xdot_des, dtype=float)

@@ -168,7 +168,9 @@ class GammaModel:
         self._nkin = None
         if self._native is not None:
             nk = native_kinematics(scene)
-            self._nkin = None if nk is None else nk.impl
+            if nk is not None:
+                nk.impl.set_limits(scene.limits._mid, scene.limits._half)
+                self._nkin = nk.impl
 
     def copy(self) -> GammaModel:
         """A model that shares this one's read-only arrays (support vectors, coefficients,
@@ -339,7 +341,11 @@ class GammaModel:
         ``precision`` (default: the model's)."""
         nat = self._native
         if self._nkin is not None and nat is not None:
-            return nat.gamma_q(self._nkin, self._check_q(q), self._use_f32(precision))
+            f32 = self._use_f32(precision)
+            try:  # the common case: q checked against the limits in the same call
+                return nat.gamma_q(self._nkin, q, f32)
+            except (TypeError, ValueError):  # another array type, or a bad q: checked here
+                return nat.gamma_q(self._nkin, np.ascontiguousarray(self._check_q(q)), f32)
         kin = self._kin
         kin.update(self._check_q(q))
         return self.gamma_from_features(kin.features(), precision)
@@ -353,7 +359,11 @@ class GammaModel:
         if self._nkin is not None and nat is not None:
             grad = np.empty(self.scene.n_active)
             f32 = self._use_f32(precision)
-            return nat.gamma_and_grad_q(self._nkin, self._check_q(q), grad, f32), grad
+            try:
+                return nat.gamma_and_grad_q(self._nkin, q, grad, f32), grad
+            except (TypeError, ValueError):
+                q = np.ascontiguousarray(self._check_q(q))
+                return nat.gamma_and_grad_q(self._nkin, q, grad, f32), grad
         kin = self._kin
         kin.update(self._check_q(q), jacobians=True)
         value, grad = self.gamma_and_grad_from_features(

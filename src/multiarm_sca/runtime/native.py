@@ -107,15 +107,15 @@ class NativeGamma:
 
     def gamma_q(self, kin: Any, q: np.ndarray, float32: bool) -> float:
         """Γ(q): the compiled kinematics ``kin`` (``multiarm_sca_native.Kinematics``) and Γ
-        in one call; q (n_active,) scene order, checked by the caller."""
-        return float(self._module.gamma_q(self._ev, kin, np.ascontiguousarray(q), float32))
+        in one call; q (n_active,) scene order. ``ValueError`` for a q outside the limits
+        that ``kin`` was given, ``TypeError`` for q that is not a C-contiguous float64
+        vector (the caller checks such a q in Python)."""
+        return float(self._module.gamma_q(self._ev, kin, q, float32))
 
     def gamma_and_grad_q(self, kin: Any, q: np.ndarray, out: np.ndarray, float32: bool) -> float:
         """Γ(q), and ∇Γ(q) (n_active,) written into ``out`` (C-contiguous float64): the
-        compiled kinematics and Γ in one call."""
-        return float(
-            self._module.gamma_and_grad_q(self._ev, kin, np.ascontiguousarray(q), out, float32)
-        )
+        compiled kinematics and Γ in one call (errors as :meth:`gamma_q`)."""
+        return float(self._module.gamma_and_grad_q(self._ev, kin, q, out, float32))
 
     def gamma_psi(self, psi: np.ndarray, float32: bool = False) -> tuple[float, np.ndarray]:
         """Γ and ∂Γ/∂ψ (n_feat,) at the model input ψ."""

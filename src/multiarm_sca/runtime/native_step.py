@@ -275,6 +275,7 @@ class NativeStep:
             raise Unsupported("multiarm_sca_native is not built with the control step")
         mod = native.module()
         kin = mod.Kinematics(**kinematic_tree(scene))
+        kin.set_limits(scene.limits._mid, scene.limits._half)  # the scene's rule, its numbers
 
         def vec(a: np.ndarray) -> np.ndarray:
             return np.ascontiguousarray(a, dtype=np.float64)
@@ -293,3 +294,11 @@ class NativeStep:
         self.gammas = s.gammas
         self.grads = s.grads
         self.x = s.x
+
+    def valid(self, q: Any) -> bool:
+        """Whether q is a C-contiguous float64 vector within the scene's limits (the common
+        case, decided in C++; anything else is for the scene's own check)."""
+        try:
+            return bool(self.impl.within(q))
+        except TypeError:
+            return False
