@@ -3,13 +3,16 @@ runtime/native_step.py) against Pinocchio and the Python step."""
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
+import _step_vectors
 from multiarm_sca.runtime import native_step
+from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.native_step import NativeKinematics, Unsupported, kinematic_tree
 from multiarm_sca.scene import load_scene
 from multiarm_sca.scene.joints import JointOrder
@@ -356,3 +359,69 @@ def test_compiled_step_switches(monkeypatch):
     monkeypatch.setenv("MULTIARM_SCA_NATIVE", "0")
     ctrl = SelfCollisionController(scene, models)
     assert not ctrl.compiled and "MULTIARM_SCA_NATIVE=0" in ctrl.compiled_reason
+
+
+# ---------------------------------------------------------------------- shared vectors
+STEP_VECTORS = Path(__file__).resolve().parents[1] / "cpp" / "tests" / "vectors"
+
+
+def _load(name: str) -> dict[str, np.ndarray]:
+    with np.load(STEP_VECTORS / "step" / name) as npz:
+        return {k: npz[k] for k in npz.files}
+
+
+@pytest.mark.parametrize("key", sorted(_step_vectors.SCENES))
+def test_committed_kinematics_vectors_are_the_python_truth(key):
+    """The committed tree is today's extraction of the scene, the expected kinematics are
+    today's Pinocchio values at the stored q (1e-12) and, for panda-pair, the models' Γ(q)
+    and ∇Γ(q) today's numpy values; the compiled kinematics agree on them."""
+    scene = load_scene(_step_vectors.SCENES[key])
+    v = _load(f"{key}.kinematics.npz")
+    for name, want in kinematic_tree(scene).items():
+        np.testing.assert_array_equal(v[name], want, err_msg=name)
+    gm = _step_vectors.models(scene, STEP_VECTORS) if key == "panda-pair" else []
+    rng = np.random.default_rng(0)
+    now = _step_vectors.kinematics_vectors(scene, rng, gm)  # other q: recompute at the stored
+    kin = scene.kinematics()
+    nk = NativeKinematics(scene) if native_step.step_available() else None
+    for i, q in enumerate(v["q"]):
+        kin.update(q, jacobians=True)
+        got = {
+            "phi": kin.features(), "jac": kin.feature_jacobian().ravel(),
+            "task_pos": kin.task_positions().ravel(), "task_jac": kin.task_jacobians(True).ravel(),
+        }  # fmt: skip
+        for k, val in got.items():
+            np.testing.assert_allclose(val, v[k][i], rtol=0, atol=1e-12, err_msg=k)
+        for name, model in zip(_step_vectors.STEP_MODELS, gm, strict=False):  # (panda-pair)
+            g, grad = model.gamma_and_grad(q, "float64")
+            assert g == pytest.approx(v[f"gamma_{name}"][i], rel=1e-12, abs=1e-12)
+            np.testing.assert_allclose(grad, v[f"grad_{name}"][i], rtol=1e-10, atol=1e-12)
+        if nk is not None:
+            nk.update(q, jacobians=True)
+            np.testing.assert_allclose(nk.features(), v["phi"][i], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(nk.feature_jacobian().ravel(), v["jac"][i], atol=1e-12)
+    assert set(now) == set(v)
+
+
+def test_committed_step_vectors_are_the_python_truth():
+    """The Python step (numpy evaluator) gives the committed q̇ (1e-8), Γ and Γ-row bounds
+    at the stored states; so does the compiled step where it is built."""
+    from multiarm_sca.runtime.controller import SelfCollisionController
+
+    scene = load_scene("panda-pair")
+    v = _load("step.npz")
+    gm = _step_vectors.models(scene, STEP_VECTORS)
+    paths = [False] + ([True] if native_step.step_available() else [])
+    for native in paths:
+        models = gm if not native else [GammaModel(scene, m.model_file) for m in gm]
+        ctrl = SelfCollisionController(
+            scene, models, dt=0.002, precision="float64", eps_abs=1e-12, native=native
+        )
+        np.testing.assert_array_equal(ctrl.bounds.kappa, v["kappa"])
+        for i, q in enumerate(v["q"]):
+            ctrl.reset()
+            res = ctrl.step(q, v["xdot"][i].reshape(2, 3))
+            assert res.status == "solved"
+            np.testing.assert_allclose(res.qdot, v["qdot"][i], rtol=0, atol=1e-8)
+            np.testing.assert_allclose(res.gamma, v["gamma"][i], rtol=1e-12)
+            np.testing.assert_allclose(ctrl._qp.u[:2], v["u"][i], rtol=1e-12)

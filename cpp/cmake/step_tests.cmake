@@ -1,0 +1,8 @@
+# CTest of the kinematics and the control step (tests/test_step.cpp, vectors of
+# tests/_step_vectors.py in ${MULTIARM_SCA_VECTORS}/step)
+add_executable(test_step tests/test_step.cpp)
+target_link_libraries(test_step PRIVATE multiarm_sca::step)
+target_compile_definitions(test_step PRIVATE EIGEN_RUNTIME_NO_MALLOC)
+target_compile_options(test_step PRIVATE -UNDEBUG)
+add_test(NAME step_kinematics COMMAND test_step kinematics "${MULTIARM_SCA_VECTORS}")
+add_test(NAME step_qp COMMAND test_step step "${MULTIARM_SCA_VECTORS}")

@@ -1,0 +1,226 @@
+// Tests of the C++ kinematics and control step on the vectors that tests/_step_vectors.py
+// writes from the Python side (cpp/tests/vectors/step):
+//   test_step kinematics DIR   φ, ∂φ/∂q, task positions and Jacobians against Pinocchio (1e-12)
+//                              on two scenes, ∂φ/∂q against central differences, and Γ(q),
+//                              ∇Γ(q) (kinematics + evaluator) against the numpy evaluator (1e-9
+//                              relative); the evaluation allocates nothing (Eigen's check)
+//   test_step step DIR         the control step: Γ, the Γ rows' bounds (1e-9) and q̇ (1e-8)
+//                              against the Python step, every row solved
+#include <cmath>
+#include <iostream>
+#include <string>
+#include <vector>
+
+#include "multiarm_sca/step.hpp"
+
+using namespace multiarm_sca;
+
+namespace {
+
+int failures = 0;
+
+void check(bool ok, const std::string& what) {
+  if (!ok) {
+    ++failures;
+    std::cerr << "FAIL: " << what << "\n";
+  }
+}
+
+struct Arrays {
+  std::map<std::string, NpyArray> a;
+  explicit Arrays(const std::string& path) : a(read_npz(read_file_bytes(path))) {}
+  std::vector<double> all(const std::string& k) const {
+    const NpyArray& x = a.at(k);
+    std::vector<double> out(x.size());
+    for (size_t i = 0; i < out.size(); ++i) out[i] = x.number(i);
+    return out;
+  }
+  std::vector<int64_t> ints(const std::string& k) const {
+    const auto v = all(k);
+    return std::vector<int64_t>(v.begin(), v.end());
+  }
+  std::vector<double> row(const std::string& k, size_t i) const {
+    const NpyArray& x = a.at(k);
+    const size_t n = x.ndim() == 2 ? x.shape[1] : 1;
+    std::vector<double> out(n);
+    for (size_t j = 0; j < n; ++j) out[j] = x.number(i * n + j);
+    return out;
+  }
+  size_t rows(const std::string& k) const { return a.at(k).shape[0]; }
+  double scalar(const std::string& k) const { return a.at(k).number(0); }
+  bool has(const std::string& k) const { return a.count(k) > 0; }
+};
+
+KinematicTree tree_of(const Arrays& v) {
+  KinematicTree t;
+  t.parent = v.ints("parent");
+  t.kind = v.ints("kind");
+  t.axis = v.all("axis");
+  t.placement = v.all("placement");
+  t.q_index = v.ints("q_index");
+  t.frame_joint = v.ints("frame_joint");
+  t.frame_placement = v.all("frame_placement");
+  t.n_points = int64_t(v.scalar("n_points"));
+  t.base = v.all("base");
+  return t;
+}
+
+template <class A, class B>
+double max_diff(const A& a, const B& b, size_t n) {
+  double m = 0;
+  for (size_t i = 0; i < n; ++i) m = std::max(m, std::abs(a[i] - b[i]));
+  return m;
+}
+
+int test_kinematics(const std::string& dir) {
+  for (const std::string scene : {"panda-pair", "baxter-arms"}) {
+    const Arrays v(dir + "/step/" + scene + ".kinematics.npz");
+    SceneKinematics kin(tree_of(v));
+    const size_t n = size_t(kin.n_q()), nf = size_t(kin.n_features()), nt = size_t(kin.n_tasks());
+    std::vector<GammaEvaluator> models;
+    std::vector<std::string> names;
+    for (const std::string m : {"points", "distances"})
+      if (v.has("gamma_" + m)) {
+        models.emplace_back(read_model_file(dir + "/" + m + ".npz"));
+        names.push_back(m);
+      }
+    std::vector<double> task(nt * 6 * n), grad(n), qp(n), qm(n);
+    double worst = 0, worst_fd = 0, worst_gamma = 0;
+    for (size_t i = 0; i < v.rows("q"); ++i) {
+      const auto q = v.row("q", i);
+#ifdef EIGEN_RUNTIME_NO_MALLOC
+      Eigen::internal::set_is_malloc_allowed(false);
+#endif
+      kin.update(q.data(), true);
+      kin.task_jacobian_into(task.data(), Eigen::Index(n), true);
+      std::vector<double> gammas;
+      for (size_t m = 0; m < models.size(); ++m) {
+        gammas.push_back(models[m].gamma_scene(kin.features().data(),
+                                               kin.feature_jacobian().data(), kin.n_q(),
+                                               grad.data()));
+        const double want = v.row("gamma_" + names[m], i)[0];
+        const auto want_g = v.row("grad_" + names[m], i);
+        worst_gamma = std::max(worst_gamma,
+                               std::abs(gammas.back() - want) / std::max(1.0, std::abs(want)));
+        double gs = 1.0;
+        for (double x : want_g) gs = std::max(gs, std::abs(x));
+        worst_gamma = std::max(worst_gamma, max_diff(grad, want_g, n) / gs);
+      }
+#ifdef EIGEN_RUNTIME_NO_MALLOC
+      Eigen::internal::set_is_malloc_allowed(true);
+#endif
+      worst = std::max(worst, max_diff(kin.features(), v.row("phi", i), nf));
+      worst = std::max(worst, max_diff(kin.feature_jacobian().data(), v.row("jac", i), nf * n));
+      const auto tp = kin.task_positions();
+      const auto want_tp = v.row("task_pos", i);
+      for (size_t t = 0; t < nt; ++t)
+        for (int c = 0; c < 3; ++c)
+          worst = std::max(worst, std::abs(tp(Eigen::Index(t), c) - want_tp[3 * t + size_t(c)]));
+      worst = std::max(worst, max_diff(task, v.row("task_jac", i), nt * 6 * n));
+      // ∂φ/∂q against central differences
+      const SceneKinematics::RowMat J = kin.feature_jacobian();
+      const double h = 1e-6;
+      for (size_t j = 0; j < n; ++j) {
+        qp = q;
+        qm = q;
+        qp[j] += h;
+        qm[j] -= h;
+        kin.update(qp.data(), false);
+        const Eigen::VectorXd fp = kin.features();
+        kin.update(qm.data(), false);
+        for (size_t r = 0; r < nf; ++r)
+          worst_fd = std::max(worst_fd, std::abs((fp[Eigen::Index(r)] - kin.features()[Eigen::Index(r)]) /
+                                                     (2 * h) -
+                                                 J(Eigen::Index(r), Eigen::Index(j))));
+      }
+    }
+    check(worst < 1e-12, scene + ": kinematics within 1e-12 of Pinocchio (" +
+                             std::to_string(worst) + ")");
+    check(worst_fd < 1e-7, scene + ": ∂φ/∂q against central differences (" +
+                               std::to_string(worst_fd) + ")");
+    check(worst_gamma < 1e-9, scene + ": Γ(q), ∇Γ(q) within 1e-9 of numpy (" +
+                                  std::to_string(worst_gamma) + ")");
+    std::cout << scene << ": kinematics " << worst << ", finite differences " << worst_fd
+              << ", Γ(q) " << worst_gamma << " (" << models.size() << " models)\n";
+  }
+  // a tree that is not one is refused
+  const Arrays v(dir + "/step/panda-pair.kinematics.npz");
+  KinematicTree bad = tree_of(v);
+  bad.parent[0] = 3;
+  bool refused = false;
+  try {
+    SceneKinematics k(bad);
+  } catch (const std::invalid_argument& e) {
+    refused = std::string(e.what()).find("parent must come before") != std::string::npos;
+  }
+  check(refused, "a joint whose parent comes after it is refused");
+  return failures;
+}
+
+int test_step(const std::string& dir) {
+  const Arrays kv(dir + "/step/panda-pair.kinematics.npz");
+  const Arrays v(dir + "/step/step.npz");
+  std::vector<GammaEvaluator> models;
+  for (const std::string m : {"points", "distances"})
+    models.emplace_back(read_model_file(dir + "/" + m + ".npz"));
+  StepSettings s;
+  s.k = v.scalar("k");
+  s.delta = v.scalar("delta");
+  s.push_fraction = v.scalar("push_fraction");
+  s.lower = v.all("lower");
+  s.upper = v.all("upper");
+  s.velocity = v.all("velocity");
+  s.kappa = v.all("kappa");
+  s.eps_abs = v.scalar("eps_abs");
+  s.diagonal_hessian = true;
+  ControlStep step(SceneKinematics(tree_of(kv)), models, {false, false}, s);
+  const Eigen::Index n = step.n_q();
+  const Eigen::MatrixXd W = Eigen::Map<const ControlStep::RowMat>(v.all("W").data(), n, n);
+  step.configure(W, v.scalar("rho"));
+  double worst_q = 0, worst_g = 0;
+  int solved = 0;
+  for (size_t i = 0; i < v.rows("q"); ++i) {
+    const auto q = v.row("q", i);
+    const auto x = v.row("xdot", i);
+    for (size_t k = 0; k < x.size(); ++k) step.b()[Eigen::Index(k)] = x[k];
+    step.step(q.data(), true);
+    solved += step.status() == 0 && step.primal_residual() <= 1e-6;
+    const auto want = v.row("qdot", i);
+    for (Eigen::Index j = 0; j < n; ++j) {
+      const double qd = std::min(std::max(step.x()[j], step.l_box()[j]), step.u_box()[j]);
+      worst_q = std::max(worst_q, std::abs(qd - want[size_t(j)]));
+    }
+    const auto g = v.row("gamma", i), u = v.row("u", i);
+    for (size_t m = 0; m < models.size(); ++m) {
+      worst_g = std::max(worst_g, std::abs(step.gammas()[Eigen::Index(m)] - g[m]) /
+                                      std::max(1.0, std::abs(g[m])));
+      worst_g = std::max(worst_g, std::abs(step.u()[Eigen::Index(m)] - u[m]) /
+                                      std::max(1.0, std::abs(u[m])));
+    }
+  }
+  check(solved == int(v.rows("q")), "every row solved (" + std::to_string(solved) + ")");
+  check(worst_q < 1e-8, "q̇ within 1e-8 of the Python step (" + std::to_string(worst_q) + ")");
+  check(worst_g < 1e-9, "Γ and the Γ rows' bounds within 1e-9 (" + std::to_string(worst_g) + ")");
+  std::cout << "step: " << solved << " rows solved, q̇ " << worst_q << ", Γ rows " << worst_g
+            << "\n";
+  return failures;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc != 3) {
+    std::cerr << "usage: test_step kinematics|step VECTOR_DIR\n";
+    return 2;
+  }
+  const std::string what = argv[1], dir = argv[2];
+  try {
+    if (what == "kinematics") return test_kinematics(dir) ? 1 : 0;
+    if (what == "step") return test_step(dir) ? 1 : 0;
+  } catch (const std::exception& e) {
+    std::cerr << "FAIL: " << e.what() << "\n";
+    return 1;
+  }
+  std::cerr << "unknown test " << what << "\n";
+  return 2;
+}
