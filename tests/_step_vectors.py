@@ -11,6 +11,7 @@ Writes into ``DIR/step/``:
   (N, n_arms·3) and ``task_jac`` (N, n_arms·6·n: linear then angular rows per arm); for
   panda-pair also, for the models ``points`` and ``distances`` of ``DIR`` (tests/_native_vectors.py),
   the numpy evaluator's ``gamma_MODEL`` (N,) and ``grad_MODEL`` (N, n) at q (float64).
+* ``panda-pair.step.npz``: the step scene file of panda-pair (``save_step_scene``).
 * ``step.npz``: the control step of panda-pair with both models (float64, proxsuite's
   eps_abs 1e-12, each row solved from scratch): the step's settings (``lower``, ``upper``,
   ``velocity``, ``kappa``, ``W``, ``rho``, ``k``, ``delta``, ``push_fraction``, ``eps_abs``),
@@ -29,7 +30,7 @@ import numpy as np
 from multiarm_sca.runtime.controller import SelfCollisionController
 from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.model_file import read_model_file
-from multiarm_sca.runtime.native_step import kinematic_tree
+from multiarm_sca.runtime.native_step import kinematic_tree, save_step_scene
 from multiarm_sca.scene import load_scene
 
 SCENES = {"panda-pair": "panda-pair", "baxter-arms": "examples/scenes/baxter-arms.toml"}
@@ -114,6 +115,7 @@ def write_all(folder: Path) -> None:
         _save(out / f"{key}.kinematics.npz", kinematics_vectors(scene, rng, gm))
     scene = load_scene("panda-pair")
     _save(out / "step.npz", step_vectors(scene, models(scene, folder), rng))
+    save_step_scene(scene, out / "panda-pair.step.npz")
 
 
 if __name__ == "__main__":

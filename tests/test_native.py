@@ -3,6 +3,7 @@ shared vectors of cpp/tests/vectors and on GammaModel; the C++ tests run under C
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sys
@@ -199,7 +200,8 @@ def test_cpp_tests_pass_under_ctest(tmp_path):
     run("cmake", "-S", ROOT / "cpp", "-B", build, *gen, *opts)
     run("cmake", "--build", build, "--parallel", "2")
     out = run("ctest", "--test-dir", build, "--output-on-failure")
-    assert "100% tests passed" in out and "0 tests failed out of 4" in out
+    # 4 tests of the evaluator, and 2 of the kinematics and step where proxsuite is found
+    assert "100% tests passed" in out and re.search(r"0 tests failed out of (4|6)\b", out)
     run("cmake", "--install", build)
     eigen = subprocess.run(
         [sys.executable, "-m", "cmeel", "cmake"], capture_output=True, text=True

@@ -425,3 +425,15 @@ def test_committed_step_vectors_are_the_python_truth():
             np.testing.assert_allclose(res.qdot, v["qdot"][i], rtol=0, atol=1e-8)
             np.testing.assert_allclose(res.gamma, v["gamma"][i], rtol=1e-12)
             np.testing.assert_allclose(ctrl._qp.u[:2], v["u"][i], rtol=1e-12)
+
+
+def test_step_scene_file_is_todays_scene(tmp_path):
+    """The committed step scene file (read by the C++ tests) is what save_step_scene writes
+    for panda-pair today: its tree, limits and fingerprint."""
+    scene = load_scene("panda-pair")
+    path = native_step.save_step_scene(scene, tmp_path / "pp.npz")
+    with np.load(path) as now, np.load(STEP_VECTORS / "step" / "panda-pair.step.npz") as kept:
+        assert set(now.files) == set(kept.files)
+        for k in now.files:
+            np.testing.assert_array_equal(now[k], kept[k], err_msg=k)
+        assert str(now["scene_fingerprint"]) == scene.fingerprint

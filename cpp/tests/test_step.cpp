@@ -154,6 +154,23 @@ int test_kinematics(const std::string& dir) {
     refused = std::string(e.what()).find("parent must come before") != std::string::npos;
   }
   check(refused, "a joint whose parent comes after it is refused");
+  // the step scene file written by Python: the same tree, limits for every joint
+  const StepScene sc = read_step_scene(dir + "/step/panda-pair.step.npz");
+  const KinematicTree t = tree_of(v);
+  check(sc.tree.parent == t.parent && sc.tree.q_index == t.q_index && sc.tree.axis == t.axis &&
+            sc.tree.placement == t.placement && sc.tree.frame_placement == t.frame_placement &&
+            sc.tree.base == t.base && sc.tree.n_points == t.n_points,
+        "the step scene file holds the scene's tree");
+  check(sc.lower.size() == t.n_joints() && sc.fingerprint.size() == 64, "step scene limits");
+  std::string problem;
+  try {
+    read_step_scene(dir + "/points.npz");  // a model file is not a step scene
+  } catch (const ModelFormatError& e) {
+    problem = e.what();
+  }
+  check(problem.find("missing key") != std::string::npos ||
+            problem.find("not a step scene") != std::string::npos,
+        "a model file is refused as a step scene: " + problem);
   return failures;
 }
 

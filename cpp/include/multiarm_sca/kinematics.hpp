@@ -20,6 +20,8 @@
 #include <string>
 #include <vector>
 
+#include "multiarm_sca/model_file.hpp"
+
 namespace multiarm_sca {
 
 /// The kinematic tree of a scene, as extracted from its Pinocchio model (joints in
@@ -244,5 +246,65 @@ class SceneKinematics {
   Eigen::VectorXd phi_;
   RowMat jac_, frame_jac_;
 };
+
+/// A scene's kinematic tree and joint limits as written by
+/// multiarm_sca.runtime.native_step.save_step_scene (format "multiarm-sca-step-scene", version 1).
+struct StepScene {
+  KinematicTree tree;
+  std::vector<double> lower, upper, velocity;  ///< (n) [rad or m], [rad/s or m/s]
+  std::string fingerprint;                     ///< the scene's fingerprint (as in model files)
+};
+
+/// Read a step scene file; ModelFormatError naming the problem if it is not one.
+inline StepScene read_step_scene(const std::string& path) {
+  std::map<std::string, NpyArray> a;
+  try {
+    a = read_npz(read_file_bytes(path));
+  } catch (const std::exception& e) {
+    throw ModelFormatError(path, e.what());
+  }
+  const auto need = [&](const std::string& k) -> const NpyArray& {
+    const auto it = a.find(k);
+    if (it == a.end()) throw ModelFormatError(path, "missing key " + k);
+    return it->second;
+  };
+  if (need("format").text(0) != "multiarm-sca-step-scene")
+    throw ModelFormatError(path, "not a step scene file (format '" + need("format").text(0) + "')");
+  if (need("format_version").number(0) != 1.0)
+    throw ModelFormatError(path, "step scene format version must be 1");
+  const auto reals = [&](const std::string& k) {
+    const NpyArray& x = need(k);
+    std::vector<double> v(x.size());
+    for (size_t i = 0; i < v.size(); ++i) v[i] = x.number(i);
+    return v;
+  };
+  const auto ints = [&](const std::string& k) {
+    const auto v = reals(k);
+    return std::vector<int64_t>(v.begin(), v.end());
+  };
+  StepScene s;
+  s.tree.parent = ints("parent");
+  s.tree.kind = ints("kind");
+  s.tree.axis = reals("axis");
+  s.tree.placement = reals("placement");
+  s.tree.q_index = ints("q_index");
+  s.tree.frame_joint = ints("frame_joint");
+  s.tree.frame_placement = reals("frame_placement");
+  s.tree.n_points = int64_t(need("n_points").number(0));
+  s.tree.base = reals("base");
+  s.lower = reals("lower");
+  s.upper = reals("upper");
+  s.velocity = reals("velocity");
+  s.fingerprint = need("scene_fingerprint").text(0);
+  try {
+    s.tree.check();
+  } catch (const std::invalid_argument& e) {
+    throw ModelFormatError(path, e.what());
+  }
+  const size_t n = s.tree.n_joints();
+  if (s.lower.size() != n || s.upper.size() != n || s.velocity.size() != n)
+    throw ModelFormatError(path, "lower, upper and velocity need one entry per joint");
+  return s;
+}
 
 }  // namespace multiarm_sca

@@ -19,6 +19,7 @@ retried once from scratch).
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -104,6 +105,31 @@ def kinematic_tree(scene: Scene) -> dict[str, Any]:
         "n_points": int(kp.n_points),
         "base": base,
     }
+
+
+#: format name of the step scene file (:func:`save_step_scene`)
+STEP_SCENE_FORMAT = "multiarm-sca-step-scene"
+
+
+def save_step_scene(scene: Scene, path: str | Path) -> Path:
+    """Write what a C++ controller needs of ``scene`` besides its models: the kinematic tree
+    (:func:`kinematic_tree`), the joint limits and velocity limits, the scene fingerprint
+    (``read_step_scene`` in ``cpp/include/multiarm_sca/kinematics.hpp`` reads it).
+
+    Raises:
+        Unsupported: the scene's joints are not supported.
+    """
+    arrays = {k: np.asarray(v) for k, v in kinematic_tree(scene).items()}
+    arrays.update(
+        format=np.array(STEP_SCENE_FORMAT), format_version=np.array(1, dtype=np.int64),
+        scene_fingerprint=np.array(scene.fingerprint), lower=np.asarray(scene.lower, float),
+        upper=np.asarray(scene.upper, float),
+        velocity=np.asarray(scene.velocity_limit, float),
+    )  # fmt: skip
+    out = Path(path)
+    with open(out, "wb") as fh:
+        np.savez(fh, **arrays)
+    return out
 
 
 class NativeKinematics:
