@@ -119,7 +119,7 @@ def save_step_scene(scene: Scene, path: str | Path) -> Path:
     Raises:
         Unsupported: the scene's joints are not supported.
     """
-    arrays = {k: np.asarray(v) for k, v in kinematic_tree(scene).items()}
+    arrays: dict[str, Any] = {k: np.asarray(v) for k, v in kinematic_tree(scene).items()}
     arrays.update(
         format=np.array(STEP_SCENE_FORMAT), format_version=np.array(1, dtype=np.int64),
         scene_fingerprint=np.array(scene.fingerprint), lower=np.asarray(scene.lower, float),
