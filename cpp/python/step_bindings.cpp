@@ -241,7 +241,10 @@ void register_step(nb::module_& mod) {
              nb::gil_scoped_release release;
              return s.step(q.data(), reset_first);
            },
-           nb::arg("q"), nb::arg("reset"), "evaluate(q), then (if finite) solve(); finite.")
+           nb::arg("q"), nb::arg("reset"),
+           "evaluate(q), then (if finite) solve(); -1 not finite, 0 from scratch, 1 warm.")
+      .def("set_jump", &ControlStep::set_jump, nb::arg("jump"),
+           "Joint distance between solves above which step() drops the warm start.")
       .def("reset", &ControlStep::reset, "Forget the warm start.")
       .def(
           "within",

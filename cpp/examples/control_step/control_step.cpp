@@ -51,6 +51,8 @@ int main(int argc, char** argv) {
   multiarm_sca::ControlStep step(multiarm_sca::SceneKinematics(scene.tree),
                                  {multiarm_sca::GammaEvaluator(mf)}, {true}, s);
   step.configure(Eigen::MatrixXd::Identity(Eigen::Index(n), Eigen::Index(n)) * 1e-3, 1.0);
+  // keep the warm start while q moves less than ten periods at the fastest joint
+  step.set_jump(10.0 * dt * *std::max_element(scene.velocity.begin(), scene.velocity.end()));
   std::vector<double> q(n);
   for (size_t j = 0; j < n; ++j) q[j] = 0.5 * (scene.lower[j] + scene.upper[j]);
   // the direction between the first two task frames at the start
@@ -75,7 +77,7 @@ int main(int argc, char** argv) {
     step.b().setZero();
     step.b().segment<3>(0) = v * d;
     step.b().segment<3>(3) = -v * d;
-    const bool finite = step.step(q.data(), false);
+    const bool finite = step.step(q.data(), false) >= 0;
     const bool ok = finite && step.status() == 0 && step.primal_residual() <= 1e-6 &&
                     step.x().allFinite();
     if (!ok) {

@@ -216,13 +216,24 @@ class ControlStep {
     return status_;
   }
 
-  /// evaluate(q), then (if finite) solve(), from scratch if `reset_first`. Returns finite().
-  bool step(const double* q, bool reset_first) {
-    if (!evaluate(q)) return false;
-    if (reset_first) reset();
+  /// evaluate(q), then (if finite) solve(), from scratch if `reset_first` or if q lies
+  /// further than the jump distance (set_jump) from the q of the last solve (or is NaN).
+  /// Returns -1 if not finite (nothing solved), 0 for a solve from scratch, 1 warm started.
+  int step(const double* q, bool reset_first) {
+    if (!evaluate(q)) return -1;
+    bool near = q_prev_.size() == size_t(n_);
+    for (Eigen::Index j = 0; j < n_ && near; ++j)
+      near = std::abs(q[j] - q_prev_[size_t(j)]) <= jump_;  // (NaN: false)
+    if (reset_first || !near) reset();
+    q_prev_.assign(q, q + n_);
+    const bool warm = ready_;
     solve();
-    return true;
+    return warm ? 1 : 0;
   }
+
+  /// The largest joint distance [rad or m] between the q of two solves over which step()
+  /// keeps the warm start (default: always reset).
+  void set_jump(double jump) { jump_ = jump; }
 
   /// Forget the warm start: the next solve starts on a new proxsuite object.
   void reset() {
@@ -275,6 +286,8 @@ class ControlStep {
   RowMat H_, A_, C_, grads_;
   Eigen::VectorXd g_, b_, l_, u_, l_box_, u_box_, gammas_, x_, empty_;
   std::unique_ptr<QP> qp_;
+  std::vector<double> q_prev_;
+  double jump_ = -1.0;
   bool ready_ = false, finite_ = true;
   int status_ = 5;  // PROXQP_NOT_RUN
   int64_t iterations_ = 0;

@@ -342,6 +342,7 @@ class SelfCollisionController:
         self._A_qdot = qp.A[:, :n]
         self._b = qp.b.reshape(self._xdot_shape)
         old = self._solver
+        step.impl.set_jump(self._q_jump)
         self._solver = NativeQPSolver(
             step.impl, qp.n, old.tol, old.keep_duals, old.eps_abs, old.max_iter,
             old.diagonal_hessian,
@@ -614,20 +615,22 @@ class SelfCollisionController:
         native, solver, qp = self._native, self._solver, self._qp
         assert native is not None and isinstance(solver, NativeQPSolver)
         impl = native.impl
+        if not self.sources:  # one call; the jump rule below is applied in C++
+            code = impl.step(q, not solver._ready)
+            timings.kinematics, timings.gamma, timings.qp_update, timings.solve = impl.timings
+            qp.finite = code >= 0
+            return solver.finish(code == 1) if qp.finite else None
         if not float(np.max(np.abs(q - self._q_prev))) <= self._q_jump:  # (NaN: reset)
             solver.reset()
         warm = solver._ready
-        if self.sources:
-            qp.finite = bool(impl.evaluate(q))
-            for j, src in enumerate(self.sources):
-                d, g = src.clearance_and_grad(q)
-                self._src_d[j] = d
-                self._src_g[j] = g
-            self._fill_clearance(qp, self._lo, self._hi)
-            if qp.finite:
-                impl.solve()
-        else:
-            qp.finite = bool(impl.step(q, False))
+        qp.finite = bool(impl.evaluate(q))
+        for j, src in enumerate(self.sources):
+            d, g = src.clearance_and_grad(q)
+            self._src_d[j] = d
+            self._src_g[j] = g
+        self._fill_clearance(qp, self._lo, self._hi)
+        if qp.finite:
+            impl.solve()
         timings.kinematics, timings.gamma, timings.qp_update, solve = impl.timings
         if not qp.finite:
             return None
