@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 NATIVE_STAMP := $(VENV)/.native
-NATIVE_SRC := $(wildcard cpp/CMakeLists.txt cpp/pyproject.toml cpp/include/multiarm_sca/*.hpp cpp/python/*.cpp)
+NATIVE_SRC := $(wildcard cpp/CMakeLists.txt cpp/pyproject.toml cpp/cmake/*.cmake cpp/include/multiarm_sca/*.hpp cpp/python/*.cpp)
 
 .PHONY: venv install test demo lint format bench latency browser clean
 
