@@ -4,7 +4,8 @@ both model inputs (key points; key points + inter-arm distances), from the featu
 kinematics and evaluator), in float64 and float32, and the whole control step of
 ``SelfCollisionController`` (float32, closed loop, median / p99): in Python with the numpy
 evaluator, in Python with the compiled evaluator, and compiled (``native=True``: C++
-kinematics, Γ and the proxsuite solve).
+kinematics, Γ and the proxsuite solve; also its thread CPU time, which leaves out the time the
+step is preempted on a loaded host).
 
     .venv/bin/python benchmarks/compiled.py            # 1000, 2000, 3000, 4000 support vectors
     .venv/bin/python benchmarks/compiled.py --quick    # 1000 and 3000, fewer calls
@@ -103,11 +104,13 @@ def step_rows(scene, sizes, distances: bool, steps: int) -> list[str]:
             for loop in loops.values():
                 loop.run(BLOCK)
         res = {k: v.result()["step"] for k, v in loops.items()}
+        cpu = loops["step"].result()["cpu"]  # thread CPU time of the loop's step call
         p, e, c = (res[k]["total"] for k in ("numpy", "evaluator", "step"))
         rows.append(
             f"| {n} × {compiled.n_features} | {p['median']:.1f} / {p['p99']:.1f} | "
             f"{e['median']:.1f} / {e['p99']:.1f} | {c['median']:.1f} / {c['p99']:.1f} | "
-            f"{p['median'] / c['median']:.2f} | {res['step']['solve']['median']:.1f} |"
+            f"{cpu['median']:.1f} / {cpu['p99']:.1f} | {p['median'] / c['median']:.2f} | "
+            f"{res['step']['solve']['median']:.1f} |"
         )
     return rows
 
@@ -133,9 +136,9 @@ def main() -> int:
         print(f"\n### control step (float32), model input: {name}\n")
         print(
             "| size | Python step, numpy Γ | Python step, compiled Γ | compiled step | "
-            "numpy / compiled step | compiled solve |"
+            "compiled step, thread CPU | numpy / compiled step | compiled solve |"
         )
-        print("|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|")
         print("\n".join(step_rows(scene, sizes, distances, steps)))
     if args.cpp:
         print("\n### the C++ evaluation from C++ alone\n")
