@@ -10,6 +10,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+import _runtime_helpers
 import _step_vectors
 from multiarm_sca.runtime import native_step
 from multiarm_sca.runtime.gamma import GammaModel
@@ -437,3 +438,24 @@ def test_step_scene_file_is_todays_scene(tmp_path):
         for k in now.files:
             np.testing.assert_array_equal(now[k], kept[k], err_msg=k)
         assert str(now["scene_fingerprint"]) == scene.fingerprint
+
+
+def test_without_the_compiled_step_everything_runs_in_python(monkeypatch):
+    """An extension without the kinematics and step (or none at all): GammaModel evaluates
+    from q with the Pinocchio kinematics, the controller runs the Python step and says why;
+    native=True refuses with the reason."""
+    from multiarm_sca.runtime.controller import SelfCollisionController
+    from multiarm_sca.runtime.errors import ControllerError
+
+    monkeypatch.setattr(native_step, "step_available", lambda: False)
+    scene = load_scene("panda-pair")
+    rng = np.random.default_rng(0)
+    model = GammaModel(scene, _runtime_helpers.synthetic_model_file(scene, rng))
+    assert model._nkin is None
+    g, grad = model.gamma_and_grad(scene.home)
+    assert np.isfinite(g) and grad.shape == (scene.n_active,)
+    ctrl = SelfCollisionController(scene, [model])
+    assert not ctrl.compiled and "not built with the control step" in ctrl.compiled_reason
+    assert ctrl.step(scene.home, np.zeros((2, 3))).status == "solved"
+    with pytest.raises(ControllerError, match="not built with the control step"):
+        SelfCollisionController(scene, [model], native=True)
