@@ -10,7 +10,8 @@ Writes into ``DIR/step/``:
   kinematics') ``phi`` (N, n_feat), ``jac`` (N, n_feat·n, row-major), ``task_pos``
   (N, n_arms·3) and ``task_jac`` (N, n_arms·6·n: linear then angular rows per arm); for
   panda-pair also, for the models ``points`` and ``distances`` of ``DIR``
-  (tests/_native_vectors.py), the numpy evaluator's ``gamma_MODEL`` (N,) and ``grad_MODEL`` (N, n) at q (float64).
+  (tests/_native_vectors.py), the numpy evaluator's ``gamma_MODEL`` (N,) and ``grad_MODEL``
+  (N, n) at q (float64).
 * ``panda-pair.step.npz``: the step scene file of panda-pair (``save_step_scene``).
 * ``step.npz``: the control step of panda-pair with both models (float64, proxsuite's
   eps_abs 1e-12, each row solved from scratch): the step's settings (``lower``, ``upper``,
