@@ -77,8 +77,28 @@ if(MULTIARM_SCA_BUILD_PYTHON)
     OUTPUT_VARIABLE nanobind_ROOT OUTPUT_STRIP_TRAILING_WHITESPACE)
   find_package(nanobind CONFIG REQUIRED)
   # NOMINSIZE: -O3 as the rest (nanobind would compile for size)
-  nanobind_add_module(multiarm_sca_native NB_STATIC NOMINSIZE python/native.cpp)
+  nanobind_add_module(multiarm_sca_native NB_STATIC NOMINSIZE python/native.cpp
+                      python/nearfield_bindings.cpp)
   target_link_libraries(multiarm_sca_native PRIVATE multiarm_sca::gamma)
+  # the compiled near field: coal's C++ library (the one of the pin wheel), else left out
+  find_package(coal CONFIG QUIET)
+  if(NOT coal_FOUND)
+    execute_process(
+      COMMAND "${Python_EXECUTABLE}" -m cmeel cmake
+      OUTPUT_VARIABLE _cmeel_prefix OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
+    list(APPEND CMAKE_PREFIX_PATH ${_cmeel_prefix})
+    find_package(coal CONFIG QUIET)
+  endif()
+  if(coal_FOUND)
+    target_link_libraries(multiarm_sca_native PRIVATE coal::coal)
+    target_compile_definitions(multiarm_sca_native PRIVATE MULTIARM_SCA_WITH_COAL)
+    get_target_property(_coal_lib coal::coal IMPORTED_LOCATION_RELEASE)
+    get_filename_component(_coal_dir "${_coal_lib}" DIRECTORY)
+    set_target_properties(multiarm_sca_native PROPERTIES
+      INSTALL_RPATH "$ORIGIN/cmeel.prefix/lib;${_coal_dir}")
+  else()
+    message(STATUS "coal not found: multiarm_sca_native without the near field")
+  endif()
   install(TARGETS multiarm_sca_native LIBRARY DESTINATION .)
 endif()
 

@@ -53,7 +53,10 @@ nb::dict model_dict(const ModelFile& m) {
 
 }  // namespace
 
+void register_nearfield(nb::module_& mod);  // nearfield_bindings.cpp
+
 NB_MODULE(multiarm_sca_native, mod) {
+  register_nearfield(mod);
   mod.doc() = "Compiled Γ evaluator of multiarm-sca (see multiarm_sca.runtime.native)";
   nb::exception<multiarm_sca::ModelFormatError>(mod, "ModelFormatError", PyExc_ValueError);
 

@@ -30,12 +30,14 @@ Units: metres and radians; gradients in m/rad, scene joint order.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import coal
 import numpy as np
 import pinocchio as pin
 
+from multiarm_sca.runtime import native as _native
 from multiarm_sca.scene import Scene
 
 #: default activation distance [m]: pairs whose broad-phase bound is below get exact distances
@@ -85,6 +87,10 @@ class NearField:
         merge_links: one hull per link (the geometries attached to one frame, e.g. the
             Panda's four finger-pad boxes, merged into their common hull: fewer pairs, slightly
             conservative where the union is not convex); False: one hull per scene geometry.
+        native: evaluate with the compiled near field of ``multiarm_sca_native`` (broad
+            phase, coal distances and gradient rows in C++; same rows as the Python path):
+            True requires it, False refuses it, None uses it when built and not switched off
+            by ``MULTIARM_SCA_NATIVE=0``.
 
     Not thread-safe (owns Pinocchio data): one per thread.
     """
@@ -96,6 +102,7 @@ class NearField:
         arm_pairs=None,
         max_rows: int = MAX_ROWS,
         merge_links: bool = True,
+        native: bool | None = None,
     ):
         if not (math.isfinite(activation) and activation > 0):
             raise ValueError(f"activation must be a distance > 0 [m], got {activation}")
@@ -139,11 +146,13 @@ class NearField:
             group_of[k] = keys[key]
         self.geom_model = gm = pin.GeometryModel()
         centres, radii = [], []
+        hull_points: list[np.ndarray] = []
         for members in groups:
             first = src[members[0]]
             M0 = first.placement
             pts = np.vstack([_local_vertices(src[k], M0.actInv(src[k].placement)) for k in members])
-            geo = _hull(pts) if len(members) > 1 else _convex(src[members[0]].geometry)
+            geo = _hull(pts)  # the same qhull call as the compiled path: the same hull
+            hull_points.append(pts)
             name = first.name if len(members) == 1 else first.name.rsplit("_", 1)[0]
             gm.addGeometryObject(
                 pin.GeometryObject(name, first.parentJoint, first.parentFrame, M0, geo)
@@ -200,7 +209,66 @@ class NearField:
         self._n2 = np.zeros((2 * self.max_rows, 3))
         # hull indices (A then B) of every pair, for the support masks
         self._sides = np.stack([self._gi, self._gj])  # (2, n_pairs)
-        self.exact_calls = 0  # exact pair distances computed so far
+        self._exact_calls = 0  # exact pair distances computed by the Python path
+        # Pinocchio's requests start each pair's GJK from that pair's previous result (a
+        # deprecated coal field, read once); the compiled path does the same
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            reqs = self.geom_data.distanceRequests
+            self._cached_guess = bool(len(reqs) and reqs[0].enable_cached_gjk_guess)
+        self._ev = self._compiled(native, hull_points)
+        #: whether evaluations run in C++ (``multiarm_sca_native``)
+        self.native = self._ev is not None
+
+    def _compiled(self, native: bool | None, hull_points: list[np.ndarray]):
+        """The C++ evaluator over the same hulls, pairs and buffers, or None (Python path)."""
+        if not _native.wanted(native):
+            return None
+        cls = getattr(_native.module(), "NearFieldEvaluator", None) if _native.available() else None
+        if cls is None:
+            if native:
+                raise ImportError(
+                    "multiarm_sca_native was built without the near field (coal's C++ library "
+                    "was not found)"
+                )
+            return None
+        order = self.scene.order
+        perm = np.arange(self.model.nv) if order.identity else np.asarray(order.perm)
+        ev = cls(
+            [np.ascontiguousarray(p, dtype=np.float64) for p in hull_points],
+            np.ascontiguousarray(self._centres, dtype=np.float64),
+            np.ascontiguousarray(self._radii, dtype=np.float64),
+            np.ascontiguousarray(np.stack([self._gi, self._gj], axis=1), dtype=np.int64),
+            np.ascontiguousarray(self._pair_arm, dtype=np.int64),
+            np.ascontiguousarray(self._support, dtype=np.float64),
+            np.ascontiguousarray(perm, dtype=np.int64),
+            self.activation,
+            self.max_rows,
+        )
+        st = self.state
+        ev.bind(st.distance, st.grad, st.pair, st.arm_pair)
+        if len(self.hull_pairs):
+            req = self.geom_data.distanceRequests[0]
+            ev.set_gjk(float(req.gjk_tolerance), int(req.gjk_max_iterations), self._cached_guess)
+        return ev
+
+    @property
+    def exact_calls(self) -> int:
+        """Exact pair distances computed so far (both paths)."""
+        return self._exact_calls + (int(self._ev.exact_calls) if self._ev is not None else 0)
+
+    def set_gjk(self, tolerance: float, max_iterations: int) -> None:
+        """GJK convergence tolerance and iteration limit of every exact distance (both
+        paths; coal's defaults otherwise). A tighter tolerance resolves finite differences."""
+        if not (tolerance > 0 and int(max_iterations) > 0):
+            raise ValueError(
+                f"GJK tolerance and iterations must be > 0, got {tolerance}, {max_iterations}"
+            )
+        for req in self.geom_data.distanceRequests:
+            req.gjk_tolerance = float(tolerance)
+            req.gjk_max_iterations = int(max_iterations)
+        if self._ev is not None:
+            self._ev.set_gjk(float(tolerance), int(max_iterations), self._cached_guess)
 
     # ------------------------------------------------------------------ evaluation
     def bounds(self) -> np.ndarray:
@@ -209,6 +277,16 @@ class NearField:
         C = self._world_centres()
         dist = np.linalg.norm(C[self._gi] - C[self._gj], axis=1)
         return dist - (self._reach - self.activation)
+
+    def _placement_array(self) -> np.ndarray:
+        """The hull placements (n_hulls, 12) as a new array (when no strided view exists)."""
+        oMg = self.geom_data.oMg
+        return np.array(
+            [
+                np.concatenate([oMg[k].rotation.T.ravel(), oMg[k].translation])
+                for k in range(len(oMg))
+            ]
+        )
 
     def _world_centres(self) -> np.ndarray:
         """World positions (n_hulls, 3) of the bounding-sphere centres (one batched product
@@ -225,11 +303,17 @@ class NearField:
         scene's model: the joint placements ``oMi`` and world joint Jacobians ``J`` are read
         from it). Returns the reused :class:`NearFieldState`."""
         pin.updateGeometryPlacements(self.model, data, self.geom_model, self.geom_data)
+        st = self.state
+        if self._ev is not None:
+            view = self._placements
+            if view is None:
+                view = self._placement_array()
+            st.count, st.overflow, _ = self._ev.evaluate(view, data.J)
+            return st
         C = self._world_centres()
         diff = C[self._gi] - C[self._gj]
         slack = np.einsum("ij,ij->i", diff, diff) - self._reach**2  # < 0: sphere bound < act.
         active = np.flatnonzero(slack < 0.0)
-        st = self.state
         st.overflow = 0
         st.count = 0
         if not active.size:
@@ -239,7 +323,7 @@ class NearField:
         act = self.activation
         pairs = self._pin_pair[active].tolist()
         dist = [compute(gm, gd, k).min_distance for k in pairs]
-        self.exact_calls += len(pairs)
+        self._exact_calls += len(pairs)
         # rows only for the pairs whose exact distance is below activation, closest first
         keep = [i for i, x in enumerate(dist) if x < act]
         if len(keep) > self.max_rows:

@@ -1,0 +1,251 @@
+// The exact near field in C++: bounding-sphere broad phase, exact convex-convex distances (coal's
+// GJK/EPA, signed) with witness points, and the gradient rows ∂d/∂q = nᵀ(J_pB − J_pA), for the
+// hull pairs of multiarm_sca.runtime.nearfield.NearField. Same inputs, same algorithm and the
+// same coal calls as that Python path, so both give the same rows.
+//
+// Inputs per evaluation: the world placements of the hulls (Pinocchio's GeometryData::oMg after
+// updateGeometryPlacements: 12 doubles a hull, the rotation column-major then the translation)
+// and the world joint Jacobians (Data::J, 6 × nv). Units: metres and radians.
+#pragma once
+
+#include <coal/collision_data.h>
+#include <coal/distance.h>
+#include <coal/shape/geometric_shapes.h>
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <memory>
+#include <numeric>
+#include <stdexcept>
+#include <vector>
+
+namespace multiarm_sca {
+
+/// A strided read-only view of doubles: element (i, j) at data[i * s0 + j * s1].
+struct StridedView {
+  const double* data;
+  int64_t s0, s1;
+  double operator()(int64_t i, int64_t j) const { return data[i * s0 + j * s1]; }
+};
+
+/// Rows of the near field at one configuration, written into caller-owned buffers.
+struct NearFieldOutput {
+  double* distance;   // (max_rows,) signed distances [m]
+  double* grad;       // (max_rows, n_active) ∂d/∂q [m/rad], scene order, row-major
+  int64_t* pair;      // (max_rows,) pair index
+  int64_t* arm_pair;  // (max_rows,) arm-pair index
+};
+
+/// Result counts of one evaluation.
+struct NearFieldCounts {
+  int count = 0;     // rows written
+  int overflow = 0;  // pairs below the activation distance beyond max_rows (dropped, farthest)
+  int exact = 0;     // exact pair distances computed
+};
+
+class NearFieldEvaluator {
+ public:
+  /// hulls: vertices of each convex hull in its geometry frame (its convex hull is rebuilt with
+  /// qhull, as coal.Convex.convexHull(points, False, "Qt") does in Python); centres (n_hulls, 3)
+  /// and radii (n_hulls) of the bounding spheres in the geometry frames; pairs (n_pairs, 2)
+  /// hull indices and the arm pair of each; support (n_hulls, nv) 1 where a joint velocity
+  /// moves the hull's body, else 0; perm (n_active): scene column k is Pinocchio column
+  /// perm[k].
+  NearFieldEvaluator(const std::vector<std::vector<coal::Vec3s>>& hulls,
+                     const std::vector<Eigen::Vector3d>& centres, const std::vector<double>& radii,
+                     const std::vector<std::pair<int, int>>& pairs,
+                     const std::vector<int64_t>& pair_arm, const Eigen::MatrixXd& support,
+                     const std::vector<int64_t>& perm, double activation, int max_rows)
+      : activation_(activation),
+        max_rows_(max_rows),
+        nv_(int(support.cols())),
+        perm_(perm),
+        centres_(centres),
+        pair_arm_(pair_arm),
+        pairs_(pairs),
+        support_(support) {
+    const size_t n = hulls.size();
+    if (centres.size() != n || radii.size() != n || size_t(support.rows()) != n)
+      throw std::invalid_argument("one centre, radius and support row per hull are needed");
+    if (pair_arm.size() != pairs.size())
+      throw std::invalid_argument("one arm pair per hull pair is needed");
+    if (max_rows < 1) throw std::invalid_argument("max_rows must be >= 1");
+    if (!(activation > 0) || !std::isfinite(activation))
+      throw std::invalid_argument("activation must be a distance > 0");
+    for (int64_t k : perm)
+      if (k < 0 || k >= nv_) throw std::invalid_argument("perm index outside 0..nv-1");
+    for (const auto& v : hulls) {
+      if (v.size() < 4) throw std::invalid_argument("a hull needs at least 4 vertices");
+      auto pts = std::make_shared<std::vector<coal::Vec3s>>(v);
+      hulls_.emplace_back(coal::ConvexBase::convexHull(pts, unsigned(pts->size()), false, "Qt"));
+    }
+    for (const auto& [a, b] : pairs) {
+      if (a < 0 || b < 0 || size_t(a) >= n || size_t(b) >= n)
+        throw std::invalid_argument("pair index outside the hulls");
+      functors_.push_back(
+          std::make_unique<coal::ComputeDistance>(hulls_[size_t(a)].get(), hulls_[size_t(b)].get()));
+      const double r = radii[size_t(a)] + radii[size_t(b)] + activation;
+      reach2_.push_back(r * r);
+    }
+    requests_.resize(pairs.size());
+    for (auto& req : requests_) req.enable_signed_distance = true;
+    world_centres_.resize(n);
+    tf_.resize(n);
+    tf_ready_.assign(n, 0);
+    candidates_.reserve(pairs.size());
+    dist_.resize(pairs.size());
+    pa_.resize(pairs.size());
+    pb_.resize(pairs.size());
+    normal_.resize(pairs.size());
+    keep_.reserve(pairs.size());
+    gpin_.resize(nv_);
+  }
+
+  /// GJK settings of every exact distance (coal's DistanceRequest fields; cached_guess: the
+  /// field enable_cached_gjk_guess, which Pinocchio's GeometryData sets: each pair's GJK then
+  /// starts from its own previous result, one request per pair as in GeometryData).
+  void set_gjk(double tolerance, size_t max_iterations, bool cached_guess) {
+    for (auto& req : requests_) {
+      req.gjk_tolerance = tolerance;
+      req.gjk_max_iterations = max_iterations;
+      COAL_COMPILER_DIAGNOSTIC_PUSH
+      COAL_COMPILER_DIAGNOSTIC_IGNORED_DEPRECECATED_DECLARATIONS
+      req.enable_cached_gjk_guess = cached_guess;
+      COAL_COMPILER_DIAGNOSTIC_POP
+    }
+  }
+
+  size_t n_pairs() const { return pairs_.size(); }
+  size_t n_hulls() const { return hulls_.size(); }
+  int max_rows() const { return max_rows_; }
+  int n_active() const { return int(perm_.size()); }
+  int nv() const { return nv_; }
+  int64_t exact_calls() const { return exact_calls_; }
+
+  /// Vertices (k, 3) of the hull rebuilt here (for checks against the Python hulls).
+  const coal::ConvexBase& hull(size_t k) const { return *hulls_.at(k); }
+
+  /// The near field at the hull placements P (n_hulls × 12) and joint Jacobians J (6 × nv).
+  NearFieldCounts evaluate(const StridedView& P, const StridedView& J, const NearFieldOutput& out) {
+    NearFieldCounts c;
+    const size_t n = hulls_.size();
+    for (size_t k = 0; k < n; ++k) {  // bounding-sphere centres in the world
+      const Eigen::Vector3d& v = centres_[k];
+      Eigen::Vector3d w;
+      for (int i = 0; i < 3; ++i)
+        w[i] = P(k, i) * v[0] + P(k, 3 + i) * v[1] + P(k, 6 + i) * v[2] + P(k, 9 + i);
+      world_centres_[k] = w;
+      tf_ready_[k] = 0;
+    }
+    candidates_.clear();
+    for (size_t p = 0; p < pairs_.size(); ++p) {
+      const Eigen::Vector3d d = world_centres_[size_t(pairs_[p].first)] -
+                                world_centres_[size_t(pairs_[p].second)];
+      if (d.squaredNorm() - reach2_[p] < 0.0) candidates_.push_back(p);
+    }
+    if (candidates_.empty()) return c;
+    keep_.clear();
+    for (size_t p : candidates_) {
+      const auto [a, b] = pairs_[p];
+      coal::DistanceResult res;
+      const double d =
+          (*functors_[p])(transform(P, size_t(a)), transform(P, size_t(b)), requests_[p], res);
+      ++c.exact;
+      dist_[p] = d;
+      if (d < activation_) {
+        keep_.push_back(p);
+        pa_[p] = res.nearest_points[0];
+        pb_[p] = res.nearest_points[1];
+        normal_[p] = res.normal;
+      }
+    }
+    exact_calls_ += c.exact;
+    if (int(keep_.size()) > max_rows_) {  // the closest max_rows, back in pair order
+      c.overflow = int(keep_.size()) - max_rows_;
+      std::stable_sort(keep_.begin(), keep_.end(),
+                       [this](size_t x, size_t y) { return dist_[x] < dist_[y]; });
+      keep_.resize(size_t(max_rows_));
+      std::sort(keep_.begin(), keep_.end());
+    }
+    const int n_act = n_active();
+    for (size_t r = 0; r < keep_.size(); ++r) {
+      const size_t p = keep_[r];
+      const double d = dist_[p];
+      const coal::Vec3s& A = pa_[p];
+      const coal::Vec3s& B = pb_[p];
+      Eigen::Vector3d nrm;  // unit normal from A to B: p_B − p_A = d·n; coal's where d ≈ 0
+      if (std::abs(d) > 1e-9) {
+        for (int i = 0; i < 3; ++i) nrm[i] = (B[i] - A[i]) / d;
+      } else {
+        nrm = normal_[p];
+      }
+      double wa[6], wb[6];  // (n, p × n) of both witness points
+      wrench(A, nrm, wa);
+      wrench(B, nrm, wb);
+      const int ha = pairs_[p].first, hb = pairs_[p].second;
+      for (int col = 0; col < nv_; ++col) {
+        double ga = 0.0, gb = 0.0;
+        for (int i = 0; i < 6; ++i) {
+          const double j = J(i, col);
+          ga += wa[i] * j;
+          gb += wb[i] * j;
+        }
+        gpin_[size_t(col)] = gb * support_(hb, col) - ga * support_(ha, col);
+      }
+      double* g = out.grad + int64_t(r) * n_act;
+      for (int k = 0; k < n_act; ++k) g[k] = gpin_[size_t(perm_[size_t(k)])];
+      out.distance[r] = d;
+      out.pair[r] = int64_t(p);
+      out.arm_pair[r] = pair_arm_[p];
+    }
+    c.count = int(keep_.size());
+    return c;
+  }
+
+ private:
+  const coal::Transform3s& transform(const StridedView& P, size_t k) {
+    if (!tf_ready_[k]) {
+      coal::Matrix3s R;
+      for (int col = 0; col < 3; ++col)
+        for (int i = 0; i < 3; ++i) R(i, col) = P(int64_t(k), 3 * col + i);
+      tf_[k] = coal::Transform3s(R, coal::Vec3s(P(int64_t(k), 9), P(int64_t(k), 10), P(int64_t(k), 11)));
+      tf_ready_[k] = 1;
+    }
+    return tf_[k];
+  }
+
+  static void wrench(const coal::Vec3s& p, const Eigen::Vector3d& n, double* w) {
+    w[0] = n[0];
+    w[1] = n[1];
+    w[2] = n[2];
+    w[3] = p[1] * n[2] - p[2] * n[1];
+    w[4] = p[2] * n[0] - p[0] * n[2];
+    w[5] = p[0] * n[1] - p[1] * n[0];
+  }
+
+  double activation_;
+  int max_rows_;
+  int nv_;
+  std::vector<int64_t> perm_;
+  std::vector<Eigen::Vector3d> centres_;
+  std::vector<int64_t> pair_arm_;
+  std::vector<std::pair<int, int>> pairs_;
+  Eigen::MatrixXd support_;
+  std::vector<coal::DistanceRequest> requests_;
+  std::vector<std::shared_ptr<coal::ConvexBase>> hulls_;
+  std::vector<std::unique_ptr<coal::ComputeDistance>> functors_;
+  std::vector<double> reach2_;
+  std::vector<Eigen::Vector3d> world_centres_;
+  std::vector<coal::Transform3s> tf_;
+  std::vector<char> tf_ready_;
+  std::vector<size_t> candidates_, keep_;
+  std::vector<double> dist_;
+  std::vector<coal::Vec3s> pa_, pb_;
+  std::vector<Eigen::Vector3d> normal_;
+  std::vector<double> gpin_;
+  int64_t exact_calls_ = 0;
+};
+
+}  // namespace multiarm_sca

@@ -1,0 +1,141 @@
+// Python bindings (nanobind) of the C++ near field (multiarm_sca/nearfield.hpp): the class
+// NearFieldEvaluator of module multiarm_sca_native, used by multiarm_sca.runtime.nearfield.
+// Built only when coal's C++ library is found (MULTIARM_SCA_WITH_COAL); without it the module
+// has no NearFieldEvaluator and the near field runs its Python path.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+
+#ifdef MULTIARM_SCA_WITH_COAL
+#include <nanobind/stl/vector.h>
+
+#include "multiarm_sca/nearfield.hpp"
+#endif
+
+namespace nb = nanobind;
+
+#ifdef MULTIARM_SCA_WITH_COAL
+namespace {
+
+using multiarm_sca::NearFieldEvaluator;
+using AnyMat = nb::ndarray<const double, nb::ndim<2>, nb::device::cpu>;
+using Mat = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using Vec = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using IVec = nb::ndarray<const int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using IMat = nb::ndarray<const int64_t, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using OutVec = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using OutMat = nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+using OutIVec = nb::ndarray<int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+
+void need(bool ok, const char* what) {
+  if (!ok) throw nb::value_error(what);
+}
+
+// The evaluator with the output buffers it writes (the NearFieldState arrays of Python).
+struct PyNearField {
+  std::unique_ptr<NearFieldEvaluator> ev;
+  OutVec distance;
+  OutMat grad;
+  OutIVec pair, arm_pair;
+  bool bound = false;
+};
+
+}  // namespace
+#endif
+
+void register_nearfield(nb::module_& mod) {
+#ifdef MULTIARM_SCA_WITH_COAL
+  nb::class_<PyNearField>(mod, "NearFieldEvaluator")
+      .def(
+          "__init__",
+          [](PyNearField* self, const std::vector<Mat>& hulls, Mat centres, Vec radii, IMat pairs,
+             IVec pair_arm, Mat support, IVec perm, double activation, int max_rows) {
+            const size_t n = hulls.size();
+            need(centres.shape(0) == n && centres.shape(1) == 3, "centres must have shape (n_hulls, 3)");
+            need(radii.shape(0) == n, "radii must have one entry per hull");
+            need(support.shape(0) == n, "support must have one row per hull");
+            need(pairs.shape(1) == 2, "pairs must have shape (n_pairs, 2)");
+            need(pair_arm.shape(0) == pairs.shape(0), "pair_arm must have one entry per pair");
+            std::vector<std::vector<coal::Vec3s>> pts(n);
+            std::vector<Eigen::Vector3d> c(n);
+            std::vector<double> r(radii.data(), radii.data() + n);
+            for (size_t k = 0; k < n; ++k) {
+              need(hulls[k].shape(1) == 3, "hull vertices must have shape (k, 3)");
+              for (size_t i = 0; i < hulls[k].shape(0); ++i)
+                pts[k].emplace_back(hulls[k](i, 0), hulls[k](i, 1), hulls[k](i, 2));
+              c[k] = Eigen::Vector3d(centres(k, 0), centres(k, 1), centres(k, 2));
+            }
+            std::vector<std::pair<int, int>> pr;
+            for (size_t p = 0; p < pairs.shape(0); ++p) pr.emplace_back(int(pairs(p, 0)), int(pairs(p, 1)));
+            Eigen::MatrixXd s(Eigen::Index(n), Eigen::Index(support.shape(1)));
+            for (size_t k = 0; k < n; ++k)
+              for (size_t j = 0; j < support.shape(1); ++j) s(Eigen::Index(k), Eigen::Index(j)) = support(k, j);
+            std::vector<int64_t> pa(pair_arm.data(), pair_arm.data() + pair_arm.shape(0));
+            std::vector<int64_t> pm(perm.data(), perm.data() + perm.shape(0));
+            auto* obj = new (self) PyNearField();
+            try {
+              obj->ev = std::make_unique<NearFieldEvaluator>(pts, c, r, pr, pa, s, pm, activation, max_rows);
+            } catch (const std::invalid_argument& e) {
+              throw nb::value_error(e.what());
+            }
+          },
+          nb::arg("hulls"), nb::arg("centres"), nb::arg("radii"), nb::arg("pairs"),
+          nb::arg("pair_arm"), nb::arg("support"), nb::arg("perm"), nb::arg("activation"),
+          nb::arg("max_rows"),
+          "Hull vertices (geometry frames), bounding spheres, checked pairs, support masks (n_hulls, nv), "
+          "scene-order permutation, activation distance [m] and row capacity.")
+      .def(
+          "bind",
+          [](PyNearField& s, OutVec distance, OutMat grad, OutIVec pair, OutIVec arm_pair) {
+            const size_t r = size_t(s.ev->max_rows());
+            need(distance.shape(0) == r && pair.shape(0) == r && arm_pair.shape(0) == r,
+                 "distance, pair and arm_pair must have max_rows entries");
+            need(grad.shape(0) == r && grad.shape(1) == size_t(s.ev->n_active()),
+                 "grad must have shape (max_rows, n_active)");
+            s.distance = distance;
+            s.grad = grad;
+            s.pair = pair;
+            s.arm_pair = arm_pair;
+            s.bound = true;
+          },
+          nb::arg("distance"), nb::arg("grad"), nb::arg("pair"), nb::arg("arm_pair"),
+          "The output buffers every evaluate writes (kept referenced).")
+      .def(
+          "set_gjk",
+          [](PyNearField& s, double tol, size_t iters, bool cached_guess) {
+            need(tol > 0 && iters > 0, "GJK tolerance and iterations must be > 0");
+            s.ev->set_gjk(tol, iters, cached_guess);
+          },
+          nb::arg("tolerance"), nb::arg("max_iterations"), nb::arg("cached_guess"))
+      .def(
+          "evaluate",
+          [](PyNearField& s, AnyMat placements, AnyMat J) {
+            need(s.bound, "bind the output buffers first");
+            need(placements.shape(0) == s.ev->n_hulls() && placements.shape(1) == 12,
+                 "placements must have shape (n_hulls, 12)");
+            need(J.shape(0) == 6 && J.shape(1) == size_t(s.ev->nv()), "J must have shape (6, nv)");
+            multiarm_sca::StridedView P{placements.data(), placements.stride(0), placements.stride(1)};
+            multiarm_sca::StridedView JV{J.data(), J.stride(0), J.stride(1)};
+            multiarm_sca::NearFieldOutput out{s.distance.data(), s.grad.data(), s.pair.data(),
+                                              s.arm_pair.data()};
+            const auto c = s.ev->evaluate(P, JV, out);
+            return nb::make_tuple(c.count, c.overflow, c.exact);
+          },
+          nb::arg("placements"), nb::arg("J"),
+          "Rows at the hull placements (n_hulls, 12: rotation column-major, translation) and the "
+          "world joint Jacobians J (6, nv): (count, overflow, exact pairs).")
+      .def("hull_vertices",
+           [](PyNearField& s, size_t k) {
+             need(k < s.ev->n_hulls(), "hull index out of range");
+             const auto& h = s.ev->hull(k);
+             const auto& pts = *h.points;
+             auto* buf = new std::vector<double>();
+             for (const auto& p : pts) buf->insert(buf->end(), {p[0], p[1], p[2]});
+             nb::capsule owner(buf, [](void* q) noexcept { delete static_cast<std::vector<double>*>(q); });
+             return nb::ndarray<nb::numpy, double>(buf->data(), {pts.size(), 3}, owner);
+           })
+      .def_prop_ro("exact_calls", [](const PyNearField& s) { return s.ev->exact_calls(); })
+      .def_prop_ro("n_pairs", [](const PyNearField& s) { return s.ev->n_pairs(); });
+#else
+  (void)mod;
+#endif
+}
