@@ -115,3 +115,29 @@ def test_bad_settings_are_refused(panda_pair):
         NearField(panda_pair, max_rows=0)
     with pytest.raises(ValueError, match="arm pair"):
         NearField(panda_pair, arm_pairs=[5])
+
+
+@pytest.mark.parametrize("native", [False, None])
+def test_cached_bound_skips_only_pairs_beyond_the_activation_distance(panda_pair, native):
+    """A near field that carries its cached bound over a sequence (small steps, then jumps)
+    keeps the same rows as a new near field at each configuration, with fewer exact pairs."""
+    from multiarm_sca.sim.scenarios import ScenarioBuilder, close_work_episode
+
+    ep = close_work_episode(ScenarioBuilder(panda_pair), 1)
+    s = np.linspace(0.8, 1.05, 60)[:, None]
+    Q = np.clip(ep.q0 + s * (ep.q_goal - ep.q0), panda_pair.lower, panda_pair.upper)
+    rng = np.random.default_rng(5)
+    Q = np.vstack([Q, Q[rng.permutation(len(Q))[:20]]])  # jumps back and forth
+    nf = NearField(panda_pair, native=native)
+    fresh_calls, rows = 0, 0
+    for q in Q:
+        st = nf.evaluate(q)
+        ref = NearField(panda_pair, native=native)
+        st2 = ref.evaluate(q)
+        fresh_calls += ref.exact_calls
+        assert (st.count, st.overflow) == (st2.count, st2.overflow)
+        np.testing.assert_array_equal(st.pair[: st.count], st2.pair[: st2.count])
+        np.testing.assert_allclose(st.distance[: st.count], st2.distance[: st2.count], atol=2e-6)
+        rows += st.count
+    assert rows > 20
+    assert nf.exact_calls < 0.5 * fresh_calls

@@ -130,3 +130,32 @@ def test_the_switch_turns_the_compiled_path_off(panda_pair, monkeypatch):
     assert not NearField(panda_pair).native
     with pytest.raises(ValueError, match="GJK"):
         NearField(panda_pair, native=False).set_gjk(0.0, 10)
+
+
+@needs_native
+def test_compiled_rows_in_the_qp_equal_the_python_rows(panda_pair, approach):
+    """The QP rows written in C++ (margin per arm pair, the push cap below the margin, inactive
+    rows beyond the count) equal those of fill_clearance_rows."""
+    ctrls = [
+        SelfCollisionController(
+            panda_pair,
+            [],
+            near_field=NearField(panda_pair, native=flag),
+            margin=0.01,
+            pair_margins={"left,right": 0.012},
+        )
+        for flag in (False, True)
+    ]
+    xdot = np.zeros((2, 3))
+    below = 0
+    for q in approach[::3]:
+        a, b = (c.build_qp(q, xdot) for c in ctrls)
+        fa, fb = (c.build_fallback_qp(q) for c in ctrls)
+        np.testing.assert_allclose(a.C, b.C, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(fa.C, fb.C, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(fa.u, fb.u, rtol=0, atol=1e-14)
+        assert a.finite and b.finite
+        st = ctrls[1].near_field.state
+        below += bool(st.count and st.distance[: st.count].min() < 0.012)
+    assert below >= 3

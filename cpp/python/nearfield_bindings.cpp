@@ -25,6 +25,9 @@ using IMat = nb::ndarray<const int64_t, nb::ndim<2>, nb::c_contig, nb::device::c
 using OutVec = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 using OutMat = nb::ndarray<double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
 using OutIVec = nb::ndarray<int64_t, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using AnyVec = nb::ndarray<const double, nb::ndim<1>, nb::device::cpu>;
+using OutAnyMat = nb::ndarray<double, nb::ndim<2>, nb::device::cpu>;
+using OutAnyVec = nb::ndarray<double, nb::ndim<1>, nb::device::cpu>;
 
 void need(bool ok, const char* what) {
   if (!ok) throw nb::value_error(what);
@@ -36,6 +39,7 @@ struct PyNearField {
   OutVec distance;
   OutMat grad;
   OutIVec pair, arm_pair;
+  std::vector<double> margin;  // per row, from its arm pair
   bool bound = false;
 };
 
@@ -123,6 +127,35 @@ void register_nearfield(nb::module_& mod) {
           nb::arg("placements"), nb::arg("J"),
           "Rows at the hull placements (n_hulls, 12: rotation column-major, translation) and the "
           "world joint Jacobians J (6, nv): (count, overflow, exact pairs).")
+      .def(
+          "fill_rows",
+          [](PyNearField& s, int count, OutAnyMat C, OutAnyVec u, AnyVec lo, AnyVec hi,
+             AnyVec margins, double k, double push) {
+            need(s.bound, "bind the output buffers first");
+            const int cap = s.ev->max_rows();
+            const int n = s.ev->n_active();
+            need(count >= 0 && count <= cap, "count must be in 0..max_rows");
+            need(C.shape(0) == size_t(cap) && C.shape(1) == size_t(n), "C must have shape (max_rows, n_active)");
+            need(u.shape(0) == size_t(cap), "u must have max_rows entries");
+            need(lo.shape(0) == size_t(n) && hi.shape(0) == size_t(n), "lo and hi must have n_active entries");
+            need(lo.stride(0) == 1 && hi.stride(0) == 1, "lo and hi must be contiguous");
+            need(margins.stride(0) == 1, "margins must be contiguous");
+            // the margin of each row from its arm pair
+            s.margin.resize(size_t(cap));
+            const int64_t* ap = s.arm_pair.data();
+            for (int r = 0; r < count; ++r) {
+              need(ap[r] >= 0 && size_t(ap[r]) < margins.shape(0), "arm pair index outside margins");
+              s.margin[size_t(r)] = margins.data()[ap[r]];
+            }
+            return multiarm_sca::clearance_rows(count, cap, n, s.distance.data(), s.grad.data(),
+                                                s.margin.data(),
+                                                lo.data(), hi.data(), k, push, C.data(),
+                                                C.stride(0), C.stride(1), u.data(), u.stride(0));
+          },
+          nb::arg("count"), nb::arg("C"), nb::arg("u"), nb::arg("lo"), nb::arg("hi"),
+          nb::arg("margins"), nb::arg("k"), nb::arg("push"),
+          "The clearance rows of the first count rows (margins per arm pair) into C and u; the "
+          "rest inactive. Returns whether all are finite.")
       .def("hull_vertices",
            [](PyNearField& s, size_t k) {
              need(k < s.ev->n_hulls(), "hull index out of range");

@@ -3,6 +3,10 @@
 // hull pairs of multiarm_sca.runtime.nearfield.NearField. Same inputs, same algorithm and the
 // same coal calls as that Python path, so both give the same rows.
 //
+// Broad phase: the bounding-sphere bound of every pair, then a cached bound (each hull's travel
+// since the pair's last exact distance, see multiarm_sca.runtime.nearfield) that skips pairs
+// still beyond the activation distance.
+//
 // Inputs per evaluation: the world placements of the hulls (Pinocchio's GeometryData::oMg after
 // updateGeometryPlacements: 12 doubles a hull, the rotation column-major then the translation)
 // and the world joint Jacobians (Data::J, 6 × nv). Units: metres and radians.
@@ -22,6 +26,9 @@
 #include <vector>
 
 namespace multiarm_sca {
+
+/// Slack [m] of the cached bound below: covers the GJK tolerance of the reference distance.
+constexpr double kBoundSlack = 1e-5;
 
 /// A strided read-only view of doubles: element (i, j) at data[i * s0 + j * s1].
 struct StridedView {
@@ -89,6 +96,12 @@ class NearFieldEvaluator {
       const double r = radii[size_t(a)] + radii[size_t(b)] + activation;
       reach2_.push_back(r * r);
     }
+    radii_ = radii;
+    travel_.assign(n, 0.0);
+    prev_R_.assign(9 * n, 0.0);
+    prev_c_.resize(n);
+    ref_d_.assign(pairs.size(), 0.0);
+    ref_ok_.assign(pairs.size(), 0);
     requests_.resize(pairs.size());
     for (auto& req : requests_) req.enable_signed_distance = true;
     world_centres_.resize(n);
@@ -136,9 +149,24 @@ class NearFieldEvaluator {
       Eigen::Vector3d w;
       for (int i = 0; i < 3; ++i)
         w[i] = P(k, i) * v[0] + P(k, 3 + i) * v[1] + P(k, 6 + i) * v[2] + P(k, 9 + i);
+      if (seen_) {  // the cached bound: the largest motion of any point of hull k
+        double dc = 0.0, dr = 0.0;
+        for (int i = 0; i < 3; ++i) {
+          const double x = w[i] - prev_c_[k][i];
+          dc += x * x;
+        }
+        for (int i = 0; i < 9; ++i) {
+          const double x = P(int64_t(k), i) - prev_R_[9 * k + size_t(i)];
+          dr += x * x;
+        }
+        travel_[k] += std::sqrt(dc) + std::sqrt(dr) * radii_[k];
+      }
+      for (int i = 0; i < 9; ++i) prev_R_[9 * k + size_t(i)] = P(int64_t(k), i);
+      prev_c_[k] = w;
       world_centres_[k] = w;
       tf_ready_[k] = 0;
     }
+    seen_ = true;
     candidates_.clear();
     for (size_t p = 0; p < pairs_.size(); ++p) {
       const Eigen::Vector3d d = world_centres_[size_t(pairs_[p].first)] -
@@ -149,11 +177,16 @@ class NearFieldEvaluator {
     keep_.clear();
     for (size_t p : candidates_) {
       const auto [a, b] = pairs_[p];
+      if (ref_ok_[p] &&
+          ref_d_[p] - (travel_[size_t(a)] + travel_[size_t(b)]) >= activation_ + kBoundSlack)
+        continue;  // still farther than the activation distance: no row, no exact distance
       coal::DistanceResult res;
       const double d =
           (*functors_[p])(transform(P, size_t(a)), transform(P, size_t(b)), requests_[p], res);
       ++c.exact;
       dist_[p] = d;
+      ref_ok_[p] = 1;
+      ref_d_[p] = d + (travel_[size_t(a)] + travel_[size_t(b)]);
       if (d < activation_) {
         keep_.push_back(p);
         pa_[p] = res.nearest_points[0];
@@ -237,6 +270,13 @@ class NearFieldEvaluator {
   std::vector<std::shared_ptr<coal::ConvexBase>> hulls_;
   std::vector<std::unique_ptr<coal::ComputeDistance>> functors_;
   std::vector<double> reach2_;
+  std::vector<double> radii_;
+  // the cached bound: per hull the travel τ (sum over evaluations of the largest motion of
+  // any of its points) and its last pose; per pair d₀ + τ_A₀ + τ_B₀ of its last exact distance
+  std::vector<double> travel_, prev_R_, ref_d_;
+  std::vector<Eigen::Vector3d> prev_c_;
+  std::vector<char> ref_ok_;
+  bool seen_ = false;
   std::vector<Eigen::Vector3d> world_centres_;
   std::vector<coal::Transform3s> tf_;
   std::vector<char> tf_ready_;
@@ -247,5 +287,46 @@ class NearFieldEvaluator {
   std::vector<double> gpin_;
   int64_t exact_calls_ = 0;
 };
+
+/// The clearance rows of multiarm_sca.runtime.qp.fill_clearance_rows for finite distances:
+/// row r is −∇d_rᵀ/‖∇d_r‖ q̇ ≤ b_r/‖∇d_r‖ with b_r = k·(d_r − m_r), raised below the margin to
+/// −η·Σ_j max(∇d_rj·hi_j, ∇d_rj·lo_j) at the least (the box's best rate); a zero gradient gives a
+/// zero row with bound max(b_r, 0). Rows count..capacity−1 become inactive (zero, bound 1).
+/// C(r, j) is at C[r * c0 + j * c1], u_r at u[r * u0]. Returns whether every value written is
+/// finite.
+inline bool clearance_rows(int count, int capacity, int n, const double* distance,
+                           const double* grad, const double* margin, const double* lo,
+                           const double* hi, double k, double push, double* C, int64_t c0,
+                           int64_t c1, double* u, int64_t u0) {
+  double check = 0.0;
+  for (int r = 0; r < count; ++r) {
+    const double* g = grad + int64_t(r) * n;
+    double b = k * (distance[r] - margin[r]);
+    double norm2 = 0.0;
+    for (int j = 0; j < n; ++j) norm2 += g[j] * g[j];
+    if (b < 0.0) {
+      double best = 0.0;
+      for (int j = 0; j < n; ++j) best += (g[j] > 0.0 ? hi[j] : lo[j]) * g[j];
+      b = std::max(b, -push * best);
+    }
+    const double norm = std::sqrt(norm2);
+    double* row = C + int64_t(r) * c0;
+    if (norm > 0.0) {
+      for (int j = 0; j < n; ++j) row[j * c1] = g[j] / -norm;
+      u[r * u0] = b / norm;
+    } else {
+      for (int j = 0; j < n; ++j) row[j * c1] = 0.0;
+      u[r * u0] = std::max(b, 0.0);
+    }
+    check += u[r * u0];
+    for (int j = 0; j < n; ++j) check += row[j * c1];
+  }
+  for (int r = count; r < capacity; ++r) {
+    double* row = C + int64_t(r) * c0;
+    for (int j = 0; j < n; ++j) row[j * c1] = 0.0;
+    u[r * u0] = 1.0;
+  }
+  return std::isfinite(check);
+}
 
 }  // namespace multiarm_sca

@@ -315,12 +315,9 @@ class SelfCollisionController:
                 self._src_d, self._src_g, self._src_m, lo, hi, self.barrier, out,
                 self._src_rows,
             )  # fmt: skip
-        st = self._near_state
-        if st is not None:
-            k = st.count
-            fill_clearance_rows(
-                st.distance[:k], st.grad[:k], self._pair_margin[st.arm_pair[:k]], lo, hi,
-                self.barrier, out, self._near_rows,
+        if self._near_state is not None and self.near_field is not None:
+            self.near_field.fill_rows(
+                out, self._near_rows, lo, hi, self._pair_margin, self.barrier
             )  # fmt: skip
 
     def _min_clearance(self) -> float:

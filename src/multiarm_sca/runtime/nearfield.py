@@ -11,8 +11,17 @@ Broad phase. Each hull has a bounding sphere (centre ``c`` in its geometry frame
 ``r``). After one forward-kinematics pass the world centres of all spheres are computed at
 once from one strided view of Pinocchio's geometry placements, and every checked pair's lower
 bound ``β_ij = ‖c_i − c_j‖ − r_i − r_j ≤ d_ij`` in one numpy expression. Only the pairs with
-``β_ij < activation`` get an exact distance; when no pair is that close the near field costs
-only the broad phase.
+``β_ij < activation`` are candidates. A cached bound then skips the candidates that cannot
+have come within the activation distance since their last exact distance d₀: each hull's
+travel τ (summed over evaluations, the largest motion of any of its points) bounds how much
+the distance can have shrunk, so ``d₀ − Δτ_A − Δτ_B ≥ activation`` rules a pair out. Only the
+rest get an exact distance; when no pair is near the near field costs only the broad phase,
+and in close work most near pairs stay ruled out for many steps.
+
+Paths. With the compiled extension (``multiarm_sca_native`` built with coal's C++ library)
+the broad phase, the exact distances (the same coal calls on the same hulls, one GJK request
+per pair as Pinocchio's) and the gradient rows run in C++, as do the QP rows
+(:meth:`NearField.fill_rows`); the numpy/Pinocchio path gives the same rows (tested).
 
 Gradient. For a pair (A, B) with witness points ``p_A``, ``p_B`` (world) and the unit normal
 ``n`` from A to B (``p_B − p_A = d·n``), the distance is differentiable where the witness
@@ -38,10 +47,14 @@ import numpy as np
 import pinocchio as pin
 
 from multiarm_sca.runtime import native as _native
+from multiarm_sca.runtime.barrier import BarrierSettings
+from multiarm_sca.runtime.qp import ControlQP, fill_clearance_rows
 from multiarm_sca.scene import Scene
 
 #: default activation distance [m]: pairs whose broad-phase bound is below get exact distances
 ACTIVATION = 0.03
+#: slack [m] of the cached bound (covers the GJK tolerance of the distance it starts from)
+BOUND_SLACK = 1e-5
 #: default number of constraint rows the near field may fill per step (the closest pairs)
 MAX_ROWS = 8
 
@@ -210,6 +223,14 @@ class NearField:
         # hull indices (A then B) of every pair, for the support masks
         self._sides = np.stack([self._gi, self._gj])  # (2, n_pairs)
         self._exact_calls = 0  # exact pair distances computed by the Python path
+        # the cached bound: each pair's last exact distance plus its hulls' travels then
+        n_pairs = len(hull_pairs)
+        self._ref_ok = np.zeros(n_pairs, dtype=bool)
+        self._ref_d = np.zeros(n_pairs)
+        self._travel = np.zeros(len(groups))  # [m] per hull, summed over evaluations
+        self._seen = False
+        self._prev_c = np.zeros((len(groups), 3))
+        self._prev_R = np.zeros((len(groups), 9))
         # Pinocchio's requests start each pair's GJK from that pair's previous result (a
         # deprecated coal field, read once); the compiled path does the same
         with warnings.catch_warnings():
@@ -278,6 +299,34 @@ class NearField:
         dist = np.linalg.norm(C[self._gi] - C[self._gj], axis=1)
         return dist - (self._reach - self.activation)
 
+    def _not_moved_near(self, active: np.ndarray, P: np.ndarray, C: np.ndarray) -> np.ndarray:
+        """The pairs of ``active`` that the cached bound cannot rule out. Every evaluation adds
+        to each hull's travel ``τ`` the largest motion of any of its points since the previous
+        evaluation, ``‖c − c₋‖ + ‖R − R₋‖_F·r`` (‖R − R₋‖₂ ≤ ‖R − R₋‖_F); a pair whose exact
+        distance d₀ was computed when the travels were τ₀ is still farther than the activation
+        distance if ``d₀ − (τ_A − τ_A₀) − (τ_B − τ_B₀) ≥ activation`` (+ a 10 µm slack for the
+        GJK tolerance): no point has moved farther than its hull's travel."""
+        tau = self._travel
+        if self._seen:
+            tau += _norms(C - self._prev_c) + _norms(P[:, :9] - self._prev_R) * self._radii
+        self._seen = True
+        self._prev_c[...] = C
+        self._prev_R[...] = P[:, :9]
+        if not active.size:
+            return active
+        ok = self._ref_ok[active]
+        if not ok.any():
+            return active
+        bound = self._ref_d[active] - (tau[self._gi[active]] + tau[self._gj[active]])
+        far = ok & (bound >= self.activation + BOUND_SLACK)
+        return active[~far]
+
+    def _remember(self, active: np.ndarray, dist: list[float]) -> None:
+        """The exact distances of ``active`` for the cached bound (d₀ + τ_A₀ + τ_B₀)."""
+        self._ref_ok[active] = True
+        tau = self._travel
+        self._ref_d[active] = np.add(dist, tau[self._gi[active]] + tau[self._gj[active]])
+
     def _placement_array(self) -> np.ndarray:
         """The hull placements (n_hulls, 12) as a new array (when no strided view exists)."""
         oMg = self.geom_data.oMg
@@ -288,15 +337,13 @@ class NearField:
             ]
         )
 
-    def _world_centres(self) -> np.ndarray:
+    def _world_centres(self, P: np.ndarray | None = None) -> np.ndarray:
         """World positions (n_hulls, 3) of the bounding-sphere centres (one batched product
-        with the strided view of the placements)."""
-        view = self._placements
-        if view is None:
-            oMg = self.geom_data.oMg
-            return np.array([oMg[k].act(c) for k, c in enumerate(self._centres)])
-        M = view[:, :9].reshape(-1, 3, 3)  # M_k = R_kᵀ (column-major storage)
-        return np.matmul(self._centres[:, None], M)[:, 0] + view[:, 9:]
+        with the placements P, (n_hulls, 12), by default the strided view of ``oMg``)."""
+        if P is None:
+            P = self._placements if self._placements is not None else self._placement_array()
+        M = P[:, :9].reshape(-1, 3, 3)  # M_k = R_kᵀ (column-major storage)
+        return np.matmul(self._centres[:, None], M)[:, 0] + P[:, 9:]
 
     def evaluate_from_data(self, data) -> NearFieldState:
         """The near field after a ``computeJointJacobians`` pass on ``data`` (a Data of the
@@ -310,12 +357,15 @@ class NearField:
                 view = self._placement_array()
             st.count, st.overflow, _ = self._ev.evaluate(view, data.J)
             return st
-        C = self._world_centres()
+        view = self._placements
+        P = view if view is not None else self._placement_array()
+        C = self._world_centres(P)
         diff = C[self._gi] - C[self._gj]
         slack = np.einsum("ij,ij->i", diff, diff) - self._reach**2  # < 0: sphere bound < act.
         active = np.flatnonzero(slack < 0.0)
         st.overflow = 0
         st.count = 0
+        active = self._not_moved_near(active, P, C)  # (every evaluation: the travels)
         if not active.size:
             return st
         gm, gd = self.geom_model, self.geom_data
@@ -324,6 +374,7 @@ class NearField:
         pairs = self._pin_pair[active].tolist()
         dist = [compute(gm, gd, k).min_distance for k in pairs]
         self._exact_calls += len(pairs)
+        self._remember(active, dist)
         # rows only for the pairs whose exact distance is below activation, closest first
         keep = [i for i, x in enumerate(dist) if x < act]
         if len(keep) > self.max_rows:
@@ -366,6 +417,34 @@ class NearField:
         st.grad[:rows] = gb if order.identity else gb[:, order.perm]
         return st
 
+    def fill_rows(
+        self,
+        out: ControlQP,
+        rows: slice,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        margins: np.ndarray,
+        barrier: BarrierSettings,
+    ) -> None:
+        """The clearance rows of the last evaluation into the rows ``rows`` (``max_rows`` of
+        them) of ``out``, as :func:`~multiarm_sca.runtime.qp.fill_clearance_rows` writes them
+        (in C++ on the compiled path); ``margins`` [m] per arm pair (``scene.arm_pairs``
+        order), ``lo``/``hi`` the velocity box [rad/s]."""
+        st = self.state
+        k = st.count
+        if self._ev is None:
+            fill_clearance_rows(
+                st.distance[:k], st.grad[:k], margins[st.arm_pair[:k]], lo, hi, barrier, out, rows
+            )
+            return
+        start = rows.start or 0
+        stop = start + self.max_rows
+        finite = self._ev.fill_rows(
+            k, out.C[start:stop, : len(lo)], out.u[start:stop], lo, hi, margins, barrier.k,
+            barrier.push_fraction,
+        )  # fmt: skip
+        out.finite = out.finite and finite
+
     def evaluate(self, q: np.ndarray) -> NearFieldState:
         """The near field at q (scene order, unchecked): one FK pass with joint Jacobians on
         the near field's own data, then :meth:`evaluate_from_data`."""
@@ -380,6 +459,11 @@ class NearField:
             return math.inf, np.zeros(self.scene.n_active)
         i = int(np.argmin(st.distance[: st.count]))
         return float(st.distance[i]), st.grad[i].copy()
+
+
+def _norms(x: np.ndarray) -> np.ndarray:
+    """Euclidean norms of the rows of x."""
+    return np.sqrt(np.einsum("ij,ij->i", x, x))
 
 
 _I1 = np.array([1, 2, 0])
