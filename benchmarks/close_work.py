@@ -12,6 +12,7 @@ Controllers (all at the control period 2 ms, gain k = 10/s):
 * ``classifier``: the Γ model M, ``−∇Γᵀq̇ ≤ k·log(Γ − 1)`` (keeps Γ ≥ 2);
 * ``near-field``: the exact near field (convex hulls), ``−∇dᵀq̇ ≤ k·(d − m)``, m = 10 mm
   (the default controller: ``multiarm-sca simulate`` without ``--model``);
+* ``near-field-py``: the same near field on its numpy/Pinocchio path (``native=False``);
 * ``learned``: a learned clearance model d̂ (``--clearance-model``), ``−∇d̂ᵀq̇ ≤ k·(d̂ − m)``;
 * ``mix``: the classifier's and the near field's rows in one QP;
 * ``pink``: pink's ``SelfCollisionBarrier`` (d_min = m) over every pair of the same convex
@@ -121,6 +122,10 @@ def make_controllers(scene, models: dict, names, twist: bool) -> dict:
         elif name == "near-field":
             out[name] = SelfCollisionController(
                 scene, [], twist=twist, near_field=NearField(scene), margin=MARGIN
+            )
+        elif name == "near-field-py":  # the same, on the numpy/Pinocchio path
+            out[name] = SelfCollisionController(
+                scene, [], twist=twist, near_field=NearField(scene, native=False), margin=MARGIN
             )
         elif name == "learned":
             if learned is None:
