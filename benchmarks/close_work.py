@@ -46,6 +46,8 @@ from multiarm_sca.sim.episode import run_episode
 from multiarm_sca.sim.scenarios import close_work_episode
 
 MARGIN = 0.01
+#: the parts of a step (StepTimings fields); "gamma" holds the near field's evaluation
+STEP_PARTS = ("kinematics", "gamma", "qp_update", "solve")
 
 
 @dataclass
@@ -235,15 +237,29 @@ def interleaved_step_times(scene, builder, model, names, n_eps: int = 3) -> dict
             states.append((q.copy(), xd))
             q = np.clip(q + 0.002 * driver.step(q, xd).qdot, scene.lower, scene.upper)
     times: dict[str, list[float]] = {k: [] for k in ctrls}
+    parts: dict[str, list[tuple]] = {k: [] for k in ctrls}
     near: list[int] = []
     for q, xd in states:
         for name, c in ctrls.items():
             t0 = time.perf_counter()
             res = c.step(q, xd)
             times[name].append(time.perf_counter() - t0)
+            t = res.timings
+            parts[name].append((t.kinematics, t.gamma, t.qp_update, t.solve))
             if name == "near-field":
                 near.append(res.near_pairs)
     out = {k: {"median_us": 1e6 * pct(v, 50), "p99_us": 1e6 * pct(v, 99)} for k, v in times.items()}
+    for k, v in parts.items():  # where the time goes: medians of the step's parts
+        a = 1e6 * np.asarray(v)
+        out[k]["parts_median_us"] = dict(
+            zip(STEP_PARTS, np.median(a, axis=0).tolist(), strict=True)
+        )
+        out[k]["parts_p99_us"] = dict(
+            zip(STEP_PARTS, np.percentile(a, 99, axis=0).tolist(), strict=True)
+        )
+        nf = ctrls[k].near_field
+        if nf is not None:
+            out[k]["exact_pairs_per_state"] = nf.exact_calls / len(states)
     out["states"] = len(states)
     out["near_pairs_mean"] = float(np.mean(near)) if near else 0.0
     out["near_pairs_p99"] = pct(near, 99) if near else 0.0
@@ -269,6 +285,15 @@ def report(res: dict) -> str:
                     f"| {k} | {v['median_us']:.1f} | {v['p99_us']:.1f} | "
                     f"{v['median_us'] / base:.2f} |"
                 )
+        lines.append("\nParts of the step, median / p99 [µs] (exact pairs per state)\n")
+        lines.append("| controller | " + " | ".join(STEP_PARTS) + " | exact pairs |")
+        lines.append("|---|" + "---:|" * (len(STEP_PARTS) + 1))
+        for k, v in s.items():
+            if isinstance(v, dict) and "parts_median_us" in v:
+                m, p = v["parts_median_us"], v["parts_p99_us"]
+                cells = " | ".join(f"{m[x]:.1f} / {p[x]:.1f}" for x in STEP_PARTS)
+                pairs = v.get("exact_pairs_per_state")
+                lines.append(f"| {k} | {cells} | {'' if pairs is None else f'{pairs:.2f}'} |")
     if "close" in res:
         c = res["close"]
         g = np.asarray(c["goal_clearance_mm"])
