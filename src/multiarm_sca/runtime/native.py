@@ -7,7 +7,9 @@ values (float64: to rounding; float32: within the bounds of the float32 path, se
 :mod:`multiarm_sca.runtime.gamma`). Switch: the environment variable ``MULTIARM_SCA_NATIVE``
 (``0`` turns the compiled path off) or the ``native`` argument of ``GammaModel`` (``True``
 requires it, ``False`` refuses it, ``None`` follows the variable). Build it with
-``pip install ./cpp`` (``make install`` does).
+``pip install ./cpp`` (``make install`` does). When coal's C++ library is found at build time
+the extension also holds the compiled near field (``NearFieldEvaluator``), which
+:class:`~multiarm_sca.runtime.nearfield.NearField` uses under the same switch.
 """
 
 from __future__ import annotations
