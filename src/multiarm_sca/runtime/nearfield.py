@@ -197,6 +197,10 @@ class NearField:
         hp = np.asarray(hull_pairs, dtype=np.intp).reshape(-1, 2)
         self._gi, self._gj = hp[:, 0], hp[:, 1]
         self._reach = self._radii[self._gi] + self._radii[self._gj] + self.activation
+        self._reach2 = self._reach**2
+        self._pair_diff = np.zeros((len(hull_pairs), len(groups)))
+        self._pair_diff[self._pairs, self._gi] = 1.0
+        self._pair_diff[self._pairs, self._gj] = -1.0
         self._pin_pair = self._pairs
         # supporting joints of each geometry's body, pinocchio velocity order
         nv = model.nv
@@ -229,8 +233,8 @@ class NearField:
         self._ref_d = np.zeros(n_pairs)
         self._travel = np.zeros(len(groups))  # [m] per hull, summed over evaluations
         self._seen = False
-        self._prev_c = np.zeros((len(groups), 3))
-        self._prev_R = np.zeros((len(groups), 9))
+        self._pose = np.zeros((len(groups), 12))
+        self._prev_pose = np.zeros((len(groups), 12))
         # Pinocchio's requests start each pair's GJK from that pair's previous result (a
         # deprecated coal field, read once); the compiled path does the same
         with warnings.catch_warnings():
@@ -307,11 +311,17 @@ class NearField:
         distance if ``d₀ − (τ_A − τ_A₀) − (τ_B − τ_B₀) ≥ activation`` (+ a 10 µm slack for the
         GJK tolerance): no point has moved farther than its hull's travel."""
         tau = self._travel
+        X, prev = self._pose, self._prev_pose  # (n_hulls, 12): centre, rotation
+        X[:, :3] = C
+        X[:, 3:] = P[:, :9]
         if self._seen:
-            tau += _norms(C - self._prev_c) + _norms(P[:, :9] - self._prev_R) * self._radii
+            d = X - prev
+            d *= d
+            s = np.sqrt(np.add.reduceat(d, _BLOCKS, axis=1))  # ‖Δc‖, ‖ΔR‖_F
+            s[:, 1] *= self._radii
+            tau += s.sum(axis=1)
         self._seen = True
-        self._prev_c[...] = C
-        self._prev_R[...] = P[:, :9]
+        self._pose, self._prev_pose = prev, X
         if not active.size:
             return active
         ok = self._ref_ok[active]
@@ -360,8 +370,8 @@ class NearField:
         view = self._placements
         P = view if view is not None else self._placement_array()
         C = self._world_centres(P)
-        diff = C[self._gi] - C[self._gj]
-        slack = np.einsum("ij,ij->i", diff, diff) - self._reach**2  # < 0: sphere bound < act.
+        diff = self._pair_diff @ C  # c_i − c_j of every pair (exact: ±1 and zeros)
+        slack = np.einsum("ij,ij->i", diff, diff) - self._reach2  # < 0: sphere bound < act.
         active = np.flatnonzero(slack < 0.0)
         st.overflow = 0
         st.count = 0
@@ -466,6 +476,7 @@ def _norms(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ij,ij->i", x, x))
 
 
+_BLOCKS = np.array([0, 3])  # the centre and the rotation columns of a pose row
 _I1 = np.array([1, 2, 0])
 _I2 = np.array([2, 0, 1])
 
