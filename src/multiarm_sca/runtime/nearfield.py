@@ -11,8 +11,17 @@ Broad phase. Each hull has a bounding sphere (centre ``c`` in its geometry frame
 ``r``). After one forward-kinematics pass the world centres of all spheres are computed at
 once from one strided view of Pinocchio's geometry placements, and every checked pair's lower
 bound ``β_ij = ‖c_i − c_j‖ − r_i − r_j ≤ d_ij`` in one numpy expression. Only the pairs with
-``β_ij < activation`` get an exact distance; when no pair is that close the near field costs
-only the broad phase.
+``β_ij < activation`` are candidates. A cached bound then skips the candidates that cannot
+have come within the activation distance since their last exact distance d₀: each hull's
+travel τ (summed over evaluations, the largest motion of any of its points) bounds how much
+the distance can have shrunk, so ``d₀ − Δτ_A − Δτ_B ≥ activation`` rules a pair out. Only the
+rest get an exact distance; when no pair is near the near field costs only the broad phase,
+and in close work most near pairs stay ruled out for many steps.
+
+Paths. With the compiled extension (``multiarm_sca_native`` built with coal's C++ library)
+the broad phase, the exact distances (the same coal calls on the same hulls, one GJK request
+per pair as Pinocchio's) and the gradient rows run in C++, as do the QP rows
+(:meth:`NearField.fill_rows`); the numpy/Pinocchio path gives the same rows (tested).
 
 Gradient. For a pair (A, B) with witness points ``p_A``, ``p_B`` (world) and the unit normal
 ``n`` from A to B (``p_B − p_A = d·n``), the distance is differentiable where the witness
@@ -30,16 +39,22 @@ Units: metres and radians; gradients in m/rad, scene joint order.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import coal
 import numpy as np
 import pinocchio as pin
 
+from multiarm_sca.runtime import native as _native
+from multiarm_sca.runtime.barrier import BarrierSettings
+from multiarm_sca.runtime.qp import ControlQP, fill_clearance_rows
 from multiarm_sca.scene import Scene
 
 #: default activation distance [m]: pairs whose broad-phase bound is below get exact distances
 ACTIVATION = 0.03
+#: slack [m] of the cached bound (covers the GJK tolerance of the distance it starts from)
+BOUND_SLACK = 1e-5
 #: default number of constraint rows the near field may fill per step (the closest pairs)
 MAX_ROWS = 8
 
@@ -85,6 +100,10 @@ class NearField:
         merge_links: one hull per link (the geometries attached to one frame, e.g. the
             Panda's four finger-pad boxes, merged into their common hull: fewer pairs, slightly
             conservative where the union is not convex); False: one hull per scene geometry.
+        native: evaluate with the compiled near field of ``multiarm_sca_native`` (broad
+            phase, coal distances and gradient rows in C++; same rows as the Python path):
+            True requires it, False refuses it, None uses it when built and not switched off
+            by ``MULTIARM_SCA_NATIVE=0``.
 
     Not thread-safe (owns Pinocchio data): one per thread.
     """
@@ -96,6 +115,7 @@ class NearField:
         arm_pairs=None,
         max_rows: int = MAX_ROWS,
         merge_links: bool = True,
+        native: bool | None = None,
     ):
         if not (math.isfinite(activation) and activation > 0):
             raise ValueError(f"activation must be a distance > 0 [m], got {activation}")
@@ -139,11 +159,13 @@ class NearField:
             group_of[k] = keys[key]
         self.geom_model = gm = pin.GeometryModel()
         centres, radii = [], []
+        hull_points: list[np.ndarray] = []
         for members in groups:
             first = src[members[0]]
             M0 = first.placement
             pts = np.vstack([_local_vertices(src[k], M0.actInv(src[k].placement)) for k in members])
-            geo = _hull(pts) if len(members) > 1 else _convex(src[members[0]].geometry)
+            geo = _hull(pts)  # the same qhull call as the compiled path: the same hull
+            hull_points.append(pts)
             name = first.name if len(members) == 1 else first.name.rsplit("_", 1)[0]
             gm.addGeometryObject(
                 pin.GeometryObject(name, first.parentJoint, first.parentFrame, M0, geo)
@@ -175,6 +197,10 @@ class NearField:
         hp = np.asarray(hull_pairs, dtype=np.intp).reshape(-1, 2)
         self._gi, self._gj = hp[:, 0], hp[:, 1]
         self._reach = self._radii[self._gi] + self._radii[self._gj] + self.activation
+        self._reach2 = self._reach**2
+        self._pair_diff = np.zeros((len(hull_pairs), len(groups)))
+        self._pair_diff[self._pairs, self._gi] = 1.0
+        self._pair_diff[self._pairs, self._gj] = -1.0
         self._pin_pair = self._pairs
         # supporting joints of each geometry's body, pinocchio velocity order
         nv = model.nv
@@ -200,7 +226,74 @@ class NearField:
         self._n2 = np.zeros((2 * self.max_rows, 3))
         # hull indices (A then B) of every pair, for the support masks
         self._sides = np.stack([self._gi, self._gj])  # (2, n_pairs)
-        self.exact_calls = 0  # exact pair distances computed so far
+        self._exact_calls = 0  # exact pair distances computed by the Python path
+        # the cached bound: each pair's last exact distance plus its hulls' travels then
+        n_pairs = len(hull_pairs)
+        self._ref_ok = np.zeros(n_pairs, dtype=bool)
+        self._ref_d = np.zeros(n_pairs)
+        self._travel = np.zeros(len(groups))  # [m] per hull, summed over evaluations
+        self._seen = False
+        self._pose = np.zeros((len(groups), 12))
+        self._prev_pose = np.zeros((len(groups), 12))
+        # Pinocchio's requests start each pair's GJK from that pair's previous result (a
+        # deprecated coal field, read once); the compiled path does the same
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            reqs = self.geom_data.distanceRequests
+            self._cached_guess = bool(len(reqs) and reqs[0].enable_cached_gjk_guess)
+        self._ev = self._compiled(native, hull_points)
+        #: whether evaluations run in C++ (``multiarm_sca_native``)
+        self.native = self._ev is not None
+
+    def _compiled(self, native: bool | None, hull_points: list[np.ndarray]):
+        """The C++ evaluator over the same hulls, pairs and buffers, or None (Python path)."""
+        if not _native.wanted(native):
+            return None
+        cls = getattr(_native.module(), "NearFieldEvaluator", None) if _native.available() else None
+        if cls is None:
+            if native:
+                raise ImportError(
+                    "multiarm_sca_native was built without the near field (coal's C++ library "
+                    "was not found)"
+                )
+            return None
+        order = self.scene.order
+        perm = np.arange(self.model.nv) if order.identity else np.asarray(order.perm)
+        ev = cls(
+            [np.ascontiguousarray(p, dtype=np.float64) for p in hull_points],
+            np.ascontiguousarray(self._centres, dtype=np.float64),
+            np.ascontiguousarray(self._radii, dtype=np.float64),
+            np.ascontiguousarray(np.stack([self._gi, self._gj], axis=1), dtype=np.int64),
+            np.ascontiguousarray(self._pair_arm, dtype=np.int64),
+            np.ascontiguousarray(self._support, dtype=np.float64),
+            np.ascontiguousarray(perm, dtype=np.int64),
+            self.activation,
+            self.max_rows,
+        )
+        st = self.state
+        ev.bind(st.distance, st.grad, st.pair, st.arm_pair)
+        if len(self.hull_pairs):
+            req = self.geom_data.distanceRequests[0]
+            ev.set_gjk(float(req.gjk_tolerance), int(req.gjk_max_iterations), self._cached_guess)
+        return ev
+
+    @property
+    def exact_calls(self) -> int:
+        """Exact pair distances computed so far (both paths)."""
+        return self._exact_calls + (int(self._ev.exact_calls) if self._ev is not None else 0)
+
+    def set_gjk(self, tolerance: float, max_iterations: int) -> None:
+        """GJK convergence tolerance and iteration limit of every exact distance (both
+        paths; coal's defaults otherwise). A tighter tolerance resolves finite differences."""
+        if not (tolerance > 0 and int(max_iterations) > 0):
+            raise ValueError(
+                f"GJK tolerance and iterations must be > 0, got {tolerance}, {max_iterations}"
+            )
+        for req in self.geom_data.distanceRequests:
+            req.gjk_tolerance = float(tolerance)
+            req.gjk_max_iterations = int(max_iterations)
+        if self._ev is not None:
+            self._ev.set_gjk(float(tolerance), int(max_iterations), self._cached_guess)
 
     # ------------------------------------------------------------------ evaluation
     def bounds(self) -> np.ndarray:
@@ -210,28 +303,79 @@ class NearField:
         dist = np.linalg.norm(C[self._gi] - C[self._gj], axis=1)
         return dist - (self._reach - self.activation)
 
-    def _world_centres(self) -> np.ndarray:
+    def _not_moved_near(self, active: np.ndarray, P: np.ndarray, C: np.ndarray) -> np.ndarray:
+        """The pairs of ``active`` that the cached bound cannot rule out. Every evaluation adds
+        to each hull's travel ``τ`` the largest motion of any of its points since the previous
+        evaluation, ``‖c − c₋‖ + ‖R − R₋‖_F·r`` (‖R − R₋‖₂ ≤ ‖R − R₋‖_F); a pair whose exact
+        distance d₀ was computed when the travels were τ₀ is still farther than the activation
+        distance if ``d₀ − (τ_A − τ_A₀) − (τ_B − τ_B₀) ≥ activation`` (+ a 10 µm slack for the
+        GJK tolerance): no point has moved farther than its hull's travel."""
+        tau = self._travel
+        X, prev = self._pose, self._prev_pose  # (n_hulls, 12): centre, rotation
+        X[:, :3] = C
+        X[:, 3:] = P[:, :9]
+        if self._seen:
+            d = X - prev
+            d *= d
+            s = np.sqrt(np.add.reduceat(d, _BLOCKS, axis=1))  # ‖Δc‖, ‖ΔR‖_F
+            s[:, 1] *= self._radii
+            tau += s.sum(axis=1)
+        self._seen = True
+        self._pose, self._prev_pose = prev, X
+        if not active.size:
+            return active
+        ok = self._ref_ok[active]
+        if not ok.any():
+            return active
+        bound = self._ref_d[active] - (tau[self._gi[active]] + tau[self._gj[active]])
+        far = ok & (bound >= self.activation + BOUND_SLACK)
+        return active[~far]
+
+    def _remember(self, active: np.ndarray, dist: list[float]) -> None:
+        """The exact distances of ``active`` for the cached bound (d₀ + τ_A₀ + τ_B₀)."""
+        self._ref_ok[active] = True
+        tau = self._travel
+        self._ref_d[active] = np.add(dist, tau[self._gi[active]] + tau[self._gj[active]])
+
+    def _placement_array(self) -> np.ndarray:
+        """The hull placements (n_hulls, 12) as a new array (when no strided view exists)."""
+        oMg = self.geom_data.oMg
+        return np.array(
+            [
+                np.concatenate([oMg[k].rotation.T.ravel(), oMg[k].translation])
+                for k in range(len(oMg))
+            ]
+        )
+
+    def _world_centres(self, P: np.ndarray | None = None) -> np.ndarray:
         """World positions (n_hulls, 3) of the bounding-sphere centres (one batched product
-        with the strided view of the placements)."""
-        view = self._placements
-        if view is None:
-            oMg = self.geom_data.oMg
-            return np.array([oMg[k].act(c) for k, c in enumerate(self._centres)])
-        M = view[:, :9].reshape(-1, 3, 3)  # M_k = R_kᵀ (column-major storage)
-        return np.matmul(self._centres[:, None], M)[:, 0] + view[:, 9:]
+        with the placements P, (n_hulls, 12), by default the strided view of ``oMg``)."""
+        if P is None:
+            P = self._placements if self._placements is not None else self._placement_array()
+        M = P[:, :9].reshape(-1, 3, 3)  # M_k = R_kᵀ (column-major storage)
+        return np.matmul(self._centres[:, None], M)[:, 0] + P[:, 9:]
 
     def evaluate_from_data(self, data) -> NearFieldState:
         """The near field after a ``computeJointJacobians`` pass on ``data`` (a Data of the
         scene's model: the joint placements ``oMi`` and world joint Jacobians ``J`` are read
         from it). Returns the reused :class:`NearFieldState`."""
         pin.updateGeometryPlacements(self.model, data, self.geom_model, self.geom_data)
-        C = self._world_centres()
-        diff = C[self._gi] - C[self._gj]
-        slack = np.einsum("ij,ij->i", diff, diff) - self._reach**2  # < 0: sphere bound < act.
-        active = np.flatnonzero(slack < 0.0)
         st = self.state
+        if self._ev is not None:
+            view = self._placements
+            if view is None:
+                view = self._placement_array()
+            st.count, st.overflow, _ = self._ev.evaluate(view, data.J)
+            return st
+        view = self._placements
+        P = view if view is not None else self._placement_array()
+        C = self._world_centres(P)
+        diff = self._pair_diff @ C  # c_i − c_j of every pair (exact: ±1 and zeros)
+        slack = np.einsum("ij,ij->i", diff, diff) - self._reach2  # < 0: sphere bound < act.
+        active = np.flatnonzero(slack < 0.0)
         st.overflow = 0
         st.count = 0
+        active = self._not_moved_near(active, P, C)  # (every evaluation: the travels)
         if not active.size:
             return st
         gm, gd = self.geom_model, self.geom_data
@@ -239,7 +383,8 @@ class NearField:
         act = self.activation
         pairs = self._pin_pair[active].tolist()
         dist = [compute(gm, gd, k).min_distance for k in pairs]
-        self.exact_calls += len(pairs)
+        self._exact_calls += len(pairs)
+        self._remember(active, dist)
         # rows only for the pairs whose exact distance is below activation, closest first
         keep = [i for i, x in enumerate(dist) if x < act]
         if len(keep) > self.max_rows:
@@ -282,6 +427,34 @@ class NearField:
         st.grad[:rows] = gb if order.identity else gb[:, order.perm]
         return st
 
+    def fill_rows(
+        self,
+        out: ControlQP,
+        rows: slice,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        margins: np.ndarray,
+        barrier: BarrierSettings,
+    ) -> None:
+        """The clearance rows of the last evaluation into the rows ``rows`` (``max_rows`` of
+        them) of ``out``, as :func:`~multiarm_sca.runtime.qp.fill_clearance_rows` writes them
+        (in C++ on the compiled path); ``margins`` [m] per arm pair (``scene.arm_pairs``
+        order), ``lo``/``hi`` the velocity box [rad/s]."""
+        st = self.state
+        k = st.count
+        if self._ev is None:
+            fill_clearance_rows(
+                st.distance[:k], st.grad[:k], margins[st.arm_pair[:k]], lo, hi, barrier, out, rows
+            )
+            return
+        start = rows.start or 0
+        stop = start + self.max_rows
+        finite = self._ev.fill_rows(
+            k, out.C[start:stop, : len(lo)], out.u[start:stop], lo, hi, margins, barrier.k,
+            barrier.push_fraction,
+        )  # fmt: skip
+        out.finite = out.finite and finite
+
     def evaluate(self, q: np.ndarray) -> NearFieldState:
         """The near field at q (scene order, unchecked): one FK pass with joint Jacobians on
         the near field's own data, then :meth:`evaluate_from_data`."""
@@ -298,6 +471,12 @@ class NearField:
         return float(st.distance[i]), st.grad[i].copy()
 
 
+def _norms(x: np.ndarray) -> np.ndarray:
+    """Euclidean norms of the rows of x."""
+    return np.sqrt(np.einsum("ij,ij->i", x, x))
+
+
+_BLOCKS = np.array([0, 3])  # the centre and the rotation columns of a pose row
 _I1 = np.array([1, 2, 0])
 _I2 = np.array([2, 0, 1])
 
