@@ -9,6 +9,9 @@
 #include <nanobind/stl/vector.h>
 
 #include "multiarm_sca/nearfield.hpp"
+#ifdef MULTIARM_SCA_WITH_STEP
+#include "multiarm_sca/nearfield_step.hpp"
+#endif
 #endif
 
 namespace nb = nanobind;
@@ -41,6 +44,10 @@ struct PyNearField {
   OutIVec pair, arm_pair;
   std::vector<double> margin;  // per row, from its arm pair
   bool bound = false;
+#ifdef MULTIARM_SCA_WITH_STEP
+  std::shared_ptr<multiarm_sca::NearFieldRows> rows;  // the rows of the step attached last
+  OutMat placements;                                  // the hull placements it writes
+#endif
 };
 
 }  // namespace
@@ -166,6 +173,49 @@ void register_nearfield(nb::module_& mod) {
              nb::capsule owner(buf, [](void* q) noexcept { delete static_cast<std::vector<double>*>(q); });
              return nb::ndarray<nb::numpy, double>(buf->data(), {pts.size(), 3}, owner);
            })
+#ifdef MULTIARM_SCA_WITH_STEP
+      .def(
+          "attach_step",
+          [](PyNearField& s, multiarm_sca::ControlStep& step, IVec hull_joint, Mat hull_placement,
+             OutMat placements, Vec pair_margin, double k, double push, int64_t row) {
+            need(s.bound, "bind the output buffers first");
+            const size_t n = s.ev->n_hulls();
+            need(hull_joint.shape(0) == n && hull_placement.shape(0) == n &&
+                     hull_placement.shape(1) == 12,
+                 "hull_joint must have n_hulls entries and hull_placement shape (n_hulls, 12)");
+            need(placements.shape(0) == n && placements.shape(1) == 12,
+                 "placements must have shape (n_hulls, 12)");
+            std::vector<int64_t> hj(hull_joint.data(), hull_joint.data() + n);
+            std::vector<double> hp(hull_placement.data(), hull_placement.data() + 12 * n);
+            std::vector<double> pm(pair_margin.data(), pair_margin.data() + pair_margin.shape(0));
+            multiarm_sca::NearFieldOutput out{s.distance.data(), s.grad.data(), s.pair.data(),
+                                              s.arm_pair.data()};
+            try {
+              auto rows = std::make_shared<multiarm_sca::NearFieldRows>(
+                  *s.ev, step.kinematics(), hj, hp, out, placements.data(), pm, k, push,
+                  Eigen::Index(row), step.n_inequalities());
+              multiarm_sca::attach_near_field(step, rows);
+              s.rows = rows;
+              s.placements = placements;
+            } catch (const std::invalid_argument& e) {
+              throw nb::value_error(e.what());
+            }
+          },
+          nb::arg("step"), nb::arg("hull_joint"), nb::arg("hull_placement"),
+          nb::arg("placements"), nb::arg("pair_margin"), nb::arg("k"), nb::arg("push"),
+          nb::arg("row"), nb::keep_alive<2, 1>(),
+          "Let the control step evaluate this near field from its own kinematics and fill its "
+          "rows (from `row`, max_rows of them) in every evaluate: hull joints and placements in "
+          "their joints' frames (rotation row-major, translation), the buffer the hull "
+          "placements are written to, the margin [m] per arm pair, the barrier's k and push.")
+      .def_prop_ro("last_counts",
+                   [](const PyNearField& s) {
+                     if (!s.rows) return nb::make_tuple(0, 0, 0);
+                     const auto& c = s.rows->counts();
+                     return nb::make_tuple(c.count, c.overflow, c.exact);
+                   },
+                   "(count, overflow, exact pairs) of the last evaluation by an attached step.")
+#endif
       .def_prop_ro("exact_calls", [](const PyNearField& s) { return s.ev->exact_calls(); })
       .def_prop_ro("n_pairs", [](const PyNearField& s) { return s.ev->n_pairs(); });
 #else

@@ -182,6 +182,11 @@ class SceneKinematics {
   /// Rotation of frame f (key points, then task frames) in the world, after update().
   const Mat3& frame_rotation(Eigen::Index f) const { return frame_rot_[size_t(f)]; }
   bool has_jacobians() const { return jacobians_; }
+  /// World rotation, origin [m] and unit axis of joint i (1..n_q, Pinocchio's order: Data::oMi
+  /// and the joint's motion axis; 0: the world), after update().
+  const Mat3& joint_rotation(Eigen::Index i) const { return R_[size_t(i)]; }
+  const Vec3& joint_origin(Eigen::Index i) const { return p_[size_t(i)]; }
+  const Vec3& joint_axis(Eigen::Index i) const { return w_[size_t(i)]; }
 
   /// Write the stacked task Jacobians, arm by arm 3 (linear, [m/s]) or 6 (with `twist`:
   /// then angular, [rad/s]) rows of n_q columns, world axes, into `out` (row-major, rows

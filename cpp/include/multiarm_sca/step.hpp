@@ -14,7 +14,8 @@
 //   q̇_max = min(max(κ (q_upper − q), 0), v),  q̇_min = min(max(κ (q_lower − q), −v), 0)
 //
 // The caller writes ẋ_des into b() and the extra rows (clearance rows, say) into C() and u()
-// (after evaluate(), which computes the box they may need); H, g, the slack columns of A and
+// (after evaluate(), which computes the box they may need, or from a set_extra_rows function
+// that evaluate() calls); H, g, the slack columns of A and
 // l are set once by configure(). The solution is only a candidate: the caller accepts it only
 // if status() is PROXQP_SOLVED, x is finite and primal_residual() is within its tolerance
 // (and otherwise resets and uses its fallback).
@@ -23,6 +24,7 @@
 #include <Eigen/Core>
 #include <chrono>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <memory>
 #include <proxsuite/proxqp/dense/dense.hpp>
@@ -178,8 +180,10 @@ class ControlStep {
       finite_ = finite_ && std::isfinite(gamma) && std::isfinite(norm);
     }
     const auto t3 = Clock::now();
+    if (extra_) finite_ = extra_(*this) && finite_;  // e.g. the near field's rows
+    const auto t4 = Clock::now();
     t_.kinematics = seconds(t0, t1);
-    t_.gamma = seconds(t1, t2);
+    t_.gamma = seconds(t1, t2) + seconds(t3, t4);
     t_.qp_update = seconds(t2, t3);
     return finite_;
   }
@@ -230,6 +234,11 @@ class ControlStep {
     solve();
     return warm ? 1 : 0;
   }
+
+  /// A function that fills extra rows of C and u at the end of every evaluate() (after the
+  /// kinematics, the box and the Γ rows; it returns whether what it wrote is finite), or none.
+  using ExtraRows = std::function<bool(ControlStep&)>;
+  void set_extra_rows(ExtraRows fill) { extra_ = std::move(fill); }
 
   /// The largest joint distance [rad or m] between the q of two solves over which step()
   /// keeps the warm start (default: always reset).
@@ -286,6 +295,7 @@ class ControlStep {
   RowMat H_, A_, C_, grads_;
   Eigen::VectorXd g_, b_, l_, u_, l_box_, u_box_, gammas_, x_, empty_;
   std::unique_ptr<QP> qp_;
+  ExtraRows extra_;
   std::vector<double> q_prev_;
   double jump_ = -1.0;
   bool ready_ = false, finite_ = true;

@@ -150,8 +150,8 @@ class SelfCollisionController:
             controller's own forward-kinematics pass.
         native: run the step in C++ (:mod:`.native_step`): ``None`` (default) when the
             extension is built with the step, ``MULTIARM_SCA_NATIVE`` is not ``0`` and the
-            configuration is supported (every model compiled, no ``near_field``, the scene's
-            joints revolute or prismatic); ``True`` requires it (``ControllerError`` with the
+            configuration is supported (every model compiled, a ``near_field`` compiled too,
+            the scene's joints revolute or prismatic); ``True`` requires it (``ControllerError`` with the
             reason); ``False`` keeps Python. ``compiled`` says which runs, ``compiled_reason``
             why not. Clearance sources are supported (their rows are filled in Python).
         **options: fields of the settings to replace (``k=5.0``, ``twist=True``, ...).
@@ -308,8 +308,12 @@ class SelfCollisionController:
             if not native_wanted(native):
                 self.compiled_reason = f"switched off (native=False or {NATIVE_ENV}=0)"
                 return
-            if self.near_field is not None:
-                raise Unsupported("the near field reads the Pinocchio data of the Python step")
+            nf = self.near_field
+            if nf is not None and not nf.step_ready:
+                raise Unsupported(
+                    "the near field runs in Python (NearField(native=False), or the extension "
+                    "was built without coal's C++ library)"
+                )
             evaluators = []
             for i, m in enumerate(self.models):
                 if m._native is None:
@@ -331,6 +335,14 @@ class SelfCollisionController:
         views = step.qp_arrays
         for name, view in views.items():
             view[...] = getattr(self._qp, name)
+        if nf is not None:  # its rows are filled inside the compiled step's evaluation
+            try:
+                nf.attach_step(step.impl, self._near_rows.start, self._pair_margin, self.barrier)
+            except ValueError as exc:
+                if native:
+                    raise ControllerError(f"the compiled step is not available: {exc}") from None
+                self.compiled_reason = str(exc)
+                return
         self._qp = qp = replace(self._qp, **views)
         n = self.scene.n_active
         self._native = step
@@ -370,14 +382,17 @@ class SelfCollisionController:
             raise ControllerError(f"clearance source arms {arms}: {exc}", src) from None
         return float(self._pair_margin[scene.arm_pairs.index(pair)])
 
-    def _fill_clearance(self, out: ControlQP, lo: np.ndarray, hi: np.ndarray) -> None:
-        """The clearance rows of the sources and the near field (after the Γ rows)."""
+    def _fill_clearance(
+        self, out: ControlQP, lo: np.ndarray, hi: np.ndarray, near: bool = True
+    ) -> None:
+        """The clearance rows of the sources and (``near``) the near field (after the Γ
+        rows)."""
         if self.sources:
             fill_clearance_rows(
                 self._src_d, self._src_g, self._src_m, lo, hi, self.barrier, out,
                 self._src_rows,
             )  # fmt: skip
-        if self._near_state is not None and self.near_field is not None:
+        if near and self._near_state is not None and self.near_field is not None:
             self.near_field.fill_rows(
                 out, self._near_rows, lo, hi, self._pair_margin, self.barrier
             )  # fmt: skip
@@ -416,6 +431,8 @@ class SelfCollisionController:
         t0 = time.perf_counter()
         if self._native is not None:  # the compiled kinematics and Γ, as the step uses them
             self._native.impl.evaluate(q)
+            if self.near_field is not None:
+                self._near_state = self.near_field.sync_step()
             for j, src in enumerate(self.sources):
                 self._src_d[j], self._src_g[j] = src.clearance_and_grad(q)
             timings.kinematics, timings.gamma = self._native.impl.timings[:2]
@@ -612,20 +629,25 @@ class SelfCollisionController:
         native, solver, qp = self._native, self._solver, self._qp
         assert native is not None and isinstance(solver, NativeQPSolver)
         impl = native.impl
-        if not self.sources:  # one call; the jump rule below is applied in C++
+        nf = self.near_field
+        if not self.sources:  # one call (near field included); the jump rule is applied in C++
             code = impl.step(q, not solver._ready)
+            if nf is not None:
+                self._near_state = nf.sync_step()
             timings.kinematics, timings.gamma, timings.qp_update, timings.solve = impl.timings
             qp.finite = code >= 0
             return solver.finish(code == 1) if qp.finite else None
         if not float(np.max(np.abs(q - self._q_prev))) <= self._q_jump:  # (NaN: reset)
             solver.reset()
         warm = solver._ready
-        qp.finite = bool(impl.evaluate(q))
+        qp.finite = bool(impl.evaluate(q))  # (the near field's rows included)
+        if nf is not None:
+            self._near_state = nf.sync_step()
         for j, src in enumerate(self.sources):
             d, g = src.clearance_and_grad(q)
             self._src_d[j] = d
             self._src_g[j] = g
-        self._fill_clearance(qp, self._lo, self._hi)
+        self._fill_clearance(qp, self._lo, self._hi, near=False)
         if qp.finite:
             impl.solve()
         timings.kinematics, timings.gamma, timings.qp_update, solve = impl.timings

@@ -244,6 +244,10 @@ class NearField:
         self._ev = self._compiled(native, hull_points)
         #: whether evaluations run in C++ (``multiarm_sca_native``)
         self.native = self._ev is not None
+        # the hull placements a compiled control step writes (attach_step), and whether the
+        # last evaluation was that step's (then bounds() reads them, not the Pinocchio data)
+        self._step_placements: np.ndarray | None = None
+        self._by_step = False
 
     def _compiled(self, native: bool | None, hull_points: list[np.ndarray]):
         """The C++ evaluator over the same hulls, pairs and buffers, or None (Python path)."""
@@ -278,6 +282,49 @@ class NearField:
         return ev
 
     @property
+    def step_ready(self) -> bool:
+        """Whether a compiled control step can evaluate this near field itself (the compiled
+        near field, built together with the compiled step)."""
+        return self._ev is not None and hasattr(self._ev, "attach_step")
+
+    def attach_step(
+        self, step, row: int, margins: np.ndarray, barrier: BarrierSettings
+    ) -> None:
+        """Let the compiled control step ``step`` (``multiarm_sca_native.Step``) evaluate
+        this near field in every evaluation from its own forward kinematics (hull placements
+        oMi·iMg, world joint Jacobians: no Pinocchio pass) and write its clearance rows into
+        its QP from inequality row ``row`` on (``max_rows`` rows; ``margins`` [m] per arm
+        pair, ``scene.arm_pairs`` order). The cached bound is shared with :meth:`evaluate`;
+        after each step, :meth:`sync_step` brings :attr:`state` up to date.
+
+        Raises:
+            ValueError: the near field is not compiled with the step, or the rows do not fit.
+        """
+        if not self.step_ready:
+            raise ValueError("the near field is not compiled with the control step")
+        gm = self.geom_model.geometryObjects
+        joints = np.array([g.parentJoint for g in gm], dtype=np.int64)
+        placement = np.array(
+            [np.concatenate([np.asarray(g.placement.rotation).ravel(), g.placement.translation])
+             for g in gm]
+        ).reshape(len(gm), 12)  # fmt: skip
+        buf = np.zeros((len(gm), 12))
+        self._ev.attach_step(
+            step, joints, np.ascontiguousarray(placement, dtype=np.float64), buf,
+            np.ascontiguousarray(margins, dtype=np.float64), float(barrier.k),
+            float(barrier.push_fraction), int(row),
+        )  # fmt: skip
+        self._step_placements = buf
+
+    def sync_step(self) -> NearFieldState:
+        """The :attr:`state` after an evaluation by an attached compiled step (its row counts;
+        the rows themselves are written in place). Returns the reused state."""
+        st = self.state
+        st.count, st.overflow, _ = self._ev.last_counts
+        self._by_step = True
+        return st
+
+    @property
     def exact_calls(self) -> int:
         """Exact pair distances computed so far (both paths)."""
         return self._exact_calls + (int(self._ev.exact_calls) if self._ev is not None else 0)
@@ -299,7 +346,7 @@ class NearField:
     def bounds(self) -> np.ndarray:
         """Broad-phase lower bounds β [m] of every checked pair (order of ``pairs``) at the
         configuration of the last evaluation."""
-        C = self._world_centres()
+        C = self._world_centres(self._step_placements if self._by_step else None)
         dist = np.linalg.norm(C[self._gi] - C[self._gj], axis=1)
         return dist - (self._reach - self.activation)
 
@@ -360,6 +407,7 @@ class NearField:
         scene's model: the joint placements ``oMi`` and world joint Jacobians ``J`` are read
         from it). Returns the reused :class:`NearFieldState`."""
         pin.updateGeometryPlacements(self.model, data, self.geom_model, self.geom_data)
+        self._by_step = False
         st = self.state
         if self._ev is not None:
             view = self._placements
