@@ -349,7 +349,9 @@ def test_compiled_step_switches(monkeypatch):
     assert SelfCollisionController(scene, []).compiled  # no model: the task QP alone
     off = SelfCollisionController(scene, models, native=False)
     assert not off.compiled and "switched off" in off.compiled_reason
-    nf = NearField(scene)
+    nf = NearField(scene)  # the compiled near field runs inside the compiled step
+    assert SelfCollisionController(scene, models, near_field=nf).compiled == nf.step_ready
+    nf = NearField(scene, native=False)  # its Python path needs the Python step
     ctrl = SelfCollisionController(scene, models, near_field=nf)
     assert not ctrl.compiled and "near field" in ctrl.compiled_reason
     with pytest.raises(ControllerError, match="compiled step is not available: the near field"):

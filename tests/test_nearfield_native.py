@@ -96,8 +96,12 @@ def test_compiled_gradient_matches_finite_differences(panda_pair, approach):
 @needs_native
 def test_controller_gives_the_same_velocities_on_both_paths(panda_pair, approach):
     ctrls = [
-        SelfCollisionController(
-            panda_pair, [], near_field=NearField(panda_pair, native=flag), margin=0.01
+        SelfCollisionController(  # both on the Python step: only the near field differs
+            panda_pair,
+            [],
+            near_field=NearField(panda_pair, native=flag),
+            margin=0.01,
+            native=False,
         )
         for flag in (False, True)
     ]
@@ -143,6 +147,7 @@ def test_compiled_rows_in_the_qp_equal_the_python_rows(panda_pair, approach):
             near_field=NearField(panda_pair, native=flag),
             margin=0.01,
             pair_margins={"left,right": 0.012},
+            native=False,  # the Python step: the rows of fill_rows
         )
         for flag in (False, True)
     ]

@@ -9,9 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from multiarm_sca.runtime import SelfCollisionController
+from multiarm_sca.runtime import SelfCollisionController, native_step
 from multiarm_sca.runtime import native as native_mod
-from multiarm_sca.runtime import native_step
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.nearfield import NearField
 from multiarm_sca.runtime.shipped import shipped_models
@@ -45,9 +44,15 @@ def _pair(scene, **options):
         nf.set_gjk(1e-12, 1000)
         ctrls.append(
             SelfCollisionController(
-                scene, [], near_field=nf, margin=0.01, twist=True, eps_abs=1e-12, native=flag,
+                scene,
+                [],
+                near_field=nf,
+                margin=0.01,
+                twist=True,
+                eps_abs=1e-12,
+                native=flag,
                 **options,
-            )  # fmt: skip
+            )
         )
     return ctrls
 
@@ -146,9 +151,15 @@ def test_compiled_near_field_with_gamma_models_and_sources(panda_pair):
             nf.set_gjk(1e-12, 1000)
             ctrls.append(
                 SelfCollisionController(
-                    panda_pair, models, near_field=nf, clearance=sources, margin=0.01,
-                    twist=True, eps_abs=1e-12, native=flag,
-                )  # fmt: skip
+                    panda_pair,
+                    models,
+                    near_field=nf,
+                    clearance=sources,
+                    margin=0.01,
+                    twist=True,
+                    eps_abs=1e-12,
+                    native=flag,
+                )
             )
         py, cc = ctrls
         assert cc.compiled, cc.compiled_reason

@@ -150,10 +150,11 @@ class SelfCollisionController:
             controller's own forward-kinematics pass.
         native: run the step in C++ (:mod:`.native_step`): ``None`` (default) when the
             extension is built with the step, ``MULTIARM_SCA_NATIVE`` is not ``0`` and the
-            configuration is supported (every model compiled, a ``near_field`` compiled too,
-            the scene's joints revolute or prismatic); ``True`` requires it (``ControllerError`` with the
-            reason); ``False`` keeps Python. ``compiled`` says which runs, ``compiled_reason``
-            why not. Clearance sources are supported (their rows are filled in Python).
+            configuration is supported (every model compiled, a ``near_field`` compiled
+            too, the scene's joints revolute or prismatic); ``True`` requires it
+            (``ControllerError`` with the reason); ``False`` keeps Python. ``compiled`` says
+            which runs, ``compiled_reason`` why not. Clearance sources are supported (their
+            rows are filled in Python); the near field's rows are filled inside the C++ step.
         **options: fields of the settings to replace (``k=5.0``, ``twist=True``, ...).
 
     Γ rows, clearance rows and near-field rows can be mixed freely; each keeps its own

@@ -287,9 +287,7 @@ class NearField:
         near field, built together with the compiled step)."""
         return self._ev is not None and hasattr(self._ev, "attach_step")
 
-    def attach_step(
-        self, step, row: int, margins: np.ndarray, barrier: BarrierSettings
-    ) -> None:
+    def attach_step(self, step, row: int, margins: np.ndarray, barrier: BarrierSettings) -> None:
         """Let the compiled control step ``step`` (``multiarm_sca_native.Step``) evaluate
         this near field in every evaluation from its own forward kinematics (hull placements
         oMi·iMg, world joint Jacobians: no Pinocchio pass) and write its clearance rows into
