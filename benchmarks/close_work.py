@@ -13,6 +13,8 @@ Controllers (all at the control period 2 ms, gain k = 10/s):
 * ``near-field``: the exact near field (convex hulls), ``−∇dᵀq̇ ≤ k·(d − m)``, m = 10 mm
   (the default controller: ``multiarm-sca simulate`` without ``--model``);
 * ``near-field-py``: the same near field on its numpy/Pinocchio path (``native=False``);
+* ``near-field-pystep``: the compiled near field on the Python step (Pinocchio's forward
+  kinematics; ``near-field`` evaluates it inside the compiled step);
 * ``learned``: a learned clearance model d̂ (``--clearance-model``), ``−∇d̂ᵀq̇ ≤ k·(d̂ − m)``;
 * ``mix``: the classifier's and the near field's rows in one QP;
 * ``pink``: pink's ``SelfCollisionBarrier`` (d_min = m) over every pair of the same convex
@@ -128,6 +130,10 @@ def make_controllers(scene, models: dict, names, twist: bool) -> dict:
         elif name == "near-field-py":  # the same, on the numpy/Pinocchio path
             out[name] = SelfCollisionController(
                 scene, [], twist=twist, near_field=NearField(scene, native=False), margin=MARGIN
+            )
+        elif name == "near-field-pystep":  # the compiled near field on the Python step
+            out[name] = SelfCollisionController(
+                scene, [], twist=twist, near_field=NearField(scene), margin=MARGIN, native=False
             )
         elif name == "learned":
             if learned is None:

@@ -205,3 +205,53 @@ def test_python_near_field_keeps_the_python_step(panda_pair, monkeypatch):
     assert not env.compiled and not env.near_field.native
     res = env.step(panda_pair.home, np.zeros((2, 3)))
     assert res.status in ("solved", "fallback", "zero")
+
+
+class _Against:
+    """A clearance source at distance 0 whose gradient opposes the near field's first row."""
+
+    def __init__(self, grad: np.ndarray):
+        self.grad = grad
+
+    def clearance_and_grad(self, q):
+        return 0.0, self.grad.copy()
+
+
+@needs_step
+def test_infeasible_near_field_step_falls_back_as_the_python_step(panda_pair):
+    """A clearance source that demands the opposite of the near field's closest row makes the
+    control QP infeasible: the compiled step (near field in C++, the source's row from Python)
+    and the Python step both return the fallback's q̇; a feasible step follows."""
+    ep = close_work_episode(ScenarioBuilder(panda_pair), 0)
+    q = np.clip(ep.q0 + 1.05 * (ep.q_goal - ep.q0), panda_pair.lower, panda_pair.upper)
+    probe = NearField(panda_pair)
+    probe.set_gjk(1e-12, 1000)
+    d, g = probe.clearance_and_grad(q)
+    assert d < 0.01  # below the margin: the near field's row pushes along g
+    src = _Against(-g)
+    ctrls = []
+    for flag in (False, True):
+        nf = NearField(panda_pair)
+        nf.set_gjk(1e-12, 1000)
+        ctrls.append(
+            SelfCollisionController(
+                panda_pair,
+                [],
+                near_field=nf,
+                clearance=[src],
+                margin=0.01,
+                twist=True,
+                native=flag,
+            )
+        )
+    py, cc = ctrls
+    assert cc.compiled
+    x = np.zeros((2, 6))
+    a, b = py.step(q, x), cc.step(q, x)
+    assert a.status == b.status == "fallback"
+    assert a.near_pairs == b.near_pairs > 0
+    assert a.solver.split(";")[0] == b.solver.split(";")[0]  # the same refusal
+    # rows equal to 1e-14; the fallback QP is solved to the default tolerance
+    np.testing.assert_allclose(a.qdot, b.qdot, rtol=0, atol=1e-6)
+    src.grad = np.zeros_like(g)  # no opposing demand: solved again
+    assert py.step(q, x).status == cc.step(q, x).status == "solved"
