@@ -21,7 +21,9 @@ and in close work most near pairs stay ruled out for many steps.
 Paths. With the compiled extension (``multiarm_sca_native`` built with coal's C++ library)
 the broad phase, the exact distances (the same coal calls on the same hulls, one GJK request
 per pair as Pinocchio's) and the gradient rows run in C++, as do the QP rows
-(:meth:`NearField.fill_rows`); the numpy/Pinocchio path gives the same rows (tested).
+(:meth:`NearField.fill_rows`); the numpy/Pinocchio path gives the same rows (tested). With
+the compiled control step too, the step evaluates the near field itself from its own forward
+kinematics (:meth:`NearField.attach_step`): no Pinocchio pass.
 
 Gradient. For a pair (A, B) with witness points ``p_A``, ``p_B`` (world) and the unit normal
 ``n`` from A to B (``p_B − p_A = d·n``), the distance is differentiable where the witness
