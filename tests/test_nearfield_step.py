@@ -255,3 +255,25 @@ def test_infeasible_near_field_step_falls_back_as_the_python_step(panda_pair):
     np.testing.assert_allclose(a.qdot, b.qdot, rtol=0, atol=1e-6)
     src.grad = np.zeros_like(g)  # no opposing demand: solved again
     assert py.step(q, x).status == cc.step(q, x).status == "solved"
+
+
+@needs_step
+def test_one_near_field_shared_by_two_compiled_controllers(panda_pair):
+    """Two compiled controllers stepping one NearField at different configurations each read
+    the counts of their own evaluation (the shared state is the last evaluation's, as on the
+    Python path)."""
+    ep = close_work_episode(ScenarioBuilder(panda_pair), 0)
+    far = ep.q0
+    near = np.clip(ep.q0 + 1.05 * (ep.q_goal - ep.q0), panda_pair.lower, panda_pair.upper)
+    nf = NearField(panda_pair)
+    a = SelfCollisionController(panda_pair, [], near_field=nf, margin=0.01)
+    b = SelfCollisionController(panda_pair, [], near_field=nf, margin=0.01)
+    assert a.compiled and b.compiled
+    fresh = NearField(panda_pair, native=False)
+    want = fresh.evaluate(near).count
+    assert want > 0 and fresh.evaluate(far).count == 0
+    x = np.zeros((2, 3))
+    for _ in range(3):
+        assert a.step(near, x).near_pairs == want
+        assert b.step(far, x).near_pairs == 0
+        assert nf.state.count == 0

@@ -45,8 +45,8 @@ struct PyNearField {
   std::vector<double> margin;  // per row, from its arm pair
   bool bound = false;
 #ifdef MULTIARM_SCA_WITH_STEP
-  std::shared_ptr<multiarm_sca::NearFieldRows> rows;  // the rows of the step attached last
-  OutMat placements;                                  // the hull placements it writes
+  multiarm_sca::NearFieldCounts last;  // counts of the last evaluation by an attached step
+  std::vector<OutMat> placements;      // the hull placements the attached steps write
 #endif
 };
 
@@ -194,9 +194,13 @@ void register_nearfield(nb::module_& mod) {
               auto rows = std::make_shared<multiarm_sca::NearFieldRows>(
                   *s.ev, step.kinematics(), hj, hp, out, placements.data(), pm, k, push,
                   Eigen::Index(row), step.n_inequalities());
-              multiarm_sca::attach_near_field(step, rows);
-              s.rows = rows;
-              s.placements = placements;
+              PyNearField* self = &s;  // kept alive by the step (keep_alive below)
+              step.set_extra_rows([rows, self](multiarm_sca::ControlStep& st) {
+                const bool ok = multiarm_sca::fill_near_field_rows(*rows, st);
+                self->last = rows->counts();
+                return ok;
+              });
+              s.placements.push_back(placements);
             } catch (const std::invalid_argument& e) {
               throw nb::value_error(e.what());
             }
@@ -210,8 +214,7 @@ void register_nearfield(nb::module_& mod) {
           "placements are written to, the margin [m] per arm pair, the barrier's k and push.")
       .def_prop_ro("last_counts",
                    [](const PyNearField& s) {
-                     if (!s.rows) return nb::make_tuple(0, 0, 0);
-                     const auto& c = s.rows->counts();
+                     const auto& c = s.last;
                      return nb::make_tuple(c.count, c.overflow, c.exact);
                    },
                    "(count, overflow, exact pairs) of the last evaluation by an attached step.")

@@ -145,12 +145,15 @@ class NearFieldRows {
   NearFieldCounts counts_;
 };
 
+/// The near field's rows at the step's last kinematics into its QP (see NearFieldRows).
+inline bool fill_near_field_rows(NearFieldRows& rows, ControlStep& s) {
+  return rows(s.kinematics(), s.l_box().data(), s.u_box().data(), s.C().data(),
+              int64_t(s.C().cols()), s.u().data());
+}
+
 /// Let `step` fill the near field's rows in every evaluate() (replaces any previous function).
 inline void attach_near_field(ControlStep& step, std::shared_ptr<NearFieldRows> rows) {
-  step.set_extra_rows([rows](ControlStep& s) {
-    return (*rows)(s.kinematics(), s.l_box().data(), s.u_box().data(), s.C().data(),
-                   int64_t(s.C().cols()), s.u().data());
-  });
+  step.set_extra_rows([rows](ControlStep& s) { return fill_near_field_rows(*rows, s); });
 }
 
 }  // namespace multiarm_sca
