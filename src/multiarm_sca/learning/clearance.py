@@ -8,6 +8,12 @@ capsule distance) on ``M`` Gaussian basis functions of its standardised input (c
 from its rows, the near-contact rows first), the input itself and a constant. The
 calibration offset is the smallest δ ≥ 0 with which, on held-out configurations, at most
 ``target`` of those predicted at or above the margin are in contact.
+
+With ``geometry="support"`` (the default) the geometric term is the support gap g_k of the
+bodies' convex hulls (:mod:`multiarm_sca.runtime.support_gap`) instead of the capsule
+distance, the residual is ``y = d_k − g_k`` with g_k as its last input, and the calibration
+is a monotone piecewise-linear map (:func:`calibration_knots`) that moves only the raw
+values near the margin's level instead of all of them.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import pinocchio as pin
 from multiarm_sca.learning.errors import TrainingDataError
 from multiarm_sca.runtime.clearance import ClearanceModel, segment_closest
 from multiarm_sca.runtime.clearance_file import N_INPUTS, ClearanceModelFile
+from multiarm_sca.runtime.support_gap import default_cones, support_gap_local
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.bodies import body_pairs, scene_bodies
 
@@ -71,6 +78,73 @@ def pair_inputs(scene: Scene, Q: np.ndarray, segments, radius, points, joints, p
     xloc = np.einsum("npki,npij->npkj", Pj - t[:, i][:, :, None], R[:, i])
     x = np.concatenate([xloc.reshape(N, len(pairs), 12), cap_d[..., None]], axis=-1)
     return PairInputs(cap_d, x)
+
+
+def hull_points(bodies) -> np.ndarray:
+    """Convex-hull vertices of every body in its joint frame, padded by repeating the first
+    one to a common count: (B, V, 3) [m]."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    out = []
+    for V in bodies.vertices:
+        try:
+            out.append(V[ConvexHull(V).vertices])
+        except (QhullError, ValueError):  # flat or tiny vertex sets: keep all
+            out.append(V)
+    width = max(len(h) for h in out)
+    return np.stack([np.vstack([h, np.repeat(h[:1], width - len(h), 0)]) for h in out])
+
+
+def support_inputs(
+    scene: Scene, Q: np.ndarray, bodies, pairs: np.ndarray, hull: np.ndarray, cones, rows
+) -> np.ndarray:
+    """Support gaps (N, P) [m] of the body pairs for Q where ``rows`` (N, P) is set (NaN
+    elsewhere), searched from the capsules' witness directions as the runtime does."""
+    model, data = scene.model, scene.model.createData()
+    Qp = scene.to_pinocchio(np.asarray(Q, dtype=float))
+    N, P = rows.shape
+    out = np.full((N, P), np.nan)
+    step = 4000
+    for start in range(0, N, step):
+        sl = slice(start, min(N, start + step))
+        n = sl.stop - sl.start
+        R = np.empty((n, len(bodies.joint), 3, 3))
+        t = np.empty((n, len(bodies.joint), 3))
+        for a, q in enumerate(Qp[sl]):
+            pin.forwardKinematics(model, data, q)
+            for b, jid in enumerate(bodies.joint):
+                R[a, b] = data.oMi[int(jid)].rotation
+                t[a, b] = data.oMi[int(jid)].translation
+        rr, kk = np.nonzero(rows[sl])
+        if len(rr) == 0:
+            continue
+        i, j = pairs[kk, 0], pairs[kk, 1]
+        seg_i = np.einsum("nij,nkj->nki", R[rr, i], bodies.segments[i]) + t[rr, i][:, None]
+        seg_j = np.einsum("nij,nkj->nki", R[rr, j], bodies.segments[j]) + t[rr, j][:, None]
+        s, tt = segment_closest(seg_i[:, 0], seg_i[:, 1], seg_j[:, 0], seg_j[:, 1])
+        wi = seg_i[:, 0] + s[:, None] * (seg_i[:, 1] - seg_i[:, 0])
+        wj = seg_j[:, 0] + tt[:, None] * (seg_j[:, 1] - seg_j[:, 0])
+        dw = wj - wi
+        gap = np.linalg.norm(dw, axis=1)
+        ci = np.einsum("nij,nj->ni", R[rr, i], bodies.segments[i].mean(1)) + t[rr, i]
+        cj = np.einsum("nij,nj->ni", R[rr, j], bodies.segments[j].mean(1)) + t[rr, j]
+        u0 = dw / np.maximum(gap, 1e-12)[:, None]
+        flat = gap <= 1e-12
+        if flat.any():
+            dcj = cj[flat] - ci[flat]
+            u0[flat] = dcj / np.maximum(np.linalg.norm(dcj, axis=1), 1e-12)[:, None]
+        g = np.empty(len(rr))
+        for k in np.unique(kk).tolist():  # one pair at a time: its hulls are fixed
+            a, b = int(pairs[k, 0]), int(pairs[k, 1])
+            of_k = np.flatnonzero(kk == k)
+            for c0 in range(0, len(of_k), 256):  # blocks that stay in the cache
+                c = of_k[c0 : c0 + 256]
+                g[c] = support_gap_local(
+                    hull[a], hull[b], R[rr[c], a], t[rr[c], a], R[rr[c], b], t[rr[c], b],
+                    u0[c], cones,
+                )
+        out[sl][rr, kk] = g
+    return out
 
 
 def _targets_chunk(scene_spec, Q: np.ndarray, cap: float, arm_pair, geom_to_body) -> np.ndarray:
@@ -127,7 +201,14 @@ def _design(Z: np.ndarray, C: np.ndarray, gamma: float) -> np.ndarray:
 
 
 def fit_pair(
-    x: np.ndarray, y: np.ndarray, near: np.ndarray, M: int, gamma: float, ridge: float, rng
+    x: np.ndarray,
+    y: np.ndarray,
+    near: np.ndarray,
+    M: int,
+    gamma: float,
+    ridge: float,
+    rng,
+    clip_margin: float = 0.01,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[float, float]]:
     """Residual model of one pair: ``(centres (M, 13), weights (M + 14,), mean, scale,
     (lo, hi))`` from inputs x (n, 13), residual targets y (n,), near-contact mask."""
@@ -157,8 +238,7 @@ def fit_pair(
         b += Fw.T @ y[start : start + 20000]
     A[np.diag_indices_from(A)] += ridge * wt.sum()
     w = np.linalg.solve(A, b)
-    margin = 0.01
-    return C, w, mu, sd, (float(y.min()) - margin, float(y.max()) + margin)
+    return C, w, mu, sd, (float(y.min()) - clip_margin, float(y.max()) + clip_margin)
 
 
 def allocate_basis(n_near: np.ndarray, total: int) -> np.ndarray:
@@ -200,9 +280,13 @@ def fit_clearance(
     n_jobs: int = 1,
     seed: int = 0,
     verbose: bool = False,
+    geometry: str = "support",
 ) -> ClearanceFit:
     """Fit the per-pair residuals on configurations Q (N, n_active) of the arm pair, with
-    ``n_basis`` basis functions per pair on average (:func:`allocate_basis`)."""
+    ``n_basis`` basis functions per pair on average (:func:`allocate_basis`), on top of the
+    ``geometry`` term: ``"support"`` (hull support gaps) or ``"capsule"``."""
+    if geometry not in ("support", "capsule"):
+        raise TrainingDataError(f"geometry must be 'support' or 'capsule', got {geometry!r}")
     if n_basis < 1:
         raise TrainingDataError(
             f"the mean number of basis functions per pair must be ≥ 1, got {n_basis}"
@@ -216,11 +300,48 @@ def fit_clearance(
     targets = body_pair_targets(scene, Q, cap, (a, b), pairs, n_jobs=n_jobs)
     t_targets = time.perf_counter() - t0
     t0 = time.perf_counter()
-    inp = pair_inputs(scene, Q, bodies.segments, bodies.radius, bodies.points, bodies.joint, pairs)
     rng = np.random.default_rng(seed)
     P = len(pairs)
-    rows_of = [(inp.cap_d[:, k] < cap) & (targets[:, k] < cap) for k in range(P)]
-    near_of = [targets[r, k] < NEAR_BAND[1] + 0.01 for k, r in enumerate(rows_of)]
+    hull = cones = None
+    if geometry == "support":
+        hull, cones = hull_points(bodies), default_cones()
+    # per pair: residual inputs x, geometric term and the capsule distance of its rows (rows:
+    # both the capsule distance and the target below the cap), collected chunk by chunk
+    xs: list[list[np.ndarray]] = [[] for _ in range(P)]
+    geo: list[list[np.ndarray]] = [[] for _ in range(P)]
+    caps: list[list[np.ndarray]] = [[] for _ in range(P)]
+    ys: list[list[np.ndarray]] = [[] for _ in range(P)]
+    for start in range(0, len(Q), 20000):
+        c = slice(start, min(len(Q), start + 20000))
+        inp = pair_inputs(
+            scene, Q[c], bodies.segments, bodies.radius, bodies.points, bodies.joint, pairs
+        )
+        rows = (inp.cap_d < cap) & (targets[c] < cap)
+        if hull is not None:
+            g = support_inputs(scene, Q[c], bodies, pairs, hull, cones, rows)
+            base = np.where(rows, g, inp.cap_d)
+            inp.x[..., -1] = base
+        else:
+            base = inp.cap_d
+        for k in range(P):
+            r = rows[:, k]
+            xs[k].append(inp.x[r, k])
+            geo[k].append(base[r, k])
+            caps[k].append(inp.cap_d[r, k])
+            ys[k].append(targets[c][r, k])
+        del inp
+    X = [np.concatenate(v) if v else np.zeros((0, N_INPUTS)) for v in xs]
+    G = [np.concatenate(v) for v in geo]
+    Y = [np.concatenate(v) for v in ys]
+    support_bounds = np.zeros((P, 2))
+    for k in range(P):
+        if len(G[k]):
+            diff = G[k] - np.concatenate(caps[k])
+            # pruning bounds of g − c, widened by 5 mm beyond what was seen
+            support_bounds[k] = (float(diff.min()) - 0.005, float(diff.max()) + 0.005)
+    del caps
+    rows_of = [np.ones(len(y), dtype=bool) for y in Y]
+    near_of = [Y[k] < NEAR_BAND[1] + 0.01 for k in range(P)]
     sizes = allocate_basis(np.array([n.sum() for n in near_of]), n_basis * P)
     M = int(max(1, sizes.max()))
     centres = np.zeros((P, M, N_INPUTS))
@@ -231,11 +352,13 @@ def fit_clearance(
     n_rows = 0
     for k in range(P):
         rows, near = rows_of[k], near_of[k]
-        y = targets[rows, k] - inp.cap_d[rows, k]
+        y = Y[k] - G[k]
         n_rows += int(rows.sum())
         mk = int(max(1, sizes[k]))
+        # residual clip: what was seen ± 10 mm (capsules) or ± 3 mm (support gaps, whose
+        # residuals are a few mm)
         C, w, mean[k], scale[k], bounds[k] = fit_pair(
-            inp.x[rows, k], y, near, mk, gamma, ridge, rng
+            X[k], y, near, mk, gamma, ridge, rng, 0.003 if hull is not None else 0.01
         )
         centres[k, :mk] = C
         weights[k, :mk] = w[:mk]  # basis weights; padded basis functions have weight 0
@@ -265,7 +388,63 @@ def fit_clearance(
         scene_fingerprint=scene.fingerprint,
         metadata={"scene": scene.name, "body_names": list(bodies.names)},
     )
+    if geometry == "support":
+        mf.hull_points = hull
+        mf.search_cones = cones
+        mf.support_bounds = support_bounds
+        mf.calibration_knots = identity_knots(cap)
     return ClearanceFit(mf, seconds, t_targets, n_rows)
+
+
+def identity_knots(cap: float) -> np.ndarray:
+    """Calibration knots of the identity map."""
+    return np.array([[0.0, 0.0], [float(cap), float(cap)]])
+
+
+def calibration_knots(
+    raw: np.ndarray,
+    true: np.ndarray,
+    margin: float,
+    target: float = 0.001,
+    widths: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0),
+) -> tuple[np.ndarray, float, float]:
+    """The calibration map of raw minima: knots (K, 2) [m], the offset δ at the margin and
+    the blend width w [m].
+
+    δ = :func:`calibration_offset` of the raw values (on held-out configurations, at most
+    ``target`` of those with a raw value ≥ τ = margin + δ are in contact). The map sends τ to
+    the margin, so that exactly the configurations with raw value ≥ τ are kept at the margin
+    (the calibration rule holds as for a constant offset), [0, τ] linearly onto [0, margin],
+    and blends back to the identity between τ and τ + w (w = δ·widths[i], the one with the
+    smallest mean absolute error on the held-out near-surface rows; slope ≤ 1 + 1/widths[0]);
+    values below 0 and above τ + w are unchanged. δ = 0 gives the identity."""
+    raw, true = np.asarray(raw, dtype=float), np.asarray(true, dtype=float)
+    cap = float(max(raw.max(initial=0.0), true.max(initial=0.0), margin)) + 1.0
+    delta = calibration_offset(raw, true, margin, target)
+    if delta <= 0.0:
+        return identity_knots(cap), 0.0, 0.0
+    tau = margin + delta
+    near = (true >= NEAR_BAND[0]) & (true <= NEAR_BAND[1])
+    best: tuple[float, np.ndarray, float] | None = None
+    for f in widths:
+        w = delta * f
+        head = [[0.0, 0.0]] if margin > 0 else [[tau - 1.0, margin - 1.0]]
+        knots = np.array([*head, [tau, margin], [tau + w, tau + w], [cap + tau + w, cap + tau + w]])
+        mapped = apply_knots(knots, raw)
+        err = float(np.abs(mapped - true)[near].mean()) if near.any() else 0.0
+        if best is None or err < best[0]:
+            best = (err, knots, w)
+    assert best is not None
+    return best[1], float(delta), float(best[2])
+
+
+def apply_knots(knots: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The piecewise-linear map through ``knots`` (slope 1 outside them) at x [m]."""
+    kx, ky = knots[:, 0], knots[:, 1]
+    x = np.asarray(x, dtype=float)
+    y = np.interp(x, kx, ky)
+    y = np.where(x < kx[0], x - kx[0] + ky[0], y)
+    return np.where(x > kx[-1], x - kx[-1] + ky[-1], y)
 
 
 def calibration_offset(
@@ -324,6 +503,7 @@ def train_clearance_model(
     n_jobs: int = 2,
     seed: int = 0,
     verbose: bool = True,
+    geometry: str = "support",
 ) -> tuple[ClearanceFit, Path]:
     """Train, calibrate and export a clearance model from a dataset with a ``clearance``
     array (``dataset generate --clearance``); returns the fit and the written path."""
@@ -359,20 +539,42 @@ def train_clearance_model(
     n_cal = round(calibration_fraction * n)
     cal, train = perm[:n_cal], perm[n_cal:]
     fit = fit_clearance(
-        scene, Q[train], arms, cap=cap, n_basis=n_basis, gamma=gamma, n_jobs=n_jobs, seed=seed
+        scene,
+        Q[train],
+        arms,
+        cap=cap,
+        n_basis=n_basis,
+        gamma=gamma,
+        n_jobs=n_jobs,
+        seed=seed,
+        geometry=geometry,
     )
     mf = fit.model_file
     mf.margin = float(margin)
     model = ClearanceModel(scene, mf)
-    pred = model.clearance_batch(Q[cal])
+    pred = model.clearance_batch(Q[cal], calibrated=False)
     before = clearance_metrics(pred, clr[cal], margin)
-    offset = (
-        calibration_offset(pred, clr[cal], margin, calibrate_target) if calibrate_target else 0.0
-    )
-    mf.offset = offset
-    after = clearance_metrics(np.minimum(pred - offset, cap), clr[cal], margin)
+    width = 0.0
+    if geometry == "support":
+        if calibrate_target:
+            knots, offset, width = calibration_knots(pred, clr[cal], margin, calibrate_target)
+            mf.calibration_knots = knots
+        else:
+            offset = 0.0
+        mf.offset = offset
+        calibrated = np.minimum(apply_knots(mf.calibration_knots, pred), cap)
+    else:
+        offset = (
+            calibration_offset(pred, clr[cal], margin, calibrate_target)
+            if calibrate_target
+            else 0.0
+        )
+        mf.offset = offset
+        calibrated = np.minimum(pred - offset, cap)
+    after = clearance_metrics(calibrated, clr[cal], margin)
     fit.calibration = {
         "offset_m": offset,
+        "blend_width_m": width,
         "target": calibrate_target,
         "before": before,
         "after": after,
@@ -386,6 +588,7 @@ def train_clearance_model(
                 "n_basis_mean_per_pair": int(n_basis),
                 "n_basis_total": int((mf.weights[:, : mf.n_basis] != 0).sum()),
                 "rbf_gamma": float(gamma),
+                "geometry": geometry,
                 "seed": int(seed),
                 "fit_seconds": fit.fit_seconds,
                 "target_seconds": fit.target_seconds,
@@ -480,8 +683,9 @@ def evaluate_clearance_models(
             true = np.minimum(np.asarray(ds.clearance[:n], dtype=float), model.cap)  # type: ignore[index]
             pred = model.clearance_batch(np.asarray(ds.q[:n], dtype=float))
             m = clearance_metrics(pred, true, model.margin)
-            # the same without the calibration offset (the regression's own error)
-            raw = clearance_metrics(np.minimum(pred + model.offset, model.cap), true, model.margin)
+            # the same without the calibration (the regression's own error)
+            raw_pred = model.clearance_batch(np.asarray(ds.q[:n], dtype=float), calibrated=False)
+            raw = clearance_metrics(raw_pred, true, model.margin)
             for key in ("near_clearance_mae_mm", "near_clearance_p99_mm", "missed_at_margin"):
                 m[f"uncalibrated_{key}"] = raw[key]
             m["offset_mm"] = 1e3 * model.offset

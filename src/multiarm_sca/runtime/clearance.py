@@ -18,6 +18,16 @@ minimum and its capsules' closest points are unique)::
 
 with J_b(p) = J_v − [p]× J_ω of Pinocchio's world joint Jacobians, restricted to the joints
 that move body b. Above the cap (no pair near) the gradient is zero.
+
+Support geometry (files with hull points, see :mod:`multiarm_sca.runtime.clearance_file`):
+the geometric term of a pair is the support gap g_k of the two bodies' hulls, searched from
+the capsules' witness direction (:mod:`multiarm_sca.runtime.support_gap`), the residual
+input's last entry is g_k, and ∂g_k/∂q = uᵀ (J_j(b*) − J_i(a*)) (the envelope gradient at the
+chosen direction u, support vertices a*, b*). The pruning adds one step: capsule distances
+of the pairs that can be the minimum by their spheres, support gaps of those that still can
+by their capsules (``c_k + (g − c)_lo,k``), residuals of those that still can by their gaps.
+The calibration is a monotone piecewise-linear map of the minimum (its slope multiplies the
+gradient).
 """
 
 from __future__ import annotations
@@ -30,6 +40,7 @@ import pinocchio as pin
 from multiarm_sca.runtime.clearance_file import N_INPUTS, ClearanceModelFile, to_arrays
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.file_checks import check_scene_identity
+from multiarm_sca.runtime.support_gap import support_gap
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.bodies import joint_placements
 
@@ -124,6 +135,42 @@ class ClearanceModel:
             G[c, a, b], G[c, b, a] = 1.0, -1.0
         self._G = G.reshape(3, 9)
         self._check_q = scene.limits.check
+        P = len(self._pi)
+        if mf.geometry == "support":
+            self._hull = np.asarray(mf.hull_points, dtype=float)
+            self._cones = np.asarray(mf.search_cones, dtype=float)
+            sb = np.asarray(mf.support_bounds, dtype=float)
+            self._slo, self._shi = sb[:, 0], sb[:, 1]
+            knots = np.asarray(mf.calibration_knots, dtype=float)
+        else:  # capsule geometry: a constant offset
+            self._hull = None
+            self._slo = self._shi = np.zeros(P)
+            knots = np.array([[0.0, -self.offset], [1.0, 1.0 - self.offset]])
+        self._kx, self._ky = knots[:, 0].copy(), knots[:, 1].copy()
+        self._kslope = np.diff(self._ky) / np.diff(self._kx)
+        #: raw minimum at which the calibrated value reaches the cap
+        self._cap_raw = self._uncalibrate(self.cap)
+        self._lo_all = self._slo + self._lo
+        self._hi_all = self._shi + self._hi
+
+    # ------------------------------------------------------------------ calibration
+    def calibrate(self, raw: float) -> tuple[float, float]:
+        """The calibrated value of a raw minimum [m] and the map's slope there."""
+        kx, ky = self._kx, self._ky
+        if raw <= kx[0]:
+            return raw - kx[0] + ky[0], 1.0
+        if raw >= kx[-1]:
+            return raw - kx[-1] + ky[-1], 1.0
+        s = int(np.searchsorted(kx, raw, side="right")) - 1
+        return float(ky[s] + self._kslope[s] * (raw - kx[s])), float(self._kslope[s])
+
+    def _uncalibrate(self, value: float) -> float:
+        kx, ky = self._kx, self._ky
+        if value <= ky[0]:
+            return value - ky[0] + kx[0]
+        if value >= ky[-1]:
+            return value - ky[-1] + kx[-1]
+        return float(np.interp(value, ky, kx))
 
     @classmethod
     def from_model_file(cls, scene: Scene, model_file: ClearanceModelFile) -> ClearanceModel:
@@ -160,17 +207,20 @@ class ClearanceModel:
         gz *= inside[:, None]
         return np.minimum(np.maximum(raw, self._lo[k]), self._hi[k]), gz * self._inv_scale[k]
 
-    def _evaluate(self, q: np.ndarray, grad: bool) -> tuple[float, np.ndarray | None]:
+    def _evaluate(
+        self, q: np.ndarray, grad: bool, calibrated: bool = True
+    ) -> tuple[float, np.ndarray | None]:
         R, t = self._placements(q, grad)
         centre = np.einsum("bij,bj->bi", R, self._centre) + t
         pi, pj = self._pi, self._pj
         dc = centre[pi] - centre[pj]
         dist = np.sqrt(np.einsum("ni,ni->n", dc, dc))
+        cap_raw = self._cap_raw if calibrated else self.cap
         # lower bound of each pair's value (spheres), upper bound (capsule distance ≤ the
         # distance of the segment midpoints minus the radii): only pairs whose lower bound is
         # below every upper bound and the cap can be the minimum
-        lower = dist - self._reach + self._lo
-        best_upper = min(float(np.min(dist - self._rr + self._hi)), self.cap + self.offset)
+        lower = dist - self._reach + self._lo_all
+        best_upper = min(float(np.min(dist - self._rr + self._hi_all)), cap_raw)
         cand = np.flatnonzero(lower <= best_upper)
         if cand.size == 0:
             return self.cap, (np.zeros(self.scene.n_active) if grad else None)
@@ -184,24 +234,60 @@ class ClearanceModel:
         dw = wj - wi
         gap = np.sqrt(np.einsum("ni,ni->n", dw, dw))
         cap_d = gap - self._rr[cand]
-        upper = float(np.min(cap_d + self._hi[cand]))
-        live = np.flatnonzero(cap_d + self._lo[cand] <= upper)
-        k = cand[live]
+        if self._hull is None:
+            geo, k_of = cap_d, cand
+        else:
+            upper = min(float(np.min(cap_d + self._hi_all[cand])), cap_raw)
+            keep = np.flatnonzero(cap_d + self._lo_all[cand] <= upper)
+            k_of = cand[keep]
+            if k_of.size == 0:
+                return self.cap, (np.zeros(self.scene.n_active) if grad else None)
+            bi, bj = pi[k_of], pj[k_of]
+            u0 = dw[keep] / np.maximum(gap[keep], _EPS)[:, None]
+            flat = gap[keep] <= _EPS  # crossing segments: the centres' direction
+            if flat.any():
+                u0[flat] = -dc[k_of[flat]] / np.maximum(dist[k_of[flat]], _EPS)[:, None]
+            A = np.einsum("nij,nkj->nki", R[bi], self._hull[bi]) + t[bi][:, None]
+            B = np.einsum("nij,nkj->nki", R[bj], self._hull[bj]) + t[bj][:, None]
+            if len(k_of) > 1:
+                # the gap along the start direction is a lower bound of the searched one,
+                # and the distance of its two support points an upper bound of the hulls'
+                rows = np.arange(len(k_of))
+                pa = np.einsum("nvd,nd->nv", A, u0)
+                pb = np.einsum("nvd,nd->nv", B, u0)
+                ia0, ib0 = np.argmax(pa, axis=1), np.argmin(pb, axis=1)
+                g0 = pb[rows, ib0] - pa[rows, ia0]
+                sp = B[rows, ib0] - A[rows, ia0]
+                top = np.sqrt(np.einsum("ni,ni->n", sp, sp)) + self._hi[k_of]
+                sel = np.flatnonzero(g0 + self._lo[k_of] <= min(float(np.min(top)), cap_raw))
+                if sel.size == 0:
+                    return self.cap, (np.zeros(self.scene.n_active) if grad else None)
+                k_of, A, B, u0 = k_of[sel], A[sel], B[sel], u0[sel]
+            geo, u, ia, ib = support_gap(A, B, u0, self._cones)
+        upper = float(np.min(geo + self._hi[k_of]))
+        live = np.flatnonzero(geo + self._lo[k_of] <= upper)
+        k = k_of[live]
         bi, bj = pi[k], pj[k]
         Pj = np.einsum("nij,nkj->nki", R[bj], self._pts[bj]) + t[bj][:, None]  # (n, 4, 3)
         xloc = np.einsum("nki,nij->nkj", Pj - t[bi][:, None], R[bi])  # R_iᵀ(P − t_i)
-        x = np.concatenate([xloc.reshape(len(k), 12), cap_d[live, None]], axis=1)
+        x = np.concatenate([xloc.reshape(len(k), 12), geo[live, None]], axis=1)
         r, gx = self._residual(k, x)
-        d = cap_d[live] + r
+        d = geo[live] + r
         m = int(np.argmin(d))
-        value = float(d[m]) - self.offset
+        raw = float(d[m])
+        value, slope = self.calibrate(raw) if calibrated else (raw, 1.0)
         if value >= self.cap:
             return self.cap, (np.zeros(self.scene.n_active) if grad else None)
         if not grad:
             return value, None
-        return value, self._gradient(
-            int(bi[m]), int(bj[m]), wi[live[m]], wj[live[m]], gap[live[m]], Pj[m], R[bi[m]], gx[m]
-        )
+        if self._hull is None:
+            c = live[m]
+            wa, wb, n = wi[c], wj[c], dw[c] / max(gap[c], _EPS)
+        else:
+            c = live[m]
+            wa, wb, n = A[c, ia[c]], B[c, ib[c]], u[c]
+        g = self._gradient(int(bi[m]), int(bj[m]), wa, wb, n, Pj[m], R[bi[m]], gx[m])
+        return value, (g * slope if slope != 1.0 else g)
 
     def _point_jacobians(self, P: np.ndarray, body: int) -> np.ndarray:
         """(n, 3, nv) Jacobians of world points P (n, 3) moving with ``body``."""
@@ -219,12 +305,13 @@ class ClearanceModel:
         bj: int,
         wi: np.ndarray,
         wj: np.ndarray,
-        gap: float,
+        n: np.ndarray,
         Pj: np.ndarray,
         Ri: np.ndarray,
         gx: np.ndarray,
     ) -> np.ndarray:
-        n = (wj - wi) / max(gap, _EPS)
+        """∇ of ``geo + r`` of pair (bi, bj): the geometric term's gradient ``nᵀ(J_j(wj) −
+        J_i(wi))`` (witness or support points wi, wj, direction n) and the residual's."""
         gc = 1.0 + gx[12]  # ∂d/∂c (c is also an input of the residual)
         pts = np.vstack([wi[None], wj[None], Pj])  # witness points, then key points of j
         Ji = self._point_jacobians(pts[[0, 2, 3, 4, 5]], bi)
@@ -248,15 +335,17 @@ class ClearanceModel:
         assert g is not None
         return value, g
 
-    def clearance_batch(self, Q: np.ndarray) -> np.ndarray:
-        """d̂ of a batch (N, n_active) -> (N,) [m] (checked)."""
+    def clearance_batch(self, Q: np.ndarray, calibrated: bool = True) -> np.ndarray:
+        """d̂ of a batch (N, n_active) -> (N,) [m] (checked); ``calibrated=False``: the raw
+        minimum over the pairs, clipped at the cap (before the calibration)."""
         Q = self.scene.check_batch(Q)
-        return np.array([self._evaluate(q, grad=False)[0] for q in Q])
+        return np.array([self._evaluate(q, grad=False, calibrated=calibrated)[0] for q in Q])
 
     def __repr__(self) -> str:
         return (
             f"ClearanceModel(arms={self.arms}, n_pairs={self.n_pairs}, n_basis={self.n_basis}, "
-            f"cap={self.cap}, offset={self.offset:.4g}, scene={self.scene.name!r})"
+            f"cap={self.cap}, offset={self.offset:.4g}, geometry={self.model_file.geometry!r}, "
+            f"scene={self.scene.name!r})"
         )
 
 
@@ -269,6 +358,8 @@ def _check_scene(scene: Scene, mf: ClearanceModelFile, path: Path | None) -> Non
         fail(f"'body_joint' names joints beyond the {scene.model.njoints} of scene '{scene.name}'")
     if np.shape(mf.centres)[2] != N_INPUTS:
         fail(f"'centres' must have {N_INPUTS} inputs")
+    if mf.hull_points is not None and np.shape(mf.hull_points)[0] != np.shape(mf.body_joint)[0]:
+        fail("'hull_points' must have one vertex set per body")
 
 
 def load_clearance_model(path: str | Path, scene: Scene) -> ClearanceModel:

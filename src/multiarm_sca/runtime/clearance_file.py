@@ -22,6 +22,24 @@ Keys: ``format`` (``"multiarm-sca-gamma"``), ``format_version`` (3), ``kind``
 ``cap``, ``offset``, ``margin`` float64 scalars, ``arms`` str (2,), ``scene_fingerprint``
 str, ``metadata`` str (JSON object) and ``checksum`` (as for Γ models:
 :func:`~multiarm_sca.runtime.model_file.model_checksum`).
+
+Support geometry (files with the key ``geometry`` = ``"support"``; files without it are the
+capsule geometry above and load as before). The geometric term of a pair is the support gap
+g_k of the bodies' convex hulls (:mod:`multiarm_sca.runtime.support_gap`, searched from the
+capsules' witness direction), a lower bound of their distance, and the residual is learned on
+top of it; the calibration is a monotone piecewise-linear map of the minimum::
+
+    hull_points[b] (V, 3)      hull vertices of body b in its joint frame (padded by repeats)
+    search_cones (S, U, 3)     the direction search stages
+    support_bounds[k] (2,)     range of g_k − c_k seen in training (pruning)
+    x_k = [R_iᵀ (P_j − t_i) (12,) ; g_k],   d_k = g_k + r_k
+    d̂(q) = min(calibrate(min_k d_k), cap),  calibrate: through calibration_knots (K, 2)
+           (raw, calibrated) [m], slope 1 outside them
+
+Extra keys: ``geometry`` str, ``hull_points`` float64 (B, V, 3), ``search_cones`` float64
+(S, U, 3), ``support_bounds`` float64 (P, 2), ``calibration_knots`` float64 (K ≥ 2, 2), both
+columns strictly increasing. ``offset`` then holds the raw level minus the margin at the
+margin's knot (informational).
 """
 
 from __future__ import annotations
@@ -64,6 +82,16 @@ SCHEMA: dict[str, tuple[str, int]] = {
     "metadata": ("U", 0),
 }
 
+#: the keys of the support geometry (all present or none)
+SUPPORT_SCHEMA: dict[str, tuple[str, int]] = {
+    "geometry": ("U", 0),
+    "hull_points": ("f", 3),
+    "search_cones": ("f", 3),
+    "support_bounds": ("f", 2),
+    "calibration_knots": ("f", 2),
+}
+GEOMETRIES = ("support",)
+
 
 @dataclass
 class ClearanceModelFile:
@@ -87,6 +115,15 @@ class ClearanceModelFile:
     scene_fingerprint: str
     metadata: dict[str, Any] = field(default_factory=dict)
     format_version: int = 3
+    hull_points: np.ndarray | None = None
+    search_cones: np.ndarray | None = None
+    support_bounds: np.ndarray | None = None
+    calibration_knots: np.ndarray | None = None
+
+    @property
+    def geometry(self) -> str:
+        """``"support"`` (hull support gaps) or ``"capsule"`` (files without hull points)."""
+        return "capsule" if self.hull_points is None else "support"
 
     @property
     def n_pairs(self) -> int:
@@ -140,6 +177,16 @@ def to_arrays(model: ClearanceModelFile, path: str | Path | None = None) -> dict
             "scene_fingerprint": np.array(str(model.scene_fingerprint)),
             "metadata": np.array(metadata),
         }
+        if model.geometry == "support":
+            arrays.update(
+                {
+                    "geometry": np.array("support"),
+                    "hull_points": np.asarray(model.hull_points, dtype=f64),
+                    "search_cones": np.asarray(model.search_cones, dtype=f64),
+                    "support_bounds": np.asarray(model.support_bounds, dtype=f64),
+                    "calibration_knots": np.asarray(model.calibration_knots, dtype=f64),
+                }
+            )
     except (TypeError, ValueError) as exc:
         raise ModelFormatError(path, f"cannot convert a field to its array type: {exc}") from None
     validate_arrays(arrays, path)
@@ -158,8 +205,10 @@ def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = 
 
     from multiarm_sca.runtime.file_checks import check_fields, check_keys
 
-    check_keys(arrays, SCHEMA, fail)
-    check_fields(arrays, SCHEMA, fail)
+    support = any(k in arrays for k in SUPPORT_SCHEMA)
+    schema = {**SCHEMA, **SUPPORT_SCHEMA} if support else SCHEMA
+    check_keys(arrays, schema, fail)
+    check_fields(arrays, schema, fail)
     if str(arrays["format"]) != FORMAT:
         fail(f"format is '{arrays['format']}', expected '{FORMAT}'")
     if int(arrays["format_version"]) < 3:
@@ -222,6 +271,30 @@ def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = 
         fail(f"'metadata' is not valid JSON: {exc}")
     if not isinstance(meta, dict):
         fail("'metadata' must be a JSON object")
+    if support:
+        _validate_support(arrays, n_b, n_p, fail)
+
+
+def _validate_support(arrays: Mapping[str, np.ndarray], n_b: int, n_p: int, fail) -> None:
+    if str(arrays["geometry"]) not in GEOMETRIES:
+        fail(f"unknown geometry '{arrays['geometry']}' (geometries: {', '.join(GEOMETRIES)})")
+    hp = arrays["hull_points"]
+    if hp.shape[0] != n_b or hp.shape[1] < 1 or hp.shape[2] != 3:
+        fail(f"'hull_points' has shape {hp.shape}, expected ({n_b}, V ≥ 1, 3)")
+    sc = arrays["search_cones"]
+    if sc.shape[0] < 1 or sc.shape[1] < 1 or sc.shape[2] != 3:
+        fail(f"'search_cones' has shape {sc.shape}, expected (S ≥ 1, U ≥ 1, 3)")
+    if np.any(np.abs(np.linalg.norm(sc, axis=2) - 1.0) > 1e-9):
+        fail("'search_cones' must hold unit vectors")
+    if arrays["support_bounds"].shape != (n_p, 2):
+        fail(f"'support_bounds' has shape {arrays['support_bounds'].shape}, expected ({n_p}, 2)")
+    if np.any(arrays["support_bounds"][:, 0] > arrays["support_bounds"][:, 1]):
+        fail("'support_bounds' must have lower ≤ upper")
+    kn = arrays["calibration_knots"]
+    if kn.shape[0] < 2 or kn.shape[1] != 2:
+        fail(f"'calibration_knots' has shape {kn.shape}, expected (K ≥ 2, 2)")
+    if np.any(np.diff(kn[:, 0]) <= 0) or np.any(np.diff(kn[:, 1]) <= 0):
+        fail("'calibration_knots' must be strictly increasing in both columns")
 
 
 def from_arrays(
@@ -252,4 +325,14 @@ def from_arrays(
         scene_fingerprint=str(arrays["scene_fingerprint"]),
         metadata=json.loads(str(arrays["metadata"])),
         format_version=int(arrays["format_version"]),
+        **(
+            {
+                "hull_points": np.array(arrays["hull_points"]),
+                "search_cones": np.array(arrays["search_cones"]),
+                "support_bounds": np.array(arrays["support_bounds"]),
+                "calibration_knots": np.array(arrays["calibration_knots"]),
+            }
+            if "geometry" in arrays
+            else {}
+        ),
     )
