@@ -99,7 +99,7 @@ def support_inputs(
     scene: Scene, Q: np.ndarray, bodies, pairs: np.ndarray, hull: np.ndarray, cones, rows
 ) -> np.ndarray:
     """Support gaps (N, P) [m] of the body pairs for Q where ``rows`` (N, P) is set (NaN
-    elsewhere), searched from the capsules' witness directions as the runtime does."""
+    elsewhere), searched from the bodies' centre directions as the runtime does."""
     model, data = scene.model, scene.model.createData()
     Qp = scene.to_pinocchio(np.asarray(Q, dtype=float))
     N, P = rows.shape
@@ -119,20 +119,10 @@ def support_inputs(
         if len(rr) == 0:
             continue
         i, j = pairs[kk, 0], pairs[kk, 1]
-        seg_i = np.einsum("nij,nkj->nki", R[rr, i], bodies.segments[i]) + t[rr, i][:, None]
-        seg_j = np.einsum("nij,nkj->nki", R[rr, j], bodies.segments[j]) + t[rr, j][:, None]
-        s, tt = segment_closest(seg_i[:, 0], seg_i[:, 1], seg_j[:, 0], seg_j[:, 1])
-        wi = seg_i[:, 0] + s[:, None] * (seg_i[:, 1] - seg_i[:, 0])
-        wj = seg_j[:, 0] + tt[:, None] * (seg_j[:, 1] - seg_j[:, 0])
-        dw = wj - wi
-        gap = np.linalg.norm(dw, axis=1)
         ci = np.einsum("nij,nj->ni", R[rr, i], bodies.segments[i].mean(1)) + t[rr, i]
         cj = np.einsum("nij,nj->ni", R[rr, j], bodies.segments[j].mean(1)) + t[rr, j]
-        u0 = dw / np.maximum(gap, 1e-12)[:, None]
-        flat = gap <= 1e-12
-        if flat.any():
-            dcj = cj[flat] - ci[flat]
-            u0[flat] = dcj / np.maximum(np.linalg.norm(dcj, axis=1), 1e-12)[:, None]
+        u0 = cj - ci  # the centres' direction, as the runtime
+        u0 /= np.maximum(np.linalg.norm(u0, axis=1), 1e-12)[:, None]
         g = np.empty(len(rr))
         for k in np.unique(kk).tolist():  # one pair at a time: its hulls are fixed
             a, b = int(pairs[k, 0]), int(pairs[k, 1])

@@ -21,9 +21,10 @@ that move body b. Above the cap (no pair near) the gradient is zero.
 
 Support geometry (files with hull points, see :mod:`multiarm_sca.runtime.clearance_file`):
 the geometric term of a pair is the support gap g_k of the two bodies' hulls, searched from
-the capsules' witness direction (:mod:`multiarm_sca.runtime.support_gap`), the residual
-input's last entry is g_k, and ∂g_k/∂q = uᵀ (J_j(b*) − J_i(a*)) (the envelope gradient at the
-chosen direction u, support vertices a*, b*). The pruning adds one step: capsule distances
+the direction of the two bodies' centres (:mod:`multiarm_sca.runtime.support_gap`), the residual
+input's last entry is g_k, and ∂g_k/∂q is the exact gradient of the search's result given in
+:mod:`~multiarm_sca.runtime.support_gap` (support vertices a*, b*, and the dependence of the
+chosen direction on the centres' direction). The pruning adds one step: capsule distances
 of the pairs that can be the minimum by their spheres, support gaps of those that still can
 by their capsules (``c_k + (g − c)_lo,k``), residuals of those that still can by their gaps.
 The calibration is a monotone piecewise-linear map of the minimum (its slope multiplies the
@@ -40,7 +41,7 @@ import pinocchio as pin
 from multiarm_sca.runtime.clearance_file import N_INPUTS, ClearanceModelFile, to_arrays
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.file_checks import check_scene_identity
-from multiarm_sca.runtime.support_gap import support_gap
+from multiarm_sca.runtime.support_gap import direction_jacobian, support_gap
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.bodies import joint_placements
 
@@ -243,10 +244,7 @@ class ClearanceModel:
             if k_of.size == 0:
                 return self.cap, (np.zeros(self.scene.n_active) if grad else None)
             bi, bj = pi[k_of], pj[k_of]
-            u0 = dw[keep] / np.maximum(gap[keep], _EPS)[:, None]
-            flat = gap[keep] <= _EPS  # crossing segments: the centres' direction
-            if flat.any():
-                u0[flat] = -dc[k_of[flat]] / np.maximum(dist[k_of[flat]], _EPS)[:, None]
+            u0 = -dc[k_of] / np.maximum(dist[k_of], _EPS)[:, None]  # centre of i to centre of j
             A = np.einsum("nij,nkj->nki", R[bi], self._hull[bi]) + t[bi][:, None]
             B = np.einsum("nij,nkj->nki", R[bj], self._hull[bj]) + t[bj][:, None]
             if len(k_of) > 1:
@@ -263,7 +261,7 @@ class ClearanceModel:
                 if sel.size == 0:
                     return self.cap, (np.zeros(self.scene.n_active) if grad else None)
                 k_of, A, B, u0 = k_of[sel], A[sel], B[sel], u0[sel]
-            geo, u, ia, ib = support_gap(A, B, u0, self._cones)
+            geo, u, ia, ib, chosen = support_gap(A, B, u0, self._cones)
         upper = float(np.min(geo + self._hi[k_of]))
         live = np.flatnonzero(geo + self._lo[k_of] <= upper)
         k = k_of[live]
@@ -280,13 +278,17 @@ class ClearanceModel:
             return self.cap, (np.zeros(self.scene.n_active) if grad else None)
         if not grad:
             return value, None
+        c = live[m]
+        b_i, b_j = int(bi[m]), int(bj[m])
         if self._hull is None:
-            c = live[m]
             wa, wb, n = wi[c], wj[c], dw[c] / max(gap[c], _EPS)
+            extra = None
         else:
-            c = live[m]
             wa, wb, n = A[c, ia[c]], B[c, ib[c]], u[c]
-        g = self._gradient(int(bi[m]), int(bj[m]), wa, wb, n, Pj[m], R[bi[m]], gx[m])
+            # the search direction's dependence on the centres' direction p = c_j − c_i
+            _, Jdir = direction_jacobian(centre[b_j] - centre[b_i], self._cones, chosen[:, c])
+            extra = (centre[b_i], centre[b_j], Jdir.T @ (wb - wa))
+        g = self._gradient(b_i, b_j, wa, wb, n, Pj[m], R[b_i], gx[m], extra)
         return value, (g * slope if slope != 1.0 else g)
 
     def _point_jacobians(self, P: np.ndarray, body: int) -> np.ndarray:
@@ -309,16 +311,26 @@ class ClearanceModel:
         Pj: np.ndarray,
         Ri: np.ndarray,
         gx: np.ndarray,
+        extra: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray:
         """∇ of ``geo + r`` of pair (bi, bj): the geometric term's gradient ``nᵀ(J_j(wj) −
-        J_i(wi))`` (witness or support points wi, wj, direction n) and the residual's."""
+        J_i(wi))`` (witness or support points wi, wj, direction n), plus ``vᵀ(J_j(c_j) −
+        J_i(c_i))`` for ``extra = (c_i, c_j, v)`` (the support search's direction), and the
+        residual's."""
         gc = 1.0 + gx[12]  # ∂d/∂c (c is also an input of the residual)
-        pts = np.vstack([wi[None], wj[None], Pj])  # witness points, then key points of j
-        Ji = self._point_jacobians(pts[[0, 2, 3, 4, 5]], bi)
-        Jj = self._point_jacobians(pts[1:], bj)
+        if extra is None:
+            pts_i = np.vstack([wi[None], Pj])
+            pts_j = np.vstack([wj[None], Pj])
+        else:
+            pts_i = np.vstack([wi[None], Pj, extra[0][None]])
+            pts_j = np.vstack([wj[None], Pj, extra[1][None]])
+        Ji = self._point_jacobians(pts_i, bi)
+        Jj = self._point_jacobians(pts_j, bj)
         g = gc * (n @ (Jj[0] - Ji[0]))
+        if extra is not None:
+            g += gc * (extra[2] @ (Jj[5] - Ji[5]))
         gxi = gx[:12].reshape(4, 3) @ Ri.T  # (R_i ∂r/∂x_l) per key point, world axes
-        g += np.einsum("ki,kiv->v", gxi, Jj[1:] - Ji[1:])
+        g += np.einsum("ki,kiv->v", gxi, Jj[1:5] - Ji[1:5])
         if self._perm is not None:
             g = g[self._perm]
         return g

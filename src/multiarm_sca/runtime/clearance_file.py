@@ -26,7 +26,7 @@ str, ``metadata`` str (JSON object) and ``checksum`` (as for Γ models:
 Support geometry (files with the key ``geometry`` = ``"support"``; files without it are the
 capsule geometry above and load as before). The geometric term of a pair is the support gap
 g_k of the bodies' convex hulls (:mod:`multiarm_sca.runtime.support_gap`, searched from the
-capsules' witness direction), a lower bound of their distance, and the residual is learned on
+bodies' centre direction), a lower bound of their distance, and the residual is learned on
 top of it; the calibration is a monotone piecewise-linear map of the minimum::
 
     hull_points[b] (V, 3)      hull vertices of body b in its joint frame (padded by repeats)

@@ -6,15 +6,21 @@ For convex sets A and B and any unit direction u, the separating-axis gap
 
 is at most their signed distance (the distance when apart, minus the penetration depth when
 they overlap), with equality at the best direction. With A and B given by their hull
-vertices, f(u) needs two matrix products. The search starts from a direction (the capsules'
-witness direction) and, stage by stage, tries a cone of directions around the best one so far
+vertices, f(u) needs two matrix products. The search starts from a direction (that of the
+two bodies' centres) and, stage by stage, tries a cone of directions around the best one so far
 (``cones[s]``: unit vectors in a frame whose z axis is the current direction) and keeps the
 best. Every tried value is a lower bound, so the result is one, and the stages of finer cones
 bring it close to the hull distance.
 
-The gradient used for it is the envelope gradient at the chosen direction,
-``∂f/∂q = uᵀ (J_B(b*) − J_A(a*))`` with the support points a*, b* (Danskin's theorem: the
-gradient of the hull distance where the direction is optimal).
+The start direction is that of the two bodies' centres, p = c_B − c_A, and every stage is a
+smooth map of the previous direction (for fixed choices of the frame axis and of the best
+cone direction), so the gap is a smooth function of the placements wherever those choices
+and the support vertices a*, b* do not change, with the exact gradient
+
+    ∂f/∂q = uᵀ (J_B(b*) − J_A(a*)) + (b* − a*)ᵀ (∂u/∂p) (J_B(c_B) − J_A(c_A))
+
+(:func:`direction_jacobian` gives ∂u/∂p). Where a choice switches, f jumps by at most the
+search's shortfall from the hull distance.
 """
 
 from __future__ import annotations
@@ -71,9 +77,44 @@ def orthonormal_frame(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return e1, e2
 
 
+def _axis(u: np.ndarray) -> int:
+    """The frame axis :func:`orthonormal_frame` uses for one direction u (3,)."""
+    a = np.abs(u)
+    if a[0] <= a[1] and a[0] <= a[2]:
+        return 0
+    return 1 if a[1] <= a[2] else 2
+
+
+def _cross_matrix(v: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def direction_jacobian(
+    p: np.ndarray, cones: np.ndarray, chosen: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The final direction u (3,) of one search started from ``p / ‖p‖`` with the cone
+    directions ``chosen`` (S,) at each stage, and its Jacobian ∂u/∂p (3, 3)."""
+    norm = float(np.linalg.norm(p))
+    u = p / norm
+    J = (np.eye(3) - np.outer(u, u)) / norm
+    for stage, k in zip(cones, chosen.tolist(), strict=True):
+        c = stage[k]
+        a = np.zeros(3)
+        a[_axis(u)] = 1.0
+        v = np.cross(u, a)
+        nv = float(np.linalg.norm(v))
+        e1 = v / nv
+        e2 = np.cross(u, e1)
+        de1 = (np.eye(3) - np.outer(e1, e1)) / nv @ -_cross_matrix(a)
+        de2 = -_cross_matrix(e1) + _cross_matrix(u) @ de1
+        J = (c[0] * de1 + c[1] * de2 + c[2] * np.eye(3)) @ J
+        u = c[0] * e1 + c[1] * e2 + c[2] * u
+    return u, J
+
+
 def support_gap(
     A: np.ndarray, B: np.ndarray, u: np.ndarray, cones: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Best separating-axis gaps of n pairs of vertex sets.
 
     Args:
@@ -83,16 +124,17 @@ def support_gap(
         cones: (S, U, 3) the search stages (see the module docstring).
 
     Returns:
-        ``(gap (n,) [m], u (n, 3), ia (n,), ib (n,))``: the best gap found (a lower bound of
-        the signed hull distance), its direction and the indices of the support vertices
-        of A and B.
+        ``(gap (n,) [m], u (n, 3), ia (n,), ib (n,), chosen (S, n))``: the best gap found (a
+        lower bound of the signed hull distance), its direction, the indices of the support
+        vertices of A and B, and the cone direction chosen at each stage.
     """
     n = len(u)
     rows = np.arange(n)
     At = A.transpose(0, 2, 1)
     Bt = B.transpose(0, 2, 1)
     best = None
-    for stage in cones:
+    chosen = np.empty((len(cones), n), dtype=np.intp)
+    for s_, stage in enumerate(cones):
         e1, e2 = orthonormal_frame(u)
         D = (
             stage[None, :, 0, None] * e1[:, None]
@@ -103,11 +145,12 @@ def support_gap(
         pb = np.matmul(D, Bt)
         f = pb.min(axis=2) - pa.max(axis=2)
         k = np.argmax(f, axis=1)
+        chosen[s_] = k
         u = D[rows, k]
         best = (f[rows, k], pa[rows, k], pb[rows, k])
     assert best is not None
     gap, pa_k, pb_k = best
-    return gap, u, np.argmax(pa_k, axis=1), np.argmin(pb_k, axis=1)
+    return gap, u, np.argmax(pa_k, axis=1), np.argmin(pb_k, axis=1), chosen
 
 
 def support_gap_local(
