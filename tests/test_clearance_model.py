@@ -91,6 +91,10 @@ def test_fitted_model_is_better_than_its_capsules(model, fitted, data, panda_pai
             **mf.__dict__,
             "weights": np.zeros_like(capsule_only),
             "residual_bounds": np.zeros_like(mf.residual_bounds),
+            "hull_points": None,
+            "search_cones": None,
+            "support_bounds": None,
+            "calibration_knots": None,
         }
     )
     m0 = clearance_metrics(

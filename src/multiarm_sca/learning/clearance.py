@@ -396,34 +396,41 @@ def calibration_knots(
     true: np.ndarray,
     margin: float,
     target: float = 0.001,
-    widths: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0),
+    widths: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0, float("inf")),
 ) -> tuple[np.ndarray, float, float]:
     """The calibration map of raw minima: knots (K, 2) [m], the offset δ at the margin and
-    the blend width w [m].
+    the blend width w [m] (inf: none).
 
     δ = :func:`calibration_offset` of the raw values (on held-out configurations, at most
-    ``target`` of those with a raw value ≥ τ = margin + δ are in contact). The map sends τ to
-    the margin, so that exactly the configurations with raw value ≥ τ are kept at the margin
-    (the calibration rule holds as for a constant offset), [0, τ] linearly onto [0, margin],
-    and blends back to the identity between τ and τ + w (w = δ·widths[i], the one with the
-    smallest mean absolute error on the held-out near-surface rows; slope ≤ 1 + 1/widths[0]);
-    values below 0 and above τ + w are unchanged. δ = 0 gives the identity."""
+    ``target`` of those with a raw value ≥ τ = margin + δ are in contact). Every candidate map
+    sends τ to the margin and is strictly increasing, so exactly the configurations with raw
+    value ≥ τ are kept at the margin: the calibration rule holds as for a constant offset.
+    Below τ the map either shifts by −δ or sends [0, τ] linearly onto [0, margin] (values
+    below 0 unchanged); above τ it blends back to the identity over w = δ·widths[i] (slope
+    1 + 1/widths[i]) or, for an infinite width, keeps the shift (the constant offset is the
+    candidate "shift, inf"). The candidate with the smallest mean absolute error on the
+    held-out near-surface rows (true clearance 0–50 mm) is returned. δ = 0 gives the
+    identity."""
     raw, true = np.asarray(raw, dtype=float), np.asarray(true, dtype=float)
-    cap = float(max(raw.max(initial=0.0), true.max(initial=0.0), margin)) + 1.0
     delta = calibration_offset(raw, true, margin, target)
+    cap = float(max(raw.max(initial=0.0), true.max(initial=0.0), margin)) + 1.0
     if delta <= 0.0:
         return identity_knots(cap), 0.0, 0.0
     tau = margin + delta
     near = (true >= NEAR_BAND[0]) & (true <= NEAR_BAND[1])
+    heads = [[[tau - 1.0, margin - 1.0]]]  # shift by −δ
+    if margin > 0:
+        heads.append([[0.0, 0.0]])  # [0, τ] onto [0, margin]
     best: tuple[float, np.ndarray, float] | None = None
-    for f in widths:
-        w = delta * f
-        head = [[0.0, 0.0]] if margin > 0 else [[tau - 1.0, margin - 1.0]]
-        knots = np.array([*head, [tau, margin], [tau + w, tau + w], [cap + tau + w, cap + tau + w]])
-        mapped = apply_knots(knots, raw)
-        err = float(np.abs(mapped - true)[near].mean()) if near.any() else 0.0
-        if best is None or err < best[0]:
-            best = (err, knots, w)
+    for head in heads:
+        for f in widths:
+            w = delta * f
+            tail = [[tau + 1.0, margin + 1.0]] if not np.isfinite(w) else [[tau + w, tau + w]]
+            knots = np.array([*head, [tau, margin], *tail])
+            mapped = apply_knots(knots, raw)
+            err = float(np.abs(mapped - true)[near].mean()) if near.any() else 0.0
+            if best is None or err < best[0]:
+                best = (err, knots, w)
     assert best is not None
     return best[1], float(delta), float(best[2])
 
