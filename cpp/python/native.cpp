@@ -7,6 +7,7 @@
 #include "multiarm_sca/gamma.hpp"
 
 namespace nb = nanobind;
+void register_clearance(nb::module_& mod);  // clearance_bindings.cpp
 using multiarm_sca::GammaEvaluator;
 using multiarm_sca::ModelFile;
 using multiarm_sca::Precision;
@@ -56,6 +57,7 @@ nb::dict model_dict(const ModelFile& m) {
 NB_MODULE(multiarm_sca_native, mod) {
   mod.doc() = "Compiled Γ evaluator of multiarm-sca (see multiarm_sca.runtime.native)";
   nb::exception<multiarm_sca::ModelFormatError>(mod, "ModelFormatError", PyExc_ValueError);
+  register_clearance(mod);
 
   mod.def(
       "read_model_file",

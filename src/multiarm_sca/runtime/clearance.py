@@ -34,6 +34,7 @@ gradient).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -88,7 +89,11 @@ class ClearanceModel:
     kind = "clearance"
 
     def __init__(
-        self, scene: Scene, model_file: ClearanceModelFile, path: str | Path | None = None
+        self,
+        scene: Scene,
+        model_file: ClearanceModelFile,
+        path: str | Path | None = None,
+        native: bool | None = None,
     ):
         mf = model_file
         self.scene = scene
@@ -153,6 +158,50 @@ class ClearanceModel:
         self._cap_raw = self._uncalibrate(self.cap)
         self._lo_all = self._slo + self._lo
         self._hi_all = self._shi + self._hi
+        self._native = self._native_evaluator(native)
+
+    def _native_evaluator(self, native: bool | None) -> Any:
+        """The compiled evaluator of this model (support geometry), or None: the numpy path.
+        ``native`` as for Γ models (:func:`multiarm_sca.runtime.native.wanted`)."""
+        from multiarm_sca.runtime import native as nat
+
+        if not nat.wanted(native):
+            return None
+        mod = nat.module() if native else (nat.module() if nat.available() else None)
+        if mod is None or not hasattr(mod, "ClearanceEvaluator"):
+            if native:
+                raise ImportError("the compiled evaluator has no clearance evaluator: rebuild cpp/")
+            return None
+        if self._hull is None:
+            if native:
+                raise ValueError("the compiled clearance evaluator needs the support geometry")
+            return None
+        mf = self.model_file
+        c = np.ascontiguousarray
+        return mod.ClearanceEvaluator(
+            c(self._seg),
+            c(self._rad),
+            c(self._pts),
+            c(self._hull),
+            c(self._mask),
+            c(np.asarray(mf.pairs, dtype=np.int64)),
+            c(self._centres),
+            c(self._W),
+            c(self._mean),
+            c(np.asarray(mf.input_scale, dtype=float)),
+            c(np.asarray(mf.residual_bounds, dtype=float)),
+            c(np.asarray(mf.support_bounds, dtype=float)),
+            c(self._cones),
+            c(np.stack([self._kx, self._ky], axis=1)),
+            self._gamma,
+            self.cap,
+            self._cap_raw,
+        )
+
+    @property
+    def native(self) -> bool:
+        """Whether single configurations are evaluated by the compiled evaluator."""
+        return self._native is not None
 
     # ------------------------------------------------------------------ calibration
     def calibrate(self, raw: float) -> tuple[float, float]:
@@ -212,6 +261,18 @@ class ClearanceModel:
         self, q: np.ndarray, grad: bool, calibrated: bool = True
     ) -> tuple[float, np.ndarray | None]:
         R, t = self._placements(q, grad)
+        if self._native is not None:
+            R, t = np.ascontiguousarray(R), np.ascontiguousarray(t)
+            if not grad:
+                return float(self._native.clearance(R, t, calibrated)), None
+            out = np.empty(self._model.nv)
+            value = float(self._native.clearance_and_grad(R, t, self._data.J, out))
+            return value, (out if self._perm is None else out[self._perm])
+        return self._evaluate_numpy(R, t, grad, calibrated)
+
+    def _evaluate_numpy(
+        self, R: np.ndarray, t: np.ndarray, grad: bool, calibrated: bool
+    ) -> tuple[float, np.ndarray | None]:
         centre = np.einsum("bij,bj->bi", R, self._centre) + t
         pi, pj = self._pi, self._pj
         dc = centre[pi] - centre[pj]
