@@ -71,6 +71,21 @@ class ClearanceEvaluator {
     wc_.resize(3 * B);
     dist_.resize(P);
     cand_.reserve(P);
+    // hulls as x, y, z columns per body, without the padding (repeats of the first vertex
+    // at the end; the first index of a maximum is never a repeat, as in numpy's argmax)
+    const std::size_t V = d_.n_hull;
+    hoff_.resize(B + 1, 0);
+    for (std::size_t b = 0; b < B; ++b) {
+      const double* h = &d_.hull[3 * V * b];
+      std::size_t n = V;
+      while (n > 1 && h[3 * (n - 1)] == h[0] && h[3 * (n - 1) + 1] == h[1] && h[3 * (n - 1) + 2] == h[2]) --n;
+      hoff_[b + 1] = hoff_[b] + n;
+      for (std::size_t v = 0; v < n; ++v) {
+        hx_.push_back(h[3 * v]);
+        hy_.push_back(h[3 * v + 1]);
+        hz_.push_back(h[3 * v + 2]);
+      }
+    }
   }
 
   std::size_t n_pairs() const { return d_.n_pairs; }
@@ -111,59 +126,63 @@ class ClearanceEvaluator {
     for (std::size_t n = 0; n < cand_.size(); ++n)
       if (capd_[n] + lo_all(cand_[n]) <= upper) keep_.push_back(cand_[n]);
     if (keep_.empty()) return d_.cap;
-    // hulls in the world, start directions, the one-direction gate
-    const std::size_t V = d_.n_hull;
-    place_hulls(R, t);
-    if (keep_.size() > 1) {
+    // start directions (the centres'), the one-direction gate
+    const std::size_t n_keep = keep_.size();
+    u0_.resize(3 * n_keep);
+    sa_.resize(n_keep);
+    sb_.resize(n_keep);
+    g0_.resize(n_keep);
+    for (std::size_t a = 0; a < n_keep; ++a) {
+      const auto i = pi(keep_[a]), j = pj(keep_[a]);
+      const double dist = std::max(dist_[keep_[a]], 1e-12);
+      for (int c = 0; c < 3; ++c) u0_[3 * a + c] = (wc_[3 * j + c] - wc_[3 * i + c]) / dist;
+      g0_[a] = gap_along(R, t, i, j, &u0_[3 * a], sa_[a], sb_[a]);
+    }
+    if (n_keep > 1) {
       double top = cap_raw;
-      g0_.resize(keep_.size());
-      for (std::size_t n = 0; n < keep_.size(); ++n) {
-        const double* u = &u0_[3 * n];
-        const double* A = &A_[3 * V * n];
-        const double* Bw = &B_[3 * V * n];
-        std::size_t ia = 0, ib = 0;
-        double pa = -std::numeric_limits<double>::infinity();
-        double pb = std::numeric_limits<double>::infinity();
-        for (std::size_t v = 0; v < V; ++v) {
-          const double x = dot3(&A[3 * v], u), y = dot3(&Bw[3 * v], u);
-          if (x > pa) pa = x, ia = v;
-          if (y < pb) pb = y, ib = v;
-        }
-        g0_[n] = pb - pa;
-        top = std::min(top, norm3(&A[3 * ia], &Bw[3 * ib]) + hi(keep_[n]));
+      for (std::size_t a = 0; a < n_keep; ++a) {
+        double pa[3], pb[3];
+        vertex(R, t, pi(keep_[a]), sa_[a], pa);
+        vertex(R, t, pj(keep_[a]), sb_[a], pb);
+        top = std::min(top, norm3(pa, pb) + hi(keep_[a]));
       }
       std::size_t w = 0;
-      for (std::size_t n = 0; n < keep_.size(); ++n) {
-        if (g0_[n] + lo(keep_[n]) <= top) {
-          if (w != n) {
-            keep_[w] = keep_[n];
-            std::copy_n(&u0_[3 * n], 3, &u0_[3 * w]);
-            std::copy_n(&A_[3 * V * n], 3 * V, &A_[3 * V * w]);
-            std::copy_n(&B_[3 * V * n], 3 * V, &B_[3 * V * w]);
-          }
+      for (std::size_t a = 0; a < n_keep; ++a)
+        if (g0_[a] + lo(keep_[a]) <= top) {
+          keep_[w] = keep_[a], g0_[w] = g0_[a];
+          std::copy_n(&u0_[3 * a], 3, &u0_[3 * w]);
           ++w;
         }
-      }
       keep_.resize(w);
       if (keep_.empty()) return d_.cap;
     }
-    // the support-gap search
+    // the support-gap search, in increasing order of the gate's lower bound, until no pair
+    // left can be the minimum (the others would not be among the live pairs below)
     const std::size_t S = d_.n_stages;
-    geo_.resize(keep_.size());
-    dir_.resize(3 * keep_.size());
-    sa_.resize(keep_.size());
-    sb_.resize(keep_.size());
-    chosen_.resize(S * keep_.size());
-    for (std::size_t n = 0; n < keep_.size(); ++n) search(n);
+    const std::size_t nk = keep_.size();
+    geo_.assign(nk, std::numeric_limits<double>::infinity());
+    dir_.resize(3 * nk);
+    chosen_.resize(S * nk);
+    searched_.assign(nk, 0);
+    order_.resize(nk);
+    for (std::size_t a = 0; a < nk; ++a) order_[a] = a;
+    std::sort(order_.begin(), order_.end(), [&](std::size_t x, std::size_t y) {
+      return g0_[x] + lo(keep_[x]) < g0_[y] + lo(keep_[y]);
+    });
     double up = std::numeric_limits<double>::infinity();
-    for (std::size_t n = 0; n < keep_.size(); ++n) up = std::min(up, geo_[n] + hi(keep_[n]));
+    for (const auto n : order_) {
+      if (g0_[n] + lo(keep_[n]) > up) break;
+      search(R, t, n);
+      searched_[n] = 1;
+      up = std::min(up, geo_[n] + hi(keep_[n]));
+    }
     // residuals of the pairs that can still be the minimum
     double best = std::numeric_limits<double>::infinity();
     std::size_t m = 0;
     std::array<double, kInputs> x{}, gx{}, gbest{};
     for (std::size_t n = 0; n < keep_.size(); ++n) {
       const auto k = keep_[n];
-      if (geo_[n] + lo(k) > up) continue;
+      if (!searched_[n] || geo_[n] + lo(k) > up) continue;
       inputs(R, t, k, geo_[n], x.data());
       const double r = residual(k, x.data(), gx.data());
       const double dk = geo_[n] + r;
@@ -181,8 +200,74 @@ class ClearanceEvaluator {
 
  private:
   ClearanceData d_;
-  std::vector<double> centre_, sphere_, kslope_, wc_, dist_, capd_, g0_, geo_, dir_, u0_, A_, B_;
-  std::vector<std::size_t> cand_, keep_, sa_, sb_, chosen_;
+  std::vector<double> centre_, sphere_, kslope_, wc_, dist_, capd_, g0_, geo_, dir_, u0_;
+  std::vector<std::size_t> cand_, keep_, sa_, sb_, chosen_, order_, hoff_;
+  std::vector<char> searched_;
+  std::vector<double> hx_, hy_, hz_;
+
+  // world position of hull vertex v of body b
+  void vertex(const double* R, const double* t, std::size_t b, std::size_t v, double* out) const {
+    const double h[3] = {hx_[hoff_[b] + v], hy_[hoff_[b] + v], hz_[hoff_[b] + v]};
+    mat_vec_add(&R[9 * b], h, &t[3 * b], out);
+  }
+
+  // max (sign = +1) or −min (sign = −1) over the hull of body b of D·x, and its vertex:
+  // D·(R h + t) = (Rᵀ D)·h + D·t
+  double support(const double* R, const double* t, std::size_t b, const double* D, double sign,
+                 std::size_t& arg) const {
+    const double* Rb = &R[9 * b];
+    const double l0 = sign * (Rb[0] * D[0] + Rb[3] * D[1] + Rb[6] * D[2]);
+    const double l1 = sign * (Rb[1] * D[0] + Rb[4] * D[1] + Rb[7] * D[2]);
+    const double l2 = sign * (Rb[2] * D[0] + Rb[5] * D[1] + Rb[8] * D[2]);
+    const std::size_t o = hoff_[b], n = hoff_[b + 1] - o;
+    const double *x = &hx_[o], *y = &hy_[o], *z = &hz_[o];
+    double best = -std::numeric_limits<double>::infinity();
+    std::size_t k = 0;
+    for (std::size_t v = 0; v < n; ++v) {
+      const double p = l0 * x[v] + l1 * y[v] + l2 * z[v];
+      if (p > best) best = p, k = v;
+    }
+    arg = k;
+    return best + sign * dot3(D, &t[3 * b]);
+  }
+
+  // support() without the vertex: four independent maxima (the maximum is exact, whatever the
+  // order)
+  double support_value(const double* R, const double* t, std::size_t b, const double* D,
+                       double sign) const {
+    const double* Rb = &R[9 * b];
+    const double l0 = sign * (Rb[0] * D[0] + Rb[3] * D[1] + Rb[6] * D[2]);
+    const double l1 = sign * (Rb[1] * D[0] + Rb[4] * D[1] + Rb[7] * D[2]);
+    const double l2 = sign * (Rb[2] * D[0] + Rb[5] * D[1] + Rb[8] * D[2]);
+    const std::size_t o = hoff_[b], n = hoff_[b + 1] - o;
+    const double *x = &hx_[o], *y = &hy_[o], *z = &hz_[o];
+    constexpr double inf = std::numeric_limits<double>::infinity();
+    double m0 = -inf, m1 = -inf, m2 = -inf, m3 = -inf;
+    std::size_t v = 0;
+    for (; v + 4 <= n; v += 4) {
+      const double p0 = l0 * x[v] + l1 * y[v] + l2 * z[v];
+      const double p1 = l0 * x[v + 1] + l1 * y[v + 1] + l2 * z[v + 1];
+      const double p2 = l0 * x[v + 2] + l1 * y[v + 2] + l2 * z[v + 2];
+      const double p3 = l0 * x[v + 3] + l1 * y[v + 3] + l2 * z[v + 3];
+      m0 = p0 > m0 ? p0 : m0;
+      m1 = p1 > m1 ? p1 : m1;
+      m2 = p2 > m2 ? p2 : m2;
+      m3 = p3 > m3 ? p3 : m3;
+    }
+    for (; v < n; ++v) {
+      const double p = l0 * x[v] + l1 * y[v] + l2 * z[v];
+      m0 = p > m0 ? p : m0;
+    }
+    return std::max(std::max(m0, m1), std::max(m2, m3)) + sign * dot3(D, &t[3 * b]);
+  }
+
+  // the gap along D of pair (i, j) and its support vertices
+  double gap_along(const double* R, const double* t, std::size_t i, std::size_t j, const double* D,
+                   std::size_t& ia, std::size_t& ib) const {
+    const double pa = support(R, t, i, D, 1.0, ia);
+    const double mb = support(R, t, j, D, -1.0, ib);
+    return -mb - pa;
+  }
 
   std::size_t pi(std::size_t k) const { return std::size_t(d_.pairs[2 * k]); }
   std::size_t pj(std::size_t k) const { return std::size_t(d_.pairs[2 * k + 1]); }
@@ -225,22 +310,6 @@ class ClearanceEvaluator {
     return std::sqrt(dot3(w, w)) - d_.radius[i] - d_.radius[j];
   }
 
-  void place_hulls(const double* R, const double* t) {
-    const std::size_t V = d_.n_hull, n = keep_.size();
-    A_.resize(3 * V * n);
-    B_.resize(3 * V * n);
-    u0_.resize(3 * n);
-    for (std::size_t a = 0; a < n; ++a) {
-      const auto i = pi(keep_[a]), j = pj(keep_[a]);
-      for (std::size_t v = 0; v < V; ++v) {
-        mat_vec_add(&R[9 * i], &d_.hull[3 * (V * i + v)], &t[3 * i], &A_[3 * (V * a + v)]);
-        mat_vec_add(&R[9 * j], &d_.hull[3 * (V * j + v)], &t[3 * j], &B_[3 * (V * a + v)]);
-      }
-      const double dist = std::max(dist_[keep_[a]], 1e-12);
-      for (int c = 0; c < 3; ++c) u0_[3 * a + c] = (wc_[3 * j + c] - wc_[3 * i + c]) / dist;
-    }
-  }
-
   static int axis_of(const double* u) {
     const double x = std::abs(u[0]), y = std::abs(u[1]), z = std::abs(u[2]);
     if (x <= y && x <= z) return 0;
@@ -258,10 +327,9 @@ class ClearanceEvaluator {
     cross(u, e1, e2);
   }
 
-  void search(std::size_t n) {
-    const std::size_t V = d_.n_hull, U = d_.n_cone, S = d_.n_stages;
-    const double* A = &A_[3 * V * n];
-    const double* Bw = &B_[3 * V * n];
+  void search(const double* R, const double* t, std::size_t n) {
+    const std::size_t U = d_.n_cone, S = d_.n_stages;
+    const auto i = pi(keep_[n]), j = pj(keep_[n]);
     double u[3] = {u0_[3 * n], u0_[3 * n + 1], u0_[3 * n + 2]};
     double best_f = 0.0;
     std::size_t best_a = 0, best_b = 0;
@@ -269,29 +337,22 @@ class ClearanceEvaluator {
       double e1[3], e2[3];
       frame(u, e1, e2);
       double fbest = -std::numeric_limits<double>::infinity(), ubest[3] = {0, 0, 0};
-      std::size_t kbest = 0, abest = 0, bbest = 0;
+      std::size_t kbest = 0;
       for (std::size_t k = 0; k < U; ++k) {
         const double* c = &d_.cones[3 * (U * s + k)];
         double D[3];
         for (int q = 0; q < 3; ++q) D[q] = c[0] * e1[q] + c[1] * e2[q] + c[2] * u[q];
-        double pa = -std::numeric_limits<double>::infinity();
-        double pb = std::numeric_limits<double>::infinity();
-        std::size_t ia = 0, ib = 0;
-        for (std::size_t v = 0; v < V; ++v) {
-          const double x = dot3(&A[3 * v], D), y = dot3(&Bw[3 * v], D);
-          if (x > pa) pa = x, ia = v;
-          if (y < pb) pb = y, ib = v;
-        }
-        const double f = pb - pa;
+        const double f = -support_value(R, t, j, D, -1.0) - support_value(R, t, i, D, 1.0);
         if (f > fbest) {
-          fbest = f, kbest = k, abest = ia, bbest = ib;
+          fbest = f, kbest = k;
           std::copy_n(D, 3, ubest);
         }
       }
       chosen_[S * n + s] = kbest;
       std::copy_n(ubest, 3, u);
-      best_f = fbest, best_a = abest, best_b = bbest;
+      best_f = fbest;
     }
+    gap_along(R, t, i, j, u, best_a, best_b);  // the support vertices of the final direction
     geo_[n] = best_f;
     std::copy_n(u, 3, &dir_[3 * n]);
     sa_[n] = best_a;
@@ -420,12 +481,12 @@ class ClearanceEvaluator {
 
   void gradient(const double* R, const double* t, const double* J, std::ptrdiff_t s0,
                 std::ptrdiff_t s1, std::size_t n, const double* gx, double slope, double* grad) const {
-    const std::size_t V = d_.n_hull;
     const auto k = keep_[n];
     const auto i = pi(k), j = pj(k);
     const double gc = (1.0 + gx[12]) * slope;
-    const double* wa = &A_[3 * (V * n + sa_[n])];
-    const double* wb = &B_[3 * (V * n + sb_[n])];
+    double wa[3], wb[3];
+    vertex(R, t, i, sa_[n], wa);
+    vertex(R, t, j, sb_[n], wb);
     const double* u = &dir_[3 * n];
     double w[3];
     for (int c = 0; c < 3; ++c) w[c] = gc * u[c];
