@@ -92,7 +92,9 @@ def test_support_gap_follows_the_chosen_directions():
     A = rng.normal(size=(6, 30, 3)) * 0.05
     B = A + rng.normal(size=(6, 1, 3)) * 0.3
     u0 = B.mean(1) - A.mean(1)
-    gap, u, ia, ib, chosen = support_gap(A, B, u0 / np.linalg.norm(u0, axis=1)[:, None], default_cones())
+    gap, u, ia, ib, chosen = support_gap(
+        A, B, u0 / np.linalg.norm(u0, axis=1)[:, None], default_cones()
+    )
     for n in range(6):
         un, _ = direction_jacobian(u0[n], default_cones(), chosen[:, n])
         np.testing.assert_allclose(un, u[n], atol=1e-12)
@@ -252,3 +254,56 @@ def test_malformed_support_files_are_refused(tmp_path, panda_pair, fitted, edit,
     with pytest.raises(ModelFormatError, match=message):
         load_model(bad, panda_pair)
     assert zipfile.is_zipfile(bad)
+
+
+def _compiled_available() -> bool:
+    from multiarm_sca.runtime import native as nat
+
+    return nat.available() and hasattr(nat.module(), "ClearanceEvaluator")
+
+
+@pytest.mark.skipif(not _compiled_available(), reason="the compiled evaluator is not built")
+def test_compiled_evaluator_equals_the_numpy_path(panda_pair, fitted, data):
+    Q, clr = data
+    mf = fitted.model_file
+    calibrated = type(mf)(**mf.__dict__)  # a non-identity map: its slope scales ∇d̂
+    calibrated.weights = mf.weights.copy()
+    calibrated.weights[:, -1] += 0.015
+    calibrated.residual_bounds = mf.residual_bounds + 0.015
+    calibrated.calibration_knots = calibration_knots(
+        ClearanceModel(panda_pair, calibrated, native=False).clearance_batch(
+            Q[200:], calibrated=False
+        ),
+        clr[200:],
+        0.01,
+    )[0]
+    for model_file in (mf, calibrated):
+        py = ClearanceModel(panda_pair, model_file, native=False)
+        cc = ClearanceModel(panda_pair, model_file, native=True)
+        assert cc.native and not py.native
+        for q in Q[:120]:
+            v0, g0 = py.clearance_and_grad(q)
+            v1, g1 = cc.clearance_and_grad(q)
+            assert v1 == pytest.approx(v0, abs=1e-12)
+            np.testing.assert_allclose(g1, g0, atol=1e-10)
+        np.testing.assert_allclose(
+            cc.clearance_batch(Q[:60], calibrated=False),
+            py.clearance_batch(Q[:60], calibrated=False),
+            atol=1e-12,
+        )
+
+
+def test_numpy_path_when_the_compiled_one_is_off_or_cannot_serve(
+    monkeypatch, panda_pair, fitted, data
+):
+    Q, _ = data
+    monkeypatch.setenv("MULTIARM_SCA_NATIVE", "0")
+    assert not ClearanceModel(panda_pair, fitted.model_file).native
+    capsule = fit_clearance(
+        panda_pair, Q[:100], ("left", "right"), cap=0.2, n_basis=2, geometry="capsule"
+    )
+    monkeypatch.delenv("MULTIARM_SCA_NATIVE")
+    assert not ClearanceModel(panda_pair, capsule.model_file).native  # numpy serves capsules
+    if _compiled_available():
+        with pytest.raises(ValueError, match="needs the support geometry"):
+            ClearanceModel(panda_pair, capsule.model_file, native=True)

@@ -130,8 +130,14 @@ def support_inputs(
             for c0 in range(0, len(of_k), 256):  # blocks that stay in the cache
                 c = of_k[c0 : c0 + 256]
                 g[c] = support_gap_local(
-                    hull[a], hull[b], R[rr[c], a], t[rr[c], a], R[rr[c], b], t[rr[c], b],
-                    u0[c], cones,
+                    hull[a],
+                    hull[b],
+                    R[rr[c], a],
+                    t[rr[c], a],
+                    R[rr[c], b],
+                    t[rr[c], b],
+                    u0[c],
+                    cones,
                 )
         out[sl][rr, kk] = g
     return out
@@ -559,6 +565,7 @@ def train_clearance_model(
         else:
             offset = 0.0
         mf.offset = offset
+        assert mf.calibration_knots is not None
         calibrated = np.minimum(apply_knots(mf.calibration_knots, pred), cap)
     else:
         offset = (

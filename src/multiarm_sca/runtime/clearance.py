@@ -142,6 +142,7 @@ class ClearanceModel:
         self._G = G.reshape(3, 9)
         self._check_q = scene.limits.check
         P = len(self._pi)
+        self._hull: np.ndarray | None = None
         if mf.geometry == "support":
             self._hull = np.asarray(mf.hull_points, dtype=float)
             self._cones = np.asarray(mf.search_cones, dtype=float)
@@ -149,7 +150,6 @@ class ClearanceModel:
             self._slo, self._shi = sb[:, 0], sb[:, 1]
             knots = np.asarray(mf.calibration_knots, dtype=float)
         else:  # capsule geometry: a constant offset
-            self._hull = None
             self._slo = self._shi = np.zeros(P)
             knots = np.array([[0.0, -self.offset], [1.0, 1.0 - self.offset]])
         self._kx, self._ky = knots[:, 0].copy(), knots[:, 1].copy()
