@@ -31,12 +31,14 @@ Splits: --calibration-fraction and --test-fraction of the rows are held out; the
 
 --kind clearance trains the learned clearance d̂(q) [m] instead (a dataset made with
 `dataset generate --clearance`, best with --sampler near-surface): per pair of bodies of the
-two arms, a capsule distance plus a ridge-regressed RBF residual in the pose of one body in
-the frame of the other; d̂ is their minimum. --budget is then the total number of basis
+two arms, the support gap of their convex hulls (a lower bound of their distance, searched
+over cones of directions) plus a ridge-regressed RBF residual in the pose of one body in the
+frame of the other; d̂ is their minimum. --budget is then the total number of basis
 functions, split over the body pairs by how often each is near contact (--preset
 quick|paper|smoke takes the budget of that pipeline preset: 1000, 3000, 100). The
-calibration offset makes at most --calibrate-target of the held-out calibration
-configurations predicted at or above --margin [m] be in contact.
+calibration map sends the raw level at which at most --calibrate-target of the held-out
+calibration configurations are in contact to --margin [m], and moves the values near it
+only.
 """
 
 
