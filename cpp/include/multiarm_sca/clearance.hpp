@@ -333,13 +333,20 @@ class ClearanceEvaluator {
     double u[3] = {u0_[3 * n], u0_[3 * n + 1], u0_[3 * n + 2]};
     double best_f = 0.0;
     std::size_t best_a = 0, best_b = 0;
+    // each stage's first direction is the current one, whose gap is known (the gate's, then
+    // the previous stage's best); repeats of it (the padding of a stage) never win
+    double fbest_prev = g0_[n];
     for (std::size_t s = 0; s < S; ++s) {
       double e1[3], e2[3];
       frame(u, e1, e2);
+      const double* c0 = &d_.cones[3 * (U * s)];
+      const bool centre_first = c0[0] == 0.0 && c0[1] == 0.0 && c0[2] == 1.0;
       double fbest = -std::numeric_limits<double>::infinity(), ubest[3] = {0, 0, 0};
       std::size_t kbest = 0;
-      for (std::size_t k = 0; k < U; ++k) {
+      if (centre_first) fbest = fbest_prev, std::copy_n(u, 3, ubest);
+      for (std::size_t k = centre_first ? 1 : 0; k < U; ++k) {
         const double* c = &d_.cones[3 * (U * s + k)];
+        if (centre_first && c[0] == 0.0 && c[1] == 0.0 && c[2] == 1.0) continue;
         double D[3];
         for (int q = 0; q < 3; ++q) D[q] = c[0] * e1[q] + c[1] * e2[q] + c[2] * u[q];
         const double f = -support_value(R, t, j, D, -1.0) - support_value(R, t, i, D, 1.0);
@@ -350,7 +357,7 @@ class ClearanceEvaluator {
       }
       chosen_[S * n + s] = kbest;
       std::copy_n(ubest, 3, u);
-      best_f = fbest;
+      best_f = fbest_prev = fbest;
     }
     gap_along(R, t, i, j, u, best_a, best_b);  // the support vertices of the final direction
     geo_[n] = best_f;
