@@ -307,3 +307,9 @@ def test_numpy_path_when_the_compiled_one_is_off_or_cannot_serve(
     if _compiled_available():
         with pytest.raises(ValueError, match="needs the support geometry"):
             ClearanceModel(panda_pair, capsule.model_file, native=True)
+
+
+def test_coincident_centres_start_from_a_fixed_direction():
+    u, J = direction_jacobian(np.zeros(3), default_cones(), np.zeros(3, dtype=int))
+    np.testing.assert_array_equal(u, [0.0, 0.0, 1.0])
+    np.testing.assert_array_equal(J, 0.0)

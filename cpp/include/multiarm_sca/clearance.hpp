@@ -136,6 +136,7 @@ class ClearanceEvaluator {
       const auto i = pi(keep_[a]), j = pj(keep_[a]);
       const double dist = std::max(dist_[keep_[a]], 1e-12);
       for (int c = 0; c < 3; ++c) u0_[3 * a + c] = (wc_[3 * j + c] - wc_[3 * i + c]) / dist;
+      if (dist_[keep_[a]] <= 1e-12) u0_[3 * a] = u0_[3 * a + 1] = 0.0, u0_[3 * a + 2] = 1.0;
       g0_[a] = gap_along(R, t, i, j, &u0_[3 * a], sa_[a], sb_[a]);
     }
     if (n_keep > 1) {
@@ -420,10 +421,13 @@ class ClearanceEvaluator {
   void direction_jacobian(const double* p, std::size_t n, double* Jout) const {
     const std::size_t S = d_.n_stages, U = d_.n_cone;
     const double norm = std::sqrt(dot3(p, p));
-    double u[3] = {p[0] / norm, p[1] / norm, p[2] / norm};
-    double J[9];
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) J[3 * r + c] = ((r == c ? 1.0 : 0.0) - u[r] * u[c]) / norm;
+    double u[3] = {0.0, 0.0, 1.0};
+    double J[9] = {0, 0, 0, 0, 0, 0, 0, 0, 0};
+    if (norm > 1e-12) {  // else coincident centres: a fixed start, no dependence
+      for (int c = 0; c < 3; ++c) u[c] = p[c] / norm;
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) J[3 * r + c] = ((r == c ? 1.0 : 0.0) - u[r] * u[c]) / norm;
+    }
     for (std::size_t s = 0; s < S; ++s) {
       const double* cv = &d_.cones[3 * (U * s + chosen_[S * n + s])];
       const int ax = axis_of(u);

@@ -122,7 +122,9 @@ def support_inputs(
         ci = np.einsum("nij,nj->ni", R[rr, i], bodies.segments[i].mean(1)) + t[rr, i]
         cj = np.einsum("nij,nj->ni", R[rr, j], bodies.segments[j].mean(1)) + t[rr, j]
         u0 = cj - ci  # the centres' direction, as the runtime
-        u0 /= np.maximum(np.linalg.norm(u0, axis=1), 1e-12)[:, None]
+        norm = np.linalg.norm(u0, axis=1)
+        u0 /= np.maximum(norm, 1e-12)[:, None]
+        u0[norm <= 1e-12] = (0.0, 0.0, 1.0)
         g = np.empty(len(rr))
         for k in np.unique(kk).tolist():  # one pair at a time: its hulls are fixed
             a, b = int(pairs[k, 0]), int(pairs[k, 1])

@@ -306,6 +306,7 @@ class ClearanceModel:
                 return self.cap, (np.zeros(self.scene.n_active) if grad else None)
             bi, bj = pi[k_of], pj[k_of]
             u0 = -dc[k_of] / np.maximum(dist[k_of], _EPS)[:, None]  # centre of i to centre of j
+            u0[dist[k_of] <= _EPS] = (0.0, 0.0, 1.0)  # coincident centres: a fixed start
             A = np.einsum("nij,nkj->nki", R[bi], self._hull[bi]) + t[bi][:, None]
             B = np.einsum("nij,nkj->nki", R[bj], self._hull[bj]) + t[bj][:, None]
             if len(k_of) > 1:

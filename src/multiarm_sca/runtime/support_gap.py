@@ -93,10 +93,14 @@ def direction_jacobian(
     p: np.ndarray, cones: np.ndarray, chosen: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """The final direction u (3,) of one search started from ``p / ‖p‖`` with the cone
-    directions ``chosen`` (S,) at each stage, and its Jacobian ∂u/∂p (3, 3)."""
+    directions ``chosen`` (S,) at each stage, and its Jacobian ∂u/∂p (3, 3). For
+    ``‖p‖ ≤ 1e-12`` (coincident centres) the start is the z axis and the Jacobian zero."""
     norm = float(np.linalg.norm(p))
-    u = p / norm
-    J = (np.eye(3) - np.outer(u, u)) / norm
+    if norm <= 1e-12:
+        u, J = np.array([0.0, 0.0, 1.0]), np.zeros((3, 3))
+    else:
+        u = p / norm
+        J = (np.eye(3) - np.outer(u, u)) / norm
     for stage, k in zip(cones, chosen.tolist(), strict=True):
         c = stage[k]
         a = np.zeros(3)
