@@ -313,3 +313,53 @@ def test_coincident_centres_start_from_a_fixed_direction():
     u, J = direction_jacobian(np.zeros(3), default_cones(), np.zeros(3, dtype=int))
     np.testing.assert_array_equal(u, [0.0, 0.0, 1.0])
     np.testing.assert_array_equal(J, 0.0)
+
+
+def test_pair_rows_and_near_pair_sources(panda_pair, fitted, data):
+    from multiarm_sca.runtime.clearance_rows import NearPairs
+
+    Q, _ = data
+    model = ClearanceModel(panda_pair, fitted.model_file, native=False)
+    seen_two = 0
+    for q in Q[200:260]:
+        rows = model.pair_clearances(q, 0.02)
+        v, g = model.clearance_and_grad(q)
+        if v >= model.cap:
+            assert rows == []
+            continue
+        assert rows[0][0] == pytest.approx(v, abs=1e-12)
+        np.testing.assert_allclose(rows[0][1], g, atol=1e-12)
+        vals = [r[0] for r in rows]
+        assert vals == sorted(vals) and vals[-1] <= vals[0] + 0.02 + 1e-12
+        seen_two += len(rows) > 1
+        sources = NearPairs(model, n=3, window=0.02).sources()
+        for k, src in enumerate(sources):
+            d, gk = src.clearance_and_grad(q)
+            if k < len(rows):
+                assert d == rows[k][0]
+                np.testing.assert_array_equal(gk, rows[k][1])
+            else:
+                assert d == model.cap and not gk.any()
+    assert seen_two > 0
+    with pytest.raises(ValueError, match="window"):
+        model.pair_clearances(Q[0], -1.0)
+    with pytest.raises(ValueError, match="positive integer"):
+        NearPairs(model, n=0)
+
+
+def test_envelope_gradient_keeps_the_value_and_drops_the_direction_term(panda_pair, fitted, data):
+    Q, _ = data
+    exact = ClearanceModel(panda_pair, fitted.model_file, native=False)
+    env = ClearanceModel(panda_pair, fitted.model_file, envelope=True)
+    assert not env.native
+    differs = 0
+    for q in Q[200:240]:
+        v0, g0 = exact.clearance_and_grad(q)
+        v1, g1 = env.clearance_and_grad(q)
+        assert v1 == v0
+        if v0 < exact.cap:
+            differs += not np.allclose(g0, g1, atol=1e-9)
+    assert differs > 0
+    if _compiled_available():
+        with pytest.raises(ValueError, match="exact gradient only"):
+            ClearanceModel(panda_pair, fitted.model_file, native=True, envelope=True)

@@ -94,8 +94,13 @@ class ClearanceModel:
         model_file: ClearanceModelFile,
         path: str | Path | None = None,
         native: bool | None = None,
+        envelope: bool = False,
     ):
         mf = model_file
+        #: support geometry: ∇ of the support gap at the chosen direction only (Danskin's
+        #: envelope gradient, without the direction search's dependence on the centres'
+        #: direction; not the exact derivative of d̂, numpy path only)
+        self.envelope = bool(envelope)
         self.scene = scene
         self.model_file = mf
         self.path = None if path is None else Path(path)
@@ -165,7 +170,9 @@ class ClearanceModel:
         ``native`` as for Γ models (:func:`multiarm_sca.runtime.native.wanted`)."""
         from multiarm_sca.runtime import native as nat
 
-        if not nat.wanted(native):
+        if self.envelope and native:
+            raise ValueError("the compiled clearance evaluator gives the exact gradient only")
+        if not nat.wanted(native) or self.envelope:
             return None
         mod = nat.module() if native else (nat.module() if nat.available() else None)
         if mod is None or not hasattr(mod, "ClearanceEvaluator"):
@@ -271,8 +278,16 @@ class ClearanceModel:
         return self._evaluate_numpy(R, t, grad, calibrated)
 
     def _evaluate_numpy(
-        self, R: np.ndarray, t: np.ndarray, grad: bool, calibrated: bool
-    ) -> tuple[float, np.ndarray | None]:
+        self,
+        R: np.ndarray,
+        t: np.ndarray,
+        grad: bool,
+        calibrated: bool,
+        window: float | None = None,
+    ) -> Any:
+        """d̂ (and ∇d̂); with ``window`` [m]: the list of ``(d_k, ∇d_k)`` of every pair within
+        ``window`` of the minimum (calibrated each, below the cap), nearest first."""
+        W = 0.0 if window is None else float(window)
         centre = np.einsum("bij,bj->bi", R, self._centre) + t
         pi, pj = self._pi, self._pj
         dc = centre[pi] - centre[pj]
@@ -282,7 +297,7 @@ class ClearanceModel:
         # distance of the segment midpoints minus the radii): only pairs whose lower bound is
         # below every upper bound and the cap can be the minimum
         lower = dist - self._reach + self._lo_all
-        best_upper = min(float(np.min(dist - self._rr + self._hi_all)), cap_raw)
+        best_upper = min(float(np.min(dist - self._rr + self._hi_all)), cap_raw) + W
         cand = np.flatnonzero(lower <= best_upper)
         if cand.size == 0:
             return self.cap, (np.zeros(self.scene.n_active) if grad else None)
@@ -296,10 +311,11 @@ class ClearanceModel:
         dw = wj - wi
         gap = np.sqrt(np.einsum("ni,ni->n", dw, dw))
         cap_d = gap - self._rr[cand]
+        A = B = ia = ib = u = chosen = None  # support geometry only
         if self._hull is None:
             geo, k_of = cap_d, cand
         else:
-            upper = min(float(np.min(cap_d + self._hi_all[cand])), cap_raw)
+            upper = min(float(np.min(cap_d + self._hi_all[cand])), cap_raw) + W
             keep = np.flatnonzero(cap_d + self._lo_all[cand] <= upper)
             k_of = cand[keep]
             if k_of.size == 0:
@@ -319,12 +335,13 @@ class ClearanceModel:
                 g0 = pb[rows, ib0] - pa[rows, ia0]
                 sp = B[rows, ib0] - A[rows, ia0]
                 top = np.sqrt(np.einsum("ni,ni->n", sp, sp)) + self._hi[k_of]
-                sel = np.flatnonzero(g0 + self._lo[k_of] <= min(float(np.min(top)), cap_raw))
+                bound = min(float(np.min(top)), cap_raw) + W
+                sel = np.flatnonzero(g0 + self._lo[k_of] <= bound)
                 if sel.size == 0:
                     return self.cap, (np.zeros(self.scene.n_active) if grad else None)
                 k_of, A, B, u0 = k_of[sel], A[sel], B[sel], u0[sel]
             geo, u, ia, ib, chosen = support_gap(A, B, u0, self._cones)
-        upper = float(np.min(geo + self._hi[k_of]))
+        upper = float(np.min(geo + self._hi[k_of])) + W
         live = np.flatnonzero(geo + self._lo[k_of] <= upper)
         k = k_of[live]
         bi, bj = pi[k], pj[k]
@@ -333,6 +350,15 @@ class ClearanceModel:
         x = np.concatenate([xloc.reshape(len(k), 12), geo[live, None]], axis=1)
         r, gx = self._residual(k, x)
         d = geo[live] + r
+        parts = (live, bi, bj, wi, wj, dw, gap, A, B, ia, ib, u, chosen, centre, Pj, R, gx)
+        if window is not None:
+            pair_rows = []
+            for a in np.argsort(d, kind="stable").tolist():
+                v, sl = self.calibrate(float(d[a]))
+                if d[a] > float(d.min()) + W or v >= self.cap:
+                    break
+                pair_rows.append((v, sl * self._pair_gradient(a, *parts)))
+            return pair_rows
         m = int(np.argmin(d))
         raw = float(d[m])
         value, slope = self.calibrate(raw) if calibrated else (raw, 1.0)
@@ -340,6 +366,13 @@ class ClearanceModel:
             return self.cap, (np.zeros(self.scene.n_active) if grad else None)
         if not grad:
             return value, None
+        g = self._pair_gradient(m, *parts)
+        return value, (g * slope if slope != 1.0 else g)
+
+    def _pair_gradient(
+        self, m, live, bi, bj, wi, wj, dw, gap, A, B, ia, ib, u, chosen, centre, Pj, R, gx
+    ) -> np.ndarray:
+        """∇(g_k + r_k) of the live pair at position m (scene order)."""
         c = live[m]
         b_i, b_j = int(bi[m]), int(bj[m])
         if self._hull is None:
@@ -347,11 +380,12 @@ class ClearanceModel:
             extra = None
         else:
             wa, wb, n = A[c, ia[c]], B[c, ib[c]], u[c]
-            # the search direction's dependence on the centres' direction p = c_j − c_i
-            _, Jdir = direction_jacobian(centre[b_j] - centre[b_i], self._cones, chosen[:, c])
-            extra = (centre[b_i], centre[b_j], Jdir.T @ (wb - wa))
-        g = self._gradient(b_i, b_j, wa, wb, n, Pj[m], R[b_i], gx[m], extra)
-        return value, (g * slope if slope != 1.0 else g)
+            extra = None
+            if not self.envelope:
+                # the search direction's dependence on the centres' direction p = c_j − c_i
+                _, Jdir = direction_jacobian(centre[b_j] - centre[b_i], self._cones, chosen[:, c])
+                extra = (centre[b_i], centre[b_j], Jdir.T @ (wb - wa))
+        return self._gradient(b_i, b_j, wa, wb, n, Pj[m], R[b_i], gx[m], extra)
 
     def _point_jacobians(self, P: np.ndarray, body: int) -> np.ndarray:
         """(n, 3, nv) Jacobians of world points P (n, 3) moving with ``body``."""
@@ -408,6 +442,17 @@ class ClearanceModel:
         value, g = self._evaluate(self._check_q(q), grad=True)
         assert g is not None
         return value, g
+
+    def pair_clearances(self, q: np.ndarray, window: float) -> list[tuple[float, np.ndarray]]:
+        """``(d̂_k [m], ∇d̂_k (n_active,))`` of every body pair whose value is within
+        ``window`` [m] of the minimum and below the cap, nearest first (each calibrated like
+        d̂; the first is ``clearance_and_grad(q)``): rows for a controller that constrains
+        every near pair, as the near field does (numpy path)."""
+        if not (np.isfinite(window) and window >= 0.0):
+            raise ValueError(f"window must be a distance >= 0 [m], got {window}")
+        R, t = self._placements(self._check_q(q), True)
+        out = self._evaluate_numpy(R, t, True, True, window)
+        return [] if isinstance(out, tuple) else list(out)  # a tuple: no pair below the cap
 
     def clearance_batch(self, Q: np.ndarray, calibrated: bool = True) -> np.ndarray:
         """d̂ of a batch (N, n_active) -> (N,) [m] (checked); ``calibrated=False``: the raw
