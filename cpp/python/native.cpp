@@ -8,6 +8,10 @@
 
 namespace nb = nanobind;
 void register_clearance(nb::module_& mod);  // clearance_bindings.cpp
+
+#ifdef MULTIARM_SCA_WITH_STEP
+void register_step(nb::module_& mod);  // step_bindings.cpp: Kinematics, Step
+#endif
 using multiarm_sca::GammaEvaluator;
 using multiarm_sca::ModelFile;
 using multiarm_sca::Precision;
@@ -54,10 +58,16 @@ nb::dict model_dict(const ModelFile& m) {
 
 }  // namespace
 
+void register_nearfield(nb::module_& mod);  // nearfield_bindings.cpp
+
 NB_MODULE(multiarm_sca_native, mod) {
+  register_nearfield(mod);
   mod.doc() = "Compiled Γ evaluator of multiarm-sca (see multiarm_sca.runtime.native)";
   nb::exception<multiarm_sca::ModelFormatError>(mod, "ModelFormatError", PyExc_ValueError);
   register_clearance(mod);
+#ifdef MULTIARM_SCA_WITH_STEP
+  register_step(mod);
+#endif
 
   mod.def(
       "read_model_file",

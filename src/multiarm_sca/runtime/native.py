@@ -7,7 +7,9 @@ values (float64: to rounding; float32: within the bounds of the float32 path, se
 :mod:`multiarm_sca.runtime.gamma`). Switch: the environment variable ``MULTIARM_SCA_NATIVE``
 (``0`` turns the compiled path off) or the ``native`` argument of ``GammaModel`` (``True``
 requires it, ``False`` refuses it, ``None`` follows the variable). Build it with
-``pip install ./cpp`` (``make install`` does).
+``pip install ./cpp`` (``make install`` does). When coal's C++ library is found at build time
+the extension also holds the compiled near field (``NearFieldEvaluator``), which
+:class:`~multiarm_sca.runtime.nearfield.NearField` uses under the same switch.
 """
 
 from __future__ import annotations
@@ -74,6 +76,7 @@ class NativeGamma:
             np.ascontiguousarray(np.asarray(mf.distance_pairs).reshape(-1, 2), dtype=np.int64),
         )
         self.n_support = int(self._ev.n_support)
+        self._module = module()
 
     @property
     def last_used_float32(self) -> bool:
@@ -103,6 +106,18 @@ class NativeGamma:
             )
             out[...] = buf
             return float(value)
+
+    def gamma_q(self, kin: Any, q: np.ndarray, float32: bool) -> float:
+        """Γ(q): the compiled kinematics ``kin`` (``multiarm_sca_native.Kinematics``) and Γ
+        in one call; q (n_active,) scene order. ``ValueError`` for a q outside the limits
+        that ``kin`` was given, ``TypeError`` for q that is not a C-contiguous float64
+        vector (the caller checks such a q in Python)."""
+        return float(self._module.gamma_q(self._ev, kin, q, float32))
+
+    def gamma_and_grad_q(self, kin: Any, q: np.ndarray, out: np.ndarray, float32: bool) -> float:
+        """Γ(q), and ∇Γ(q) (n_active,) written into ``out`` (C-contiguous float64): the
+        compiled kinematics and Γ in one call (errors as :meth:`gamma_q`)."""
+        return float(self._module.gamma_and_grad_q(self._ev, kin, q, out, float32))
 
     def gamma_psi(self, psi: np.ndarray, float32: bool = False) -> tuple[float, np.ndarray]:
         """Γ and ∂Γ/∂ψ (n_feat,) at the model input ψ."""
