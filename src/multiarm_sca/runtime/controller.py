@@ -312,8 +312,10 @@ class SelfCollisionController:
             nf = self.near_field
             if nf is not None and not nf.step_ready:
                 raise Unsupported(
-                    "the near field runs in Python (NearField(native=False), or the extension "
-                    "was built without coal's C++ library)"
+                    "the extension was built without the control step"
+                    if nf.native
+                    else "the near field runs in Python (NearField(native=False), or the "
+                    "extension was built without coal's C++ library)"
                 )
             evaluators = []
             for i, m in enumerate(self.models):
