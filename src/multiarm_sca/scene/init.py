@@ -230,12 +230,16 @@ def init_scene(
 
 
 def _with_key_points(text: str) -> str:
-    """The scene text with each arm's automatic key-point frames written out (so that they
-    stay what the models are trained on if the defaults change)."""
+    """The scene text with each arm's key-point frames written out (so that they stay what the
+    models are trained on if the defaults change): the automatic joint origins, then the link
+    centres that cover far or unseen geometry (:func:`~multiarm_sca.scene.keycover.
+    covering_frames`)."""
+    from multiarm_sca.scene.keycover import covering_frames
     from multiarm_sca.scene.scene import Scene
     from multiarm_sca.scene.spec import spec_from_dict
 
     scene = Scene(spec_from_dict(tomllib.loads(text), None, "scene init"))
+    extra = [covering_frames(scene, a) for a in range(len(scene.arms))]
     out: list[str] = []
     arm = -1
     for line in text.splitlines():
@@ -243,6 +247,7 @@ def _with_key_points(text: str) -> str:
         if line == "[[arms]]":
             arm += 1
         elif line.startswith("task_frame = ") and arm >= 0:
-            frames = [f.split("/", 1)[1] for f in scene.arms[arm].feature_frames]
+            names = (*scene.arms[arm].feature_frames, *extra[arm])
+            frames = [f.split("/", 1)[1] for f in names]
             out.append(f"feature_frames = {_toml_list(frames)}   # key points of the model")
     return "\n".join(out) + "\n"
