@@ -58,6 +58,8 @@ START_CLEARANCE = 0.05
 GOAL_CLEARANCE = 0.05
 #: IK seeds tried for that configuration (q0, then perturbed ready postures)
 GOAL_SEEDS = 6
+#: the same when an arm has no ready posture (its seed is the middle of its joint ranges)
+GOAL_SEEDS_NO_READY = 30
 #: a Panda "ready" posture, used (perturbed) as the IK seed of 7-joint arms
 READY_7 = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
 #: default time limit of an episode [s]
@@ -250,10 +252,15 @@ class ScenarioBuilder:
 
     def _goal_free(self, q0: np.ndarray, targets: Sequence[TargetTrajectory]) -> bool:
         """True when one configuration reaches every final target at once and is free with
-        clearance ≥ GOAL_CLEARANCE (joint IK from q0), so that the task is feasible."""
+        clearance ≥ GOAL_CLEARANCE (joint IK from q0, then from perturbed ready postures), so
+        that the task is feasible. Arms other than 7-joint ones have no ready posture, only the
+        middle of their ranges: more perturbed seeds are tried (small arms such as the Z1 find
+        a free crossed goal from few of them)."""
         goal = np.stack([tr.position(self.duration) for tr in targets])
         rng = np.random.default_rng(0)
-        for seed in [q0] + [_ik_seed(self.scene, rng, spread=0.5) for _ in range(GOAL_SEEDS - 1)]:
+        ready = all(arm.index.stop - arm.index.start == len(READY_7) for arm in self.scene.arms)
+        n_seeds = GOAL_SEEDS if ready else GOAL_SEEDS_NO_READY
+        for seed in [q0] + [_ik_seed(self.scene, rng, spread=0.5) for _ in range(n_seeds - 1)]:
             res = solve_ik(self.scene, seed, goal)
             if res.converged and not self.gt.collided(res.q):
                 if self.gt.min_clearance(res.q) >= GOAL_CLEARANCE:
