@@ -207,7 +207,10 @@ def _active_joints(spec: SceneSpec, full: pin.Model) -> list[str]:
                 )
             active.append(pj)
     if len(set(active)) != len(active):
-        raise SceneError(f"scene '{spec.name}': a joint is listed in two arms")
+        twice = next(j for j in active if active.count(j) > 1)
+        raise SceneError(
+            f"scene '{spec.name}': joint '{twice}' is listed twice (in one or two arms)"
+        )
     return active
 
 
