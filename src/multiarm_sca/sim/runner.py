@@ -15,9 +15,9 @@ import numpy as np
 
 from multiarm_sca.progress import Progress, progress
 from multiarm_sca.scene import Scene
+from multiarm_sca.sim.close_work import pose_summary, run_pose_episode
 from multiarm_sca.sim.episode import EpisodeRecord, EpisodeSettings, run_episode
 from multiarm_sca.sim.errors import SimulationError
-from multiarm_sca.sim.close_work import pose_summary, run_pose_episode
 from multiarm_sca.sim.scenarios import CLOSE_WORK, DURATION, ScenarioBuilder, close_work_episode
 
 #: most episodes in one worker task (the progress bar moves once per task)
