@@ -100,7 +100,8 @@ def test_unreachable_pair_never_collides():
 def test_link_centre_key_points(tmp_path):
     src = (EXAMPLES / "xarm7-kinova.toml").read_text()
     text = src.replace(
-        'feature_frames = ["joint3", "joint4", "joint6", "link_eef"]',
+        'feature_frames = ["joint3", "joint4", "joint6", "link_eef", "link_base@centre", '
+        '"link2@centre", "link7@centre"]',
         'feature_frames = ["link3@centre", "joint4", "link_eef"]',
     )
     assert text != src
