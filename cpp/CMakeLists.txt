@@ -86,7 +86,7 @@ if(MULTIARM_SCA_BUILD_PYTHON)
   find_package(nanobind CONFIG REQUIRED)
   # NOMINSIZE: -O3 as the rest (nanobind would compile for size)
   nanobind_add_module(multiarm_sca_native NB_STATIC NOMINSIZE python/native.cpp
-                      python/nearfield_bindings.cpp)
+                      python/nearfield_bindings.cpp python/clearance_bindings.cpp)
   target_link_libraries(multiarm_sca_native PRIVATE multiarm_sca::gamma)
   # the compiled near field: coal's C++ library (the one of the pin wheel), else left out
   find_package(coal CONFIG QUIET)

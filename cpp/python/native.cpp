@@ -7,6 +7,7 @@
 #include "multiarm_sca/gamma.hpp"
 
 namespace nb = nanobind;
+void register_clearance(nb::module_& mod);  // clearance_bindings.cpp
 
 #ifdef MULTIARM_SCA_WITH_STEP
 void register_step(nb::module_& mod);  // step_bindings.cpp: Kinematics, Step
@@ -63,6 +64,7 @@ NB_MODULE(multiarm_sca_native, mod) {
   register_nearfield(mod);
   mod.doc() = "Compiled Γ evaluator of multiarm-sca (see multiarm_sca.runtime.native)";
   nb::exception<multiarm_sca::ModelFormatError>(mod, "ModelFormatError", PyExc_ValueError);
+  register_clearance(mod);
 #ifdef MULTIARM_SCA_WITH_STEP
   register_step(mod);
 #endif
