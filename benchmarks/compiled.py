@@ -5,7 +5,9 @@ kinematics and evaluator), in float64 and float32, and the whole control step of
 ``SelfCollisionController`` (float32, closed loop, median / p99): in Python with the numpy
 evaluator, in Python with the compiled evaluator, and compiled (``native=True``: C++
 kinematics, Γ and the proxsuite solve; also its thread CPU time, which leaves out the time the
-step is preempted on a loaded host).
+step is preempted on a loaded host), beside a fixed piece of numpy work of about the compiled
+step's length timed in the same blocks (the host's own jitter: its p99 is the floor of any
+loop's p99 here).
 
     .venv/bin/python benchmarks/compiled.py            # 1000, 2000, 3000, 4000 support vectors
     .venv/bin/python benchmarks/compiled.py --quick    # 1000 and 3000, fewer calls
@@ -32,6 +34,32 @@ from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.scene import load_scene
 
 BLOCK = 250
+
+
+class FixedWork:
+    """The host's own jitter: a fixed piece of numpy work (matrix-vector products, about as
+    long as a compiled step), timed in the same blocks as the steps. Its p99 / median is what
+    this host adds to any loop of that length (timer interrupts, the hypervisor), whatever the
+    code."""
+
+    def __init__(self, steps: int, products: int = 8):
+        rng = np.random.default_rng(0)
+        self.a, self.b, self.products = rng.random((200, 200)), rng.random(200), products
+        self.times = np.empty(steps)
+        self.done = 0
+
+    def run(self, n: int) -> None:
+        a, b = self.a, self.b
+        with gc_paused():
+            for i in range(self.done, min(self.done + n, len(self.times))):
+                t0 = time.perf_counter()
+                for _ in range(self.products):
+                    a @ b
+                self.times[i] = time.perf_counter() - t0
+                self.done = i + 1
+
+    def result(self) -> dict:
+        return stats_us(self.times[: self.done])
 
 
 def interleaved(calls: dict[str, list], repeats: int) -> dict[str, dict[str, float]]:
@@ -100,17 +128,19 @@ def step_rows(scene, sizes, distances: bool, steps: int) -> list[str]:
             "evaluator": ClosedLoop(scene, [compiled], steps, native=False),
             "step": ClosedLoop(scene, [compiled], steps, native=True),
         }
+        work = FixedWork(steps)
         for _ in range(0, steps, BLOCK):
-            for loop in loops.values():
+            for loop in (*loops.values(), work):
                 loop.run(BLOCK)
         res = {k: v.result()["step"] for k, v in loops.items()}
+        w = work.result()
         cpu = loops["step"].result()["cpu"]  # thread CPU time of the loop's step call
         p, e, c = (res[k]["total"] for k in ("numpy", "evaluator", "step"))
         rows.append(
             f"| {n} × {compiled.n_features} | {p['median']:.1f} / {p['p99']:.1f} | "
             f"{e['median']:.1f} / {e['p99']:.1f} | {c['median']:.1f} / {c['p99']:.1f} | "
             f"{cpu['median']:.1f} / {cpu['p99']:.1f} | {p['median'] / c['median']:.2f} | "
-            f"{res['step']['solve']['median']:.1f} |"
+            f"{res['step']['solve']['median']:.1f} | {w['median']:.1f} / {w['p99']:.1f} |"
         )
     return rows
 
@@ -136,9 +166,10 @@ def main() -> int:
         print(f"\n### control step (float32), model input: {name}\n")
         print(
             "| size | Python step, numpy Γ | Python step, compiled Γ | compiled step | "
-            "compiled step, thread CPU | numpy / compiled step | compiled solve |"
+            "compiled step, thread CPU | numpy / compiled step | compiled solve | "
+            "fixed numpy work (host jitter) |"
         )
-        print("|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|")
         print("\n".join(step_rows(scene, sizes, distances, steps)))
     if args.cpp:
         print("\n### the C++ evaluation from C++ alone\n")
