@@ -363,3 +363,22 @@ def test_envelope_gradient_keeps_the_value_and_drops_the_direction_term(panda_pa
     if _compiled_available():
         with pytest.raises(ValueError, match="exact gradient only"):
             ClearanceModel(panda_pair, fitted.model_file, native=True, envelope=True)
+
+
+def test_learned_clearance_alone_in_a_controller_warns(panda_pair, fitted):
+    """Learned clearance rows alone have let contacts happen in adversarial motions: the
+    controller warns unless the exact near field is there too."""
+    import warnings
+
+    from multiarm_sca.runtime import NearField, SelfCollisionController
+    from multiarm_sca.runtime.clearance_rows import NearPairs
+    from multiarm_sca.runtime.controller import LearnedClearanceWarning
+
+    model = ClearanceModel(panda_pair, fitted.model_file, native=False)
+    with pytest.warns(LearnedClearanceWarning, match="near_field"):
+        SelfCollisionController(panda_pair, [], clearance=[model])
+    with pytest.warns(LearnedClearanceWarning):
+        SelfCollisionController(panda_pair, [], clearance=NearPairs(model, n=2).sources())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        SelfCollisionController(panda_pair, [], clearance=[model], near_field=NearField(panda_pair))

@@ -38,12 +38,14 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
 
+from multiarm_sca.runtime.clearance import ClearanceModel
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.limits import VelocityBounds
@@ -130,6 +132,20 @@ class StepResult:
         return self.status == StepStatus.SOLVED
 
 
+class LearnedClearanceWarning(UserWarning):
+    """A controller's clearance rows come from a learned clearance model alone (no exact near
+    field): d̂ is accurate, but its rows have let contacts happen in adversarial motions."""
+
+
+def _learned_source(src: object) -> bool:
+    """Whether a clearance source is a learned clearance model (or a row of one, such as
+    :class:`~multiarm_sca.runtime.clearance_rows.NearPairs`' sources)."""
+    parent = getattr(src, "parent", None)
+    return isinstance(src, ClearanceModel) or isinstance(
+        getattr(parent, "model", None), ClearanceModel
+    )
+
+
 class SelfCollisionController:
     """QP controller that tracks task-frame velocities of every arm under self-collision,
     joint-velocity and joint-position constraints.
@@ -196,6 +212,14 @@ class SelfCollisionController:
                     f"clearance source {i} ({type(src).__name__}) has no clearance_and_grad(q)",
                     src,
                 )
+        if near_field is None and any(_learned_source(src) for src in clearance):
+            warnings.warn(
+                "a learned clearance model as the only clearance rows does not keep the arms "
+                "apart in fast adversarial motions (measured: contacts; see docs/clearance.md, "
+                "'Every source side by side'); add near_field=NearField(scene) for safety",
+                LearnedClearanceWarning,
+                stacklevel=2,
+            )
         if near_field is not None and (
             not isinstance(near_field, NearField)
             or near_field.scene.fingerprint != scene.fingerprint
