@@ -203,7 +203,7 @@ def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = 
     def fail(problem: str) -> None:
         raise ModelFormatError(path, problem)
 
-    from multiarm_sca.runtime.file_checks import check_fields, check_keys
+    from multiarm_sca.runtime.file_checks import check_arms_and_metadata, check_fields, check_keys
 
     support = any(k in arrays for k in SUPPORT_SCHEMA)
     schema = {**SCHEMA, **SUPPORT_SCHEMA} if support else SCHEMA
@@ -262,15 +262,7 @@ def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = 
         fail(f"'offset' must be ≥ 0 [m], got {float(arrays['offset'])}")
     if float(arrays["margin"]) < 0:
         fail(f"'margin' must be ≥ 0 [m], got {float(arrays['margin'])}")
-    arms = arrays["arms"]
-    if arms.shape != (2,) or arms[0] == arms[1]:
-        fail(f"'arms' must name two different arms, got {arms.tolist()}")
-    try:
-        meta = json.loads(str(arrays["metadata"]))
-    except json.JSONDecodeError as exc:
-        fail(f"'metadata' is not valid JSON: {exc}")
-    if not isinstance(meta, dict):
-        fail("'metadata' must be a JSON object")
+    check_arms_and_metadata(arrays, fail)
     if support:
         _validate_support(arrays, n_b, n_p, fail)
 

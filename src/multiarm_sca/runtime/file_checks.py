@@ -3,6 +3,7 @@ shapes of stored arrays, and a model's scene identity (fingerprint and arm names
 
 from __future__ import annotations
 
+import json
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -39,6 +40,19 @@ def check_fields(arrays: Mapping[str, np.ndarray], schema: Schema, fail: Callabl
             fail(f"'{name}' has shape {a.shape}, expected {ndim} dimension(s)")
         if kind == "f" and not np.all(np.isfinite(a)):
             fail(f"'{name}' contains non-finite values")
+
+
+def check_arms_and_metadata(arrays: Mapping[str, np.ndarray], fail: Callable) -> None:
+    """``arms`` names two different arms and ``metadata`` is a JSON object."""
+    arms = arrays["arms"]
+    if arms.shape != (2,) or arms[0] == arms[1]:
+        fail(f"'arms' must name two different arms, got {arms.tolist()}")
+    try:
+        meta = json.loads(str(arrays["metadata"]))
+    except json.JSONDecodeError as exc:
+        fail(f"'metadata' is not valid JSON: {exc}")
+    if not isinstance(meta, dict):
+        fail("'metadata' must be a JSON object")
 
 
 def check_scene_identity(scene: Scene, fingerprint: str, arms, path: str | Path | None) -> None:

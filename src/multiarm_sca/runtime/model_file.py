@@ -46,7 +46,7 @@ import numpy as np
 
 from multiarm_sca.runtime.archive import read_npz_arrays
 from multiarm_sca.runtime.errors import ModelFormatError
-from multiarm_sca.runtime.file_checks import check_fields, check_keys
+from multiarm_sca.runtime.file_checks import check_arms_and_metadata, check_fields, check_keys
 from multiarm_sca.scene.distances import check_pairs, no_pairs
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.scene import Scene
@@ -243,15 +243,7 @@ def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = 
     cols = arrays["feature_columns"]
     if np.any(cols < 0) or len(np.unique(cols)) != len(cols):
         fail("'feature_columns' must be distinct non-negative column indices")
-    arms = arrays["arms"]
-    if arms.shape != (2,) or arms[0] == arms[1]:
-        fail(f"'arms' must name two different arms, got {arms.tolist()}")
-    try:
-        meta = json.loads(str(arrays["metadata"]))
-    except json.JSONDecodeError as exc:
-        fail(f"'metadata' is not valid JSON: {exc}")
-    if not isinstance(meta, dict):
-        fail("'metadata' must be a JSON object")
+    check_arms_and_metadata(arrays, fail)
 
 
 def verify_checksum(arrays: Mapping[str, np.ndarray], path: str | Path | None = None) -> None:
