@@ -15,43 +15,12 @@
 #include <vector>
 
 #include "multiarm_sca/gamma.hpp"
+#include "test_util.hpp"
 
 using namespace multiarm_sca;
+using namespace multiarm_sca_test;
 
 namespace {
-
-int failures = 0;
-
-void check(bool ok, const std::string& what) {
-  if (!ok) {
-    ++failures;
-    std::cerr << "FAIL: " << what << "\n";
-  }
-}
-
-struct Vectors {
-  std::map<std::string, NpyArray> a;
-  std::vector<double> row(const std::string& k, size_t i) const {
-    const NpyArray& x = a.at(k);
-    const size_t n = x.ndim() == 2 ? x.shape[1] : 1;
-    std::vector<double> out(n);
-    for (size_t j = 0; j < n; ++j) out[j] = x.number(i * n + j);
-    return out;
-  }
-  size_t rows(const std::string& k) const { return a.at(k).shape[0]; }
-};
-
-double max_abs(const std::vector<double>& v) {
-  double m = 0;
-  for (double x : v) m = std::max(m, std::abs(x));
-  return m;
-}
-
-double max_diff(const std::vector<double>& a, const std::vector<double>& b) {
-  double m = 0;
-  for (size_t i = 0; i < a.size(); ++i) m = std::max(m, std::abs(a[i] - b[i]));
-  return m;
-}
 
 const char* const kModels[] = {"points", "distances", "v2", "v1"};
 
@@ -64,7 +33,7 @@ int test_vectors(const std::string& dir) {
     check((mf.n_pairs() > 0) == (std::string(name) == "distances"), std::string(name) + ": pairs");
     GammaEvaluator ev(mf);
     check(ev.n_support() == Eigen::Index(mf.n_support) - 1, "zero coefficient dropped");
-    Vectors v{read_npz(read_file_bytes(dir + "/" + name + ".vectors.npz"))};
+    const Arrays v(dir + "/" + name + ".vectors.npz");
     const size_t nf = mf.n_features;
     double worst_psi = 0, worst_q = 0, worst_fd = 0, worst32 = 0, worst_g32 = 0;
     for (size_t i = 0; i < v.rows("psi"); ++i) {
@@ -167,7 +136,7 @@ int test_corrupt(const std::string& dir) {
 int test_noalloc(const std::string& dir) {
   for (const char* name : kModels) {
     GammaEvaluator ev(read_model_file(dir + "/" + name + ".npz"));
-    Vectors v{read_npz(read_file_bytes(dir + "/" + std::string(name) + ".vectors.npz"))};
+    const Arrays v(dir + "/" + std::string(name) + ".vectors.npz");
     const auto phi = v.row("phi", 0), jac = v.row("jac", 0), psi = v.row("psi", 0);
     const Eigen::Index n_q = Eigen::Index(v.a.at("grad_q").shape[1]);
     std::vector<double> g(static_cast<size_t>(n_q)), gp(psi.size());

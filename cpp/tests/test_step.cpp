@@ -12,44 +12,12 @@
 #include <vector>
 
 #include "multiarm_sca/step.hpp"
+#include "test_util.hpp"
 
 using namespace multiarm_sca;
+using namespace multiarm_sca_test;
 
 namespace {
-
-int failures = 0;
-
-void check(bool ok, const std::string& what) {
-  if (!ok) {
-    ++failures;
-    std::cerr << "FAIL: " << what << "\n";
-  }
-}
-
-struct Arrays {
-  std::map<std::string, NpyArray> a;
-  explicit Arrays(const std::string& path) : a(read_npz(read_file_bytes(path))) {}
-  std::vector<double> all(const std::string& k) const {
-    const NpyArray& x = a.at(k);
-    std::vector<double> out(x.size());
-    for (size_t i = 0; i < out.size(); ++i) out[i] = x.number(i);
-    return out;
-  }
-  std::vector<int64_t> ints(const std::string& k) const {
-    const auto v = all(k);
-    return std::vector<int64_t>(v.begin(), v.end());
-  }
-  std::vector<double> row(const std::string& k, size_t i) const {
-    const NpyArray& x = a.at(k);
-    const size_t n = x.ndim() == 2 ? x.shape[1] : 1;
-    std::vector<double> out(n);
-    for (size_t j = 0; j < n; ++j) out[j] = x.number(i * n + j);
-    return out;
-  }
-  size_t rows(const std::string& k) const { return a.at(k).shape[0]; }
-  double scalar(const std::string& k) const { return a.at(k).number(0); }
-  bool has(const std::string& k) const { return a.count(k) > 0; }
-};
 
 KinematicTree tree_of(const Arrays& v) {
   KinematicTree t;
@@ -63,13 +31,6 @@ KinematicTree tree_of(const Arrays& v) {
   t.n_points = int64_t(v.scalar("n_points"));
   t.base = v.all("base");
   return t;
-}
-
-template <class A, class B>
-double max_diff(const A& a, const B& b, size_t n) {
-  double m = 0;
-  for (size_t i = 0; i < n; ++i) m = std::max(m, std::abs(a[i] - b[i]));
-  return m;
 }
 
 int test_kinematics(const std::string& dir) {
