@@ -212,14 +212,20 @@ class ClearanceEvaluator {
     mat_vec_add(&R[9 * b], h, &t[3 * b], out);
   }
 
+  // sign·Rᵀ D: the direction D (world) in the frame of a body of rotation R (row-major)
+  static void local_direction(const double* R, const double* D, double sign, double* l) {
+    l[0] = sign * (R[0] * D[0] + R[3] * D[1] + R[6] * D[2]);
+    l[1] = sign * (R[1] * D[0] + R[4] * D[1] + R[7] * D[2]);
+    l[2] = sign * (R[2] * D[0] + R[5] * D[1] + R[8] * D[2]);
+  }
+
   // max (sign = +1) or −min (sign = −1) over the hull of body b of D·x, and its vertex:
   // D·(R h + t) = (Rᵀ D)·h + D·t
   double support(const double* R, const double* t, std::size_t b, const double* D, double sign,
                  std::size_t& arg) const {
-    const double* Rb = &R[9 * b];
-    const double l0 = sign * (Rb[0] * D[0] + Rb[3] * D[1] + Rb[6] * D[2]);
-    const double l1 = sign * (Rb[1] * D[0] + Rb[4] * D[1] + Rb[7] * D[2]);
-    const double l2 = sign * (Rb[2] * D[0] + Rb[5] * D[1] + Rb[8] * D[2]);
+    double l[3];
+    local_direction(&R[9 * b], D, sign, l);
+    const double l0 = l[0], l1 = l[1], l2 = l[2];
     const std::size_t o = hoff_[b], n = hoff_[b + 1] - o;
     const double *x = &hx_[o], *y = &hy_[o], *z = &hz_[o];
     double best = -std::numeric_limits<double>::infinity();
@@ -236,10 +242,9 @@ class ClearanceEvaluator {
   // order)
   double support_value(const double* R, const double* t, std::size_t b, const double* D,
                        double sign) const {
-    const double* Rb = &R[9 * b];
-    const double l0 = sign * (Rb[0] * D[0] + Rb[3] * D[1] + Rb[6] * D[2]);
-    const double l1 = sign * (Rb[1] * D[0] + Rb[4] * D[1] + Rb[7] * D[2]);
-    const double l2 = sign * (Rb[2] * D[0] + Rb[5] * D[1] + Rb[8] * D[2]);
+    double l[3];
+    local_direction(&R[9 * b], D, sign, l);
+    const double l0 = l[0], l1 = l[1], l2 = l[2];
     const std::size_t o = hoff_[b], n = hoff_[b + 1] - o;
     const double *x = &hx_[o], *y = &hy_[o], *z = &hz_[o];
     constexpr double inf = std::numeric_limits<double>::infinity();
