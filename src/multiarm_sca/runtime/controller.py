@@ -424,6 +424,11 @@ class SelfCollisionController:
                 out, self._near_rows, lo, hi, self._pair_margin, self.barrier
             )  # fmt: skip
 
+    def _evaluate_sources(self, q: np.ndarray) -> None:
+        """d and ∇d of every clearance source at q, into the rows' buffers."""
+        for j, src in enumerate(self.sources):
+            self._src_d[j], self._src_g[j] = src.clearance_and_grad(q)
+
     def _min_clearance(self) -> float:
         d = float(self._src_d.min()) if len(self._src_d) else math.inf
         if self._near_state is not None:
@@ -460,8 +465,7 @@ class SelfCollisionController:
             self._native.impl.evaluate(q)
             if self.near_field is not None:
                 self._near_state = self.near_field.sync_step()
-            for j, src in enumerate(self.sources):
-                self._src_d[j], self._src_g[j] = src.clearance_and_grad(q)
+            self._evaluate_sources(q)
             timings.kinematics, timings.gamma = self._native.impl.timings[:2]
             return self._A_qdot
         kin = self._kin
@@ -472,10 +476,7 @@ class SelfCollisionController:
         gammas, precision = self._gammas, self.precision
         for i, (model, grad) in enumerate(self._evaluators):
             gammas[i] = model.gamma_and_grad_from_features(phi, jac, grad, precision)[0]
-        for j, src in enumerate(self.sources):
-            d, g = src.clearance_and_grad(q)
-            self._src_d[j] = d
-            self._src_g[j] = g
+        self._evaluate_sources(q)
         if self.near_field is not None:  # from this FK pass's joint placements and Jacobians
             self._near_state = self.near_field.evaluate_from_data(kin.data)
         timings.kinematics = t1 - t0
@@ -670,10 +671,7 @@ class SelfCollisionController:
         qp.finite = bool(impl.evaluate(q))  # (the near field's rows included)
         if nf is not None:
             self._near_state = nf.sync_step()
-        for j, src in enumerate(self.sources):
-            d, g = src.clearance_and_grad(q)
-            self._src_d[j] = d
-            self._src_g[j] = g
+        self._evaluate_sources(q)
         self._fill_clearance(qp, self._lo, self._hi, near=False)
         if qp.finite:
             impl.solve()
