@@ -2,9 +2,10 @@
 
     .venv/bin/python tests/_native_vectors.py cpp/tests/vectors     # (re)write the vectors
 
-Writes, for each model ``NAME`` (``points``: v2 key points; ``distances``: v2 with the
-inter-arm distances; ``v1``: a version-1 file), ``NAME.npz`` (the model file) and
-``NAME.vectors.npz`` with (``v2``: a version-2 file, no ``kind``)
+Writes, for each model ``NAME`` (``points``: key points; ``distances``: key points and the
+inter-arm distances; ``proximities``: the proximities exp(−d/λ) of those distances alone;
+``v3``, ``v2``, ``v1``: files of those versions, key points), ``NAME.npz`` (the model file)
+and ``NAME.vectors.npz`` with
 
 * ``psi`` (N, n_feat) model inputs (some far from the data) with ``gamma_psi`` (N,) and
   ``grad_psi`` (N, n_feat), computed from the defining formula
@@ -31,19 +32,22 @@ import numpy as np
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.model_file import ModelFile, model_checksum, read_model_file, to_arrays
-from multiarm_sca.scene.distances import with_distances
+from multiarm_sca.scene.inputs import ModelInput
 
 N_SV = 120
 N_ROWS = 12
 SEED = 20261216
-MODELS = ("points", "distances", "v2", "v1")
+MODELS = ("points", "distances", "v2", "v1", "v3", "proximities")
+#: λ [m] of the proximities model
+LENGTH = 0.1
 
 
-def _model_file(scene, rng, distances: bool) -> ModelFile:
-    cols = scene.feature_columns(["left", "right"])
-    pairs = scene.distance_pairs(["left", "right"]) if distances else np.zeros((0, 2), np.int64)
+def _model_file(scene, rng, name: str) -> ModelFile:
+    length = LENGTH if name == "proximities" else 0.0
+    psi = ModelInput.for_arms(scene, ["left", "right"], name == "distances", length)
+    cols, pairs = psi.columns, psi.distance_pairs
     Q = rng.uniform(scene.lower, scene.upper, size=(400, scene.n_active))
-    F = with_distances(scene.features(Q)[:, cols], pairs)
+    F = psi.batch(scene.features(Q))
     mean, scale = F.mean(axis=0), F.std(axis=0) + 0.05
     X = (F - mean) / scale
     coef = rng.normal(size=N_SV)
@@ -58,6 +62,7 @@ def _model_file(scene, rng, distances: bool) -> ModelFile:
         feature_scale=scale,
         feature_columns=cols,
         distance_pairs=pairs,
+        proximity_length=length,
         arms=("left", "right"),
         scene_fingerprint=scene.fingerprint,
         metadata={"scene": scene.name, "feature_spec": scene.feature_spec()},
@@ -81,10 +86,11 @@ def reference(mf: ModelFile, psi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def vectors(scene, mf: ModelFile, rng) -> dict[str, np.ndarray]:
     """The vectors of one model (see the module docstring)."""
-    cols = np.asarray(mf.feature_columns)
     Q = rng.uniform(scene.lower, scene.upper, size=(N_ROWS, scene.n_active))
     F = scene.features(Q)
-    psi = with_distances(F[:, cols], mf.distance_pairs)
+    psi = ModelInput(
+        mf.feature_columns, mf.distance_pairs, scene.n_features, mf.proximity_length
+    ).batch(F)
     psi[-2] = mf.feature_mean + 9.0 * mf.feature_scale  # far: float32 falls back to float64
     psi[-1] = mf.feature_mean + 30.0 * mf.feature_scale  # very far: the shifted exponent
     gamma_psi, grad_psi = reference(mf, psi)
@@ -146,9 +152,21 @@ def _corruptions(good: dict[str, np.ndarray]) -> dict[str, tuple[dict | bytes, s
         "missing_coef": (changed(coef=None), "missing key(s) coef"),
         "extra_key": (changed(extra=np.zeros(3)), "unexpected key(s) extra"),
         "foreign_format": (changed(format=np.array("other-format")), "format is 'other-format'"),
-        "version4": (
-            changed(format_version=np.array(4, dtype=np.int64)),
-            "format version 4 is not supported",
+        "version5": (
+            changed(format_version=np.array(5, dtype=np.int64)),
+            "format version 5 is not supported",
+        ),
+        "v3_with_proximity": (
+            changed(format_version=np.array(3, dtype=np.int64)),
+            "unexpected key(s) proximity_length",
+        ),
+        "negative_proximity": (
+            changed(proximity_length=np.array(-0.1)),
+            "'proximity_length': proximity length must be a finite number ≥ 0 [m]",
+        ),
+        "proximity_count": (
+            changed(proximity_length=np.array(0.1)),
+            "'distance_pairs' (36) make 36 proximity features, the support vectors have 72",
         ),
         "v3_without_kind": (changed(kind=None), "missing key(s) kind"),
         "clearance_kind": (changed(kind=np.array("clearance")), "is a clearance model"),
@@ -243,11 +261,13 @@ def write_all(folder: Path) -> None:
     rng = np.random.default_rng(SEED)
     folder.mkdir(parents=True, exist_ok=True)
     for name in MODELS:
-        mf = _model_file(scene, rng, distances=name == "distances")
+        mf = _model_file(scene, rng, name)
         arrays = to_arrays(mf)
-        if name in ("v1", "v2"):  # version 2: no kind key; version 1: no distance_pairs either
+        if name in ("v1", "v2", "v3"):  # 3: no proximity_length; 2: no kind; 1: no pairs
             version = int(name[1])
-            arrays.pop("kind")
+            arrays.pop("proximity_length")
+            if version <= 2:
+                arrays.pop("kind")
             if version == 1:
                 arrays.pop("distance_pairs")
             arrays.pop("checksum")
@@ -255,7 +275,7 @@ def write_all(folder: Path) -> None:
             arrays["checksum"] = np.array(model_checksum(arrays))
         _save(folder / f"{name}.npz", arrays)
         mf = read_model_file(folder / f"{name}.npz")
-        assert mf.format_version == {"v1": 1, "v2": 2}.get(name, 3)
+        assert mf.format_version == {"v1": 1, "v2": 2, "v3": 3}.get(name, 4)
         _save(folder / f"{name}.vectors.npz", vectors(scene, mf, rng))
         if name == "distances":  # the corrupted files start from a small copy of it
             small = replace(mf, support_vectors=mf.support_vectors[:6], coef=mf.coef[:6])

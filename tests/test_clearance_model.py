@@ -187,7 +187,7 @@ def _raw(path):
         (lambda a: a.update(kind=np.array("other")), "unknown model kind"),
         (
             lambda a: a.update(format_version=np.array(2, dtype=np.int64)),
-            "needs format version ≥ 3",
+            "format version 2 is not supported for a clearance model",
         ),
         (lambda a: a.update(metadata=np.array("[1]")), "JSON object"),
     ],

@@ -154,13 +154,13 @@ def test_edited_file_is_refused(fitted, pair_data, tmp_path):
 def test_wrong_version_is_refused(fitted, pair_data, tmp_path):
     path = export_model(tmp_path / "m.npz", fitted, pair_data.scene, pair_data.arms)
 
-    def v4(a):
-        a["format_version"] = np.array(4, dtype=np.int64)
+    def v5(a):
+        a["format_version"] = np.array(5, dtype=np.int64)
 
-    _rewrite(path, tmp_path / "v4.npz", v4, fix_checksum=True)
-    with pytest.raises(ModelFormatError, match="version 4"):
-        load_model(tmp_path / "v4.npz", pair_data.scene)
-    assert zipfile.is_zipfile(tmp_path / "v4.npz")
+    _rewrite(path, tmp_path / "v5.npz", v5, fix_checksum=True)
+    with pytest.raises(ModelFormatError, match="version 5"):
+        load_model(tmp_path / "v5.npz", pair_data.scene)
+    assert zipfile.is_zipfile(tmp_path / "v5.npz")
 
 
 def test_export_checks_classes_and_features(pair_data, tmp_path):

@@ -40,7 +40,8 @@ def test_round_trip_exact(tmp_path, mf):
     assert back.arms == ("left", "right")
     assert back.scene_fingerprint == mf.scene_fingerprint
     assert back.metadata == json.loads(json.dumps(mf.metadata))
-    assert back.format_version == 3 and back.n_support == 30 and back.n_features == 36
+    assert back.format_version == 4 and back.n_support == 30 and back.n_features == 36
+    assert back.proximity_length == 0.0
     assert back.distance_pairs.shape == (0, 2)
 
 
@@ -49,6 +50,7 @@ def test_version_1_files_are_read_as_key_points_only(tmp_path, mf):
     raw = _raw(path)
     raw.pop("distance_pairs")
     raw.pop("kind")
+    raw.pop("proximity_length")
     raw["format_version"] = np.array(1, dtype=np.int64)
     _rewrite(path, raw, fix_checksum=True)
     back = read_model_file(path)
@@ -64,6 +66,7 @@ def test_version_2_files_without_a_kind_are_read_as_gamma_models(tmp_path, mf):
     path = save_model(tmp_path / "m.npz", mf)
     raw = _raw(path)
     raw.pop("kind")
+    raw.pop("proximity_length")
     raw["format_version"] = np.array(2, dtype=np.int64)
     _rewrite(path, raw, fix_checksum=True)
     back = read_model_file(path)
@@ -73,6 +76,17 @@ def test_version_2_files_without_a_kind_are_read_as_gamma_models(tmp_path, mf):
     _rewrite(path, raw, fix_checksum=True)
     with pytest.raises(ModelFormatError, match=r"unexpected key.*kind"):
         read_model_file(path)
+
+
+def test_version_3_files_are_read_without_a_proximity_length(tmp_path, mf):
+    path = save_model(tmp_path / "m.npz", mf)
+    raw = _raw(path)
+    raw.pop("proximity_length")
+    raw["format_version"] = np.array(3, dtype=np.int64)
+    _rewrite(path, raw, fix_checksum=True)
+    back = read_model_file(path)
+    assert back.format_version == 3 and back.proximity_length == 0.0
+    np.testing.assert_array_equal(back.coef, mf.coef)
 
 
 def test_distance_pairs_must_match_the_feature_count(tmp_path, mf):
@@ -96,7 +110,7 @@ def test_stored_keys_dtypes_and_checksum_follow_the_spec(tmp_path, mf):
     raw = _raw(path)
     assert sorted(raw) == sorted(KEYS)
     assert str(raw["format"]) == "multiarm-sca-gamma"
-    assert raw["format_version"].dtype == np.int64 and int(raw["format_version"]) == 3
+    assert raw["format_version"].dtype == np.int64 and int(raw["format_version"]) == 4
     assert str(raw["kind"]) == "gamma"
     assert raw["distance_pairs"].dtype == np.int64 and raw["distance_pairs"].shape == (0, 2)
     assert raw["support_vectors"].dtype == np.float64
@@ -131,7 +145,7 @@ def test_corrupted_content_fails_the_checksum(tmp_path, mf):
         (lambda a: a.pop("coef"), "missing key"),
         (lambda a: a.update(extra=np.zeros(2)), "unexpected key"),
         (lambda a: a.update(format=np.array("other")), "format is 'other'"),
-        (lambda a: a.update(format_version=np.array(4, dtype=np.int64)), "format version 4"),
+        (lambda a: a.update(format_version=np.array(5, dtype=np.int64)), "format version 5"),
         (lambda a: a.update(kind=np.array("other")), "unknown model kind 'other'"),
         (lambda a: a.update(coef=a["coef"].astype(np.float32)), "'coef' has dtype float32"),
         (lambda a: a.update(coef=a["coef"][:-1]), "'coef' has shape"),

@@ -19,6 +19,7 @@ from multiarm_sca.runtime import native
 from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.model_file import read_model_file
 from multiarm_sca.scene.distances import with_distances
+from multiarm_sca.scene.inputs import ModelInput
 
 ROOT = Path(__file__).resolve().parents[1]
 VECTORS = ROOT / "cpp" / "tests" / "vectors"
@@ -55,7 +56,9 @@ def test_committed_vectors_are_the_python_truth(panda_pair, name):
         value32, grad32 = model.gamma_and_grad_from_features(phi, jac, precision="float32")
         assert value32 == v["gamma_q32"][i]
         np.testing.assert_array_equal(grad32, v["grad_q32"][i])
-    psi = with_distances(v["phi"][:, mf.feature_columns], mf.distance_pairs)
+    psi = ModelInput(
+        mf.feature_columns, mf.distance_pairs, len(v["phi"][0]), mf.proximity_length
+    ).batch(v["phi"])
     np.testing.assert_allclose(psi[:-2], v["psi"][:-2], rtol=0, atol=1e-15)
 
 

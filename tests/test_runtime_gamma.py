@@ -245,3 +245,71 @@ def test_distance_input_pair_model_in_a_three_arm_scene():
     np.testing.assert_array_equal(grad[trio.arms[0].index], 0.0)
     fd = central_difference(model.gamma, q)
     np.testing.assert_allclose(grad, fd, atol=1e-5 * max(1.0, np.abs(fd).max()))
+
+
+@pytest.mark.parametrize("native", [False, True])
+def test_proximity_input_model(tmp_path, native):
+    """ψ = exp(−d/λ) of the inter-arm key-point distances (no coordinates): Γ from q equals the
+    closed form, in the batch too; ∇Γ matches finite differences in float64 and float32 and is
+    zero on the third arm; the file keeps λ (numpy and compiled evaluators)."""
+    from multiarm_sca.runtime import native as native_mod
+    from multiarm_sca.scene.distances import point_distances
+
+    if native and not native_mod.available():
+        pytest.skip("the compiled evaluator is not built")
+    trio = load_scene("panda-trio")
+    arms = (trio.arms[0].name, trio.arms[2].name)
+    cols, pairs = trio.feature_columns(list(arms)), trio.distance_pairs(list(arms))
+    rng = np.random.default_rng(9)
+    Q = interior(trio, rng, 300)
+    length = 0.15
+    X = np.exp(-point_distances(trio.features(Q)[:, cols], pairs) / length)
+    mu, sd = X.mean(axis=0), X.std(axis=0) + 1e-3
+    coef, gamma = rng.normal(size=150) * 0.3, 1.0 / X.shape[1]
+    sv = (X[:150] - mu) / sd
+    built = GammaModel.from_arrays(
+        trio, sv, coef, gamma, bias=0.2, feature_mean=mu, feature_scale=sd, arms=arms,
+        proximity_length=length,
+    )  # fmt: skip
+    loaded = load_model(save_model(tmp_path / "p.npz", built.model_file), trio)
+    model = GammaModel(trio, loaded.model_file, native=native)
+    assert model.model_file.proximity_length == length and model.model_file.format_version == 4
+    assert model.n_features == len(pairs) == 36 and model.input.head == 0
+    assert (model._native is not None) == native
+    for q in Q[200:204]:
+        x = (np.exp(-point_distances(trio.features(q)[None, cols], pairs)[0] / length) - mu) / sd
+        expected = 1.0 + coef @ np.exp(-gamma * ((sv - x) ** 2).sum(axis=1)) + 0.2
+        value, grad = model.gamma_and_grad(q)
+        assert value == pytest.approx(expected, abs=1e-12)
+        assert model.gamma(q) == pytest.approx(expected, abs=1e-12)
+        np.testing.assert_array_equal(grad[trio.arms[1].index], 0.0)
+        fd = central_difference(model.gamma, q)
+        scale = max(1.0, np.abs(fd).max())
+        np.testing.assert_allclose(grad, fd, atol=1e-6 * scale)
+        _, grad32 = model.gamma_and_grad(q, precision="float32")
+        np.testing.assert_allclose(grad32, fd, atol=1e-4 * scale)
+    ref = np.array([model.gamma(q) for q in Q[:20]])
+    np.testing.assert_allclose(model.gamma_batch(Q[:20]), ref, atol=1e-12)
+    twin = model.copy()  # its own ψ map keeps λ
+    assert twin.gamma(Q[5]) == model.gamma(Q[5])
+
+
+def test_proximity_model_files_are_checked(tmp_path, panda_pair, rng):
+    """A negative λ, a proximity model whose features are not its pairs, and λ in a version-3
+    file are refused with one line naming the problem."""
+    import dataclasses
+
+    from multiarm_sca.runtime.model_file import model_checksum, read_model_file, to_arrays
+
+    mf = synthetic_model_file(panda_pair, rng, n_sv=10)
+    with pytest.raises(ModelFormatError, match="'proximity_length': proximity length must be"):
+        save_model(tmp_path / "m.npz", dataclasses.replace(mf, proximity_length=-0.1))
+    with pytest.raises(ModelFormatError, match="needs distance pairs"):
+        save_model(tmp_path / "m.npz", dataclasses.replace(mf, proximity_length=0.1))
+    arrays = to_arrays(mf)
+    arrays["format_version"] = np.array(3, dtype=np.int64)
+    arrays["checksum"] = np.array(model_checksum(arrays))
+    with open(tmp_path / "v3.npz", "wb") as fh:
+        np.savez(fh, **arrays)
+    with pytest.raises(ModelFormatError, match=r"unexpected key\(s\) proximity_length"):
+        read_model_file(tmp_path / "v3.npz")

@@ -258,3 +258,39 @@ def test_inter_arm_distances_and_their_pullback(panda_pair):
             / (2 * eps)
         )
     np.testing.assert_allclose(g, fd, atol=1e-6)
+
+
+def test_proximity_input_and_its_pullback(panda_pair):
+    """A proximity ψ is exp(−d/λ) of the inter-arm distances alone, one vector at a time as in
+    the batch; its pullback is the transposed Jacobian (finite differences on φ_c); an empty
+    pair list or a bad λ is refused."""
+    from multiarm_sca.scene.distances import check_proximity_length, point_distances
+    from multiarm_sca.scene.inputs import ModelInput
+
+    s = panda_pair
+    psi = ModelInput.for_arms(s, ["left", "right"], distances=False, proximity_length=0.1)
+    assert psi.n_features == 36 and psi.head == 0 and len(psi.distance_pairs) == 36
+    rng = np.random.default_rng(6)
+    Q = rng.uniform(s.lower, s.upper, (3, s.n_active))
+    F = s.features(Q)
+    ref = np.exp(-point_distances(F[:, psi.columns], psi.distance_pairs) / 0.1)
+    np.testing.assert_allclose(psi.batch(F), ref, rtol=1e-14, atol=0)
+    assert psi.batch(F.astype(np.float32)).dtype == np.float32
+    phi = F[1]
+    np.testing.assert_allclose(psi.value(phi), ref[1], rtol=1e-14, atol=0)
+    g_psi = rng.normal(size=36)
+    psi.grad[:] = g_psi
+    g = psi.pullback().copy()
+    fd = np.empty(36)
+    for k in range(36):
+        e = np.zeros(s.n_features)
+        e[psi.columns[k]] = 1e-7
+        fd[k] = g_psi @ (psi.batch((phi + e)[None])[0] - psi.batch((phi - e)[None])[0]) / 2e-7
+    np.testing.assert_allclose(g, fd, atol=1e-6 * np.abs(fd).max())
+    psi.value(phi)  # the pullback starts from zero each time (no coordinates in ψ)
+    psi.grad[:] = g_psi
+    np.testing.assert_array_equal(psi.pullback(), g)
+    with pytest.raises(ValueError, match="needs at least one distance pair"):
+        ModelInput(psi.columns, np.zeros((0, 2), np.int64), s.n_features, 0.1)
+    assert check_proximity_length(0.0) is None and check_proximity_length(0.05) is None
+    assert "≥ 0" in check_proximity_length(-1.0) and "≥ 0" in check_proximity_length(np.nan)

@@ -49,6 +49,7 @@ nb::dict model_dict(const ModelFile& m) {
   d["feature_scale"] = to_numpy(m.feature_scale, {m.n_features});
   d["feature_columns"] = to_numpy(m.feature_columns, {m.feature_columns.size()});
   d["distance_pairs"] = to_numpy(m.distance_pairs, {m.n_pairs(), 2});
+  d["proximity_length"] = m.proximity_length;
   d["arms"] = nb::make_tuple(m.arms[0], m.arms[1]);
   d["scene_fingerprint"] = m.scene_fingerprint;
   d["metadata"] = m.metadata;
@@ -86,7 +87,7 @@ NB_MODULE(multiarm_sca_native, mod) {
       .def(
           "__init__",
           [](GammaEvaluator* self, Mat sv, Vec coef, double rbf_gamma, double bias, double offset,
-             Vec mean, Vec scale, IVec columns, IMat pairs) {
+             Vec mean, Vec scale, IVec columns, IMat pairs, double proximity_length) {
             ModelFile m;
             m.n_support = sv.shape(0);
             m.n_features = sv.shape(1);
@@ -94,7 +95,9 @@ NB_MODULE(multiarm_sca_native, mod) {
             need(mean.shape(0) == m.n_features && scale.shape(0) == m.n_features,
                  "feature_mean and feature_scale must have n_features entries");
             need(pairs.shape(1) == 2, "distance_pairs must have shape (k, 2)");
-            need(columns.shape(0) + pairs.shape(0) == m.n_features,
+            need(proximity_length >= 0, "proximity_length must be >= 0");
+            need(proximity_length > 0 ? pairs.shape(0) == m.n_features && pairs.shape(0) > 0
+                                      : columns.shape(0) + pairs.shape(0) == m.n_features,
                  "feature_columns and distance_pairs must make n_features inputs");
             need(m.n_support > 0 && rbf_gamma > 0, "the model needs support vectors and rbf_gamma > 0");
             for (size_t k = 0; k < pairs.shape(0) * 2; ++k)
@@ -113,11 +116,12 @@ NB_MODULE(multiarm_sca_native, mod) {
             m.feature_scale.assign(scale.data(), scale.data() + scale.size());
             m.feature_columns.assign(columns.data(), columns.data() + columns.size());
             m.distance_pairs.assign(pairs.data(), pairs.data() + pairs.size());
+            m.proximity_length = proximity_length;
             new (self) GammaEvaluator(m);
           },
           nb::arg("support_vectors"), nb::arg("coef"), nb::arg("rbf_gamma"), nb::arg("bias"),
           nb::arg("offset"), nb::arg("feature_mean"), nb::arg("feature_scale"),
-          nb::arg("feature_columns"), nb::arg("distance_pairs"))
+          nb::arg("feature_columns"), nb::arg("distance_pairs"), nb::arg("proximity_length") = 0.0)
       .def_prop_ro("n_support", &GammaEvaluator::n_support)
       .def_prop_ro("n_features", &GammaEvaluator::n_features)
       .def_prop_ro("n_inputs", &GammaEvaluator::n_inputs)

@@ -22,15 +22,16 @@ using namespace multiarm_sca_test;
 
 namespace {
 
-const char* const kModels[] = {"points", "distances", "v2", "v1"};
+const char* const kModels[] = {"points", "distances", "v2", "v1", "v3", "proximities"};
 
 int test_vectors(const std::string& dir) {
   for (const char* name : kModels) {
     const std::string path = dir + "/" + name + ".npz";
     const ModelFile mf = read_model_file(path);
     const std::string n = name;
-    check(mf.format_version == (n == "v1" ? 1 : n == "v2" ? 2 : 3), n + ": version");
-    check((mf.n_pairs() > 0) == (std::string(name) == "distances"), std::string(name) + ": pairs");
+    check(mf.format_version == (n == "v1" ? 1 : n == "v2" ? 2 : n == "v3" ? 3 : 4), n + ": version");
+    check((mf.n_pairs() > 0) == (n == "distances" || n == "proximities"), n + ": pairs");
+    check((mf.proximity_length > 0) == (n == "proximities"), n + ": proximity length");
     GammaEvaluator ev(mf);
     check(ev.n_support() == Eigen::Index(mf.n_support) - 1, "zero coefficient dropped");
     const Arrays v(dir + "/" + name + ".vectors.npz");

@@ -3,6 +3,7 @@
 //
 //   x(ψ)  = (ψ − μ) / s,    h(x) = Σᵢ cᵢ exp(−γ ‖x − xᵢ‖²) + bias,    Γ = 1 + h − offset
 //   ψ     = [φ_c ; ‖p_i − p_j‖ for (i, j) in distance_pairs]     (φ_c: the model's key points)
+//           or [exp(−‖p_i − p_j‖/λ) for (i, j) in distance_pairs] with proximity_length λ > 0
 //
 // With A = 2γ X / s, aᵢ = log|cᵢ| − γ‖xᵢ‖² and d = ψ − μ, the weighted kernel values are
 // wᵢ = |cᵢ| kᵢ = exp(A d + a − γ‖x‖²); h = f·(σ·w) + bias with f = exp(−γ‖x‖²) and σ = sign c,
@@ -47,6 +48,8 @@ class GammaEvaluator {
       : n_feat_(Eigen::Index(m.n_features)),
         n_in_(Eigen::Index(m.feature_columns.size())),
         n_pairs_(Eigen::Index(m.n_pairs())),
+        head_(m.proximity_length > 0 ? 0 : n_in_),
+        length_(m.proximity_length),
         gamma_(m.rbf_gamma),
         columns_(m.feature_columns),
         pairs_(m.distance_pairs) {
@@ -98,6 +101,7 @@ class GammaEvaluator {
     e32_.resize(size_t(kPanel32));
     sacc_.resize(size_t(std::max(kPanel64, kPanel32)));
     gphi_.resize(n_in_);
+    points_.resize(n_in_);
     diff_.resize(3 * n_pairs_);
     dist_.resize(n_pairs_);
     max_column_ = columns_.empty() ? -1 : *std::max_element(columns_.begin(), columns_.end());
@@ -106,7 +110,9 @@ class GammaEvaluator {
   Eigen::Index n_features() const { return n_feat_; }  ///< length of ψ
   Eigen::Index n_inputs() const { return n_in_; }      ///< length of φ_c (3 per key point)
   Eigen::Index n_support() const { return n_sv_; }     ///< support vectors with cᵢ ≠ 0
-  Eigen::Index n_pairs() const { return n_pairs_; }    ///< distances appended to ψ
+  Eigen::Index n_pairs() const { return n_pairs_; }    ///< distances (or proximities) in ψ
+  /// λ [m] of a proximity input (ψ = exp(−d/λ) of the pairs alone), 0 otherwise
+  double proximity_length() const { return length_; }
   const std::vector<int64_t>& columns() const { return columns_; }
   int64_t max_column() const { return max_column_; }
   bool float32_possible() const { return f32_ok_; }
@@ -133,9 +139,9 @@ class GammaEvaluator {
   /// (row-major n_scene × n_q, `jac` may be null with `grad_q`): ∇Γ (n_q) [1/rad or 1/m].
   double gamma_scene(const double* phi, const double* jac, Eigen::Index n_q, double* grad_q,
                      Precision p = Precision::Float64) {
-    for (Eigen::Index k = 0; k < n_in_; ++k) psi_[k] = phi[columns_[size_t(k)]];
+    for (Eigen::Index k = 0; k < n_in_; ++k) points_[k] = phi[columns_[size_t(k)]];
     const bool want = grad_q != nullptr && jac != nullptr;
-    const double value = points_kernel(psi_.data(), want, p);
+    const double value = points_kernel(points_.data(), want, p);
     if (want) {
       Eigen::Map<Eigen::VectorXd> out(grad_q, n_q);
       out.setZero();
@@ -163,29 +169,33 @@ class GammaEvaluator {
     }
   }
 
-  /// ψ from φ_c into psi_ (in place when psi_ already holds φ_c), then the kernel; leaves
-  /// ∂h/∂φ_c / f in gphi_ when `grad`.
+  /// ψ from φ_c into psi_, then the kernel; leaves ∂h/∂φ_c / f in gphi_ when `grad`.
   double points_kernel(const double* phi_c, bool grad, Precision p) {
-    if (phi_c != psi_.data()) std::copy(phi_c, phi_c + n_in_, psi_.data());
+    if (head_) std::copy(phi_c, phi_c + n_in_, psi_.data());
     for (Eigen::Index l = 0; l < n_pairs_; ++l) {
       const int64_t i = pairs_[size_t(2 * l)], j = pairs_[size_t(2 * l + 1)];
       double d2 = 0.0;
       for (int c = 0; c < 3; ++c) {
-        const double e = psi_[3 * i + c] - psi_[3 * j + c];
+        const double e = phi_c[3 * i + c] - phi_c[3 * j + c];
         diff_[3 * l + c] = e;
         d2 += e * e;
       }
       dist_[l] = std::sqrt(d2);
-      psi_[n_in_ + l] = dist_[l];
+      psi_[head_ + l] = head_ ? dist_[l] : std::exp(dist_[l] / -length_);
     }
     double f, S;
     kernel(psi_, grad, p, f, S);
     last_f_ = f;
     if (grad) {
-      gphi_ = gpsi_.head(n_in_);
+      if (head_)
+        gphi_ = gpsi_.head(n_in_);
+      else
+        gphi_.setZero();
       for (Eigen::Index l = 0; l < n_pairs_; ++l) {
         const int64_t i = pairs_[size_t(2 * l)], j = pairs_[size_t(2 * l + 1)];
-        const double u = gpsi_[n_in_ + l] / std::max(dist_[l], kMinDistance);
+        // ∂ψ/∂d: 1 for a distance, −exp(−d/λ)/λ for a proximity
+        const double dpsi = head_ ? 1.0 : psi_[l] / -length_;
+        const double u = gpsi_[head_ + l] * dpsi / std::max(dist_[l], kMinDistance);
         for (int c = 0; c < 3; ++c) {
           gphi_[3 * i + c] += u * diff_[3 * l + c];
           gphi_[3 * j + c] -= u * diff_[3 * l + c];
@@ -229,15 +239,15 @@ class GammaEvaluator {
       }
   }
 
-  Eigen::Index n_feat_, n_in_, n_pairs_, n_sv_ = 0;
-  double gamma_, constant_ = 0, f32_gx2_max_ = 0, last_f_ = 1;
+  Eigen::Index n_feat_, n_in_, n_pairs_, head_, n_sv_ = 0;  // head_: where ψ's pairs start
+  double length_, gamma_, constant_ = 0, f32_gx2_max_ = 0, last_f_ = 1;
   bool f32_ok_ = false, last_f32_ = false;
   std::vector<int64_t> columns_, pairs_;
   int64_t max_column_ = -1;
   Eigen::Index n_panels64_ = 0, n_panels32_ = 0;
   std::vector<double> p64_, s64_, G64_, e64_, sacc_;  // panels, their signs, lane sums, scratch
   std::vector<float> p32_, s32_, G32_, e32_;
-  Eigen::VectorXd mean_, inv_s2_, sign_, d1_, v_, psi_, gpsi_, gphi_, diff_, dist_;
+  Eigen::VectorXd mean_, inv_s2_, sign_, d1_, v_, psi_, gpsi_, gphi_, points_, diff_, dist_;
   Eigen::VectorXf x1_;
 };
 

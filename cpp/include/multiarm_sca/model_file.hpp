@@ -1,4 +1,4 @@
-// The Γ model file (format "multiarm-sca-gamma", versions 1, 2 and 3 of kind "gamma"), read and validated exactly
+// The Γ model file (format "multiarm-sca-gamma", versions 1–4 of kind "gamma"), read and validated exactly
 // as src/multiarm_sca/runtime/model_file.py reads it: keys, dtypes, shapes, finiteness, value
 // ranges, distance pairs, JSON metadata and the SHA-256 checksum. See that module for the
 // meaning of each field.
@@ -21,7 +21,7 @@
 namespace multiarm_sca {
 
 inline constexpr const char* kFormat = "multiarm-sca-gamma";
-inline constexpr int kFormatVersion = 3;
+inline constexpr int kFormatVersion = 4;
 
 /// A model file (or model arrays) is unreadable, malformed, or does not match its scene.
 /// `what()` is "model file NAME: problem" (or "model arrays: problem").
@@ -51,6 +51,8 @@ struct ModelFile {
   std::vector<double> feature_mean, feature_scale;  ///< (n_features,)
   std::vector<int64_t> feature_columns;             ///< (3m,) columns of the scene's φ
   std::vector<int64_t> distance_pairs;              ///< (k, 2) row-major point indices
+  /// λ [m] > 0: ψ is exp(−d/λ) of the distance pairs alone; 0: [φ_c ; d] (version 4)
+  double proximity_length = 0;
   std::string arms[2];
   std::string scene_fingerprint;
   std::string metadata;  ///< JSON object text
@@ -218,8 +220,8 @@ inline ModelFile model_from_arrays(const std::map<std::string, NpyArray>& arrays
       {"format", 'U', 0},          {"format_version", 'i', 0}, {"support_vectors", 'f', 2},
       {"coef", 'f', 1},            {"rbf_gamma", 'f', 0},      {"bias", 'f', 0},
       {"offset", 'f', 0},          {"feature_mean", 'f', 1},   {"feature_scale", 'f', 1},
-      {"feature_columns", 'i', 1}, {"distance_pairs", 'i', 2}, {"kind", 'U', 0},
-      {"arms", 'U', 1},
+      {"feature_columns", 'i', 1}, {"distance_pairs", 'i', 2}, {"proximity_length", 'f', 0},
+      {"kind", 'U', 0},            {"arms", 'U', 1},
       {"scene_fingerprint", 'U', 0}, {"metadata", 'U', 0}};
   int64_t version = kFormatVersion;
   auto it = arrays.find("format_version");
@@ -229,7 +231,8 @@ inline ModelFile model_from_arrays(const std::map<std::string, NpyArray>& arrays
   std::vector<Field> schema;
   for (const Field& f : schema_all) {
     const std::string name = f.name;
-    if ((version >= 2 || name != "distance_pairs") && (version >= 3 || name != "kind"))
+    if ((version >= 2 || name != "distance_pairs") && (version >= 3 || name != "kind") &&
+        (version >= 4 || name != "proximity_length"))
       schema.push_back(f);
   }
   std::set<std::string> expected;
@@ -250,9 +253,9 @@ inline ModelFile model_from_arrays(const std::map<std::string, NpyArray>& arrays
   const NpyArray& fmt = arrays.at("format");
   if (fmt.kind == 'U' && fmt.ndim() == 0 && fmt.text(0) != kFormat)
     fail("format is '" + fmt.text(0) + "', expected '" + kFormat + "'");
-  if (version < 1 || version > 3)
+  if (version < 1 || version > 4)
     fail("format version " + std::to_string(version) +
-         " is not supported (this package reads versions 1, 2, 3)");
+         " is not supported (this package reads versions 1, 2, 3, 4)");
   if (version >= 3) {
     const NpyArray& kind = arrays.at("kind");
     const std::string k = kind.kind == 'U' && kind.size() > 0 ? kind.text(0) : kind.dtype_str();
@@ -292,12 +295,24 @@ inline ModelFile model_from_arrays(const std::map<std::string, NpyArray>& arrays
   const NpyArray& cols = arrays.at("feature_columns");
   const size_t n_cols = cols.shape[0];
   size_t n_pairs = 0;
+  if (arrays.count("proximity_length")) {
+    m.proximity_length = arrays.at("proximity_length").number(0);
+    if (!(m.proximity_length >= 0))
+      fail("'proximity_length': proximity length must be a finite number ≥ 0 [m], got " +
+           detail::fmt_g(m.proximity_length));
+  }
   if (arrays.count("distance_pairs")) {
     const NpyArray& pa = arrays.at("distance_pairs");
     n_pairs = pa.shape[0];
     // check_pairs: shape (k, 2)
     const bool shape_ok = pa.shape[1] == 2 || pa.shape[0] == 0;
-    if (n_cols + n_pairs != n_feat)
+    if (m.proximity_length > 0) {
+      if (!n_pairs) fail("a proximity input (proximity_length > 0) needs distance pairs");
+      if (n_pairs != n_feat)
+        fail("'distance_pairs' (" + std::to_string(n_pairs) + ") make " +
+             std::to_string(n_pairs) + " proximity features, the support vectors have " +
+             std::to_string(n_feat));
+    } else if (n_cols + n_pairs != n_feat)
       fail("'feature_columns' (" + std::to_string(n_cols) + ") and 'distance_pairs' (" +
            std::to_string(n_pairs) + ") make " + std::to_string(n_cols + n_pairs) +
            " features, the support vectors have " + std::to_string(n_feat));

@@ -55,6 +55,8 @@ import numpy as np
 from multiarm_sca.runtime.errors import ModelFormatError
 
 KIND = "clearance"
+#: the format version clearance files are written and read in
+CLEARANCE_VERSION = 3
 #: inputs of each pair's residual: 4 key points (12) and the capsule distance
 N_INPUTS = 13
 
@@ -114,7 +116,7 @@ class ClearanceModelFile:
     arms: tuple[str, str]
     scene_fingerprint: str
     metadata: dict[str, Any] = field(default_factory=dict)
-    format_version: int = 3
+    format_version: int = CLEARANCE_VERSION
     hull_points: np.ndarray | None = None
     search_cones: np.ndarray | None = None
     support_bounds: np.ndarray | None = None
@@ -142,12 +144,7 @@ class ClearanceModelFile:
 
 def to_arrays(model: ClearanceModelFile, path: str | Path | None = None) -> dict[str, np.ndarray]:
     """The stored arrays of ``model`` (validated, with checksum)."""
-    from multiarm_sca.runtime.model_file import (
-        FORMAT,
-        FORMAT_VERSION,
-        _json_default,
-        model_checksum,
-    )
+    from multiarm_sca.runtime.model_file import FORMAT, _json_default, model_checksum
 
     try:
         metadata = json.dumps(dict(model.metadata), sort_keys=True, default=_json_default)
@@ -157,7 +154,7 @@ def to_arrays(model: ClearanceModelFile, path: str | Path | None = None) -> dict
     try:
         arrays: dict[str, np.ndarray] = {
             "format": np.array(FORMAT),
-            "format_version": np.array(FORMAT_VERSION, dtype=np.int64),
+            "format_version": np.array(CLEARANCE_VERSION, dtype=np.int64),
             "kind": np.array(KIND),
             "body_joint": np.asarray(model.body_joint, dtype=np.int64),
             "body_segments": np.asarray(model.body_segments, dtype=f64),
@@ -211,8 +208,11 @@ def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = 
     check_fields(arrays, schema, fail)
     if str(arrays["format"]) != FORMAT:
         fail(f"format is '{arrays['format']}', expected '{FORMAT}'")
-    if int(arrays["format_version"]) < 3:
-        fail(f"a clearance model needs format version ≥ 3, got {int(arrays['format_version'])}")
+    if int(arrays["format_version"]) != CLEARANCE_VERSION:
+        fail(
+            f"format version {int(arrays['format_version'])} is not supported for a clearance "
+            f"model (this package reads version {CLEARANCE_VERSION})"
+        )
     if str(arrays["kind"]) != KIND:
         fail(f"kind is '{arrays['kind']}', expected '{KIND}'")
     n_b = arrays["body_joint"].shape[0]

@@ -111,7 +111,9 @@ class GammaModel:
         self.arms = (str(mf.arms[0]), str(mf.arms[1]))
         _check_scene(scene, mf, self.path, require_spec=path is not None)
         self.pair = scene.arm_pair(self.arms)
-        self.input = ModelInput(mf.feature_columns, mf.distance_pairs, scene.n_features)
+        self.input = ModelInput(
+            mf.feature_columns, mf.distance_pairs, scene.n_features, mf.proximity_length
+        )
         self.columns = self.input.columns
         self.distance_pairs = self.input.distance_pairs
         self.joint_index = np.concatenate(
@@ -178,7 +180,9 @@ class GammaModel:
         the two can be evaluated at the same time in two threads. Cheap (buffers of the
         model's size)."""
         new = copy.copy(self)
-        new.input = ModelInput(self.columns, self.distance_pairs, self.scene.n_features)
+        new.input = ModelInput(
+            self.columns, self.distance_pairs, self.scene.n_features, self.input.proximity_length
+        )
         new._make_buffers()
         if self._native is not None:
             new._native = native_gamma(self.model_file, True)
@@ -208,12 +212,14 @@ class GammaModel:
         arms: tuple[str, str] | None = None,
         distances: bool = False,
         precision: str = "float64",
+        proximity_length: float = 0.0,
     ) -> GammaModel:
         """Build from plain arrays: ``arms`` defaults to the first two arms of the scene, the
         feature columns to ``scene.feature_columns(arms)``, mean to 0 and scale to 1; with
-        ``distances`` ψ appends the inter-arm key-point distances (``scene.distance_pairs``)."""
+        ``distances`` ψ appends the inter-arm key-point distances (``scene.distance_pairs``);
+        with ``proximity_length`` λ > 0 [m] ψ is their proximities ``exp(−d/λ)`` alone."""
         arms = arms or (scene.arms[0].name, scene.arms[1].name)
-        psi = ModelInput.for_arms(scene, arms, distances)
+        psi = ModelInput.for_arms(scene, arms, distances, proximity_length)
         n = psi.n_features
         mf = ModelFile(
             support_vectors=np.asarray(support_vectors, dtype=float),
@@ -225,6 +231,7 @@ class GammaModel:
             feature_scale=np.ones(n) if feature_scale is None else feature_scale,
             feature_columns=psi.columns,
             distance_pairs=psi.distance_pairs,
+            proximity_length=psi.proximity_length,
             arms=(str(arms[0]), str(arms[1])),
             scene_fingerprint=scene.fingerprint,
             metadata={"scene": scene.name, "feature_spec": scene.feature_spec()},

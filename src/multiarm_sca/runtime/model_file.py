@@ -1,28 +1,34 @@
-"""The model file, format v3: one ``.npz`` per arm-pair model, plain arrays, no pickle.
+"""The model file, format v4: one ``.npz`` per arm-pair model, plain arrays, no pickle.
 
-Version 3 adds the key ``kind``: ``"gamma"`` (the boundary Γ below, version 2 plus ``kind``)
-or ``"clearance"`` (a learned clearance d̂, its keys in
+Version 4 adds ``proximity_length`` (float64 scalar λ [m], ≥ 0) to Γ models: with λ > 0 the
+model input is the proximities ``exp(−d/λ)`` of the distance pairs alone (see below); with 0
+it is what it was in version 3. Version 3 adds the key ``kind``: ``"gamma"`` (the boundary Γ
+below, version 2 plus ``kind``) or ``"clearance"`` (a learned clearance d̂, its keys in
 :mod:`multiarm_sca.runtime.clearance_file`). Versions 1 and 2 hold Γ models (no ``kind``).
 
 Decision function (float64)::
 
     φ_c  = φ(q)[feature_columns]                         key points of the two arms (3m,)
     ψ    = [φ_c ; ‖p_i − p_j‖ for (i, j) in distance_pairs]   (n_feat = 3m + k,)
+           or, with proximity_length λ > 0,
+    ψ    = [exp(−‖p_i − p_j‖ / λ) for (i, j) in distance_pairs]  (n_feat = k ≥ 1,)
     x    = (ψ − feature_mean) / feature_scale
     h(x) = Σᵢ coef[i] · exp(−rbf_gamma · ‖x − support_vectors[i]‖²) + bias
     Γ(q) = 1 + h(x) − offset
 
 (p_i: point i of φ_c; see :mod:`multiarm_sca.scene.distances`). ``Γ < 1`` collided, ``Γ = 1``
 boundary, ``Γ > 1`` free. Keys (exact names, see ``MODEL_FORMAT``): ``format``
-(``"multiarm-sca-gamma"``), ``format_version`` (int64, 3), ``kind`` (str, ``"gamma"``),
+(``"multiarm-sca-gamma"``), ``format_version`` (int64, 4), ``kind`` (str, ``"gamma"``),
 ``support_vectors`` (float64 (n_sv, n_feat)), ``coef`` (float64 (n_sv,)), ``rbf_gamma``,
 ``bias``, ``offset`` (float64 scalars), ``feature_mean``, ``feature_scale`` (float64 (n_feat,)),
 ``feature_columns`` (int64 (3m,)), ``distance_pairs`` (int64 (k, 2), k may be 0),
+``proximity_length`` (float64 scalar, version 4),
 ``arms`` (str (2,)), ``scene_fingerprint`` (str), ``metadata`` (str, JSON object) and
 ``checksum``: the hex SHA-256 over every other key, sorted by name, of
 ``name.encode() + array.tobytes() + str(dtype).encode() + str(shape).encode()``.
-Version 1 files (no ``distance_pairs``: x from the key points alone) and version 2 files (no
-``kind``) are read as well; files are always written as version 3.
+Version 1 files (no ``distance_pairs``: x from the key points alone), version 2 files (no
+``kind``) and version 3 files (no ``proximity_length``: 0) are read as well; Γ files are
+always written as version 4 (clearance files as version 3).
 
 The writer (:func:`save_model`) validates before writing and writes atomically; the reader
 (:func:`read_model_file`) refuses archives whose members are implausibly large before it
@@ -47,7 +53,7 @@ import numpy as np
 from multiarm_sca.runtime.archive import read_npz_arrays
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.file_checks import check_arms_and_metadata, check_fields, check_keys
-from multiarm_sca.scene.distances import check_pairs, no_pairs
+from multiarm_sca.scene.distances import check_pairs, check_proximity_length, no_pairs
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.scene import Scene
 
@@ -55,9 +61,9 @@ if TYPE_CHECKING:
     from multiarm_sca.runtime.clearance_file import ClearanceModelFile
 
 FORMAT = "multiarm-sca-gamma"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 #: versions this package reads
-READ_VERSIONS = (1, 2, 3)
+READ_VERSIONS = (1, 2, 3, 4)
 #: the model kinds of version 3
 KINDS = ("gamma", "clearance")
 
@@ -74,6 +80,7 @@ _SCHEMA: dict[str, tuple[str, int]] = {
     "feature_scale": ("f", 1),
     "feature_columns": ("i", 1),
     "distance_pairs": ("i", 2),
+    "proximity_length": ("f", 0),
     "kind": ("U", 0),
     "arms": ("U", 1),
     "scene_fingerprint": ("U", 0),
@@ -84,6 +91,8 @@ KEYS = (*_SCHEMA, "checksum")
 _NEW_IN_V2 = ("distance_pairs",)
 #: keys a version-1 or version-2 file does not have
 _NEW_IN_V3 = ("kind",)
+#: keys a file before version 4 does not have
+_NEW_IN_V4 = ("proximity_length",)
 
 
 @dataclass
@@ -100,11 +109,13 @@ class ModelFile:
         feature_columns: (3m,) columns of ``scene.features()`` the model reads (m key points).
         distance_pairs: (k, 2) pairs of those points whose distances follow them in ψ
             (n_feat = 3m + k; empty: the key points alone).
+        proximity_length: λ [m] > 0: ψ is the proximities ``exp(−d/λ)`` of the pairs alone
+            (n_feat = k); 0: as above.
         arms: names of the two arms the model covers.
         scene_fingerprint: ``scene.fingerprint`` at training time.
         metadata: JSON-serialisable dict (scene name, feature_spec, training settings,
             metrics, package version, created).
-        format_version: format version of the file it was read from (written: 3).
+        format_version: format version of the file it was read from (written: 4).
     """
 
     support_vectors: np.ndarray
@@ -119,6 +130,7 @@ class ModelFile:
     scene_fingerprint: str
     metadata: dict[str, Any] = field(default_factory=dict)
     distance_pairs: np.ndarray = field(default_factory=no_pairs)
+    proximity_length: float = 0.0
     format_version: int = FORMAT_VERSION
 
     @property
@@ -173,6 +185,7 @@ def to_arrays(model: ModelFile, path: str | Path | None = None) -> dict[str, np.
             "feature_scale": np.asarray(model.feature_scale, dtype=np.float64),
             "feature_columns": np.asarray(model.feature_columns, dtype=np.int64),
             "distance_pairs": np.asarray(model.distance_pairs, dtype=np.int64).reshape(-1, 2),
+            "proximity_length": np.array(model.proximity_length, dtype=np.float64),
             "arms": np.asarray([str(a) for a in model.arms]),
             "scene_fingerprint": np.array(str(model.scene_fingerprint)),
             "metadata": np.array(metadata),
@@ -198,7 +211,9 @@ def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = 
     schema = {
         k: v
         for k, v in _SCHEMA.items()
-        if (version >= 2 or k not in _NEW_IN_V2) and (version >= 3 or k not in _NEW_IN_V3)
+        if (version >= 2 or k not in _NEW_IN_V2)
+        and (version >= 3 or k not in _NEW_IN_V3)
+        and (version >= 4 or k not in _NEW_IN_V4)
     }
     check_keys(arrays, schema, fail)
     if arrays["format"].dtype.kind == "U" and arrays["format"].ndim == 0:
@@ -223,7 +238,19 @@ def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = 
             fail(f"'{name}' has shape {arrays[name].shape}, expected ({n_feat},)")
     pairs = arrays["distance_pairs"] if "distance_pairs" in arrays else no_pairs()
     n_cols = arrays["feature_columns"].shape[0]
-    if n_cols + len(pairs) != n_feat:
+    length = float(arrays["proximity_length"]) if "proximity_length" in arrays else 0.0
+    problem = check_proximity_length(length)
+    if problem:
+        fail(f"'proximity_length': {problem}")
+    if length > 0.0:
+        if not len(pairs):
+            fail("a proximity input (proximity_length > 0) needs distance pairs")
+        if len(pairs) != n_feat:
+            fail(
+                f"'distance_pairs' ({len(pairs)}) make {len(pairs)} proximity features, "
+                f"the support vectors have {n_feat}"
+            )
+    elif n_cols + len(pairs) != n_feat:
         fail(
             f"'feature_columns' ({n_cols}) and 'distance_pairs' ({len(pairs)}) make "
             f"{n_cols + len(pairs)} features, the support vectors have {n_feat}"
@@ -284,12 +311,13 @@ def parse_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = Non
         distance_pairs=np.array(arrays["distance_pairs"])
         if "distance_pairs" in arrays
         else no_pairs(),
+        proximity_length=float(arrays["proximity_length"]) if "proximity_length" in arrays else 0.0,
         format_version=int(arrays["format_version"]),
     )
 
 
 def save_model(path: str | Path, model: ModelFile | ClearanceModelFile) -> Path:
-    """Validate ``model`` (a Γ or a clearance model) and write it to ``path`` (format v3,
+    """Validate ``model`` (a Γ or a clearance model) and write it to ``path`` (format v4,
     written atomically: a temporary file in the same folder, then renamed). Returns the
     path."""
     from multiarm_sca.runtime import clearance_file

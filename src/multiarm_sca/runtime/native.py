@@ -74,6 +74,7 @@ class NativeGamma:
             np.ascontiguousarray(mf.feature_scale, dtype=np.float64),
             np.ascontiguousarray(mf.feature_columns, dtype=np.int64),
             np.ascontiguousarray(np.asarray(mf.distance_pairs).reshape(-1, 2), dtype=np.int64),
+            float(mf.proximity_length),
         )
         self.n_support = int(self._ev.n_support)
         self._module = module()

@@ -11,6 +11,15 @@ Collision is a matter of distances between the links of different arms, and the 
 every key point of one arm to every key point of the other (:func:`inter_arm_pairs`) make the
 boundary much simpler for an RBF model than the coordinates alone. The same functions compute
 them for training and at run time.
+
+A *proximity* input replaces the coordinates and the raw distances with
+
+    ψ(φ_c) = [π_1 … π_k],    π_l = exp(−d_l / λ),    ∂π_l/∂d_l = −π_l / λ     (λ [m] > 0)
+
+(:func:`with_proximities`, :class:`DistanceMap`): 1 at contact of the two points, e⁻¹ at λ,
+about 0 for far pairs. The boundary is decided by the few pairs that come within a link's
+radius of each other; the exponential resolves those and lets the far ones fade, where raw
+distances of far pairs spread the kernel's length scale over metres that do not matter.
 """
 
 from __future__ import annotations
@@ -70,17 +79,41 @@ def with_distances(F: np.ndarray, pairs: np.ndarray, dtype=None) -> np.ndarray:
     return out
 
 
+#: the proximity length λ [m] of new proximity inputs (``exp(−d/λ)``)
+DEFAULT_PROXIMITY_LENGTH = 0.1
+
+
+def check_proximity_length(length: float) -> str | None:
+    """What is wrong with a proximity length λ (None if nothing; 0 means raw distances)."""
+    if not (np.isfinite(length) and length >= 0.0):
+        return f"proximity length must be a finite number ≥ 0 [m], got {length!r}"
+    return None
+
+
+def with_proximities(F: np.ndarray, pairs: np.ndarray, length: float, dtype=None) -> np.ndarray:
+    """ψ of a batch of a proximity input: ``exp(−point_distances(F, pairs) / length)``
+    (N, k), dtype of F by default; in blocks of ``BLOCK_ROWS`` rows (float64 inside)."""
+    dtype = dtype or F.dtype
+    out = np.empty((len(F), len(pairs)), dtype=dtype)
+    for s in range(0, len(F), BLOCK_ROWS):
+        block = F[s : s + BLOCK_ROWS]
+        out[s : s + len(block)] = np.exp(point_distances(block, pairs) / -float(length))
+    return out
+
+
 class DistanceMap:
     """ψ for one vector at a time with preallocated buffers (run time).
 
     Args:
         pairs: (k, 2) point-index pairs.
         n_in: length of φ_c (3 × number of points).
+        length: proximity length λ [m]: :meth:`values` gives ``exp(−d/λ)``; 0: the distances.
     """
 
-    def __init__(self, pairs: np.ndarray, n_in: int):
+    def __init__(self, pairs: np.ndarray, n_in: int, length: float = 0.0):
         self.pairs = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
         self.n_in = int(n_in)
+        self.length = float(length)
         self.k = len(self.pairs)
         m = self.n_in // 3
         # S (k, m): +1 at i_l, −1 at j_l, so that p_i − p_j = S P and ∂h/∂P = Sᵀ (g_d ⊙ U)
@@ -93,6 +126,7 @@ class DistanceMap:
         self._D2 = np.empty((self.k, 3))
         self._ones = np.ones(3)
         self._d = np.empty(self.k)
+        self._pi = np.empty(self.k)
         self._w = np.empty(self.k)
         self._w_col = self._w.reshape(-1, 1)
         self._Uw = np.empty((self.k, 3))
@@ -100,22 +134,32 @@ class DistanceMap:
         self._gP_flat = self._gP.reshape(-1)
 
     def values(self, phi_c: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Write the k distances of φ_c into ``out`` (k,) and keep what the pullback needs."""
+        """Write the k distances of φ_c (or, with a proximity length, their proximities) into
+        ``out`` (k,) and keep what the pullback needs."""
         D = self._D
         np.dot(self._S, phi_c.reshape(-1, 3), out=D)  # p_i − p_j
         np.multiply(D, D, out=self._D2)
         d = self._d
         np.dot(self._D2, self._ones, out=d)  # ‖p_i − p_j‖² (a dot: cheaper than a reduction)
         np.sqrt(d, out=d)
-        out[:] = d
+        if self.length > 0.0:
+            np.multiply(d, -1.0 / self.length, out=out)
+            np.exp(out, out=out)
+            self._pi[:] = out  # for the pullback
+        else:
+            out[:] = d
         return out
 
     def pullback(self, g_d: np.ndarray, g_phi: np.ndarray) -> np.ndarray:
-        """Add ``Σ_l g_d[l] ∂d_l/∂φ_c = Sᵀ((g_d / d) ⊙ (p_i − p_j))`` to ``g_phi`` (n_in,) in
-        place, for the φ_c of the last :meth:`values` call."""
+        """Add ``Σ_l g_d[l] ∂ψ_l/∂φ_c = Sᵀ((g_d ∂ψ_l/∂d_l / d) ⊙ (p_i − p_j))`` to ``g_phi``
+        (n_in,) in place, for the φ_c of the last :meth:`values` call (∂ψ_l/∂d_l is 1 for a
+        distance, −π_l/λ for a proximity)."""
         w = self._w
         np.maximum(self._d, MIN_DISTANCE, out=w)
         np.divide(g_d, w, out=w)
+        if self.length > 0.0:
+            np.multiply(w, self._pi, out=w)
+            np.multiply(w, -1.0 / self.length, out=w)
         np.multiply(self._D, self._w_col, out=self._Uw)
         np.dot(self._ST, self._Uw, out=self._gP)
         g_phi += self._gP_flat
