@@ -1,13 +1,14 @@
 """Which transform of the model input ψ a scene's boundary needs: the same budgeted SVM and
-calibration as ``multiarm-sca train`` on other columns of ψ (an experiment; the model file
-and the runtime read ``points+distances`` and ``points`` only).
+calibration as ``multiarm-sca train`` on other columns of ψ. The model file and the runtime
+read ``proximities`` (exp(−d/λ), λ = 0.1 m: ``train``'s default), ``points+distances`` and
+``points``; the other transforms are experiments.
 
 Usage::
 
     multiarm-sca pipeline --scene examples/scenes/baxter-arms.toml --preset quick \\
         --out runs/baxter-arms
     .venv/bin/python benchmarks/robots_inputs.py examples/scenes/baxter-arms.toml \\
-        runs/baxter-arms/datasets points+distances distances log-distances points+log-distances
+        runs/baxter-arms/datasets points+distances proximities log-distances inverse-distances
 
 DIR holds ``train.zarr``, ``test-balanced.zarr`` and ``test-uniform.zarr`` of a two-arm scene.
 For each input: the training accuracy, then accuracy, missed-collision and false-alarm rates on
@@ -23,10 +24,11 @@ from collections.abc import Callable
 
 import numpy as np
 
-from multiarm_sca.learning.data import load_pair_data
+from multiarm_sca.learning.data import DataRequest, load_pair_data
 from multiarm_sca.learning.metrics import classification_metrics
 from multiarm_sca.learning.workflow import train_pair_model
 from multiarm_sca.scene import load_scene
+from multiarm_sca.scene.distances import DEFAULT_PROXIMITY_LENGTH
 
 #: smallest distance [m] the logarithm reads
 FLOOR = 1e-3
@@ -40,8 +42,10 @@ def variants(n_coords: int) -> dict[str, Callable[[np.ndarray], np.ndarray]]:
 
     return {
         "points+distances": lambda X: X,
+        "proximities": lambda X: np.exp(X[:, n_coords:] / -DEFAULT_PROXIMITY_LENGTH),
         "distances": lambda X: X[:, n_coords:],
         "log-distances": lambda X: log(X[:, n_coords:]),
+        "inverse-distances": lambda X: 1.0 / np.maximum(X[:, n_coords:], 10 * FLOOR),
         "points+log-distances": lambda X: np.hstack([X[:, :n_coords], log(X[:, n_coords:])]),
     }
 
@@ -52,9 +56,11 @@ def main(argv: list[str]) -> int:
         return 2
     scene = load_scene(argv[0])
     folder = argv[1]
-    train = load_pair_data(f"{folder}/train.zarr", scene=scene)
+    request = DataRequest(columns="points+distances")
+    train = load_pair_data(f"{folder}/train.zarr", scene=scene, request=request)
     tests = {
-        k: load_pair_data(f"{folder}/test-{k}.zarr", scene=scene) for k in ("balanced", "uniform")
+        k: load_pair_data(f"{folder}/test-{k}.zarr", scene=scene, request=request)
+        for k in ("balanced", "uniform")
     }
     n_coords = train.X.shape[1] - len(train.distance_pairs)
     table = variants(n_coords)

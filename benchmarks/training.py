@@ -21,6 +21,9 @@ from pathlib import Path
 from multiarm_sca.commands.train import add_input_argument
 from multiarm_sca.learning.data import INPUTS
 
+#: the input column of the table
+SHORT = {INPUTS[0]: "prox", INPUTS[1]: "p+d", INPUTS[2]: "p"}
+
 TESTS = {
     "uniform": "datasets/test-uniform.zarr",
     "balanced": "datasets/test-balanced.zarr",
@@ -40,6 +43,7 @@ def run_one(cfg: dict) -> dict:
     request = DataRequest(
         max_points=cfg["n"],
         columns=cfg.get("input", input_name(False)),
+        proximity_length=cfg.get("proximity_length", 0.1),
         allow_incomplete=cfg["allow_incomplete"],
     )
     data = load_pair_data(cfg["dataset"], request=request)
@@ -103,7 +107,7 @@ def _table(rows: list[dict], kind: str) -> str:
     for r in rows:
         ratio = r["fit_s"] / svc_time[r["n"]] if r["n"] in svc_time else float("nan")
         line = (
-            f"{r['method']:<12}{'p+d' if r.get('input') == INPUTS[0] else 'p':>7}"
+            f"{r['method']:<12}{SHORT.get(r.get('input', ''), 'p'):>7}"
             f"{r['n_train']:>9}{r['budget'] if r['method'] != 'SVC' else '-':>7}"
             f"{r['n_basis']:>6}{r['fit_s']:>8.1f}{ratio:>7.2f}{r['peak_mb']:>9.0f}"
         )
@@ -151,6 +155,7 @@ def main() -> int:
     )
     p.add_argument("--svc-max", type=int, default=100_000, help="largest N for SVC")
     add_input_argument(p)
+    p.set_defaults(input=INPUTS[1])  # one input per run here: the key points and distances
     p.add_argument(
         "--gamma", type=float, help="RBF γ (default 2.16 / n_inputs: 0.03 with distances, 0.06)"
     )
@@ -189,13 +194,14 @@ def main() -> int:
         "dataset": args.dataset,
         "gamma": args.gamma,
         "input": args.input,
+        "proximity_length": args.proximity_length,
         "C": args.C,
         "target": args.target,
         "jobs": args.jobs,
         "allow_incomplete": args.allow_incomplete,
         "tests": TESTS,
     }
-    tag = "dist-" if args.input == INPUTS[0] else ""
+    tag = {INPUTS[0]: "prox-", INPUTS[1]: "dist-"}.get(args.input, "")
     rows = []
     for n in sizes:
         plan = [("SVC", 0)] if n <= args.svc_max else []

@@ -163,3 +163,8 @@ def test_train_input_names_match_the_learning_layer():
     from multiarm_sca.learning.data import INPUTS as LEARNING_INPUTS
 
     assert INPUTS == LEARNING_INPUTS
+    from multiarm_sca.commands.train import PROXIMITY_LENGTH
+    from multiarm_sca.learning.workflow import AUTO_INPUTS
+    from multiarm_sca.scene.distances import DEFAULT_PROXIMITY_LENGTH
+
+    assert PROXIMITY_LENGTH == DEFAULT_PROXIMITY_LENGTH and set(AUTO_INPUTS) <= set(INPUTS)

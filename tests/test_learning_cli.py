@@ -156,3 +156,46 @@ def test_calibration_offset_is_the_smallest_safe_one(rng):
     assert curve["false_alarm"][0] == pytest.approx(c.before["false_alarm_rate"])
     # a model that is already safe needs no offset
     assert calibrate_offset(np.where(y < 0, -1.0, 1.0), y, 0.001).offset == 0.0
+
+
+def test_train_chooses_the_input_on_held_out_rows(sets, capsys, panda_pair):
+    """``--input auto`` (the default) fits the proximities and the points + distances on the
+    same rows and keeps the one with the better held-out balanced accuracy (its scores in the
+    metadata); ``--input proximities`` writes λ; both load and give the estimator's Γ."""
+    from multiarm_sca.learning.data import DataRequest, derive_input, load_pair_data
+    from multiarm_sca.learning.workflow import AUTO_INPUTS, choose_input
+
+    d = sets["dir"]
+    auto = d / "auto.npz"
+    argv = ["train", "--dataset", str(sets["train"]), "--budget", "60", "--quiet"]
+    assert main([*argv, "--out", str(auto)]) == 0
+    out = capsys.readouterr().out
+    assert "--input auto" in out and "chosen input:" in out
+    mf = read_model_file(auto)
+    choice = mf.metadata["input_choice"]
+    assert sorted(choice["scores"]) == sorted(AUTO_INPUTS)
+    best = max(choice["scores"].values())
+    assert choice["scores"][choice["chosen"]] == best and mf.metadata["input"] == choice["chosen"]
+    assert (mf.proximity_length > 0) == (choice["chosen"] == "proximities")
+    prox = d / "prox.npz"
+    assert (
+        main([*argv, "--input", "proximities", "--proximity-length", "0.2", "--out", str(prox)])
+        == 0
+    )
+    pm = read_model_file(prox)
+    assert (
+        pm.proximity_length == 0.2 and pm.n_features == 36 and pm.metadata["input"] == "proximities"
+    )
+    model = load_model(prox, panda_pair)
+    ds = open_dataset(sets["uniform"])
+    Q = ds.q[:50].astype(float)
+    assert np.isfinite(model.gamma_batch(Q)).all()
+    # the selection on a subsample: the chosen input is then trained on all rows
+    data = load_pair_data(sets["train"], request=DataRequest())
+    c = choose_input(data, 0.1, select_rows=1500, budget=40, n_jobs=1)
+    assert c.outcome is None and c.data.X.shape[0] == 4000
+    assert c.data.X.shape[1] == (36 if c.name == "proximities" else 72)
+    np.testing.assert_allclose(
+        derive_input(data, "proximities", 0.1).X[:, 3], np.exp(-data.X[:, 36 + 3] / 0.1), rtol=1e-6
+    )
+    assert derive_input(data, "points", 0.1).X.shape[1] == 36

@@ -19,13 +19,18 @@ Train the boundary function Γ(q) = 1 + h(ψ(φ(q))) − offset of one arm pair:
 on the standardised model input ψ (all rows, streamed through float32 kernel blocks; at most
 --budget basis vectors), then a conservative calibration offset chosen on a held-out split so
 that at most --calibrate-target of its collided configurations are called free, then metrics
-on another held-out split, then export to a model file (format v2, read by the runtime's
+on another held-out split, then export to a model file (format v4, read by the runtime's
 load_model).
 
-Input ψ (--input): 'points+distances' (default) is the pair's key points followed by the
-distances between every key point of one arm and every key point of the other (panda-pair:
-36 + 36 = 72 values; more accurate, about twice the Γ evaluation cost per basis vector);
-'points' is the key points alone (36 values).
+Input ψ (--input): 'proximities' is exp(−d/λ) of the distance d between every key point of
+one arm and every key point of the other (λ = --proximity-length, 0.1 m; panda-pair: 36
+values): 1 at contact, about 0 for far pairs, so that the kernel resolves the centimetres
+around contact that decide a label. 'points+distances' is the pair's key points followed by
+those distances (36 + 36 = 72 values), 'points' the key points alone (36 values). 'auto'
+(default) trains the first two on the same rows (at most 200 000 of them) and keeps the one
+whose calibrated model has the better balanced accuracy on the held-out rows; which one wins
+depends on the arms (Baxter's long links: the proximities; the Panda's joint origins: the
+points and distances). On larger sets the chosen input is then trained on all rows.
 
 Splits: --calibration-fraction and --test-fraction of the rows are held out; the rest trains.
 
@@ -43,18 +48,32 @@ only.
 
 
 #: the names of :data:`multiarm_sca.learning.data.INPUTS` (not imported by ``--help``)
-INPUTS = ("points+distances", "points")
+INPUTS = ("proximities", "points+distances", "points")
+#: :data:`multiarm_sca.scene.distances.DEFAULT_PROXIMITY_LENGTH` [m] (tests check they agree)
+PROXIMITY_LENGTH = 0.1
+#: ``--input auto``: the better of :data:`multiarm_sca.learning.workflow.AUTO_INPUTS`
+AUTO = "auto"
 
 
 def add_input_argument(p: argparse.ArgumentParser) -> None:
-    """``--input points+distances|points`` (the model input ψ; also used by the benchmarks).
-    The names are :data:`multiarm_sca.learning.data.INPUTS`, repeated here so that ``--help``
-    does not import the learning layer (tests check that the two agree)."""
+    """``--input proximities|points+distances|points`` and ``--proximity-length`` (the model
+    input ψ; also used by the benchmarks). The names are
+    :data:`multiarm_sca.learning.data.INPUTS`, repeated here so that ``--help`` does not import
+    the learning layer (tests check that the two agree)."""
     p.add_argument(
         "--input",
-        choices=INPUTS,
-        default=INPUTS[0],
-        help="model input: key points and inter-arm distances (default), or key points only",
+        choices=(AUTO, *INPUTS),
+        default=AUTO,
+        help="model input: 'auto' (default) trains 'proximities' and 'points+distances' and "
+        "keeps the better on held-out rows; 'proximities' exp(-d/λ) of the inter-arm "
+        "key-point distances; the key points and those distances; the key points only",
+    )
+    p.add_argument(
+        "--proximity-length",
+        type=positive_float,
+        default=PROXIMITY_LENGTH,
+        metavar="λ",
+        help=f"λ [m] of --input proximities (default {PROXIMITY_LENGTH})",
     )
 
 
@@ -133,8 +152,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--gamma",
         type=positive_float,
-        help="RBF γ in the standardised input space (default 2.16/n_inputs: 0.03 with "
-        "distances, 0.06 without; or the search's best)",
+        help="RBF γ in the standardised input space (default 2.16/n_inputs: 0.06 for 36 "
+        "inputs, 0.03 for 72; or the search's best)",
     )
     p.add_argument(
         "--C",
@@ -177,14 +196,24 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _train(args: argparse.Namespace) -> int:
     from multiarm_sca.learning.data import DataRequest, load_pair_data
     from multiarm_sca.learning.metrics import format_metrics_table
-    from multiarm_sca.learning.workflow import train_pair_model
+    from multiarm_sca.learning.workflow import (
+        AUTO_INPUTS,
+        choose_input,
+        export_outcome,
+        train_pair_model,
+    )
     from multiarm_sca.outputs import check_output_file
 
     check_output_file(args.out, "--out")  # before the data are read and the model fitted
     if args.kind == "clearance":
         return _train_clearance(args)
+    auto = args.input == AUTO
     request = DataRequest(
-        pair=args.pair, max_points=args.max_points, columns=args.input, n_jobs=args.jobs
+        pair=args.pair,
+        max_points=args.max_points,
+        columns=INPUTS[1] if auto else args.input,
+        proximity_length=args.proximity_length,
+        n_jobs=args.jobs,
     )
     data = load_pair_data(args.dataset, args.scene, request)
     n_col = int((data.y < 0).sum())
@@ -194,8 +223,7 @@ def _train(args: argparse.Namespace) -> int:
         f"scene {data.scene.name}"
     )
     target = None if args.no_calibration else args.calibrate_target
-    o = train_pair_model(
-        data,
+    settings = dict(
         budget=args.budget,
         gamma=args.gamma,
         C=args.C,
@@ -206,9 +234,20 @@ def _train(args: argparse.Namespace) -> int:
         n_jobs=args.jobs,
         seed=args.seed,
         verbose=1 if logging.getLogger("multiarm_sca").isEnabledFor(logging.INFO) else 0,
-        out=args.out,
-        metadata=provenance(args, data.attrs),
     )
+    meta = provenance(args, data.attrs)
+    o = None
+    if auto:
+        print(f"--input auto: {' and '.join(AUTO_INPUTS)} on the same rows")
+        choice = choose_input(data, args.proximity_length, log=print, **settings)
+        print(f"chosen input: {choice.name}")
+        data = choice.data
+        meta["input_choice"] = {"scores": choice.scores, "chosen": choice.name}
+        if choice.outcome is not None:
+            o = choice.outcome
+            export_outcome(o, data, args.out, meta)
+    if o is None:
+        o = train_pair_model(data, out=args.out, metadata=meta, **settings)
     est = o.estimator
     if o.search is not None:
         print("\nsearch (validation accuracy, best first):")

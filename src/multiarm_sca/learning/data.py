@@ -1,8 +1,9 @@
 """Training and evaluation data from the dataset store: features of one arm pair and labels.
 
-The features are the scene's key points φ(q) restricted to the columns of the pair's arms
-(``scene.feature_columns(arms)``), exactly the columns the exported model reads at runtime,
-optionally followed by the inter-arm key-point distances (the model input ψ).
+The features are the model input ψ of the pair's arms: the scene's key points φ(q) restricted
+to the columns of the pair's arms (``scene.feature_columns(arms)``, exactly the columns the
+exported model reads at runtime), optionally followed by the inter-arm key-point distances
+(the default), or the proximities ``exp(−d/λ)`` of those distances alone.
 If the dataset has no stored features, they are computed with ``scene.features`` in parallel
 processes (joblib).
 """
@@ -10,7 +11,7 @@ processes (joblib).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -18,19 +19,23 @@ import numpy as np
 
 from multiarm_sca.learning.errors import TrainingDataError
 from multiarm_sca.scene import load_scene
-from multiarm_sca.scene.distances import no_pairs
+from multiarm_sca.scene.distances import DEFAULT_PROXIMITY_LENGTH, no_pairs
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.inputs import ModelInput
 from multiarm_sca.scene.record import scene_from_record
 from multiarm_sca.scene.scene import Scene
 
-#: names of the model inputs ψ (``--input``): with the inter-arm distances (default), or not
-INPUTS = ("points+distances", "points")
+#: names of the model inputs ψ (``--input``): the proximities of the inter-arm key-point
+#: distances, the key points and those distances (:class:`DataRequest`'s default), the key
+#: points alone
+INPUTS = ("proximities", "points+distances", "points")
 
 
-def input_name(distances: bool) -> str:
+def input_name(distances: bool, proximity_length: float = 0.0) -> str:
     """The ``--input`` name of a model input with or without the distances."""
-    return INPUTS[0] if distances else INPUTS[1]
+    if proximity_length > 0:
+        return INPUTS[0]
+    return INPUTS[1] if distances else INPUTS[2]
 
 
 #: rows per joblib task when features must be computed
@@ -50,6 +55,7 @@ class PairData:
         feature_columns: columns of ``scene.features()`` in X.
         distance_pairs: (k, 2) point pairs of those columns whose distances follow them in X
             (empty: X is the key points alone).
+        proximity_length: λ [m] > 0: X is the proximities ``exp(−d/λ)`` of those pairs alone.
         source: dataset path.
         attrs: dataset attributes.
     """
@@ -63,6 +69,7 @@ class PairData:
     source: str
     attrs: dict[str, Any] = field(default_factory=dict)
     distance_pairs: np.ndarray = field(default_factory=no_pairs)
+    proximity_length: float = 0.0
 
 
 def resolve_pair(
@@ -132,8 +139,10 @@ class DataRequest:
         pair: the arm pair (indices or names); None: the dataset's pair, or the only pair.
         max_points: read at most this many rows (the first ones); None: all.
         columns: ``"points+distances"`` (ψ: the pair's key points, then the distances between
-            every key point of one arm and every key point of the other), ``"points"`` (the
-            pair's key points), or ``"scene"`` (every column of the scene's φ).
+            every key point of one arm and every key point of the other), ``"proximities"``
+            (``exp(−d/λ)`` of those distances alone, λ = ``proximity_length``), ``"points"``
+            (the pair's key points), or ``"scene"`` (every column of the scene's φ).
+        proximity_length: λ [m] of ``"proximities"``.
         with_q: also return the joint vectors.
         allow_incomplete: read a dataset still being generated (its finished chunks only).
         n_jobs: processes that compute the features when the dataset has none stored.
@@ -141,7 +150,8 @@ class DataRequest:
 
     pair: Sequence[int | str] | None = None
     max_points: int | None = None
-    columns: str = INPUTS[0]
+    columns: str = INPUTS[1]
+    proximity_length: float = DEFAULT_PROXIMITY_LENGTH
     with_q: bool = False
     allow_incomplete: bool = False
     n_jobs: int = 1
@@ -155,6 +165,9 @@ class DataRequest:
                 f"columns must be one of {', '.join((*INPUTS, SCENE_COLUMNS))}, "
                 f"got {self.columns!r}"
             )
+        pl = self.proximity_length
+        if not (isinstance(pl, int | float | np.floating) and np.isfinite(pl) and pl > 0):
+            raise TrainingDataError(f"proximity_length must be a number > 0 [m], got {pl!r}")
 
 
 def load_pair_data(
@@ -227,9 +240,10 @@ def load_pair_data(
         assert Q is not None
         F = compute_features(scene, Q, req.n_jobs)
         X = F if all_cols else np.ascontiguousarray(F[:, cols])
-    pairs = no_pairs()
-    if req.columns == INPUTS[0]:
-        psi = ModelInput.for_arms(scene, [a, b], distances=True)
+    pairs, length = no_pairs(), 0.0
+    if req.columns in INPUTS[:2]:
+        length = req.proximity_length if req.columns == INPUTS[0] else 0.0
+        psi = ModelInput.for_arms(scene, [a, b], distances=True, proximity_length=length)
         X, pairs = psi.from_columns(X), psi.distance_pairs
     return PairData(
         X=X,
@@ -241,7 +255,27 @@ def load_pair_data(
         source=src,
         attrs=dict(ds.attrs),
         distance_pairs=pairs,
+        proximity_length=length,
     )
+
+
+def derive_input(data: PairData, columns: str, proximity_length: float) -> PairData:
+    """The same rows with another model input: ``data`` must hold ``"points+distances"``
+    (key points, then the inter-arm distances); ``columns`` is one of :data:`INPUTS`. The
+    proximities are computed from the stored distances (no new kinematics)."""
+    if data.proximity_length > 0 or not len(data.distance_pairs):
+        raise TrainingDataError("derive_input needs data of the input 'points+distances'")
+    n_in = data.X.shape[1] - len(data.distance_pairs)
+    if columns == INPUTS[1]:
+        return data
+    if columns == INPUTS[2]:
+        return replace(data, X=np.ascontiguousarray(data.X[:, :n_in]), distance_pairs=no_pairs())
+    if columns != INPUTS[0]:
+        raise TrainingDataError(f"columns must be one of {', '.join(INPUTS)}, got {columns!r}")
+    X = np.empty((data.X.shape[0], len(data.distance_pairs)), dtype=data.X.dtype)
+    for s in range(0, len(X), 1 << 16):  # bounded temporaries
+        X[s : s + (1 << 16)] = np.exp(data.X[s : s + (1 << 16), n_in:] / -proximity_length)
+    return replace(data, X=X, proximity_length=float(proximity_length))
 
 
 def split_indices(n: int, fractions: Sequence[float], seed: int = 0) -> list[np.ndarray]:

@@ -27,10 +27,12 @@ def to_model_file(
     offset: float = 0.0,
     metadata: dict[str, Any] | None = None,
     distance_pairs: np.ndarray | None = None,
+    proximity_length: float = 0.0,
 ) -> ModelFile:
     """The :class:`ModelFile` of a fitted estimator for the arm pair ``arms`` of ``scene``,
     trained on the pair's key points followed by the distances of ``distance_pairs`` (as
-    ``PairData.distance_pairs``; None or empty: the key points alone).
+    ``PairData.distance_pairs``; None or empty: the key points alone), or with
+    ``proximity_length`` λ > 0 [m] on the proximities ``exp(−d/λ)`` of those pairs alone.
 
     Raises:
         LearningError: the estimator's classes are not {−1, +1}, or its feature count does
@@ -45,7 +47,13 @@ def to_model_file(
         raise LearningError(f"the classifier's classes are {classes}; the model file needs [-1, 1]")
     cols = scene.feature_columns(list(arms))
     pairs = no_pairs() if distance_pairs is None else np.asarray(distance_pairs)
-    if cols.size + len(pairs) != estimator.n_features_in_:
+    if proximity_length > 0:
+        if len(pairs) != estimator.n_features_in_:
+            raise LearningError(
+                f"the classifier reads {estimator.n_features_in_} features, arms "
+                f"{arms[0]}-{arms[1]} of scene '{scene.name}' have {len(pairs)} proximities"
+            )
+    elif cols.size + len(pairs) != estimator.n_features_in_:
         raise LearningError(
             f"the classifier reads {estimator.n_features_in_} features, arms {arms[0]}-{arms[1]}"
             f" of scene '{scene.name}' have {cols.size} key-point columns"
@@ -73,6 +81,7 @@ def to_model_file(
         feature_scale=np.asarray(estimator.scale_, dtype=np.float64),
         feature_columns=cols.astype(np.int64),
         distance_pairs=pairs.astype(np.int64).reshape(-1, 2),
+        proximity_length=float(proximity_length),
         arms=(arms[0], arms[1]),
         scene_fingerprint=scene.fingerprint,
         metadata=meta,
@@ -87,9 +96,13 @@ def export_model(
     offset: float = 0.0,
     metadata: dict[str, Any] | None = None,
     distance_pairs: np.ndarray | None = None,
+    proximity_length: float = 0.0,
 ) -> Path:
     """Write the model file of a fitted estimator (see :func:`to_model_file`); returns the path."""
-    return save_model(path, to_model_file(estimator, scene, arms, offset, metadata, distance_pairs))
+    return save_model(
+        path,
+        to_model_file(estimator, scene, arms, offset, metadata, distance_pairs, proximity_length),
+    )
 
 
 def _plain(v: Any) -> Any:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +13,7 @@ import numpy as np
 
 from multiarm_sca.learning.budgeted_svc import BudgetedSVC
 from multiarm_sca.learning.calibration import Calibration, calibrate_offset
-from multiarm_sca.learning.data import PairData, input_name, split_indices
+from multiarm_sca.learning.data import PairData, derive_input, input_name, split_indices
 from multiarm_sca.learning.errors import TrainingDataError
 from multiarm_sca.learning.export import export_model
 from multiarm_sca.learning.metrics import classification_metrics
@@ -158,16 +158,101 @@ def train_pair_model(
         n_test=int(te.size),
     )
     if out is not None:
-        outcome.path = export_model(
-            out,
-            est,
-            data.scene,
-            data.arms,
-            offset=outcome.offset,
-            metadata={**_metadata(outcome, data), **(metadata or {})},
-            distance_pairs=data.distance_pairs,
-        )
+        export_outcome(outcome, data, out, metadata)
     return outcome
+
+
+#: the model inputs ``--input auto`` chooses between
+AUTO_INPUTS = ("proximities", "points+distances")
+#: ``--input auto`` compares the inputs on at most this many rows of the training set
+SELECT_ROWS = 200_000
+
+
+@dataclass
+class InputChoice:
+    """What :func:`choose_input` found.
+
+    Attributes:
+        name: the chosen input (one of :data:`AUTO_INPUTS`).
+        scores: each candidate's calibrated balanced accuracy on its held-out rows (the
+            calibration and test splits together).
+        data: the training data in the chosen input (all rows).
+        outcome: the chosen candidate's fit when the comparison ran on all rows (it is then
+            the final model), else None.
+    """
+
+    name: str
+    scores: dict[str, float]
+    data: PairData
+    outcome: TrainOutcome | None
+
+
+def choose_input(
+    data: PairData,
+    proximity_length: float,
+    select_rows: int = SELECT_ROWS,
+    log: Any = None,
+    **train_kwargs: Any,
+) -> InputChoice:
+    """Train one model per input of :data:`AUTO_INPUTS` on the same rows (at most
+    ``select_rows`` of ``data``, which holds ``"points+distances"``) with the same settings
+    (``train_kwargs`` of :func:`train_pair_model`, without ``out``), and choose the input
+    whose calibrated model has the best balanced accuracy on the rows it did not train on.
+
+    Which input fits a boundary best depends on the arms: the proximities of the key-point
+    distances resolve link-against-link contact anywhere along long links (Baxter), the
+    coordinates help where the key points are few and the links bulky (the Panda's joint
+    origins). Ties go to the first candidate (the cheaper one to evaluate).
+    """
+    n = data.X.shape[0]
+    rows = n if n <= select_rows else select_rows
+    sub = data if rows == n else replace(data, X=data.X[:rows], y=data.y[:rows])
+    fractions = [train_kwargs.get("calibration_fraction", 0.05)]
+    fractions.append(train_kwargs.get("test_fraction", 0.02))
+    if train_kwargs.get("calibrate_target", 0.001) is None:
+        fractions[0] = 0.0
+    _, cal, te = split_indices(rows, fractions, train_kwargs.get("seed", 0))
+    held = np.concatenate([cal, te])
+    scores: dict[str, float] = {}
+    outcomes: dict[str, TrainOutcome] = {}
+    for name in AUTO_INPUTS:
+        cand = derive_input(sub, name, proximity_length)
+        o = train_pair_model(cand, **train_kwargs)
+        h = o.estimator.decision_function(cand.X[held])
+        m = classification_metrics(cand.y[held], h, o.offset)
+        missed, alarms = m["missed_collision_rate"], m["false_alarm_rate"]
+        scores[name] = 1.0 - 0.5 * (
+            (missed if math.isfinite(missed) else 0.0) + (alarms if math.isfinite(alarms) else 0.0)
+        )
+        outcomes[name] = o
+        if log is not None:
+            log(f"  input {name:<17} held-out balanced accuracy {scores[name]:.4f} "
+                f"({held.size} rows, fit {o.fit_seconds:.1f} s on {o.n_train})")  # fmt: skip
+    best = max(AUTO_INPUTS, key=lambda k: (scores[k], -AUTO_INPUTS.index(k)))
+    return InputChoice(
+        name=best,
+        scores=scores,
+        data=derive_input(data, best, proximity_length),
+        outcome=outcomes[best] if rows == n else None,
+    )
+
+
+def export_outcome(
+    outcome: TrainOutcome, data: PairData, out: str | Path, metadata: dict[str, Any] | None = None
+) -> Path:
+    """Write the model file of a :func:`train_pair_model` result that was fitted without
+    ``out`` (metadata as :func:`train_pair_model` writes it); sets ``outcome.path``."""
+    outcome.path = export_model(
+        out,
+        outcome.estimator,
+        data.scene,
+        data.arms,
+        offset=outcome.offset,
+        metadata={**_metadata(outcome, data), **(metadata or {})},
+        distance_pairs=data.distance_pairs,
+        proximity_length=data.proximity_length,
+    )
+    return outcome.path
 
 
 def _metadata(o: TrainOutcome, data: PairData) -> dict:
@@ -180,7 +265,7 @@ def _metadata(o: TrainOutcome, data: PairData) -> dict:
         "n_test": o.n_test,
         "fit_seconds": round(o.fit_seconds, 3),
         "n_basis": o.estimator.n_basis_,
-        "input": input_name(len(data.distance_pairs) > 0),
+        "input": input_name(len(data.distance_pairs) > 0, data.proximity_length),
         "train_accuracy": getattr(o.estimator, "train_accuracy_", None),
         "metrics": o.held_out,
     }
