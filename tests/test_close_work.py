@@ -51,3 +51,23 @@ def test_near_field_controller_reaches_the_pose_without_contact(panda_pair, buil
     far = run_pose_episode(panda_pair, wide, ep, ground_truth=builder.gt)
     assert far.contact_steps == 0 and far.min_clearance >= 0.05 - 1e-3
     assert far.final_clearance > rec.final_clearance + 0.02
+
+
+def test_close_work_on_a_task_frame_that_shares_its_name_with_a_joint():
+    """The Z1's task frame ``gripperStator`` is a link and a joint of the same name: Pinocchio's
+    getFrameId refuses the name, the scenarios take the link's frame (as the scene does)."""
+    from multiarm_sca.scene import load_scene
+    from multiarm_sca.scene.errors import SceneError
+    from multiarm_sca.scene.keypoints import existing_frame_id
+    from multiarm_sca.sim.scenarios import ScenarioBuilder, close_work_episode
+
+    z1 = load_scene("examples/scenes/z1-pair.toml")
+    name = z1.arms[0].task_frame
+    with pytest.raises(ValueError, match="Several frames match"):
+        z1.model.getFrameId(name)
+    fid = existing_frame_id(z1.model, name)
+    assert str(z1.model.frames[fid].type).endswith("BODY")
+    with pytest.raises(SceneError, match="no frame 'nowhere'"):
+        existing_frame_id(z1.model, "nowhere")
+    ep = close_work_episode(ScenarioBuilder(z1), 0)
+    assert np.isfinite(ep.q0).all()

@@ -65,6 +65,15 @@ def frame_id(model: pin.Model, name: str) -> int | None:
     return min(ids, key=lambda i: (rank.get(str(model.frames[i].type).split(".")[-1], 9), i))
 
 
+def existing_frame_id(model: pin.Model, name: str) -> int:
+    """:func:`frame_id` of a frame that must exist (a scene's task frame), else
+    :class:`SceneError`."""
+    fid = frame_id(model, name)
+    if fid is None:
+        raise SceneError(f"the model has no frame '{name}'")
+    return fid
+
+
 def support_mask(model: pin.Model, joint_id: int) -> np.ndarray:
     """(nv,) 1 on the velocity indices of the joints that move ``joint_id``, else 0."""
     mask = np.zeros(model.nv)

@@ -23,6 +23,7 @@ import pinocchio as pin
 
 from multiarm_sca.runtime.ds import cap_speed
 from multiarm_sca.scene import Scene
+from multiarm_sca.scene.keypoints import existing_frame_id
 from multiarm_sca.sim.ground_truth import GroundTruth
 from multiarm_sca.sim.scenarios import PoseEpisode
 
@@ -98,7 +99,7 @@ def run_pose_episode(
     """
     gt = ground_truth or GroundTruth(scene)
     data = scene.model.createData()
-    fids = [scene.model.getFrameId(a.task_frame) for a in scene.arms]
+    fids = [existing_frame_id(scene.model, a.task_frame) for a in scene.arms]
     n_steps = round(episode.duration / dt)
     q = episode.q0.astype(float).copy()
     lat = np.empty(n_steps)

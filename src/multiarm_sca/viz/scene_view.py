@@ -12,6 +12,7 @@ import numpy as np
 import pinocchio as pin
 
 from multiarm_sca.scene import MultiarmScaError, Scene
+from multiarm_sca.scene.keypoints import existing_frame_id
 from multiarm_sca.scene.urdf import rpy_to_matrix
 from multiarm_sca.scene.visual import visual_geometry_model
 from multiarm_sca.viz.clearance import ClearanceMeter, PairClearances, clearance_colors
@@ -154,8 +155,10 @@ class SceneView:
             )
             for arm in sc.arms
         ]
-        self._task_ids = [sc.model.getFrameId(arm.task_frame) for arm in sc.arms]
-        self._point_ids = [sc.model.getFrameId(f) for arm in sc.arms for f in arm.feature_frames]
+        self._task_ids = [existing_frame_id(sc.model, arm.task_frame) for arm in sc.arms]
+        self._point_ids = [
+            existing_frame_id(sc.model, f) for arm in sc.arms for f in arm.feature_frames
+        ]
         arm_of_point = [a for a, arm in enumerate(sc.arms) for _ in arm.feature_frames]
         self._point_colors = np.array(
             [KEY_POINT_COLORS[a % len(KEY_POINT_COLORS)] for a in arm_of_point], dtype=np.uint8
