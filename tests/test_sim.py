@@ -197,3 +197,37 @@ def test_simulate_default_is_the_near_field_with_close_work(tmp_path, capsys):
         rows[("swap", True)]["collisions"] == 0 and rows[("swap", True)]["min_clearance"] >= 0.0095
     )
     assert free["goal_reached"] == 1 and "final clear. [mm]" in text
+
+
+def test_all_leaves_out_the_scenarios_a_scene_cannot_set_up(monkeypatch, tmp_path, capsys):
+    """``--scenario all`` runs the adversarial scenarios whose first episode can be drawn and
+    names the others with the reason; a scenario named explicitly still fails with that
+    reason; nothing drawable at all is an error."""
+    from multiarm_sca.sim.errors import ScenarioError
+    from multiarm_sca.sim.scenarios import ScenarioBuilder
+
+    real = ScenarioBuilder.episode
+
+    def episode(self, scenario, seed):
+        if scenario in ("moving", "cross", "same-point"):
+            raise ScenarioError(
+                f"scenario '{scenario}', seed {seed}: no valid episode in 200 draws"
+            )
+        return real(self, scenario, seed)
+
+    monkeypatch.setattr(ScenarioBuilder, "episode", episode)
+    out = tmp_path / "m.json"
+    argv = ["simulate", "--episodes", "1", "--duration", "0.5", "--jobs", "1"]
+    assert main([*argv, "--scenario", "all", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert (
+        "note: scenario 'moving', seed 0: no valid episode in 200 draws: 'moving' left out" in text
+    )
+    assert {r["scenario"] for r in json.loads(out.read_text())} == {"swap"}
+    assert main([*argv, "--scenario", "moving"]) == 1
+    assert "no valid episode" in capsys.readouterr().err
+    monkeypatch.setattr(
+        ScenarioBuilder, "episode", lambda self, s, seed: episode(self, "moving", seed)
+    )
+    assert main([*argv, "--scenario", "all"]) == 1
+    assert "no scenario of 'all' can be drawn" in capsys.readouterr().err

@@ -111,10 +111,11 @@ def run(args) -> int:
     from multiarm_sca.commands.common import check_extras, write_json
     from multiarm_sca.errors import UsageError
     from multiarm_sca.outputs import check_output_dir, check_output_file
+    from multiarm_sca.scene import Scene
     from multiarm_sca.sim.errors import SimulationError
     from multiarm_sca.sim.metrics import close_work_success, format_table, metrics_table
     from multiarm_sca.sim.runner import RunSettings, export_records, run_episodes
-    from multiarm_sca.sim.scenarios import scenario_names
+    from multiarm_sca.sim.scenarios import drawable_scenarios, explicit_names, scenario_names
 
     if args.json and args.json != "-":
         check_output_file(args.json, "--json")
@@ -145,9 +146,21 @@ def run(args) -> int:
     if args.plot:
         check_extras("multiarm-sca simulate --plot", ["viz"])
     keep = args.keep if args.keep in ("all", "collided") else int(args.keep)
+    names = scenario_names(args.scenario)
+    implied = [n for n in names if n not in explicit_names(args.scenario)]
+    if implied:  # 'all' / 'every': leave out the scenarios this scene cannot set up
+        from multiarm_sca.scene import load_scene
+
+        sc = settings.scene if isinstance(settings.scene, Scene) else load_scene(settings.scene)
+        _, left = drawable_scenarios(sc, implied, args.seed, args.duration)
+        for name, reason in left.items():
+            print(f"note: {reason}: '{name}' left out of '{args.scenario}' for this scene")
+        names = [n for n in names if n not in left]
+        if not names:
+            raise SimulationError(f"no scenario of '{args.scenario}' can be drawn on this scene")
     summaries, records = run_episodes(
         settings,
-        scenario_names(args.scenario),
+        names,
         args.episodes,
         seed=args.seed,
         modes=modes,

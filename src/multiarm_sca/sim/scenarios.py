@@ -45,6 +45,7 @@ import pinocchio as pin
 
 from multiarm_sca.runtime.ds import LinearDS, TargetTrajectory, TaskSpaceDS
 from multiarm_sca.scene import Scene
+from multiarm_sca.scene.keypoints import existing_frame_id
 from multiarm_sca.sim.errors import ScenarioError, SimulationError
 from multiarm_sca.sim.ground_truth import GroundTruth
 from multiarm_sca.sim.ik import solve_ik
@@ -327,6 +328,34 @@ def scenario_names(spec: str) -> list[str]:
     return names
 
 
+def explicit_names(spec: str) -> set[str]:
+    """The scenarios of ``spec`` that are named, not implied by ``all`` or ``every``."""
+    return {x.strip() for x in spec.split(",")} - {"all", "every", ""}
+
+
+def drawable_scenarios(
+    scene: Scene, names: Sequence[str], seed: int, duration: float = DURATION
+) -> tuple[list[str], dict[str, str]]:
+    """The scenarios of ``names`` whose first episode (``seed``) can be drawn on ``scene``, and
+    for the others the reason. Some scenarios cannot be set up for some arms: ``moving`` ends
+    with the two hands crossed on the line between the shoulders, which two 6-joint arms in
+    one vertical plane cannot reach with the clearance the scenario asks for (z1-pair)."""
+    builder = ScenarioBuilder(scene, duration=duration)
+    kept: list[str] = []
+    left: dict[str, str] = {}
+    for name in names:
+        if name not in SCENARIOS:  # close work: drawn by its own builder
+            kept.append(name)
+            continue
+        try:
+            builder.episode(name, seed)
+        except ScenarioError as exc:
+            left[name] = str(exc)
+            continue
+        kept.append(name)
+    return kept, left
+
+
 # ------------------------------------------------------------------------------ close work
 #: name of the pose scenario (not in SCENARIOS: its targets are poses, run by
 #: :func:`multiarm_sca.sim.close_work.run_pose_episode`)
@@ -367,7 +396,7 @@ def _task_poses(scene: Scene, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     model = scene.model
     data = model.createData()
     pin.framesForwardKinematics(model, data, scene.to_pinocchio(q))
-    poses = [data.oMf[model.getFrameId(a.task_frame)] for a in scene.arms]
+    poses = [data.oMf[existing_frame_id(model, a.task_frame)] for a in scene.arms]
     return (
         np.array([p.translation for p in poses]),
         np.array([p.rotation for p in poses]),
