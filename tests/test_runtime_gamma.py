@@ -228,14 +228,14 @@ def test_distance_input_pair_model_in_a_three_arm_scene():
     rng = np.random.default_rng(8)
     Q = rng.uniform(trio.lower, trio.upper, (300, trio.n_active))
     X = with_distances(trio.features(Q)[:, cols], pairs)
-    mu, sd = X.mean(axis=0), X.std(axis=0)
+    mu, sd = X.mean(axis=0), X.std(axis=0) + 1e-3  # (link 0's centre does not move)
     coef, gamma = rng.normal(size=150) * 0.3, 1.0 / X.shape[1]
     sv = (X[:150] - mu) / sd
     model = GammaModel.from_arrays(
         trio, sv, coef, gamma, bias=0.5, feature_mean=mu, feature_scale=sd, arms=arms,
         distances=True,
     )  # fmt: skip
-    assert model.n_features == 36 + 36 and model.pair == (1, 2)
+    assert model.n_features == 60 + 100 and model.pair == (1, 2)
     q = Q[200]
     x = (with_distances(trio.features(q)[None, cols], pairs)[0] - mu) / sd
     expected = 1.0 + coef @ np.exp(-gamma * ((sv - x) ** 2).sum(axis=1)) + 0.5
@@ -274,7 +274,7 @@ def test_proximity_input_model(tmp_path, native):
     loaded = load_model(save_model(tmp_path / "p.npz", built.model_file), trio)
     model = GammaModel(trio, loaded.model_file, native=native)
     assert model.model_file.proximity_length == length and model.model_file.format_version == 4
-    assert model.n_features == len(pairs) == 36 and model.input.head == 0
+    assert model.n_features == len(pairs) == 100 and model.input.head == 0
     assert (model._native is not None) == native
     for q in Q[200:204]:
         x = (np.exp(-point_distances(trio.features(q)[None, cols], pairs)[0] / length) - mu) / sd

@@ -111,5 +111,6 @@ def test_three_arms_with_one_model_per_pair():
         others = next(k for k in range(3) if k not in (a, b))
         np.testing.assert_array_equal(row[trio.arms[others].index], 0.0)
         assert np.abs(row[: trio.n_active]).sum() > 0
-    np.testing.assert_allclose(res.gamma, [m.gamma(q) for m in models], atol=1e-12)
+    # the controller evaluates in float32 (its default)
+    np.testing.assert_allclose(res.gamma, [m.gamma(q, "float32") for m in models], atol=1e-12)
     assert qp.violation(ctrl.last_solve.x) < 1e-8

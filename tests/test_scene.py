@@ -120,7 +120,7 @@ def test_trio_has_three_arm_pairs():
     s = load_scene("panda-trio")
     assert s.arm_pairs == [(0, 1), (0, 2), (1, 2)]
     assert all(len(v) == 289 for v in s.pair_collision_indices.values())
-    assert s.n_features == 54
+    assert s.n_features == 90  # 10 key points per arm: joint origins and link centres
 
 
 def test_fingerprint_depends_on_placement(tmp_path):
