@@ -10,7 +10,8 @@ Usage::
     .venv/bin/python benchmarks/robots_inputs.py examples/scenes/baxter-arms.toml \\
         runs/baxter-arms/datasets points+distances proximities log-distances inverse-distances
 
-DIR holds ``train.zarr``, ``test-balanced.zarr`` and ``test-uniform.zarr`` of a two-arm scene.
+``proximities:λ`` takes another length λ [m] (``proximities:0.05``). DIR holds ``train.zarr``,
+``test-balanced.zarr`` and ``test-uniform.zarr`` of a two-arm scene.
 For each input: the training accuracy, then accuracy, missed-collision and false-alarm rates on
 the balanced and on the uniform test set after the calibration (budget 1000, seed 0, the
 default γ = 2.16 / n_inputs and C).
@@ -64,6 +65,10 @@ def main(argv: list[str]) -> int:
     }
     n_coords = train.X.shape[1] - len(train.distance_pairs)
     table = variants(n_coords)
+    for v in argv[2:]:  # proximities:λ, another length [m]
+        name, _, length = v.partition(":")
+        if name == "proximities" and length:
+            table[v] = lambda X, lam=float(length): np.exp(X[:, n_coords:] / -lam)
     unknown = [v for v in argv[2:] if v not in table]
     if unknown:
         print(f"error: unknown input {unknown[0]!r} (known: {', '.join(table)})", file=sys.stderr)
