@@ -93,3 +93,19 @@ def test_a_failing_pink_step_is_reported_as_the_peer_s_failure(panda_pair, monke
     monkeypatch.setattr(peers, "time_pink", ours)
     with pytest.raises(ZeroDivisionError):
         peers.time_peers(panda_pair, [10], repeats=5)
+
+
+def test_pink_peer_on_a_task_frame_name_pink_cannot_address(monkeypatch):
+    """The Z1's task frame is a link and a joint of one name: pink's frame lookup by name
+    fails, and the peer row says why instead of ending the benchmark."""
+    from multiarm_sca.bench import peers
+    from multiarm_sca.scene import load_scene
+
+    z1 = load_scene("examples/scenes/z1-pair.toml")
+    convex = peers.convex_scene(z1)
+    with pytest.raises(peers.PeerUnavailable, match="task frame 'z1-a/gripperStator'"):
+        peers.time_pink(convex, z1.home, repeats=1)
+    monkeypatch.setattr(peers, "time_coal_distance", lambda *a, **k: {"median": 1.0})
+    monkeypatch.setattr(peers, "time_svc", lambda *a, **k: {"median": 1.0})
+    out = peers.time_peers(z1, [10], repeats=5)
+    assert "addresses frames by name" in out["pink"]["error"]

@@ -61,6 +61,10 @@ def time_svc(n_sv: int, n_features: int, repeats: int, seed: int = 0) -> dict[st
     return stats
 
 
+class PeerUnavailable(Exception):
+    """A peer cannot run on this scene (the reason is its message)."""
+
+
 def time_pink(scene_convex, q: np.ndarray, repeats: int, dt: float = 0.002) -> dict[str, Any]:
     """One step of pink IK with ``SelfCollisionBarrier`` over every collision pair of the
     (convex) scene and a position ``FrameTask`` per arm: ``Configuration.update`` (FK,
@@ -81,6 +85,11 @@ def time_pink(scene_convex, q: np.ndarray, repeats: int, dt: float = 0.002) -> d
     )  # fmt: skip
     tasks = []
     for arm in scene_convex.arms:
+        if sum(f.name == arm.task_frame for f in model.frames) > 1:
+            raise PeerUnavailable(
+                f"pink addresses frames by name, and the task frame '{arm.task_frame}' is also "
+                "the name of another frame (a joint and a link of one name)"
+            )
         task = FrameTask(arm.task_frame, position_cost=1.0, orientation_cost=0.0)
         target = conf.get_transform_frame_to_world(arm.task_frame).copy()
         target.translation[2] += 0.05
@@ -125,6 +134,8 @@ def time_peers(scene, n_svs: Sequence[int], repeats: int) -> dict[str, Any]:
         peers["pink"] = time_pink(convex, q, max(20, repeats // 4))
     except ImportError as exc:
         peers["pink"] = {"error": f"pink not installed ({exc}); pip install -e '.[bench]'"}
+    except PeerUnavailable as exc:
+        peers["pink"] = {"error": str(exc)}
     except Exception as exc:  # pink's NoSolutionFound and the like: a peer's failure, not ours
         if type(exc).__module__.split(".")[0] not in ("pink", "qpsolvers"):
             raise
