@@ -47,6 +47,7 @@ target_compile_options(multiarm_sca_gamma INTERFACE $<$<CXX_COMPILER_ID:GNU>:-Wn
 set_target_properties(multiarm_sca_gamma PROPERTIES EXPORT_NAME gamma)
 
 include(cmake/step.cmake)  # multiarm_sca::step (kinematics + QP step) if proxsuite is found
+include(cmake/nearfield.cmake)  # multiarm_sca::nearfield (the exact near field) if coal is found
 
 if(MULTIARM_SCA_BUILD_TESTS)
   enable_testing()
@@ -64,6 +65,24 @@ if(MULTIARM_SCA_BUILD_TESTS)
   if(TARGET multiarm_sca_step)
     include(cmake/step_tests.cmake)
   endif()
+  # the installed package: find_package(multiarm_sca) from the examples and a user project
+  set(_deps ${CMAKE_PREFIX_PATH} ${_cmeel_prefix})
+  string(REPLACE ";" "%" _deps "${_deps}")
+  set(_have_step OFF)
+  set(_have_nearfield OFF)
+  if(TARGET multiarm_sca_step)
+    set(_have_step ON)
+  endif()
+  if(TARGET multiarm_sca_nearfield)
+    set(_have_nearfield ON)
+  endif()
+  add_test(NAME find_package_installed COMMAND ${CMAKE_COMMAND}
+    -DBUILD_DIR=${CMAKE_BINARY_DIR} -DSOURCE_DIR=${CMAKE_CURRENT_SOURCE_DIR}
+    -DWORK=${CMAKE_BINARY_DIR}/find_package_test -DDEP_PREFIX=${_deps}
+    -DGENERATOR=${CMAKE_GENERATOR} -DVECTORS=${MULTIARM_SCA_VECTORS}
+    -DMODEL=${CMAKE_CURRENT_SOURCE_DIR}/../src/multiarm_sca/models/panda-pair.npz
+    -DHAVE_STEP=${_have_step} -DHAVE_NEARFIELD=${_have_nearfield}
+    -P ${CMAKE_CURRENT_SOURCE_DIR}/cmake/test_find_package.cmake)
 endif()
 
 if(MULTIARM_SCA_BUILD_EXAMPLES)
@@ -88,17 +107,9 @@ if(MULTIARM_SCA_BUILD_PYTHON)
   nanobind_add_module(multiarm_sca_native NB_STATIC NOMINSIZE python/native.cpp
                       python/nearfield_bindings.cpp python/clearance_bindings.cpp)
   target_link_libraries(multiarm_sca_native PRIVATE multiarm_sca::gamma)
-  # the compiled near field: coal's C++ library (the one of the pin wheel), else left out
-  find_package(coal CONFIG QUIET)
-  if(NOT coal_FOUND)
-    execute_process(
-      COMMAND "${Python_EXECUTABLE}" -m cmeel cmake
-      OUTPUT_VARIABLE _cmeel_prefix OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-    list(APPEND CMAKE_PREFIX_PATH ${_cmeel_prefix})
-    find_package(coal CONFIG QUIET)
-  endif()
-  if(coal_FOUND)
-    target_link_libraries(multiarm_sca_native PRIVATE coal::coal)
+  # the compiled near field: coal's C++ library (cmake/nearfield.cmake), else left out
+  if(TARGET multiarm_sca_nearfield)
+    target_link_libraries(multiarm_sca_native PRIVATE multiarm_sca::nearfield)
     target_compile_definitions(multiarm_sca_native PRIVATE MULTIARM_SCA_WITH_COAL)
     get_target_property(_coal_lib coal::coal IMPORTED_LOCATION_RELEASE)
     get_filename_component(_coal_dir "${_coal_lib}" DIRECTORY)
@@ -115,20 +126,8 @@ if(MULTIARM_SCA_BUILD_PYTHON)
   install(TARGETS multiarm_sca_native LIBRARY DESTINATION .)
 endif()
 
-# installable CMake package: find_package(multiarm_sca) -> multiarm_sca::gamma
+# the installable CMake package (cmake/install.cmake): find_package(multiarm_sca) gives
+# multiarm_sca::gamma, and multiarm_sca::step and multiarm_sca::nearfield where they were built
 if(NOT SKBUILD)
-  include(GNUInstallDirs)
-  include(CMakePackageConfigHelpers)
-  install(DIRECTORY include/ DESTINATION ${CMAKE_INSTALL_INCLUDEDIR})
-  install(TARGETS multiarm_sca_gamma EXPORT multiarm_scaTargets)
-  install(EXPORT multiarm_scaTargets NAMESPACE multiarm_sca::
-          DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/multiarm_sca)
-  configure_package_config_file(cmake/multiarm_scaConfig.cmake.in
-    ${CMAKE_CURRENT_BINARY_DIR}/multiarm_scaConfig.cmake
-    INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/multiarm_sca)
-  write_basic_package_version_file(${CMAKE_CURRENT_BINARY_DIR}/multiarm_scaConfigVersion.cmake
-    COMPATIBILITY SameMajorVersion ARCH_INDEPENDENT)
-  install(FILES ${CMAKE_CURRENT_BINARY_DIR}/multiarm_scaConfig.cmake
-                ${CMAKE_CURRENT_BINARY_DIR}/multiarm_scaConfigVersion.cmake
-          DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/multiarm_sca)
+  include(cmake/install.cmake)
 endif()

@@ -188,40 +188,29 @@ def _cmake() -> str | None:
 
 @pytest.mark.skipif(_cmake() is None, reason="cmake not installed")
 def test_cpp_tests_pass_under_ctest(tmp_path):
-    """Configure and build the C++ tests of cpp/, run CTest; then install the package and
-    build the example against the installed package with find_package."""
+    """Configure and build the C++ tests of cpp/ and run CTest: the evaluator's tests, the
+    kinematics and step (where proxsuite is found) and the near field in the step (and coal),
+    and the installed package: find_package from the examples and a user project
+    (cmake/test_find_package.cmake)."""
     gen = ["-G", "Ninja"] if shutil.which("ninja") else []
-    build, prefix = tmp_path / "build", tmp_path / "prefix"
+    build = tmp_path / "build"
 
     def run(*cmd):
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1200)
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
         assert proc.returncode == 0, f"{' '.join(map(str, cmd))}\n{proc.stdout}\n{proc.stderr}"
         return proc.stdout
 
     py = f"-DPython_EXECUTABLE={sys.executable}"
-    opts = [py, f"-DCMAKE_INSTALL_PREFIX={prefix}", "-DMULTIARM_SCA_BUILD_EXAMPLES=OFF"]
+    opts = [py, "-DMULTIARM_SCA_BUILD_EXAMPLES=OFF"]
     run("cmake", "-S", ROOT / "cpp", "-B", build, *gen, *opts)
     run("cmake", "--build", build, "--parallel", "2")
-    out = run("ctest", "--test-dir", build, "--output-on-failure")
-    # 4 tests of the evaluator, and 2 of the kinematics and step where proxsuite is found
-    assert "100% tests passed" in out and re.search(r"0 tests failed out of (4|6)\b", out)
-    run("cmake", "--install", build)
-    eigen = subprocess.run(
-        [sys.executable, "-m", "cmeel", "cmake"], capture_output=True, text=True
-    ).stdout.strip()
-    example = tmp_path / "example"
-    run(
-        "cmake",
-        "-S",
-        ROOT / "cpp" / "examples" / "control_loop",
-        "-B",
-        example,
-        *gen,
-        f"-DCMAKE_PREFIX_PATH={prefix};{eigen}",
-    )
-    run("cmake", "--build", example)
-    out = run(example / "control_loop", VECTORS / "points.npz", "", "500", "0.05")
-    assert "25 steps" in out and "min Γ" in out
+    out = run("ctest", "--test-dir", build, "--output-on-failure", "-V")
+    # 4 tests of the evaluator and the installed package; 2 of the kinematics and step where
+    # proxsuite is found, 1 of the near field in the step where coal is found too
+    assert "100% tests passed" in out and re.search(r"0 tests failed out of (5|7|8)\b", out)
+    assert "ok: control_loop against the installed package" in out
+    if "step_qp" in out:
+        assert "ok: control_step against the installed package" in out
 
 
 SHIPPED = sorted((ROOT / "src" / "multiarm_sca" / "models").glob("*.npz"))

@@ -5,7 +5,7 @@
 cmake_minimum_required(VERSION 3.18)
 project(multiarm_sca_control_loop LANGUAGES CXX)
 if(NOT TARGET multiarm_sca::gamma)
-  find_package(multiarm_sca 0.1 CONFIG REQUIRED)
+  find_package(multiarm_sca 0.1 CONFIG REQUIRED COMPONENTS gamma)
 endif()
 add_executable(control_loop control_loop.cpp)
 target_link_libraries(control_loop PRIVATE multiarm_sca::gamma)
