@@ -10,6 +10,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+import _nearfield_step_vectors
 import _runtime_helpers
 import _step_vectors
 from multiarm_sca.runtime import native_step
@@ -428,6 +429,47 @@ def test_committed_step_vectors_are_the_python_truth():
             np.testing.assert_allclose(res.qdot, v["qdot"][i], rtol=0, atol=1e-8)
             np.testing.assert_allclose(res.gamma, v["gamma"][i], rtol=1e-12)
             np.testing.assert_allclose(ctrl._qp.u[:2], v["u"][i], rtol=1e-12)
+
+
+def test_committed_nearfield_step_vectors_are_the_python_truth():
+    """The committed near field (hulls, pairs, frames) and settings are today's, and replaying
+    the committed path, the Python step (and the compiled step where it is built with the near
+    field) gives the committed near-field rows, QP rows and q̇ at every step (1e-9)."""
+    from multiarm_sca.runtime import native as native_mod
+
+    scene = load_scene("panda-pair")
+    v = _load(_nearfield_step_vectors.FILE)
+    ctrl = _nearfield_step_vectors.controller(scene)
+    nf = ctrl.near_field
+    ev = nf.evaluator_arrays()
+    np.testing.assert_array_equal(np.concatenate(ev.pop("hulls")), v["hull_points"])
+    for k, want in ev.items():
+        np.testing.assert_array_equal(v[k], want, err_msg=k)
+    joints, placement = nf.hull_frames()
+    np.testing.assert_array_equal(v["hull_joint"], joints)
+    np.testing.assert_array_equal(v["hull_placement"], placement)
+    np.testing.assert_array_equal(v["kappa"], ctrl.bounds.kappa)
+    np.testing.assert_array_equal(v["pair_margin"], ctrl._pair_margin)
+    compiled = (
+        native_step.step_available()
+        and hasattr(native_mod.module(), "NearFieldEvaluator")
+        and hasattr(native_mod.module().NearFieldEvaluator, "attach_step")
+    )
+    ctrls = [ctrl] + ([_nearfield_step_vectors.controller(scene, True)] if compiled else [])
+    assert int((v["count"] > 0).sum()) >= 10
+    for c in ctrls:
+        assert c.compiled == (c is not ctrl)
+        for i, q in enumerate(v["q"]):
+            r = _nearfield_step_vectors.replay(c, q, v["xdot"][i].reshape(2, 6))
+            assert r["status"] == "solved" and r["count"] == v["count"][i]
+            k = r["count"]
+            np.testing.assert_array_equal(r["pair"][:k], v["pair"][i, :k])
+            np.testing.assert_allclose(r["distance"][:k], v["distance"][i, :k], atol=1e-9)
+            n = scene.n_active
+            np.testing.assert_allclose(r["grad"][: k * n], v["grad"][i, : k * n], atol=1e-9)
+            np.testing.assert_allclose(r["C"], v["C"][i], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(r["u"], v["u"][i], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(r["qdot"], v["qdot"][i], rtol=0, atol=1e-9)
 
 
 def test_step_scene_file_is_todays_scene(tmp_path):

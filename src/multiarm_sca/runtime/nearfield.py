@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass
+from typing import Any
 
 import coal
 import numpy as np
@@ -243,6 +244,8 @@ class NearField:
             warnings.simplefilter("ignore", DeprecationWarning)
             reqs = self.geom_data.distanceRequests
             self._cached_guess = bool(len(reqs) and reqs[0].enable_cached_gjk_guess)
+        #: the vertices (k, 3) each hull is built from, in its geometry frame [m]
+        self.hull_points = hull_points
         self._ev = self._compiled(native, hull_points)
         #: whether evaluations run in C++ (``multiarm_sca_native``)
         self.native = self._ev is not None
@@ -263,25 +266,33 @@ class NearField:
                     "was not found)"
                 )
             return None
-        order = self.scene.order
-        perm = np.arange(self.model.nv) if order.identity else np.asarray(order.perm)
-        ev = cls(
-            [np.ascontiguousarray(p, dtype=np.float64) for p in hull_points],
-            np.ascontiguousarray(self._centres, dtype=np.float64),
-            np.ascontiguousarray(self._radii, dtype=np.float64),
-            np.ascontiguousarray(np.stack([self._gi, self._gj], axis=1), dtype=np.int64),
-            np.ascontiguousarray(self._pair_arm, dtype=np.int64),
-            np.ascontiguousarray(self._support, dtype=np.float64),
-            np.ascontiguousarray(perm, dtype=np.int64),
-            self.activation,
-            self.max_rows,
-        )
+        ev = cls(**self.evaluator_arrays(hull_points))
         st = self.state
         ev.bind(st.distance, st.grad, st.pair, st.arm_pair)
         if len(self.hull_pairs):
             req = self.geom_data.distanceRequests[0]
             ev.set_gjk(float(req.gjk_tolerance), int(req.gjk_max_iterations), self._cached_guess)
         return ev
+
+    def evaluator_arrays(self, hull_points: list[np.ndarray] | None = None) -> dict[str, Any]:
+        """The keyword arguments of the compiled ``NearFieldEvaluator`` of this near field
+        (``cpp/include/multiarm_sca/nearfield.hpp``): the hulls' vertices and bounding spheres
+        [m], the checked pairs and their arm pairs, the support masks (n_hulls, nv), the
+        scene-order permutation, the activation distance [m] and the row capacity."""
+        order = self.scene.order
+        perm = np.arange(self.model.nv) if order.identity else np.asarray(order.perm)
+        points = self.hull_points if hull_points is None else hull_points
+        return {
+            "hulls": [np.ascontiguousarray(p, dtype=np.float64) for p in points],
+            "centres": np.ascontiguousarray(self._centres, dtype=np.float64),
+            "radii": np.ascontiguousarray(self._radii, dtype=np.float64),
+            "pairs": np.ascontiguousarray(np.stack([self._gi, self._gj], axis=1), dtype=np.int64),
+            "pair_arm": np.ascontiguousarray(self._pair_arm, dtype=np.int64),
+            "support": np.ascontiguousarray(self._support, dtype=np.float64),
+            "perm": np.ascontiguousarray(perm, dtype=np.int64),
+            "activation": self.activation,
+            "max_rows": self.max_rows,
+        }
 
     @property
     def step_ready(self) -> bool:
@@ -302,19 +313,26 @@ class NearField:
         """
         if not self.step_ready:
             raise ValueError("the near field is not compiled with the control step")
-        gm = self.geom_model.geometryObjects
-        joints = np.array([g.parentJoint for g in gm], dtype=np.int64)
-        placement = np.array(
-            [np.concatenate([np.asarray(g.placement.rotation).ravel(), g.placement.translation])
-             for g in gm]
-        ).reshape(len(gm), 12)  # fmt: skip
-        buf = np.zeros((len(gm), 12))
+        joints, placement = self.hull_frames()
+        buf = np.zeros((len(joints), 12))
         self._ev.attach_step(
             step, joints, np.ascontiguousarray(placement, dtype=np.float64), buf,
             np.ascontiguousarray(margins, dtype=np.float64), float(barrier.k),
             float(barrier.push_fraction), int(row),
         )  # fmt: skip
         self._step_placements = buf
+
+    def hull_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        """(n_hulls,) the Pinocchio joint of each hull and (n_hulls, 12) each hull's placement
+        in that joint's frame (rotation row-major, then translation [m]): what a compiled step
+        needs to place the hulls from its own kinematics."""
+        gm = self.geom_model.geometryObjects
+        joints = np.array([g.parentJoint for g in gm], dtype=np.int64)
+        placement = np.array(
+            [np.concatenate([np.asarray(g.placement.rotation).ravel(), g.placement.translation])
+             for g in gm]
+        ).reshape(len(gm), 12)  # fmt: skip
+        return joints, np.ascontiguousarray(placement, dtype=np.float64)
 
     def sync_step(self) -> NearFieldState:
         """The :attr:`state` after an evaluation by an attached compiled step (its row counts;
