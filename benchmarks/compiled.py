@@ -12,6 +12,14 @@ loop's p99 here).
     .venv/bin/python benchmarks/compiled.py            # 1000, 2000, 3000, 4000 support vectors
     .venv/bin/python benchmarks/compiled.py --quick    # 1000 and 3000, fewer calls
     .venv/bin/python benchmarks/compiled.py --cpp BUILD/bench_gamma   # and the C++-only timing
+    .venv/bin/python benchmarks/compiled.py --realtime --sizes 3000   # and under real-time settings
+
+``--realtime`` adds, for the compiled step and the fixed work, the same loops under what a
+real-time deployment does (``multiarm_sca.bench.realtime.RealTime``: each timed block under
+SCHED_FIFO 50 pinned to one core, the process's memory locked and the garbage collector's
+objects frozen after set-up), interleaved block by block with the normal ones in one run; and
+for every step loop the steps at the start of a block (the first five, after another loop's
+block has run: cold caches) apart from the rest.
 
 Measurements of the two paths alternate in blocks so that both see the same load of this
 shared host; each table gives medians and p99 in µs and the ratio numpy / compiled. The C++
@@ -28,12 +36,15 @@ import numpy as np
 
 from multiarm_sca.bench.loop import ClosedLoop
 from multiarm_sca.bench.models import synthetic_model
+from multiarm_sca.bench.realtime import RealTime
 from multiarm_sca.bench.timing import gc_paused, machine_note, stats_us
 from multiarm_sca.runtime import native
 from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.scene import load_scene
 
 BLOCK = 250
+#: steps at the start of each block counted as cold (another loop's block ran before)
+COLD = 5
 
 
 class FixedWork:
@@ -136,27 +147,101 @@ def step_rows(scene, sizes, distances: bool, steps: int) -> list[str]:
         w = work.result()
         cpu = loops["step"].result()["cpu"]  # thread CPU time of the loop's step call
         p, e, c = (res[k]["total"] for k in ("numpy", "evaluator", "step"))
+        cold, warm = block_split(loops["step"].times["total"][: loops["step"].done])
         rows.append(
             f"| {n} × {compiled.n_features} | {p['median']:.1f} / {p['p99']:.1f} | "
             f"{e['median']:.1f} / {e['p99']:.1f} | {c['median']:.1f} / {c['p99']:.1f} | "
             f"{cpu['median']:.1f} / {cpu['p99']:.1f} | {p['median'] / c['median']:.2f} | "
-            f"{res['step']['solve']['median']:.1f} | {w['median']:.1f} / {w['p99']:.1f} |"
+            f"{res['step']['solve']['median']:.1f} | {w['median']:.1f} / {w['p99']:.1f} | "
+            f"{cold['median']:.1f} / {warm['median']:.1f} / {warm['p99']:.1f} |"
         )
     return rows
+
+
+def block_split(times: np.ndarray) -> tuple[dict, dict]:
+    """µs statistics of the first :data:`COLD` steps of every block and of the rest (the
+    steps of a loop run in blocks of :data:`BLOCK` from index 0)."""
+    cold = (np.arange(len(times)) % BLOCK) < COLD
+    return stats_us(times[cold]), stats_us(times[~cold])
+
+
+def realtime_rows(scene, sizes, distances: bool, steps: int) -> tuple[list[str], str]:
+    """Table rows: the compiled step (float32, closed loop) and the fixed work, normal and
+    under :class:`RealTime`, interleaved block by block; with the cold / warm split."""
+    rows, note = [], ""
+    for n in sizes:
+        compiled = synthetic_model(scene, n, seed=n, distances=distances)
+        normal = ClosedLoop(scene, [compiled], steps, native=True)
+        rt = ClosedLoop(scene, [compiled], steps, native=True)
+        work, work_rt = FixedWork(steps), FixedWork(steps)
+        with RealTime(priority=None, cpu=None, lock_memory=True, freeze_gc=True) as whole:
+            whole_note = whole.describe()
+            # the process stays pinned from here; each real-time block adds SCHED_FIFO; the
+            # order of the two alternates from block to block
+            for b in range(0, steps, BLOCK):
+                for realtime in (False, True) if b // BLOCK % 2 == 0 else (True, False):
+                    if not realtime:
+                        normal.run(BLOCK)
+                        work.run(BLOCK)
+                        continue
+                    with RealTime(priority=50, lock_memory=False, freeze_gc=False) as r:
+                        rt.run(BLOCK)
+                        work_rt.run(BLOCK)
+                    note = f"{whole_note}; blocks: {r.describe()}"
+        for label, loop, w in (("normal", normal, work), ("SCHED_FIFO", rt, work_rt)):
+            t = loop.times["total"][: loop.done]
+            c = stats_us(t)
+            cold, warm = block_split(t)
+            cpu = loop.result()["cpu"]
+            ws = w.result()
+            rows.append(
+                f"| {n} × {compiled.n_features} | {label} | {c['median']:.1f} / {c['p99']:.1f} | "
+                f"{cold['median']:.1f} / {warm['median']:.1f} / {warm['p99']:.1f} | "
+                f"{cpu['median']:.1f} / {cpu['p99']:.1f} | "
+                f"{ws['median']:.1f} / {ws['p99']:.1f} |"
+            )
+    return rows, note
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="1000 and 3000 SVs, fewer calls")
     parser.add_argument("--cpp", default=None, help="path of the bench_gamma binary to run too")
+    parser.add_argument(
+        "--realtime", action="store_true", help="also the step under SCHED_FIFO, pinned, mlockall"
+    )
+    parser.add_argument(
+        "--sizes", default=None, help="comma-separated support-vector counts (default by --quick)"
+    )
+    parser.add_argument(
+        "--only-realtime", action="store_true", help="with --realtime: skip the other tables"
+    )
     args = parser.parse_args()
     if not native.available():
         print("multiarm_sca_native is not built (pip install ./cpp): nothing to compare")
         return 1
     sizes = (1000, 3000) if args.quick else (1000, 2000, 3000, 4000)
+    if args.sizes:
+        sizes = tuple(int(x) for x in args.sizes.split(","))
     repeats, steps = (1000, 1000) if args.quick else (4000, 4000)
     scene = load_scene("panda-pair")
     print(machine_note())
+    if args.realtime:
+        print(
+            f"\n### compiled step (float32, key points + distances), normal and real-time "
+            f"(µs, median / p99; cold: the first {COLD} steps of each block of {BLOCK})\n"
+        )
+        print(
+            "| size | scheduling | step | cold median / warm median / warm p99 | "
+            "thread CPU | fixed numpy work (host jitter) |"
+        )
+        print("|---|---|---|---|---|---|")
+        rows, note = realtime_rows(scene, sizes, True, steps)
+        print("\n".join(rows))
+        print(f"\nreal-time settings: {note}")
+        if args.only_realtime:
+            print(machine_note())
+            return 0
     for distances in (False, True):
         name = "key points + distances" if distances else "key points"
         print(f"\n### Γ + ∇Γ, model input: {name} (µs, median / p99; ratio of medians)\n")
@@ -167,9 +252,10 @@ def main() -> int:
         print(
             "| size | Python step, numpy Γ | Python step, compiled Γ | compiled step | "
             "compiled step, thread CPU | numpy / compiled step | compiled solve | "
-            "fixed numpy work (host jitter) |"
+            "fixed numpy work (host jitter) | compiled step: cold median / warm median / "
+            "warm p99 |"
         )
-        print("|---|---|---|---|---|---|---|---|")
+        print("|---|---|---|---|---|---|---|---|---|")
         print("\n".join(step_rows(scene, sizes, distances, steps)))
     if args.cpp:
         print("\n### the C++ evaluation from C++ alone\n")
