@@ -620,7 +620,8 @@ class SelfCollisionController:
                 res = self._solver.solve(qp)
             self.last_solve = res
             iterations = res.iterations
-            qdot = np.minimum(np.maximum(res.x[:n], lo), hi)
+            qdot = np.maximum(res.x[:n], lo)  # clipped into the box (one new array)
+            np.minimum(qdot, hi, out=qdot)
             if res.found and not self._collision_ok(qdot):
                 res.found = False
                 res.status += " but the clipped velocity violates a collision row"
