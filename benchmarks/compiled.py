@@ -14,12 +14,12 @@ loop's p99 here).
     .venv/bin/python benchmarks/compiled.py --cpp BUILD/bench_gamma   # and the C++-only timing
     .venv/bin/python benchmarks/compiled.py --realtime --sizes 3000   # and under real-time settings
 
-``--realtime`` adds, for the compiled step and the fixed work, the same loops under what a
-real-time deployment does (``multiarm_sca.bench.realtime.RealTime``: each timed block under
-SCHED_FIFO 50 pinned to one core, the process's memory locked and the garbage collector's
-objects frozen after set-up), interleaved block by block with the normal ones in one run; and
-for every step loop the steps at the start of a block (the first five, after another loop's
-block has run: cold caches) apart from the rest.
+``--realtime`` adds, for the compiled step and the fixed work, what a real-time deployment
+does (``multiarm_sca.bench.realtime.RealTime``): one loop whose blocks take in turn the default
+scheduling, pinned to one core, and pinned under SCHED_FIFO 50 (the process's memory locked
+and the garbage collector's objects frozen after set-up, for all three); and for every step
+loop the steps at the start of a block (the first five, after another loop's block has run:
+cold caches) apart from the rest.
 
 Measurements of the two paths alternate in blocks so that both see the same load of this
 shared host; each table gives medians and p99 in µs and the ratio numpy / compiled. The C++
@@ -165,40 +165,55 @@ def block_split(times: np.ndarray) -> tuple[dict, dict]:
     return stats_us(times[cold]), stats_us(times[~cold])
 
 
+#: the scheduling of the blocks of :func:`realtime_rows`, in turn
+MODES = {
+    "default": None,
+    "pinned": {"priority": None},
+    "pinned, SCHED_FIFO 50": {"priority": 50},
+}
+
+
 def realtime_rows(scene, sizes, distances: bool, steps: int) -> tuple[list[str], str]:
-    """Table rows: the compiled step (float32, closed loop) and the fixed work, normal and
-    under :class:`RealTime`, interleaved block by block; with the cold / warm split."""
+    """Table rows: the compiled step (float32, closed loop) and the fixed work under each of
+    :data:`MODES`, with the cold / warm split. One loop and one piece of fixed work serve all
+    modes: their blocks take the modes in turn (so that the same memory, trajectory and cache
+    history are compared; only the scheduling differs). The process's memory is locked and
+    the garbage collector's objects frozen for the whole run."""
     rows, note = [], ""
+    modes = list(MODES.items())
+    total = len(modes) * steps
     for n in sizes:
         compiled = synthetic_model(scene, n, seed=n, distances=distances)
-        normal = ClosedLoop(scene, [compiled], steps, native=True)
-        rt = ClosedLoop(scene, [compiled], steps, native=True)
-        work, work_rt = FixedWork(steps), FixedWork(steps)
-        with RealTime(priority=None, cpu=None, lock_memory=True, freeze_gc=True) as whole:
-            whole_note = whole.describe()
-            # the process stays pinned from here; each real-time block adds SCHED_FIFO; the
-            # order of the two alternates from block to block
-            for b in range(0, steps, BLOCK):
-                for realtime in (False, True) if b // BLOCK % 2 == 0 else (True, False):
-                    if not realtime:
-                        normal.run(BLOCK)
-                        work.run(BLOCK)
-                        continue
-                    with RealTime(priority=50, lock_memory=False, freeze_gc=False) as r:
-                        rt.run(BLOCK)
-                        work_rt.run(BLOCK)
-                    note = f"{whole_note}; blocks: {r.describe()}"
-        for label, loop, w in (("normal", normal, work), ("SCHED_FIFO", rt, work_rt)):
-            t = loop.times["total"][: loop.done]
-            c = stats_us(t)
-            cold, warm = block_split(t)
-            cpu = loop.result()["cpu"]
-            ws = w.result()
+        loop = ClosedLoop(scene, [compiled], total, native=True)
+        work = FixedWork(total)
+        mode_of = np.zeros(total, dtype=int)  # per step: the mode of its block
+        with RealTime(priority=None, lock_memory=True, freeze_gc=True, pin=False) as whole:
+            notes = []
+            for b, start in enumerate(range(0, total, BLOCK)):
+                m = b % len(modes)
+                mode_of[start : start + BLOCK] = m
+                settings = modes[m][1]
+                if settings is None:
+                    loop.run(BLOCK)
+                    work.run(BLOCK)
+                    continue
+                with RealTime(**settings, lock_memory=False, freeze_gc=False) as r:
+                    loop.run(BLOCK)
+                    work.run(BLOCK)
+                if len(notes) < len(modes) - 1:
+                    notes.append(r.describe())
+            note = f"whole run: {whole.describe()}; blocks: {' / '.join(notes)}"
+        t = loop.times["total"][: loop.done]
+        cold = (np.arange(len(t)) % BLOCK) < COLD
+        for m, (label, _) in enumerate(modes):
+            mask = mode_of[: len(t)] == m
+            c, k, w = stats_us(t[mask]), stats_us(t[mask & cold]), stats_us(t[mask & ~cold])
+            cpu = stats_us(loop.cpu[: loop.done][mask])
+            ws = stats_us(work.times[: work.done][mask[: work.done]])
             rows.append(
                 f"| {n} × {compiled.n_features} | {label} | {c['median']:.1f} / {c['p99']:.1f} | "
-                f"{cold['median']:.1f} / {warm['median']:.1f} / {warm['p99']:.1f} | "
-                f"{cpu['median']:.1f} / {cpu['p99']:.1f} | "
-                f"{ws['median']:.1f} / {ws['p99']:.1f} |"
+                f"{k['median']:.1f} / {w['median']:.1f} / {w['p99']:.1f} | "
+                f"{cpu['median']:.1f} / {cpu['p99']:.1f} | {ws['median']:.1f} / {ws['p99']:.1f} |"
             )
     return rows, note
 

@@ -33,11 +33,13 @@ class RealTime:
     the previous ones on exit.
 
     Args:
-        cpu: the core to pin to (default: the highest-numbered core the process may use).
+        cpu: the core to pin to (default: the highest-numbered core the process may use);
+            None with ``pin=False``: no pinning.
         priority: the ``SCHED_FIFO`` priority (1–99; 50 is a common choice for a controller
             below the kernel's interrupt threads); None: keep the scheduler.
         lock_memory: ``mlockall(MCL_CURRENT | MCL_FUTURE)`` while inside.
         freeze_gc: ``gc.collect()`` then ``gc.freeze()`` on entry (``gc.unfreeze()`` on exit).
+        pin: pin to ``cpu`` at all.
     """
 
     def __init__(
@@ -46,11 +48,12 @@ class RealTime:
         priority: int | None = 50,
         lock_memory: bool = True,
         freeze_gc: bool = True,
+        pin: bool = True,
     ):
         if priority is not None and not 1 <= int(priority) <= 99:
             raise ValueError(f"SCHED_FIFO priority must be in 1..99, got {priority}")
         self.cpu, self.priority = cpu, priority
-        self.lock_memory, self.freeze_gc = lock_memory, freeze_gc
+        self.lock_memory, self.freeze_gc, self.pin = lock_memory, freeze_gc, pin
         #: what was applied and what was refused (with the reason), after entry
         self.applied: list[str] = []
         self.refused: list[str] = []
@@ -64,7 +67,7 @@ class RealTime:
             gc.collect()
             gc.freeze()
             self.applied.append("gc.freeze")
-        if hasattr(os, "sched_setaffinity"):
+        if self.pin and hasattr(os, "sched_setaffinity"):
             self._affinity = os.sched_getaffinity(0)
             cpu = max(self._affinity) if self.cpu is None else int(self.cpu)
             try:
