@@ -173,13 +173,17 @@ MODES = {
 }
 
 
-def realtime_rows(scene, sizes, distances: bool, steps: int) -> tuple[list[str], str]:
+def realtime_rows(
+    scene, sizes, distances: bool, steps: int, rate: float = 0.0
+) -> tuple[list[str], str]:
     """Table rows: the compiled step (float32, closed loop) and the fixed work under each of
     :data:`MODES`, with the cold / warm split. One loop and one piece of fixed work serve all
     modes: their blocks take the modes in turn (so that the same memory, trajectory and cache
     history are compared; only the scheduling differs). The process's memory is locked and
-    the garbage collector's objects frozen for the whole run."""
+    the garbage collector's objects frozen for the whole run. ``rate`` [Hz] > 0: the loop runs
+    at that fixed rate (sleeping between steps), else back to back."""
     rows, note = [], ""
+    period = 1.0 / rate if rate > 0 else 0.0
     modes = list(MODES.items())
     total = len(modes) * steps
     for n in sizes:
@@ -194,11 +198,11 @@ def realtime_rows(scene, sizes, distances: bool, steps: int) -> tuple[list[str],
                 mode_of[start : start + BLOCK] = m
                 settings = modes[m][1]
                 if settings is None:
-                    loop.run(BLOCK)
+                    loop.run(BLOCK, period=period)
                     work.run(BLOCK)
                     continue
                 with RealTime(**settings, lock_memory=False, freeze_gc=False) as r:
-                    loop.run(BLOCK)
+                    loop.run(BLOCK, period=period)
                     work.run(BLOCK)
                 if len(notes) < len(modes) - 1:
                     notes.append(r.describe())
@@ -231,6 +235,9 @@ def main() -> int:
     parser.add_argument(
         "--only-realtime", action="store_true", help="with --realtime: skip the other tables"
     )
+    parser.add_argument(
+        "--rate", type=float, default=0.0, help="with --realtime: also the loop at this rate [Hz]"
+    )
     args = parser.parse_args()
     if not native.available():
         print("multiarm_sca_native is not built (pip install ./cpp): nothing to compare")
@@ -246,14 +253,19 @@ def main() -> int:
             f"\n### compiled step (float32, key points + distances), normal and real-time "
             f"(µs, median / p99; cold: the first {COLD} steps of each block of {BLOCK})\n"
         )
-        print(
+        header = (
             "| size | scheduling | step | cold median / warm median / warm p99 | "
-            "thread CPU | fixed numpy work (host jitter) |"
+            "thread CPU | fixed numpy work (host jitter) |\n|---|---|---|---|---|---|"
         )
-        print("|---|---|---|---|---|---|")
+        print(header)
         rows, note = realtime_rows(scene, sizes, True, steps)
         print("\n".join(rows))
         print(f"\nreal-time settings: {note}")
+        if args.rate > 0:
+            print(f"\nthe same at a fixed rate of {args.rate:g} Hz (sleeping between steps):\n")
+            print(header)
+            rows, _ = realtime_rows(scene, sizes, True, steps, args.rate)
+            print("\n".join(rows))
         if args.only_realtime:
             print(machine_note())
             return 0

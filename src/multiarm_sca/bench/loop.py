@@ -80,13 +80,21 @@ class ClosedLoop:
         for _ in range(20):  # warm-up
             self.ctrl.step(self.q, command(scene, 0.0))
 
-    def run(self, n: int, host_reference: float = float("nan")) -> None:
+    def run(self, n: int, host_reference: float = float("nan"), period: float = 0.0) -> None:
         """The next ``n`` steps (fewer at the end), garbage collector paused; the steps are
-        tagged with ``host_reference``."""
+        tagged with ``host_reference``. ``period`` [s] > 0: one step per period (the loop
+        sleeps until the next period's start, as a fixed-rate controller does), else back to
+        back."""
         scene, advance, dt, q = self.scene, self.stepper.advance, self.dt, self.q
         self.host[self.done : self.done + n] = host_reference
+        next_start = time.perf_counter()
         with gc_paused():
             for i in range(self.done, min(self.done + n, self.steps)):
+                if period > 0.0:
+                    next_start += period
+                    pause = next_start - time.perf_counter()
+                    if pause > 0.0:
+                        time.sleep(pause)
                 xdot = command(scene, i * dt)
                 c0 = time.thread_time()
                 q_next, res, _ = advance(q, xdot)
