@@ -222,6 +222,46 @@ def realtime_rows(
     return rows, note
 
 
+def python_parts(scene, n: int = 3000) -> list[str]:
+    """Table rows: the Python side of one compiled step at a fixed configuration (warm, best
+    of five timeit repeats), part by part, beside the whole step and its C++ call [µs]."""
+    import math
+    import timeit
+
+    from multiarm_sca.bench.loop import command, start_configuration
+    from multiarm_sca.runtime import SelfCollisionController
+
+    model = synthetic_model(scene, n, seed=n, distances=True)
+    ctrl = SelfCollisionController(scene, [model], dt=0.002, precision="float32", native=True)
+    q, x = start_configuration(scene, [model]), command(scene, 0.0)
+    for _ in range(50):
+        ctrl.step(q, x)
+    impl, solver, qp = ctrl._native.impl, ctrl._solver, ctrl._qp
+    lo, hi, k = ctrl._lo, ctrl._hi, scene.n_active
+    res = solver.finish(True)
+    qdot = np.minimum(np.maximum(res.x[:k], lo), hi)
+
+    def checks() -> None:
+        v = qp.b.tolist()
+        math.isfinite(sum(v)) and max(map(abs, v))
+
+    parts = {
+        "whole step (ctrl.step)": lambda: ctrl.step(q, x),
+        "its C++ call (Step.step)": lambda: impl.step(q, False),
+        "q check (Step.within)": lambda: ctrl._native.valid(q),
+        "command checks": checks,
+        "acceptance (solver.finish)": lambda: solver.finish(True),
+        "clip into the box": lambda: np.minimum(np.maximum(res.x[:k], lo, out=qdot), hi, out=qdot),
+        "collision-row check": lambda: ctrl._collision_ok(qdot),
+    }
+    rows = []
+    for name, fn in parts.items():
+        number = 5000 if name.startswith(("whole", "its")) else 20000
+        t = min(timeit.repeat(fn, number=number, repeat=5)) / number * 1e6
+        rows.append(f"| {name} | {t:.2f} |")
+    return rows
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="1000 and 3000 SVs, fewer calls")
@@ -236,6 +276,9 @@ def main() -> int:
         "--only-realtime", action="store_true", help="with --realtime: skip the other tables"
     )
     parser.add_argument(
+        "--parts", action="store_true", help="only the Python side of one compiled step, by part"
+    )
+    parser.add_argument(
         "--rate", type=float, default=0.0, help="with --realtime: also the loop at this rate [Hz]"
     )
     args = parser.parse_args()
@@ -248,6 +291,12 @@ def main() -> int:
     repeats, steps = (1000, 1000) if args.quick else (4000, 4000)
     scene = load_scene("panda-pair")
     print(machine_note())
+    if args.parts:
+        print("\n### the Python side of one compiled step (3000 × 72, float32, warm), µs\n")
+        print("| part | µs |\n|---|---:|")
+        print("\n".join(python_parts(scene)))
+        print(machine_note())
+        return 0
     if args.realtime:
         print(
             f"\n### compiled step (float32, key points + distances), normal and real-time "
