@@ -1,8 +1,9 @@
 # The find_package story, run by CTest (cmake -P): install this build into a scratch prefix,
 # then configure, build and run against the installed package (not the build tree):
 #   examples/control_loop (multiarm_sca::gamma), examples/control_step (multiarm_sca::step) and
-#   tests/find_package (multiarm_sca::nearfield), where this build has them; and check that a
-#   required component whose dependency is missing fails with its reason.
+#   tests/find_package (multiarm_sca::nearfield), where this build has them, and that project
+#   with multiarm_sca inside it (add_subdirectory); and check that a required component whose
+#   dependency is missing fails with its reason.
 # -D: BUILD_DIR, SOURCE_DIR, WORK, DEP_PREFIX (Eigen's, proxsuite's and coal's prefixes, ';'
 # separated as %-joined), GENERATOR, VECTORS, MODEL (a model of the step scene), HAVE_STEP,
 # HAVE_NEARFIELD.
@@ -74,6 +75,12 @@ if(HAVE_NEARFIELD)
   run(${CMAKE_COMMAND} --build "${WORK}/nearfield")
   run("${WORK}/nearfield/near_two_boxes")
   expect("the near field against the installed package" "rows 1, distance 0.300000")
+  # the same user project with multiarm_sca inside it (add_subdirectory)
+  run(${CMAKE_COMMAND} -S "${SOURCE_DIR}/tests/find_package" -B "${WORK}/subdirectory" ${gen}
+      "-DMULTIARM_SCA_SOURCE=${SOURCE_DIR}")
+  run(${CMAKE_COMMAND} --build "${WORK}/subdirectory")
+  run("${WORK}/subdirectory/near_two_boxes")
+  expect("the near field through add_subdirectory" "rows 1, distance 0.300000")
   set(refused TRUE)
   execute_process(
     COMMAND ${CMAKE_COMMAND} -S "${SOURCE_DIR}/tests/find_package" -B "${WORK}/no_coal" ${gen}
