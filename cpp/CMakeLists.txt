@@ -24,15 +24,11 @@ option(MULTIARM_SCA_BUILD_PYTHON "Build the Python extension multiarm_sca_native
 option(MULTIARM_SCA_NATIVE_ARCH "Compile tests/benchmarks with -march=native (local use only)" OFF)
 
 # Eigen: a system/CMake-prefix install, else the cmeel-eigen wheel of the Python environment
+include(cmake/cmeel.cmake)
 find_package(Eigen3 3.3 CONFIG QUIET)
 if(NOT Eigen3_FOUND)
-  find_package(Python 3.10 COMPONENTS Interpreter QUIET)
-  if(Python_EXECUTABLE)
-    execute_process(
-      COMMAND "${Python_EXECUTABLE}" -m cmeel cmake
-      OUTPUT_VARIABLE _cmeel_prefix OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-    list(APPEND CMAKE_PREFIX_PATH ${_cmeel_prefix})
-  endif()
+  multiarm_sca_cmeel_prefix()
+  list(APPEND CMAKE_PREFIX_PATH ${_cmeel_prefix})
   find_package(Eigen3 3.3 CONFIG REQUIRED)
 endif()
 

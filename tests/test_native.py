@@ -211,6 +211,9 @@ def test_cpp_tests_pass_under_ctest(tmp_path):
     assert "ok: control_loop against the installed package" in out
     if "step_qp" in out:
         assert "ok: control_step against the installed package" in out
+    if "nearfield_step" in out:
+        assert "ok: the near field through add_subdirectory" in out
+        assert "ok: without coal the near field is refused" in out
 
 
 SHIPPED = sorted((ROOT / "src" / "multiarm_sca" / "models").glob("*.npz"))

@@ -7,14 +7,7 @@ if(MULTIARM_SCA_BUILD_NEARFIELD)
   set(Boost_NO_WARN_NEW_VERSIONS ON)  # coal finds the pin wheel's Boost, newer than FindBoost
   find_package(coal CONFIG QUIET)
   if(NOT coal_FOUND)
-    if(NOT DEFINED _cmeel_prefix)
-      find_package(Python 3.10 COMPONENTS Interpreter QUIET)
-      if(Python_EXECUTABLE)
-        execute_process(
-          COMMAND "${Python_EXECUTABLE}" -m cmeel cmake
-          OUTPUT_VARIABLE _cmeel_prefix OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-      endif()
-    endif()
+    multiarm_sca_cmeel_prefix()
     if(_cmeel_prefix)
       list(APPEND CMAKE_PREFIX_PATH ${_cmeel_prefix})
       find_package(coal CONFIG QUIET)

@@ -4,14 +4,7 @@
 # built and the Python extension has no Kinematics/Step (the controller then runs in Python).
 option(MULTIARM_SCA_BUILD_STEP "Build the control step (needs proxsuite's headers)" ON)
 if(MULTIARM_SCA_BUILD_STEP)
-  if(NOT DEFINED _cmeel_prefix)
-    find_package(Python 3.10 COMPONENTS Interpreter QUIET)
-    if(Python_EXECUTABLE)
-      execute_process(
-        COMMAND "${Python_EXECUTABLE}" -m cmeel cmake
-        OUTPUT_VARIABLE _cmeel_prefix OUTPUT_STRIP_TRAILING_WHITESPACE ERROR_QUIET)
-    endif()
-  endif()
+  multiarm_sca_cmeel_prefix()
   find_path(MULTIARM_SCA_PROXSUITE_INCLUDE proxsuite/proxqp/dense/dense.hpp
             HINTS ${_cmeel_prefix}/include)
   if(MULTIARM_SCA_PROXSUITE_INCLUDE)

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "multiarm_sca/nearfield_step.hpp"
+#include "step_settings.hpp"
 #include "test_util.hpp"
 
 using namespace multiarm_sca;
@@ -62,18 +63,9 @@ int test(const std::string& dir) {
   const StepScene scene = read_step_scene(dir + "/step/panda-pair.step.npz");
   auto ev = evaluator(v);
   const size_t R = size_t(ev->max_rows());
-  StepSettings s;
-  s.k = v.scalar("k");
-  s.delta = v.scalar("delta");
-  s.push_fraction = v.scalar("push_fraction");
-  s.lower = v.all("lower");
-  s.upper = v.all("upper");
-  s.velocity = v.all("velocity");
-  s.kappa = v.all("kappa");
-  s.eps_abs = v.scalar("eps_abs");
+  StepSettings s = step_settings(v);
   s.twist = true;
   s.extra_rows = int64_t(R);
-  s.diagonal_hessian = true;
   ControlStep step(SceneKinematics(scene.tree), {}, {}, s);
   const Eigen::Index n = step.n_q();
   step.configure(Eigen::Map<const ControlStep::RowMat>(v.all("W").data(), n, n), v.scalar("rho"));

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "multiarm_sca/step.hpp"
+#include "step_settings.hpp"
 #include "test_util.hpp"
 
 using namespace multiarm_sca;
@@ -141,17 +142,7 @@ int test_step(const std::string& dir) {
   std::vector<GammaEvaluator> models;
   for (const std::string m : {"points", "distances"})
     models.emplace_back(read_model_file(dir + "/" + m + ".npz"));
-  StepSettings s;
-  s.k = v.scalar("k");
-  s.delta = v.scalar("delta");
-  s.push_fraction = v.scalar("push_fraction");
-  s.lower = v.all("lower");
-  s.upper = v.all("upper");
-  s.velocity = v.all("velocity");
-  s.kappa = v.all("kappa");
-  s.eps_abs = v.scalar("eps_abs");
-  s.diagonal_hessian = true;
-  ControlStep step(SceneKinematics(tree_of(kv)), models, {false, false}, s);
+  ControlStep step(SceneKinematics(tree_of(kv)), models, {false, false}, step_settings(v));
   const Eigen::Index n = step.n_q();
   const Eigen::MatrixXd W = Eigen::Map<const ControlStep::RowMat>(v.all("W").data(), n, n);
   step.configure(W, v.scalar("rho"));

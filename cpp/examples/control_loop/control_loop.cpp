@@ -2,7 +2,7 @@
 // update(): load and check the model once (allocation, file reading: outside the loop), then at
 // every period evaluate Γ and ∇Γ without allocating.
 //
-//   control_loop MODEL.npz [FINGERPRINT] [RATE_HZ=1000] [SECONDS=2]
+//   control_loop MODEL.npz [FINGERPRINT] [RATE_HZ=1000] [SECONDS=2]     (FINGERPRINT "-": none)
 //
 // A controller gets the key points φ and their Jacobian ∂φ/∂q from its robot's kinematics (the
 // frames of the model's feature_spec); this example has no kinematics, so it moves the key
@@ -23,7 +23,8 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "usage: %s MODEL.npz [FINGERPRINT] [RATE_HZ] [SECONDS]\n", argv[0]);
     return 2;
   }
-  const std::string fingerprint = argc > 2 ? argv[2] : "";
+  std::string fingerprint = argc > 2 ? argv[2] : "";  // "" or "-": not checked
+  if (fingerprint == "-") fingerprint.clear();
   const double rate = argc > 3 ? std::atof(argv[3]) : 1000.0;
   const double seconds = argc > 4 ? std::atof(argv[4]) : 2.0;
   multiarm_sca::ModelFile mf;
