@@ -157,7 +157,8 @@ class GammaEvaluator {
   /// Cut [A | a] into feature-major panels (see kernel.hpp); padding lanes get sign 0.
   template <class M, class V>
   static void pack(const M& T, const V& sign, Eigen::Index panel,
-                   std::vector<typename M::Scalar>& out, std::vector<typename M::Scalar>& sgn) {
+                   detail::AlignedVector<typename M::Scalar>& out,
+                   detail::AlignedVector<typename M::Scalar>& sgn) {
     using S = typename M::Scalar;
     const Eigen::Index n = T.rows(), c = T.cols(), n_p = (n + panel - 1) / panel;
     out.assign(size_t(n_p * panel * c), S(0));
@@ -245,8 +246,8 @@ class GammaEvaluator {
   std::vector<int64_t> columns_, pairs_;
   int64_t max_column_ = -1;
   Eigen::Index n_panels64_ = 0, n_panels32_ = 0;
-  std::vector<double> p64_, s64_, G64_, e64_, sacc_;  // panels, their signs, lane sums, scratch
-  std::vector<float> p32_, s32_, G32_, e32_;
+  detail::AlignedVector<double> p64_, s64_, G64_, e64_, sacc_;  // panels, signs, lane sums, scratch
+  detail::AlignedVector<float> p32_, s32_, G32_, e32_;
   Eigen::VectorXd mean_, inv_s2_, sign_, d1_, v_, psi_, gpsi_, gphi_, points_, diff_, dist_;
   Eigen::VectorXf x1_;
 };

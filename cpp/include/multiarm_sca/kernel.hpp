@@ -12,9 +12,12 @@
 // MULTIARM_SCA_NO_CLONES to compile only for the flags of the build.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <cstring>
+#include <new>
 #include <type_traits>
+#include <vector>
 
 #if defined(__x86_64__) && defined(__linux__) && (defined(__GNUC__) || defined(__clang__)) && \
     !defined(MULTIARM_SCA_NO_CLONES)
@@ -30,6 +33,27 @@
 
 namespace multiarm_sca {
 namespace detail {
+
+/// An allocator of 64-byte aligned memory (a cache line, an AVX-512 vector): the kernel's
+/// 64-byte loads of the panels then never straddle two cache lines (the heap gives 16 bytes).
+template <class T>
+struct CacheAligned {
+  using value_type = T;
+  CacheAligned() = default;
+  template <class U>
+  CacheAligned(const CacheAligned<U>&) {}
+  T* allocate(size_t n) {
+    return static_cast<T*>(::operator new(n * sizeof(T), std::align_val_t(64)));
+  }
+  void deallocate(T* p, size_t) { ::operator delete(p, std::align_val_t(64)); }
+  template <class U>
+  bool operator==(const CacheAligned<U>&) const { return true; }
+  template <class U>
+  bool operator!=(const CacheAligned<U>&) const { return false; }
+};
+/// A vector whose data starts on a cache line.
+template <class T>
+using AlignedVector = std::vector<T, CacheAligned<T>>;
 
 /// Vector of 64 bytes (16 floats, 8 doubles) in the compiler's vector extension: one AVX-512
 /// register, two AVX2 or four SSE2 registers, as the clone compiles it.
