@@ -262,6 +262,32 @@ def python_parts(scene, n: int = 3000) -> list[str]:
     return rows
 
 
+def continuous_rows(scene, sizes, steps: int, runs: int = 3) -> list[str]:
+    """Table rows: the compiled step (3000 × 72 style ψ model, float32) in one uninterrupted
+    closed loop of ``steps`` steps per mode, as a deployed controller runs (no other loop's
+    blocks in between to evict its caches): default scheduling, then the same under
+    :class:`~multiarm_sca.bench.realtime.RealTime` (SCHED_FIFO, pinned, memory locked, gc
+    frozen); ``runs`` times each, alternating."""
+    from multiarm_sca.bench.realtime import RealTime
+
+    rows = []
+    for n in sizes:
+        model = synthetic_model(scene, n, seed=n, distances=True)
+        for k in range(runs):
+            cells = []
+            for realtime in (False, True):
+                loop = ClosedLoop(scene, [model], steps, native=True)
+                if realtime:
+                    with RealTime():
+                        loop.run(steps)
+                else:
+                    loop.run(steps)
+                r = loop.result()["step"]["total"]
+                cells.append(f"{r['median']:.1f} / {r['p99']:.1f}")
+            rows.append(f"| {n} × {model.n_features} | {k + 1} | {cells[0]} | {cells[1]} |")
+    return rows
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="1000 and 3000 SVs, fewer calls")
@@ -281,6 +307,14 @@ def main() -> int:
     parser.add_argument(
         "--rate", type=float, default=0.0, help="with --realtime: also the loop at this rate [Hz]"
     )
+    parser.add_argument(
+        "--continuous",
+        type=int,
+        default=0,
+        metavar="N",
+        help="only the compiled step in one uninterrupted loop of N steps per mode (default "
+        "scheduling, then real-time), three times",
+    )
     args = parser.parse_args()
     if not native.available():
         print("multiarm_sca_native is not built (pip install ./cpp): nothing to compare")
@@ -291,6 +325,16 @@ def main() -> int:
     repeats, steps = (1000, 1000) if args.quick else (4000, 4000)
     scene = load_scene("panda-pair")
     print(machine_note())
+    if args.continuous > 0:
+        print(
+            f"\n### compiled step (float32, key points + distances), one loop of "
+            f"{args.continuous} steps per mode (µs, median / p99)\n"
+        )
+        print("| size | run | default scheduling | SCHED_FIFO, pinned, mlockall, gc frozen |")
+        print("|---|---|---|---|")
+        print("\n".join(continuous_rows(scene, sizes if args.sizes else (3000,), args.continuous)))
+        print(machine_note())
+        return 0
     if args.parts:
         print("\n### the Python side of one compiled step (3000 × 72, float32, warm), µs\n")
         print("| part | µs |\n|---|---:|")
