@@ -139,9 +139,12 @@ class GammaEvaluator {
   /// (row-major n_scene × n_q, `jac` may be null with `grad_q`): ∇Γ (n_q) [1/rad or 1/m].
   double gamma_scene(const double* phi, const double* jac, Eigen::Index n_q, double* grad_q,
                      Precision p = Precision::Float64) {
-    for (Eigen::Index k = 0; k < n_in_; ++k) points_[k] = phi[columns_[size_t(k)]];
+    // φ_c gathered straight into ψ's head for a points input (no copy in points_kernel); a
+    // proximity input overwrites ψ from its start, so φ_c goes to points_
+    double* phi_c = head_ ? psi_.data() : points_.data();
+    for (Eigen::Index k = 0; k < n_in_; ++k) phi_c[k] = phi[columns_[size_t(k)]];
     const bool want = grad_q != nullptr && jac != nullptr;
-    const double value = points_kernel(points_.data(), want, p);
+    const double value = points_kernel(phi_c, want, p);
     if (want) {
       Eigen::Map<Eigen::VectorXd> out(grad_q, n_q);
       out.setZero();
@@ -170,9 +173,10 @@ class GammaEvaluator {
     }
   }
 
-  /// ψ from φ_c into psi_, then the kernel; leaves ∂h/∂φ_c / f in gphi_ when `grad`.
+  /// ψ from φ_c into psi_ (in place when psi_ already holds φ_c), then the kernel; leaves
+  /// ∂h/∂φ_c / f in gphi_ when `grad`.
   double points_kernel(const double* phi_c, bool grad, Precision p) {
-    if (head_) std::copy(phi_c, phi_c + n_in_, psi_.data());
+    if (head_ && phi_c != psi_.data()) std::copy(phi_c, phi_c + n_in_, psi_.data());
     for (Eigen::Index l = 0; l < n_pairs_; ++l) {
       const int64_t i = pairs_[size_t(2 * l)], j = pairs_[size_t(2 * l + 1)];
       double d2 = 0.0;
