@@ -70,6 +70,14 @@ struct KinematicTree {
   }
 };
 
+/// A placement stored as 12 values (rotation row-major 3 × 3, then translation), the layout of
+/// KinematicTree's placements, into R and p.
+inline void read_se3(const double* v, Eigen::Matrix3d& R, Eigen::Vector3d& p) {
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c) R(r, c) = v[3 * r + c];
+  p = Eigen::Vector3d(v[9], v[10], v[11]);
+}
+
 /// φ(q), ∂φ/∂q and the task frames of one scene (owns its buffers; not thread-safe).
 class SceneKinematics {
  public:
@@ -213,12 +221,6 @@ class SceneKinematics {
   }
 
  private:
-  static void read_se3(const double* v, Mat3& R, Vec3& p) {
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 3; ++c) R(r, c) = v[3 * r + c];
-    p = Vec3(v[9], v[10], v[11]);
-  }
-
   /// Rotation by angle q about the unit axis a (exact for the coordinate axes, as Pinocchio's
   /// JointModelRX/RY/RZ).
   static Mat3 rotation(const Vec3& a, double q) {

@@ -63,12 +63,7 @@ class NearFieldRows {
     for (double m : pair_margin) need(std::isfinite(m), "margins must be finite");
     R_.resize(n);
     t_.resize(n);
-    for (size_t h = 0; h < n; ++h) {
-      const double* v = &hull_placement[12 * h];
-      for (int r = 0; r < 3; ++r)
-        for (int c = 0; c < 3; ++c) R_[h](r, c) = v[3 * r + c];
-      t_[h] = Eigen::Vector3d(v[9], v[10], v[11]);
-    }
+    for (size_t h = 0; h < n; ++h) read_se3(&hull_placement[12 * h], R_[h], t_[h]);
     if (!placements_) {
       own_.assign(12 * n, 0.0);
       placements_ = own_.data();
