@@ -3,6 +3,7 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 
+#include "binding_util.hpp"
 #include "multiarm_sca/clearance.hpp"
 
 namespace nb = nanobind;
@@ -16,11 +17,8 @@ using IArr = nb::ndarray<const int64_t, nb::c_contig, nb::device::cpu>;
 using AnyMat = nb::ndarray<const double, nb::ndim<2>, nb::device::cpu>;
 using OutVec = nb::ndarray<double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
 
-void need(bool ok, const char* what) {
-  if (!ok) throw nb::value_error(what);
-}
-
-std::vector<double> vec(const Arr& a) { return std::vector<double>(a.data(), a.data() + a.size()); }
+using multiarm_sca_py::need;
+using multiarm_sca_py::to_vector;
 
 }  // namespace
 
@@ -51,20 +49,20 @@ void register_clearance(nb::module_& mod) {
                      sbounds.size() == 2 * P,
                  "clearance pair arrays disagree in size");
             need(knots.ndim() == 2 && knots.shape(1) == 2, "calibration knots must be (K, 2)");
-            d.segments = vec(segments);
-            d.radius = vec(radius);
-            d.points = vec(points);
-            d.hull = vec(hull);
-            d.mask = vec(mask);
-            d.pairs.assign(pairs.data(), pairs.data() + pairs.size());
-            d.centres = vec(centres);
-            d.weights = vec(weights);
-            d.input_mean = vec(mean);
-            d.input_scale = vec(scale);
-            d.residual_bounds = vec(rbounds);
-            d.support_bounds = vec(sbounds);
-            d.cones = vec(cones);
-            d.knots = vec(knots);
+            d.segments = to_vector(segments);
+            d.radius = to_vector(radius);
+            d.points = to_vector(points);
+            d.hull = to_vector(hull);
+            d.mask = to_vector(mask);
+            d.pairs = to_vector(pairs);
+            d.centres = to_vector(centres);
+            d.weights = to_vector(weights);
+            d.input_mean = to_vector(mean);
+            d.input_scale = to_vector(scale);
+            d.residual_bounds = to_vector(rbounds);
+            d.support_bounds = to_vector(sbounds);
+            d.cones = to_vector(cones);
+            d.knots = to_vector(knots);
             d.rbf_gamma = rbf_gamma;
             d.cap = cap;
             d.cap_raw = cap_raw;

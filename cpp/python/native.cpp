@@ -4,6 +4,7 @@
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
 
+#include "binding_util.hpp"
 #include "multiarm_sca/gamma.hpp"
 
 namespace nb = nanobind;
@@ -24,31 +25,23 @@ using IMat = nb::ndarray<const int64_t, nb::ndim<2>, nb::c_contig, nb::device::c
 
 namespace {
 
+using multiarm_sca_py::need;
+using multiarm_sca_py::owned;
+
 Precision precision(bool f32) { return f32 ? Precision::Float32 : Precision::Float64; }
-
-void need(bool ok, const char* what) {
-  if (!ok) throw nb::value_error(what);
-}
-
-template <class T>
-nb::ndarray<nb::numpy, T> to_numpy(const std::vector<T>& v, std::initializer_list<size_t> shape) {
-  auto* copy = new std::vector<T>(v);
-  nb::capsule owner(copy, [](void* p) noexcept { delete static_cast<std::vector<T>*>(p); });
-  return nb::ndarray<nb::numpy, T>(copy->data(), shape, owner);
-}
 
 nb::dict model_dict(const ModelFile& m) {
   nb::dict d;
   d["format_version"] = m.format_version;
-  d["support_vectors"] = to_numpy(m.support_vectors, {m.n_support, m.n_features});
-  d["coef"] = to_numpy(m.coef, {m.n_support});
+  d["support_vectors"] = owned(m.support_vectors, {m.n_support, m.n_features});
+  d["coef"] = owned(m.coef, {m.n_support});
   d["rbf_gamma"] = m.rbf_gamma;
   d["bias"] = m.bias;
   d["offset"] = m.offset;
-  d["feature_mean"] = to_numpy(m.feature_mean, {m.n_features});
-  d["feature_scale"] = to_numpy(m.feature_scale, {m.n_features});
-  d["feature_columns"] = to_numpy(m.feature_columns, {m.feature_columns.size()});
-  d["distance_pairs"] = to_numpy(m.distance_pairs, {m.n_pairs(), 2});
+  d["feature_mean"] = owned(m.feature_mean, {m.n_features});
+  d["feature_scale"] = owned(m.feature_scale, {m.n_features});
+  d["feature_columns"] = owned(m.feature_columns, {m.feature_columns.size()});
+  d["distance_pairs"] = owned(m.distance_pairs, {m.n_pairs(), 2});
   d["proximity_length"] = m.proximity_length;
   d["arms"] = nb::make_tuple(m.arms[0], m.arms[1]);
   d["scene_fingerprint"] = m.scene_fingerprint;

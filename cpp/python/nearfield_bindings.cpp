@@ -5,6 +5,8 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 
+#include "binding_util.hpp"
+
 #ifdef MULTIARM_SCA_WITH_COAL
 #include <nanobind/stl/vector.h>
 
@@ -32,9 +34,9 @@ using AnyVec = nb::ndarray<const double, nb::ndim<1>, nb::device::cpu>;
 using OutAnyMat = nb::ndarray<double, nb::ndim<2>, nb::device::cpu>;
 using OutAnyVec = nb::ndarray<double, nb::ndim<1>, nb::device::cpu>;
 
-void need(bool ok, const char* what) {
-  if (!ok) throw nb::value_error(what);
-}
+using multiarm_sca_py::need;
+using multiarm_sca_py::owned;
+using multiarm_sca_py::to_vector;
 
 // The evaluator with the output buffers it writes (the NearFieldState arrays of Python).
 struct PyNearField {
@@ -68,7 +70,7 @@ void register_nearfield(nb::module_& mod) {
             need(pair_arm.shape(0) == pairs.shape(0), "pair_arm must have one entry per pair");
             std::vector<std::vector<coal::Vec3s>> pts(n);
             std::vector<Eigen::Vector3d> c(n);
-            std::vector<double> r(radii.data(), radii.data() + n);
+            const std::vector<double> r = to_vector(radii);
             for (size_t k = 0; k < n; ++k) {
               need(hulls[k].shape(1) == 3, "hull vertices must have shape (k, 3)");
               for (size_t i = 0; i < hulls[k].shape(0); ++i)
@@ -80,8 +82,8 @@ void register_nearfield(nb::module_& mod) {
             Eigen::MatrixXd s(Eigen::Index(n), Eigen::Index(support.shape(1)));
             for (size_t k = 0; k < n; ++k)
               for (size_t j = 0; j < support.shape(1); ++j) s(Eigen::Index(k), Eigen::Index(j)) = support(k, j);
-            std::vector<int64_t> pa(pair_arm.data(), pair_arm.data() + pair_arm.shape(0));
-            std::vector<int64_t> pm(perm.data(), perm.data() + perm.shape(0));
+            const std::vector<int64_t> pa = to_vector(pair_arm);
+            const std::vector<int64_t> pm = to_vector(perm);
             auto* obj = new (self) PyNearField();
             try {
               obj->ev = std::make_unique<NearFieldEvaluator>(pts, c, r, pr, pa, s, pm, activation, max_rows);
@@ -168,10 +170,9 @@ void register_nearfield(nb::module_& mod) {
              need(k < s.ev->n_hulls(), "hull index out of range");
              const auto& h = s.ev->hull(k);
              const auto& pts = *h.points;
-             auto* buf = new std::vector<double>();
-             for (const auto& p : pts) buf->insert(buf->end(), {p[0], p[1], p[2]});
-             nb::capsule owner(buf, [](void* q) noexcept { delete static_cast<std::vector<double>*>(q); });
-             return nb::ndarray<nb::numpy, double>(buf->data(), {pts.size(), 3}, owner);
+             std::vector<double> buf;
+             for (const auto& p : pts) buf.insert(buf.end(), {p[0], p[1], p[2]});
+             return owned(std::move(buf), {pts.size(), 3});
            })
 #ifdef MULTIARM_SCA_WITH_STEP
       .def(
@@ -185,9 +186,9 @@ void register_nearfield(nb::module_& mod) {
                  "hull_joint must have n_hulls entries and hull_placement shape (n_hulls, 12)");
             need(placements.shape(0) == n && placements.shape(1) == 12,
                  "placements must have shape (n_hulls, 12)");
-            std::vector<int64_t> hj(hull_joint.data(), hull_joint.data() + n);
-            std::vector<double> hp(hull_placement.data(), hull_placement.data() + 12 * n);
-            std::vector<double> pm(pair_margin.data(), pair_margin.data() + pair_margin.shape(0));
+            const std::vector<int64_t> hj = to_vector(hull_joint);
+            const std::vector<double> hp = to_vector(hull_placement);
+            const std::vector<double> pm = to_vector(pair_margin);
             multiarm_sca::NearFieldOutput out{s.distance.data(), s.grad.data(), s.pair.data(),
                                               s.arm_pair.data()};
             try {

@@ -7,6 +7,7 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/vector.h>
 
+#include "binding_util.hpp"
 #include "multiarm_sca/step.hpp"
 
 namespace nb = nanobind;
@@ -26,14 +27,9 @@ using IVec = nb::ndarray<const int64_t, nb::ndim<1>, nb::c_contig, nb::device::c
 using View1 = nb::ndarray<nb::numpy, double, nb::ndim<1>>;
 using View2 = nb::ndarray<nb::numpy, double, nb::ndim<2>>;
 
-void need(bool ok, const char* what) {
-  if (!ok) throw nb::value_error(what);
-}
-
-template <class V>
-std::vector<std::remove_const_t<typename V::Scalar>> to_vector(const V& a) {
-  return {a.data(), a.data() + a.size()};
-}
+using multiarm_sca_py::need;
+using multiarm_sca_py::owned;
+using multiarm_sca_py::to_vector;
 
 View1 view(Eigen::VectorXd& v) { return View1(v.data(), {size_t(v.size())}, nb::handle()); }
 View1 view(const Eigen::VectorXd& v) {
@@ -44,11 +40,7 @@ View2 view(ControlStep::RowMat& m) {
 }
 
 /// A numpy copy of v (owned by the array).
-View1 copy(const Eigen::VectorXd& v) {
-  auto* c = new Eigen::VectorXd(v);
-  nb::capsule owner(c, [](void* p) noexcept { delete static_cast<Eigen::VectorXd*>(p); });
-  return View1(c->data(), {size_t(c->size())}, owner);
-}
+auto copy(const Eigen::VectorXd& v) { return owned(v, {size_t(v.size())}); }
 
 constexpr auto internal = nb::rv_policy::reference_internal;
 
@@ -119,12 +111,9 @@ void register_step(nb::module_& mod) {
       .def(
           "task_positions",
           [](SceneKinematics& k) {
-            auto* P = new Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>(
-                k.task_positions());
-            nb::capsule owner(P, [](void* p) noexcept {
-              delete static_cast<Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor>*>(p);
-            });
-            return View2(P->data(), {size_t(P->rows()), 3}, owner);
+            Eigen::Matrix<double, Eigen::Dynamic, 3, Eigen::RowMajor> P = k.task_positions();
+            const size_t rows = size_t(P.rows());
+            return owned(std::move(P), {rows, 3});
           },
           "Task-frame origins (n_tasks, 3), world (a copy).")
       .def(
