@@ -402,8 +402,11 @@ class NearField:
         tau = self._travel
         self._ref_d[active] = np.add(dist, tau[self._gi[active]] + tau[self._gj[active]])
 
-    def _placement_array(self) -> np.ndarray:
-        """The hull placements (n_hulls, 12) as a new array (when no strided view exists)."""
+    def _placements_now(self) -> np.ndarray:
+        """The hull placements (n_hulls, 12) of the last placement update: the strided view of
+        ``oMg``, or a new array where no such view exists."""
+        if self._placements is not None:
+            return self._placements
         oMg = self.geom_data.oMg
         return np.array(
             [
@@ -416,7 +419,7 @@ class NearField:
         """World positions (n_hulls, 3) of the bounding-sphere centres (one batched product
         with the placements P, (n_hulls, 12), by default the strided view of ``oMg``)."""
         if P is None:
-            P = self._placements if self._placements is not None else self._placement_array()
+            P = self._placements_now()
         M = P[:, :9].reshape(-1, 3, 3)  # M_k = R_kᵀ (column-major storage)
         return np.matmul(self._centres[:, None], M)[:, 0] + P[:, 9:]
 
@@ -427,14 +430,10 @@ class NearField:
         pin.updateGeometryPlacements(self.model, data, self.geom_model, self.geom_data)
         self._by_step = False
         st = self.state
+        P = self._placements_now()
         if self._ev is not None:
-            view = self._placements
-            if view is None:
-                view = self._placement_array()
-            st.count, st.overflow, _ = self._ev.evaluate(view, data.J)
+            st.count, st.overflow, _ = self._ev.evaluate(P, data.J)
             return st
-        view = self._placements
-        P = view if view is not None else self._placement_array()
         C = self._world_centres(P)
         diff = self._pair_diff @ C  # c_i − c_j of every pair (exact: ±1 and zeros)
         slack = np.einsum("ij,ij->i", diff, diff) - self._reach2  # < 0: sphere bound < act.
@@ -535,11 +534,6 @@ class NearField:
             return math.inf, np.zeros(self.scene.n_active)
         i = int(np.argmin(st.distance[: st.count]))
         return float(st.distance[i]), st.grad[i].copy()
-
-
-def _norms(x: np.ndarray) -> np.ndarray:
-    """Euclidean norms of the rows of x."""
-    return np.sqrt(np.einsum("ij,ij->i", x, x))
 
 
 _BLOCKS = np.array([0, 3])  # the centre and the rotation columns of a pose row
