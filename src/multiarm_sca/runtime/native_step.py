@@ -18,14 +18,13 @@ retried once from scratch).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from multiarm_sca.runtime import native
-from multiarm_sca.runtime.solver import SolveResult
+from multiarm_sca.runtime.solver import SolveResult, acceptance, retried
 from multiarm_sca.scene import Scene
 
 #: proxsuite's QPSolverOutput names by value (``proxsuite/proxqp/status.hpp``)
@@ -224,15 +223,11 @@ class NativeQPSolver:
     def finish(self, warm: bool) -> SolveResult:
         """The result of the solve the step just ran (``warm``: from the previous solution),
         retried once from scratch if a warm-started solve is refused."""
-        res = self.result()
-        if warm and not res.found:  # result() has reset the solver
-            self._step.solve()
-            retry = self.result()
-            retry.iterations += res.iterations
-            if not retry.found:
-                retry.status = f"{res.status}; from scratch {retry.status}"
-            return retry
-        return res
+        return retried(warm, self.result(), self._solve_again)  # (result() resets if refused)
+
+    def _solve_again(self) -> SolveResult:
+        self._step.solve()
+        return self.result()
 
     def result(self) -> SolveResult:
         """The :class:`SolveResult` of the step's last solve (refused: the warm start is
@@ -240,17 +235,10 @@ class NativeQPSolver:
         step = self._step
         code = int(step.status)
         x = step.x.copy()
-        violation = float(step.primal_residual)
-        if not math.isfinite(float(x @ x)):
-            violation = math.inf
-        if code == 0:
-            name = STATUS_NAMES[0]
-            found = violation <= self.tol
-            if not found:
-                name = f"{name} but violation {violation:.2e} > {self.tol:.0e}"
-        else:
-            found = False
-            name = STATUS_NAMES[code] if 0 <= code < len(STATUS_NAMES) else f"error: {step.error}"
+        name = STATUS_NAMES[code] if 0 <= code < len(STATUS_NAMES) else f"error: {step.error}"
+        found, violation, name = acceptance(
+            code == 0, name, x, float(step.primal_residual), self.tol
+        )
         if found:
             self._ready = True
         else:

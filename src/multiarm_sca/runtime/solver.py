@@ -10,6 +10,7 @@ without ``found``. (The controller re-checks the collision rows on the velocity 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,7 +34,6 @@ def is_diagonal(H: np.ndarray) -> bool:
 
 
 _SOLVED = proxqp.PROXQP_SOLVED
-_SOLVED_NAME = _STATUS_NAMES[_SOLVED]
 
 
 @dataclass(slots=True)
@@ -58,6 +58,32 @@ class SolveResult:
     status: str
     iterations: int
     violation: float
+
+
+def acceptance(solved: bool, name: str, x: np.ndarray, violation: float, tol: float):
+    """The acceptance rule of every solve: ``(found, violation, status name)``. A solution is
+    used only if the solver says solved, x is finite and the primal residual ``violation``
+    is within ``tol`` (x·x overflows only for |x| > 1e154: refused too)."""
+    if not math.isfinite(float(x @ x)):
+        violation = math.inf
+    found = solved and violation <= tol
+    if solved and not found:
+        name = f"{name} but violation {violation:.2e} > {tol:.0e}"
+    return found, violation, name
+
+
+def retried(warm: bool, first: SolveResult, again: Callable[[], SolveResult]) -> SolveResult:
+    """``first``, or when it was warm started and refused, the solve ``again`` from scratch
+    (its iterations include the first's): a warm start far from the new solution (after a
+    jump in q, or a command at the velocity limits) can exhaust the iterations on a problem a
+    cold start solves."""
+    if not (warm and not first.found):
+        return first
+    retry = again()
+    retry.iterations += first.iterations
+    if not retry.found:
+        retry.status = f"{first.status}; from scratch {retry.status}"
+    return retry
 
 
 class DenseQPSolver:
@@ -127,14 +153,8 @@ class DenseQPSolver:
         a warm start far from the new solution (after a jump in q, or a command at the
         velocity limits) can exhaust the iterations on a problem a cold start solves."""
         warm = self._ready and not update_hessian
-        res = self._solve_once(qp, update_hessian)
-        if warm and not res.found:  # _solve_once has reset the solver
-            retry = self._solve_once(qp, False)
-            retry.iterations += res.iterations
-            if not retry.found:
-                retry.status = f"{res.status}; from scratch {retry.status}"
-            return retry
-        return res
+        res = self._solve_once(qp, update_hessian)  # (a refused one has reset the solver)
+        return retried(warm, res, lambda: self._solve_once(qp, False))
 
     def _solve_once(self, qp: ControlQP, update_hessian: bool) -> SolveResult:
         solver = self._qp
@@ -167,17 +187,10 @@ class DenseQPSolver:
         info = res.info
         x = res.x.copy()  # res.x is a view of the solver's memory
         status = info.status
-        violation = float(info.pri_res)
-        if not math.isfinite(float(x @ x)):  # (x·x overflows only for |x| > 1e154: refused too)
-            violation = math.inf
-        if status is _SOLVED:
-            name = _SOLVED_NAME
-            found = violation <= self.tol
-            if not found:
-                name = f"{name} but violation {violation:.2e} > {self.tol:.0e}"
-        else:
-            name = _STATUS_NAMES.get(status) or str(status).rsplit(".", 1)[-1]
-            found = False
+        name = _STATUS_NAMES.get(status) or str(status).rsplit(".", 1)[-1]
+        found, violation, name = acceptance(
+            status is _SOLVED, name, x, float(info.pri_res), self.tol
+        )
         if not found:
             self.reset()  # never warm start from a refused solution
         if self.keep_duals:
