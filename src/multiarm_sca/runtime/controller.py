@@ -614,8 +614,7 @@ class SelfCollisionController:
             task_error = np.zeros(self._xdot_shape)
         else:
             if res is None:
-                if not float(np.max(np.abs(q - self._q_prev))) <= self._q_jump:  # (NaN: reset)
-                    self._solver.reset()
+                self._reset_after_jump(q)
                 self._q_prev[...] = q
                 res = self._solver.solve(qp)
             self.last_solve = res
@@ -666,8 +665,7 @@ class SelfCollisionController:
             timings.kinematics, timings.gamma, timings.qp_update, timings.solve = impl.timings
             qp.finite = code >= 0
             return solver.finish(code == 1) if qp.finite else None
-        if not float(np.max(np.abs(q - self._q_prev))) <= self._q_jump:  # (NaN: reset)
-            solver.reset()
+        self._reset_after_jump(q)
         warm = solver._ready
         qp.finite = bool(impl.evaluate(q))  # (the near field's rows included)
         if nf is not None:
@@ -683,6 +681,12 @@ class SelfCollisionController:
         res = solver.finish(warm)
         timings.solve = solve
         return res
+
+    def _reset_after_jump(self, q: np.ndarray) -> None:
+        """Drop the warm start when q is more than ``_q_jump`` from the last solve's q (or
+        that q is unknown: NaN)."""
+        if not float(np.max(np.abs(q - self._q_prev))) <= self._q_jump:
+            self._solver.reset()
 
     def _scale_command(self) -> float:
         """Scale the command in the QP's b (finite, some component large) so that no arm's
