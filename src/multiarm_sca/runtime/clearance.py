@@ -174,7 +174,7 @@ class ClearanceModel:
             raise ValueError("the compiled clearance evaluator gives the exact gradient only")
         if not nat.wanted(native) or self.envelope:
             return None
-        mod = nat.module() if native else (nat.module() if nat.available() else None)
+        mod = nat.module() if nat.available() else None  # (native=True without it: raised)
         if mod is None or not hasattr(mod, "ClearanceEvaluator"):
             if native:
                 raise ImportError("the compiled evaluator has no clearance evaluator: rebuild cpp/")
@@ -375,12 +375,11 @@ class ClearanceModel:
         """∇(g_k + r_k) of the live pair at position m (scene order)."""
         c = live[m]
         b_i, b_j = int(bi[m]), int(bj[m])
+        extra = None
         if self._hull is None:
             wa, wb, n = wi[c], wj[c], dw[c] / max(gap[c], _EPS)
-            extra = None
         else:
             wa, wb, n = A[c, ia[c]], B[c, ib[c]], u[c]
-            extra = None
             if not self.envelope:
                 # the search direction's dependence on the centres' direction p = c_j − c_i
                 _, Jdir = direction_jacobian(centre[b_j] - centre[b_i], self._cones, chosen[:, c])
