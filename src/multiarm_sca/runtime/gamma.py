@@ -43,7 +43,7 @@ from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.file_checks import check_scene_identity
 from multiarm_sca.runtime.model_file import ModelFile, to_arrays
 from multiarm_sca.runtime.native import native_gamma
-from multiarm_sca.runtime.native_step import native_kinematics
+from multiarm_sca.runtime.native_step import Unsupported, checked_kinematics
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.inputs import ModelInput
 
@@ -169,10 +169,10 @@ class GammaModel:
         # Γ(q) in one compiled call (kinematics too) when the scene's joints are supported
         self._nkin = None
         if self._native is not None:
-            nk = native_kinematics(scene)
-            if nk is not None:
-                nk.impl.set_limits(scene.limits._mid, scene.limits._half)
-                self._nkin = nk.impl
+            try:
+                self._nkin = checked_kinematics(scene)
+            except (Unsupported, ImportError):  # not built with the kinematics, or the joints
+                pass
 
     def copy(self) -> GammaModel:
         """A model that shares this one's read-only arrays (support vectors, coefficients,

@@ -173,14 +173,17 @@ class NativeKinematics:
         return out.reshape(self._n_arms, rows, -1)
 
 
-def native_kinematics(scene: Scene) -> NativeKinematics | None:
-    """The compiled kinematics of ``scene``, or None (not built, or the scene unsupported)."""
-    if not step_available():
-        return None
-    try:
-        return NativeKinematics(scene)
-    except Unsupported:
-        return None
+def checked_kinematics(scene: Scene) -> Any:
+    """The compiled ``Kinematics`` of ``scene`` with the scene's joint limits, for the calls
+    that check q in C++ (the scene's rule, its numbers).
+
+    Raises:
+        Unsupported: the scene has joints the C++ kinematics does not model.
+        ImportError: the extension is not built with the kinematics.
+    """
+    impl = NativeKinematics(scene).impl
+    impl.set_limits(scene.limits._mid, scene.limits._half)
+    return impl
 
 
 class NativeQPSolver:
@@ -288,8 +291,7 @@ class NativeStep:
         if not step_available():
             raise Unsupported("multiarm_sca_native is not built with the control step")
         mod = native.module()
-        kin = mod.Kinematics(**kinematic_tree(scene))
-        kin.set_limits(scene.limits._mid, scene.limits._half)  # the scene's rule, its numbers
+        kin = checked_kinematics(scene)
 
         def vec(a: np.ndarray) -> np.ndarray:
             return np.ascontiguousarray(a, dtype=np.float64)
