@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
-from multiarm_sca.scene.keypoints import CENTRE, frame_id
+from multiarm_sca.scene.keypoints import CENTRE, box_centre, frame_id
 
 if TYPE_CHECKING:
     from multiarm_sca.scene.scene import Scene
@@ -43,28 +43,13 @@ def _link_centres(scene: Scene, arm: int) -> tuple[list[str], np.ndarray, np.nda
     """The links with collision geometry of ``arm``: names, parent joints and the bounding-box
     centre of each link's shapes in its joint frame (k, 3)."""
     model, geom = scene.model, scene.geom_model
-    by_link: dict[str, list[np.ndarray]] = {}
-    joint_of: dict[str, int] = {}
+    by_link: dict[str, list[pin.GeometryObject]] = {}
     for g, obj in enumerate(geom.geometryObjects):
-        if scene.geometry_owner[g] != arm:
-            continue
-        link = model.frames[obj.parentFrame].name
-        shape = obj.geometry
-        shape.computeLocalAABB()
-        lo, hi = np.asarray(shape.aabb_local.min_), np.asarray(shape.aabb_local.max_)
-        box = np.array(
-            [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-        )
-        by_link.setdefault(link, []).append(
-            box @ obj.placement.rotation.T + obj.placement.translation
-        )
-        joint_of.setdefault(link, obj.parentJoint)
+        if scene.geometry_owner[g] == arm:
+            by_link.setdefault(model.frames[obj.parentFrame].name, []).append(obj)
     names = sorted(by_link)
-    centres = []
-    for name in names:
-        pts = np.concatenate(by_link[name])
-        centres.append(0.5 * (pts.min(axis=0) + pts.max(axis=0)))
-    return names, np.array([joint_of[n] for n in names], dtype=int), np.array(centres)
+    joints = np.array([by_link[n][0].parentJoint for n in names], dtype=int)
+    return names, joints, np.array([box_centre(by_link[n]) for n in names])
 
 
 def covering_frames(scene: Scene, arm: int, seed: int = 0) -> tuple[str, ...]:

@@ -118,6 +118,22 @@ def auto_feature_frames(
 CENTRE = "@centre"
 
 
+def box_centre(objects: Sequence[pin.GeometryObject]) -> np.ndarray:
+    """The centre (3,) [m] of the bounding box of the collision shapes ``objects`` (the
+    geometry of one link), in their joint frame."""
+    corners = []
+    for g in objects:
+        shape = g.geometry
+        shape.computeLocalAABB()
+        lo, hi = np.asarray(shape.aabb_local.min_), np.asarray(shape.aabb_local.max_)
+        box = np.array(
+            [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+        )
+        corners.append(box @ g.placement.rotation.T + g.placement.translation)
+    pts = np.concatenate(corners)
+    return 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+
+
 def add_centre_frames(
     model: pin.Model, geom_model: pin.GeometryModel, names: Sequence[str], scene: str
 ) -> None:
@@ -140,17 +156,7 @@ def add_centre_frames(
                 f"scene '{scene}': key point '{name.split(SEP, 1)[-1]}' needs link "
                 f"'{link.split(SEP, 1)[-1]}' with collision geometry"
             )
-        corners = []
-        for g in objects:
-            shape = g.geometry
-            shape.computeLocalAABB()
-            lo, hi = np.asarray(shape.aabb_local.min_), np.asarray(shape.aabb_local.max_)
-            box = np.array(
-                [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-            )
-            corners.append(box @ g.placement.rotation.T + g.placement.translation)
-        pts = np.concatenate(corners)
-        centre = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+        centre = box_centre(objects)
         joint = objects[0].parentJoint
         parent = objects[0].parentFrame
         model.addFrame(
