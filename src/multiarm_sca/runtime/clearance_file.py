@@ -93,6 +93,8 @@ SUPPORT_SCHEMA: dict[str, tuple[str, int]] = {
     "calibration_knots": ("f", 2),
 }
 GEOMETRIES = ("support",)
+#: the arrays of the support geometry (the fields of :class:`ClearanceModelFile` of that name)
+SUPPORT_ARRAYS = tuple(k for k in SUPPORT_SCHEMA if k != "geometry")
 
 
 @dataclass
@@ -175,15 +177,8 @@ def to_arrays(model: ClearanceModelFile, path: str | Path | None = None) -> dict
             "metadata": np.array(metadata),
         }
         if model.geometry == "support":
-            arrays.update(
-                {
-                    "geometry": np.array("support"),
-                    "hull_points": np.asarray(model.hull_points, dtype=f64),
-                    "search_cones": np.asarray(model.search_cones, dtype=f64),
-                    "support_bounds": np.asarray(model.support_bounds, dtype=f64),
-                    "calibration_knots": np.asarray(model.calibration_knots, dtype=f64),
-                }
-            )
+            arrays["geometry"] = np.array("support")
+            arrays.update({k: np.asarray(getattr(model, k), dtype=f64) for k in SUPPORT_ARRAYS})
     except (TypeError, ValueError) as exc:
         raise ModelFormatError(path, f"cannot convert a field to its array type: {exc}") from None
     validate_arrays(arrays, path)
@@ -317,14 +312,5 @@ def from_arrays(
         scene_fingerprint=str(arrays["scene_fingerprint"]),
         metadata=json.loads(str(arrays["metadata"])),
         format_version=int(arrays["format_version"]),
-        **(
-            {
-                "hull_points": np.array(arrays["hull_points"]),
-                "search_cones": np.array(arrays["search_cones"]),
-                "support_bounds": np.array(arrays["support_bounds"]),
-                "calibration_knots": np.array(arrays["calibration_knots"]),
-            }
-            if "geometry" in arrays
-            else {}
-        ),
+        **({k: np.array(arrays[k]) for k in SUPPORT_ARRAYS} if "geometry" in arrays else {}),
     )
