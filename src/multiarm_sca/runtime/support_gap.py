@@ -116,6 +116,17 @@ def direction_jacobian(
     return u, J
 
 
+def _stage_directions(stage: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """The world directions (n, U, 3) of one search stage (U, 3) around each current
+    direction u (n, 3), in the frame :func:`orthonormal_frame` gives it (z: u)."""
+    e1, e2 = orthonormal_frame(u)
+    return (
+        stage[None, :, 0, None] * e1[:, None]
+        + stage[None, :, 1, None] * e2[:, None]
+        + stage[None, :, 2, None] * u[:, None]
+    )
+
+
 def support_gap(
     A: np.ndarray, B: np.ndarray, u: np.ndarray, cones: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -139,12 +150,7 @@ def support_gap(
     best = None
     chosen = np.empty((len(cones), n), dtype=np.intp)
     for s_, stage in enumerate(cones):
-        e1, e2 = orthonormal_frame(u)
-        D = (
-            stage[None, :, 0, None] * e1[:, None]
-            + stage[None, :, 1, None] * e2[:, None]
-            + stage[None, :, 2, None] * u[:, None]
-        )  # (n, U, 3)
+        D = _stage_directions(stage, u)  # (n, U, 3)
         pa = np.matmul(D, At)  # (n, U, V)
         pb = np.matmul(D, Bt)
         f = pb.min(axis=2) - pa.max(axis=2)
@@ -176,12 +182,7 @@ def support_gap_local(
     HaT, HbT = np.ascontiguousarray(Ha.T), np.ascontiguousarray(Hb.T)
     gap = np.empty(n)
     for stage in cones:
-        e1, e2 = orthonormal_frame(u)
-        D = (
-            stage[None, :, 0, None] * e1[:, None]
-            + stage[None, :, 1, None] * e2[:, None]
-            + stage[None, :, 2, None] * u[:, None]
-        )  # (n, U, 3) world directions
+        D = _stage_directions(stage, u)  # (n, U, 3) world directions
         U = D.shape[1]
         # u·(R h + t) = (Rᵀu)·h + u·t
         # (einsum: much faster than BLAS for an inner dimension of 3)
