@@ -462,10 +462,7 @@ class SelfCollisionController:
         buffers (in C++ when the step is compiled); returns J_task (m, n) (the view of A)."""
         t0 = time.perf_counter()
         if self._native is not None:  # the compiled kinematics and Γ, as the step uses them
-            self._native.impl.evaluate(q)
-            if self.near_field is not None:
-                self._near_state = self.near_field.sync_step()
-            self._evaluate_sources(q)
+            self._evaluate_native(q)
             timings.kinematics, timings.gamma = self._native.impl.timings[:2]
             return self._A_qdot
         kin = self._kin
@@ -667,10 +664,7 @@ class SelfCollisionController:
             return solver.finish(code == 1) if qp.finite else None
         self._reset_after_jump(q)
         warm = solver._ready
-        qp.finite = bool(impl.evaluate(q))  # (the near field's rows included)
-        if nf is not None:
-            self._near_state = nf.sync_step()
-        self._evaluate_sources(q)
+        qp.finite = self._evaluate_native(q)
         self._fill_clearance(qp, self._lo, self._hi, near=False)
         if qp.finite:
             impl.solve()
@@ -681,6 +675,16 @@ class SelfCollisionController:
         res = solver.finish(warm)
         timings.solve = solve
         return res
+
+    def _evaluate_native(self, q: np.ndarray) -> bool:
+        """The compiled kinematics, Γ rows and near-field rows at q, then the clearance
+        sources' values; returns whether the compiled evaluation is finite."""
+        assert self._native is not None
+        finite = bool(self._native.impl.evaluate(q))  # (the near field's rows included)
+        if self.near_field is not None:
+            self._near_state = self.near_field.sync_step()
+        self._evaluate_sources(q)
+        return finite
 
     def _reset_after_jump(self, q: np.ndarray) -> None:
         """Drop the warm start when q is more than ``_q_jump`` from the last solve's q (or
