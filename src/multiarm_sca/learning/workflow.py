@@ -44,6 +44,8 @@ class TrainOutcome:
         search: the hyper-parameter search, if one ran.
         n_train, n_calibration, n_test: split sizes.
         path: the exported model file (if written).
+        held_rows: the rows of the data not trained on (the calibration split, then the test
+            split); held_decision: the estimator's decision values on them.
     """
 
     estimator: Any
@@ -57,6 +59,8 @@ class TrainOutcome:
     n_test: int
     path: Path | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    held_rows: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.intp))
+    held_decision: np.ndarray = field(default_factory=lambda: np.empty(0))
 
     @property
     def offset(self) -> float:
@@ -138,8 +142,10 @@ def train_pair_model(
     fit_s = time.perf_counter() - t1
     del Xtr
     calib = None
+    h_cal = h = np.empty(0)
     if calibrate_target is not None:
-        calib = calibrate_offset(est.decision_function(data.X[cal]), data.y[cal], calibrate_target)
+        h_cal = est.decision_function(data.X[cal])
+        calib = calibrate_offset(h_cal, data.y[cal], calibrate_target)
     held: dict[str, dict] = {}
     if te.size:
         h = est.decision_function(data.X[te])
@@ -156,6 +162,8 @@ def train_pair_model(
         n_train=int(tr.size),
         n_calibration=int(cal.size),
         n_test=int(te.size),
+        held_rows=np.concatenate([cal, te]),
+        held_decision=np.concatenate([h_cal, h]),
     )
     if out is not None:
         export_outcome(outcome, data, out, metadata)
@@ -207,19 +215,13 @@ def choose_input(
     n = data.X.shape[0]
     rows = n if n <= select_rows else select_rows
     sub = data if rows == n else replace(data, X=data.X[:rows], y=data.y[:rows])
-    fractions = [train_kwargs.get("calibration_fraction", 0.05)]
-    fractions.append(train_kwargs.get("test_fraction", 0.02))
-    if train_kwargs.get("calibrate_target", 0.001) is None:
-        fractions[0] = 0.0
-    _, cal, te = split_indices(rows, fractions, train_kwargs.get("seed", 0))
-    held = np.concatenate([cal, te])
     scores: dict[str, float] = {}
     outcomes: dict[str, TrainOutcome] = {}
     for name in AUTO_INPUTS:
         cand = derive_input(sub, name, proximity_length)
         o = train_pair_model(cand, **train_kwargs)
-        h = o.estimator.decision_function(cand.X[held])
-        m = classification_metrics(cand.y[held], h, o.offset)
+        held = o.held_rows  # the same rows for every candidate (same row count and seed)
+        m = classification_metrics(cand.y[held], o.held_decision, o.offset)
         missed, alarms = m["missed_collision_rate"], m["false_alarm_rate"]
         scores[name] = 1.0 - 0.5 * (
             (missed if math.isfinite(missed) else 0.0) + (alarms if math.isfinite(alarms) else 0.0)
