@@ -33,8 +33,7 @@ def aggregate(summaries: Sequence[dict]) -> dict:
     lat = np.concatenate([np.asarray(s["latency"]) for s in summaries]) * 1e6
     arms = np.asarray([s["reached_arms"] for s in summaries], dtype=float)
     clear = np.asarray([s["min_clearance"] for s in summaries], dtype=float)
-    final = np.asarray([s.get("final_clearance", np.nan) for s in summaries], dtype=float)
-    nan = float("nan")
+    final = [s.get("final_clearance", np.nan) for s in summaries]
     status: dict[str, int] = {}
     for s in summaries:
         for k, v in s["status_counts"].items():
@@ -51,8 +50,8 @@ def aggregate(summaries: Sequence[dict]) -> dict:
         "final_distance": float(np.mean([np.mean(s["final_distance"]) for s in summaries])),
         "stalls": sum(s["stalled"] for s in summaries),
         "min_clearance": _nanmin(clear),
-        "median_min_clearance": float(np.nanmedian(clear)) if np.isfinite(clear).any() else nan,
-        "median_final_clearance": float(np.nanmedian(final)) if np.isfinite(final).any() else nan,
+        "median_min_clearance": _nanmedian(clear),
+        "median_final_clearance": _nanmedian(final),
         "min_obstacle_distance": _nanmin([s["min_obstacle_distance"] for s in summaries]),
         "latency_median_us": float(np.median(lat)),
         "latency_p99_us": float(np.percentile(lat, 99)),
@@ -76,6 +75,11 @@ def close_work_success(summaries: Sequence[dict]) -> tuple[int, int] | None:
 def _nanmin(values) -> float:
     v = np.asarray(values, dtype=float)
     return float(np.nanmin(v)) if np.isfinite(v).any() else float("nan")
+
+
+def _nanmedian(values) -> float:
+    v = np.asarray(values, dtype=float)
+    return float(np.nanmedian(v)) if np.isfinite(v).any() else float("nan")
 
 
 def group(summaries: Iterable[dict]) -> dict[tuple[str, bool], list[dict]]:
