@@ -338,7 +338,6 @@ def fit_clearance(
             # pruning bounds of g − c, widened by 5 mm beyond what was seen
             support_bounds[k] = (float(diff.min()) - 0.005, float(diff.max()) + 0.005)
     del caps
-    rows_of = [np.ones(len(y), dtype=bool) for y in Y]
     near_of = [Y[k] < NEAR_BAND[1] + 0.01 for k in range(P)]
     sizes = allocate_basis(np.array([n.sum() for n in near_of]), n_basis * P)
     M = int(max(1, sizes.max()))
@@ -349,9 +348,9 @@ def fit_clearance(
     bounds = np.zeros((P, 2))
     n_rows = 0
     for k in range(P):
-        rows, near = rows_of[k], near_of[k]
+        near, n_k = near_of[k], len(Y[k])
         y = Y[k] - G[k]
-        n_rows += int(rows.sum())
+        n_rows += n_k
         mk = int(max(1, sizes[k]))
         # residual clip: what was seen ± 10 mm (capsules) or ± 3 mm (support gaps, whose
         # residuals are a few mm)
@@ -361,10 +360,10 @@ def fit_clearance(
         centres[k, :mk] = C
         weights[k, :mk] = w[:mk]  # basis weights; padded basis functions have weight 0
         weights[k, M:] = w[mk:]  # linear part and constant
-        if verbose and rows.sum():
+        if verbose and n_k:
             print(
                 f"  pair {bodies.names[pairs[k, 0]]}-{bodies.names[pairs[k, 1]]}: "
-                f"{rows.sum()} rows, {mk} basis functions"
+                f"{n_k} rows, {mk} basis functions"
             )
     seconds = time.perf_counter() - t0
     mf = ClearanceModelFile(
