@@ -686,10 +686,11 @@ def evaluate_clearance_models(
                 raise TrainingDataError(f"dataset {dp} has no clearance labels (--clearance)")
             n = ds.n if max_points is None else min(ds.n, int(max_points))
             true = np.minimum(np.asarray(ds.clearance[:n], dtype=float), model.cap)  # type: ignore[index]
-            pred = model.clearance_batch(np.asarray(ds.q[:n], dtype=float))
+            Q = np.asarray(ds.q[:n], dtype=float)
+            pred = model.clearance_batch(Q)
             m = clearance_metrics(pred, true, model.margin)
             # the same without the calibration (the regression's own error)
-            raw_pred = model.clearance_batch(np.asarray(ds.q[:n], dtype=float), calibrated=False)
+            raw_pred = model.clearance_batch(Q, calibrated=False)
             raw = clearance_metrics(raw_pred, true, model.margin)
             for key in ("near_clearance_mae_mm", "near_clearance_p99_mm", "missed_at_margin"):
                 m[f"uncalibrated_{key}"] = raw[key]
