@@ -161,8 +161,13 @@ def step_rows(scene, sizes, distances: bool, steps: int) -> list[str]:
 def block_split(times: np.ndarray) -> tuple[dict, dict]:
     """µs statistics of the first :data:`COLD` steps of every block and of the rest (the
     steps of a loop run in blocks of :data:`BLOCK` from index 0)."""
-    cold = (np.arange(len(times)) % BLOCK) < COLD
+    cold = cold_steps(len(times))
     return stats_us(times[cold]), stats_us(times[~cold])
+
+
+def cold_steps(n: int) -> np.ndarray:
+    """Mask (n,) of the first :data:`COLD` steps of every block of :data:`BLOCK` steps."""
+    return (np.arange(n) % BLOCK) < COLD
 
 
 #: the scheduling of the blocks of :func:`realtime_rows`, in turn
@@ -208,7 +213,7 @@ def realtime_rows(
                     notes.append(r.describe())
             note = f"whole run: {whole.describe()}; blocks: {' / '.join(notes)}"
         t = loop.times["total"][: loop.done]
-        cold = (np.arange(len(t)) % BLOCK) < COLD
+        cold = cold_steps(len(t))
         for m, (label, _) in enumerate(modes):
             mask = mode_of[: len(t)] == m
             c, k, w = stats_us(t[mask]), stats_us(t[mask & cold]), stats_us(t[mask & ~cold])
