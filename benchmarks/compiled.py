@@ -273,8 +273,6 @@ def continuous_rows(scene, sizes, steps: int, runs: int = 3) -> list[str]:
     blocks in between to evict its caches): default scheduling, then the same under
     :class:`~multiarm_sca.bench.realtime.RealTime` (SCHED_FIFO, pinned, memory locked, gc
     frozen); ``runs`` times each, alternating."""
-    from multiarm_sca.bench.realtime import RealTime
-
     rows = []
     for n in sizes:
         model = synthetic_model(scene, n, seed=n, distances=True)
