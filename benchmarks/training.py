@@ -43,7 +43,7 @@ def run_one(cfg: dict) -> dict:
     request = DataRequest(
         max_points=cfg["n"],
         columns=cfg.get("input", input_name(False)),
-        proximity_length=cfg.get("proximity_length", 0.1),
+        proximity_length=cfg.get("proximity_length", DataRequest.proximity_length),
         allow_incomplete=cfg["allow_incomplete"],
     )
     data = load_pair_data(cfg["dataset"], request=request)
