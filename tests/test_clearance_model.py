@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from _dataset_helpers import BOXES
+from _learning_helpers import fit_small_clearance, near_surface_clearance
 from multiarm_sca.learning.clearance import (
     calibration_offset,
     clearance_metrics,
-    fit_clearance,
 )
 from multiarm_sca.runtime import (
     ClearanceModel,
@@ -22,22 +22,17 @@ from multiarm_sca.runtime import (
     save_model,
 )
 from multiarm_sca.runtime.model_file import model_checksum
-from multiarm_sca.sampling import NearSurfaceSampler, make_chunk
 from multiarm_sca.scene import JointVectorError, load_scene
 
 
 @pytest.fixture(scope="module")
 def data(panda_pair):
-    _, q, _, _, _, clr = make_chunk(
-        panda_pair, NearSurfaceSampler(sigma=0.05), 31, 0, 240, clearance_cap=0.2
-    )
-    return np.asarray(q, dtype=float), np.asarray(clr, dtype=float)
+    return near_surface_clearance(panda_pair, 31, 240)
 
 
 @pytest.fixture(scope="module")
 def fitted(panda_pair, data):
-    Q, _ = data
-    return fit_clearance(panda_pair, Q[:200], ("left", "right"), cap=0.2, n_basis=4, seed=0)
+    return fit_small_clearance(panda_pair, data[0])
 
 
 @pytest.fixture

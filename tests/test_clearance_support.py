@@ -7,6 +7,7 @@ import zipfile
 import numpy as np
 import pytest
 
+from _learning_helpers import fit_small_clearance, near_surface_clearance
 from multiarm_sca.learning.clearance import (
     apply_knots,
     body_pair_targets,
@@ -26,22 +27,17 @@ from multiarm_sca.runtime.support_gap import (
     orthonormal_frame,
     support_gap,
 )
-from multiarm_sca.sampling import NearSurfaceSampler, make_chunk
 from multiarm_sca.scene.bodies import body_pairs, scene_bodies
 
 
 @pytest.fixture(scope="module")
 def data(panda_pair):
-    _, q, _, _, _, clr = make_chunk(
-        panda_pair, NearSurfaceSampler(sigma=0.05), 37, 0, 300, clearance_cap=0.2
-    )
-    return np.asarray(q, dtype=float), np.asarray(clr, dtype=float)
+    return near_surface_clearance(panda_pair, 37, 300)
 
 
 @pytest.fixture(scope="module")
 def fitted(panda_pair, data):
-    Q, _ = data
-    return fit_clearance(panda_pair, Q[:200], ("left", "right"), cap=0.2, n_basis=4, seed=0)
+    return fit_small_clearance(panda_pair, data[0])
 
 
 def test_support_gap_is_a_tight_lower_bound_of_the_hull_distances(panda_pair, data):
