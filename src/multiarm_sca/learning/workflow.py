@@ -217,8 +217,9 @@ def choose_input(
     sub = data if rows == n else replace(data, X=data.X[:rows], y=data.y[:rows])
     scores: dict[str, float] = {}
     outcomes: dict[str, TrainOutcome] = {}
+    cands: dict[str, PairData] = {}
     for name in AUTO_INPUTS:
-        cand = derive_input(sub, name, proximity_length)
+        cand = cands[name] = derive_input(sub, name, proximity_length)
         o = train_pair_model(cand, **train_kwargs)
         held = o.held_rows  # the same rows for every candidate (same row count and seed)
         m = classification_metrics(cand.y[held], o.held_decision, o.offset)
@@ -234,7 +235,7 @@ def choose_input(
     return InputChoice(
         name=best,
         scores=scores,
-        data=derive_input(data, best, proximity_length),
+        data=cands[best] if rows == n else derive_input(data, best, proximity_length),
         outcome=outcomes[best] if rows == n else None,
     )
 
