@@ -115,7 +115,7 @@ def run(args) -> int:
     from multiarm_sca.sim.errors import SimulationError
     from multiarm_sca.sim.metrics import close_work_success, format_table, metrics_table
     from multiarm_sca.sim.runner import RunSettings, export_records, run_episodes
-    from multiarm_sca.sim.scenarios import drawable_scenarios, explicit_names, scenario_names
+    from multiarm_sca.sim.scenarios import explicit_names, scenario_names, undrawable_scenarios
 
     if args.json and args.json != "-":
         check_output_file(args.json, "--json")
@@ -152,7 +152,7 @@ def run(args) -> int:
         from multiarm_sca.scene import load_scene
 
         sc = settings.scene if isinstance(settings.scene, Scene) else load_scene(settings.scene)
-        _, left = drawable_scenarios(sc, implied, args.seed, args.duration)
+        left = undrawable_scenarios(sc, implied, args.seed, args.duration)
         for name, reason in left.items():
             print(f"note: {reason}: '{name}' left out of '{args.scenario}' for this scene")
         names = [n for n in names if n not in left]

@@ -333,27 +333,24 @@ def explicit_names(spec: str) -> set[str]:
     return {x.strip() for x in spec.split(",")} - {"all", "every", ""}
 
 
-def drawable_scenarios(
+def undrawable_scenarios(
     scene: Scene, names: Sequence[str], seed: int, duration: float = DURATION
-) -> tuple[list[str], dict[str, str]]:
-    """The scenarios of ``names`` whose first episode (``seed``) can be drawn on ``scene``, and
-    for the others the reason. Some scenarios cannot be set up for some arms: ``moving`` ends
-    with the two hands crossed on the line between the shoulders, which two 6-joint arms in
-    one vertical plane cannot reach with the clearance the scenario asks for (z1-pair)."""
+) -> dict[str, str]:
+    """The scenarios of ``names`` whose first episode (``seed``) cannot be drawn on ``scene``,
+    each with the reason. Some scenarios cannot be set up for some arms: ``moving`` ends with
+    the two hands crossed on the line between the shoulders, which two 6-joint arms in one
+    vertical plane cannot reach with the clearance the scenario asks for (z1-pair). Close work
+    is drawn by its own builder and not checked here."""
     builder = ScenarioBuilder(scene, duration=duration)
-    kept: list[str] = []
     left: dict[str, str] = {}
     for name in names:
-        if name not in SCENARIOS:  # close work: drawn by its own builder
-            kept.append(name)
+        if name not in SCENARIOS:
             continue
         try:
             builder.episode(name, seed)
         except ScenarioError as exc:
             left[name] = str(exc)
-            continue
-        kept.append(name)
-    return kept, left
+    return left
 
 
 # ------------------------------------------------------------------------------ close work
