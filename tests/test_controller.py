@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from _runtime_helpers import approach_velocity, bump_model, rollout
+from _tolerance import assert_sums_close
 from multiarm_sca.runtime import (
     BarrierSettings,
     ControllerError,
@@ -111,10 +112,14 @@ def test_qp_matrices(panda_pair, setup):
                    hi, weights=2e-3, rho=3.0, barrier=ctrl.barrier)  # fmt: skip
     for name in ("H", "A", "b", "C", "u", "l_box", "u_box"):
         np.testing.assert_allclose(getattr(qp2, name), getattr(qp, name), atol=1e-15)
-    # and step() refills its own QP in place to the same matrices
+    # and step() refills its own QP in place to the same matrices: ∇Γ is a sum over the
+    # features whose rounding depends on the BLAS path (alignment, SIMD width), so the rows
+    # agree to the bound of that sum (tests/_tolerance.py), the rest exactly
     ctrl.step(q, setup["xdot"])
+    n_terms = len(kin.features())
     for name in ("H", "A", "b", "C", "u", "l_box", "u_box"):
-        np.testing.assert_array_equal(getattr(ctrl._qp, name), getattr(qp, name))
+        got, want = getattr(ctrl._qp, name), getattr(qp, name)
+        assert_sums_close(got, want, n_terms, what=name)
 
 
 @pytest.mark.parametrize("where", [0, 900, 1200])

@@ -15,6 +15,7 @@ import pytest
 
 from _native_vectors import MODELS, reference, write_corrupt
 from _runtime_helpers import synthetic_model_file
+from _tolerance import assert_sums_close, sum_tolerance
 from multiarm_sca.runtime import native
 from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.model_file import read_model_file
@@ -50,12 +51,21 @@ def test_committed_vectors_are_the_python_truth(panda_pair, name):
     n_q = v["grad_q"].shape[1]
     for i, phi in enumerate(v["phi"]):
         jac = v["jac"][i].reshape(len(phi), n_q)
+        # the committed values were computed on another machine: equal to the rounding bound
+        # of the sums behind them (tests/_tolerance.py), Σ|cᵢ|kᵢ over the support vectors and
+        # the chain rule over the features
+        n_sv = int(np.count_nonzero(mf.coef))
         value, grad_q = model.gamma_and_grad_from_features(phi, jac, precision="float64")
-        assert value == v["gamma_q"][i]
-        np.testing.assert_array_equal(grad_q, v["grad_q"][i])
+        tol_g = 4 * sum_tolerance(n_sv + len(phi), max(1.0, v["terms"][i]))
+        assert abs(value - v["gamma_q"][i]) <= tol_g
+        assert_sums_close(grad_q, v["grad_q"][i], n_sv * len(phi), what="∇Γ float64",
+                          magnitude=np.abs(v["grad_q"][i]).max() + v["terms"][i])  # fmt: skip
         value32, grad32 = model.gamma_and_grad_from_features(phi, jac, precision="float32")
-        assert value32 == v["gamma_q32"][i]
-        np.testing.assert_array_equal(grad32, v["grad_q32"][i])
+        tol32 = 4 * sum_tolerance(n_sv + len(phi), max(1.0, v["terms"][i]), np.float32)
+        assert abs(value32 - v["gamma_q32"][i]) <= tol32
+        assert_sums_close(grad32, v["grad_q32"][i], n_sv * len(phi), dtype=np.float32,
+                          magnitude=np.abs(v["grad_q32"][i]).max() + v["terms"][i],
+                          what="∇Γ float32")  # fmt: skip
     psi = ModelInput(
         mf.feature_columns, mf.distance_pairs, len(v["phi"][0]), mf.proximity_length
     ).batch(v["phi"])

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _tolerance import solver_tolerance
 from multiarm_sca.runtime import SelfCollisionController, native_step
 from multiarm_sca.runtime import native as native_mod
 from multiarm_sca.runtime.errors import ControllerError
@@ -251,8 +252,11 @@ def test_infeasible_near_field_step_falls_back_as_the_python_step(panda_pair):
     assert a.status == b.status == "fallback"
     assert a.near_pairs == b.near_pairs > 0
     assert a.solver.split(";")[0] == b.solver.split(";")[0]  # the same refusal
-    # rows equal to 1e-14; the fallback QP is solved to the default tolerance
-    np.testing.assert_allclose(a.qdot, b.qdot, rtol=0, atol=1e-6)
+    # rows equal to 1e-14; the fallback QP is solved to eps_abs, and its Hessian's smallest
+    # eigenvalue is the joint weight: the two solutions agree to that solver's accuracy
+    s = py.settings
+    tol = solver_tolerance(s.eps_abs, len(a.qdot) + a.near_pairs, float(np.min(s.weights)))
+    np.testing.assert_allclose(a.qdot, b.qdot, rtol=0, atol=tol)
     src.grad = np.zeros_like(g)  # no opposing demand: solved again
     assert py.step(q, x).status == cc.step(q, x).status == "solved"
 
