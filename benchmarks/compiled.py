@@ -291,6 +291,72 @@ def continuous_rows(scene, sizes, steps: int, runs: int = 3) -> list[str]:
     return rows
 
 
+#: the copies of the compiled Γ kernel on x86-64 (MULTIARM_SCA_KERNEL)
+COPIES = ("avx512", "avx2", "baseline")
+
+
+def copy_rows(cpp: str | None, n: int = 3000, repeats: int = 2000) -> list[str]:
+    """One row per copy of the Γ kernel this processor runs: Γ + ∇Γ from q at n × 72
+    (key points + distances), float32, numpy and compiled (this script in a subprocess with
+    MULTIARM_SCA_KERNEL set), and with ``cpp`` the C++ evaluator against its limit measured
+    with the same copy (bench_gamma)."""
+    import json
+    import os
+    import sys
+
+    rows = []
+    for copy in COPIES:
+        env = {**os.environ, native.KERNEL_ENV: copy}
+        one = subprocess.run(
+            [sys.executable, __file__, "--one-copy", str(n), "--repeats", str(repeats)],
+            capture_output=True, text=True, env=env,
+        )  # fmt: skip
+        if one.returncode != 0:
+            rows.append(f"| {copy} | failed: {one.stderr.strip().splitlines()[-1:]} |||||")
+            continue
+        r = json.loads(one.stdout.strip().splitlines()[-1])
+        if r["kernel"] != copy:
+            rows.append(f"| {copy} | not run by this processor ||||||")
+            continue
+        limit = ""
+        if cpp:
+            out = subprocess.run(
+                [cpp, str(n), "72", "3000"], capture_output=True, text=True, env=env
+            ).stdout
+            line = next((x for x in out.splitlines() if x.startswith("float32")), "")
+            parts = line.split("evaluator / max(arithmetic, reading) ")
+            ev = line.split("evaluator ")[1].split(" /")[0] if "evaluator " in line else "?"
+            limit = f"{ev} | {parts[1].strip() if len(parts) > 1 else '?'}"
+        else:
+            limit = "– | –"
+        rows.append(
+            f"| {copy} | {r['numpy']:.1f} | {r['compiled']:.1f} | "
+            f"{r['numpy'] / r['compiled']:.2f} | {limit} |"
+        )
+    return rows
+
+
+def one_copy(n: int, repeats: int) -> int:
+    """(subprocess of :func:`copy_rows`) Γ + ∇Γ from q, float32, both paths: JSON line."""
+    import json
+
+    scene = load_scene("panda-pair")
+    rng = np.random.default_rng(0)
+    Q = rng.uniform(scene.lower, scene.upper, size=(200, scene.n_active))
+    compiled = synthetic_model(scene, n, seed=n, distances=True)
+    numpy_ = GammaModel(scene, compiled.model_file, native=False)
+    r = interleaved(
+        {
+            "numpy": [lambda q=q: numpy_.gamma_and_grad(q, "float32") for q in Q],
+            "compiled": [lambda q=q: compiled.gamma_and_grad(q, "float32") for q in Q],
+        },
+        repeats,
+    )
+    print(json.dumps({"kernel": native.kernel()[0], "numpy": r["numpy"]["median"],
+                      "compiled": r["compiled"]["median"]}))  # fmt: skip
+    return 0
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="1000 and 3000 SVs, fewer calls")
@@ -318,10 +384,31 @@ def main() -> int:
         help="only the compiled step in one uninterrupted loop of N steps per mode (default "
         "scheduling, then real-time), three times",
     )
+    parser.add_argument(
+        "--copies",
+        action="store_true",
+        help="only Γ + ∇Γ at 3000 × 72 float32 under each copy of the compiled kernel this "
+        "processor runs (MULTIARM_SCA_KERNEL), numpy beside it; with --cpp also the C++ "
+        "evaluator against its limit per copy",
+    )
+    parser.add_argument("--one-copy", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--repeats", type=int, default=2000, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if not native.available():
         print("multiarm_sca_native is not built (pip install ./cpp): nothing to compare")
         return 1
+    if args.one_copy:
+        return one_copy(args.one_copy, args.repeats)
+    print(f"backend: {native.backend()}")
+    if args.copies:
+        print("\n### Γ + ∇Γ from q, 3000 × 72 (key points + distances), float32, per kernel copy")
+        print("(µs, median; C++ alone: evaluator median and its ratio to the limit measured "
+              "with the same copy)\n")  # fmt: skip
+        print("| copy | numpy | compiled | numpy / compiled | C++ evaluator | C++ / limit |")
+        print("|---|---|---|---|---|---|")
+        print("\n".join(copy_rows(args.cpp)))
+        print(machine_note())
+        return 0
     sizes = (1000, 3000) if args.quick else (1000, 2000, 3000, 4000)
     if args.sizes:
         sizes = tuple(int(x) for x in args.sizes.split(","))

@@ -61,6 +61,20 @@ if(MULTIARM_SCA_BUILD_TESTS)
   if(TARGET multiarm_sca_step)
     include(cmake/step_tests.cmake)
   endif()
+  # the numerics under every copy of the Γ kernel (MULTIARM_SCA_KERNEL, x86-64): a copy this
+  # processor cannot run is reported as skipped
+  if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64|amd64")
+    foreach(_copy avx512 avx2 baseline)
+      add_test(NAME gamma_vectors_${_copy} COMMAND test_gamma vectors "${MULTIARM_SCA_VECTORS}")
+      set(_forced gamma_vectors_${_copy})
+      if(TARGET multiarm_sca_step)
+        add_test(NAME step_qp_${_copy} COMMAND test_step step "${MULTIARM_SCA_VECTORS}")
+        list(APPEND _forced step_qp_${_copy})
+      endif()
+      set_tests_properties(${_forced} PROPERTIES ENVIRONMENT MULTIARM_SCA_KERNEL=${_copy}
+                           SKIP_RETURN_CODE 77)
+    endforeach()
+  endif()
   # the installed package: find_package(multiarm_sca) from the examples and a user project
   set(_deps ${CMAKE_PREFIX_PATH} ${_cmeel_prefix})
   string(REPLACE ";" "%" _deps "${_deps}")

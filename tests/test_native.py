@@ -3,6 +3,8 @@ shared vectors of cpp/tests/vectors and on GammaModel; the C++ tests run under C
 
 from __future__ import annotations
 
+import os
+import platform
 import re
 import shutil
 import subprocess
@@ -216,8 +218,15 @@ def test_cpp_tests_pass_under_ctest(tmp_path):
     run("cmake", "--build", build, "--parallel", "2")
     out = run("ctest", "--test-dir", build, "--output-on-failure", "-V")
     # 4 tests of the evaluator and the installed package; 2 of the kinematics and step where
-    # proxsuite is found, 1 of the near field in the step where coal is found too
-    assert "100% tests passed" in out and re.search(r"0 tests failed out of (5|7|8)\b", out)
+    # proxsuite is found, 1 of the near field in the step where coal is found too; on x86-64
+    # the vectors (and the step) again under each copy of the kernel, skipped where the
+    # processor cannot run it
+    x86 = platform.machine().lower() in ("x86_64", "amd64")
+    counts = (8, 13, 14) if x86 else (5, 7, 8)
+    found = re.search(r"100% tests passed, 0 tests failed out of (\d+)", out)
+    assert found and int(found.group(1)) in counts, out[-2000:]
+    if x86:
+        assert "kernel copy: baseline (MULTIARM_SCA_KERNEL=baseline)" in out
     assert "ok: control_loop against the installed package" in out
     if "step_qp" in out:
         assert "ok: control_step against the installed package" in out
@@ -249,3 +258,38 @@ def test_native_reads_the_shipped_models_as_python(panda_pair, rng, path):
         g_np, grad_np = numpy_.gamma_and_grad(q)
         assert abs(g - g_np) <= 1e-9 * max(1.0, abs(g_np))
         assert np.abs(grad - grad_np).max() <= 1e-9 * max(1e-12, np.abs(grad_np).max())
+
+
+#: the copies of the compiled Γ kernel on x86-64 (MULTIARM_SCA_KERNEL)
+KERNEL_COPIES = ("avx512", "avx2", "baseline")
+#: the numeric tests of the compiled path against numpy, rerun under each copy
+FORCED = (
+    "tests/test_native.py::test_native_agrees_with_the_shared_vectors",
+    "tests/test_native.py::test_gamma_model_compiled_and_numpy_paths_agree",
+    "tests/test_native_step.py::test_gamma_from_q_in_one_call_agrees_with_numpy",
+    "tests/test_native_step.py::test_compiled_step_gives_the_python_velocity",
+)
+
+
+@needs_native
+@pytest.mark.skipif(
+    platform.machine().lower() not in ("x86_64", "amd64"), reason="one kernel copy off x86-64"
+)
+@pytest.mark.parametrize("copy", KERNEL_COPIES)
+def test_numerics_hold_under_each_kernel_copy(copy):
+    """The compiled path agrees with numpy with the kernel forced to each copy this processor
+    runs (MULTIARM_SCA_KERNEL); a copy it cannot run is skipped, named."""
+    env = {**os.environ, native.KERNEL_ENV: copy}
+    probe = subprocess.run(
+        [sys.executable, "-c", "from multiarm_sca.runtime import native; print(*native.kernel())"],
+        capture_output=True, text=True, env=env, timeout=120,
+    )  # fmt: skip
+    assert probe.returncode == 0, probe.stderr
+    if probe.stdout.split()[0] != copy:
+        pytest.skip(f"this processor does not run the {copy} copy: {probe.stdout.strip()}")
+    run = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *FORCED],
+        capture_output=True, text=True, env=env, timeout=900, cwd=ROOT,
+    )  # fmt: skip
+    assert run.returncode == 0, (run.stdout + run.stderr)[-3000:]
+    assert re.search(r"\d+ passed", run.stdout) and "failed" not in run.stdout

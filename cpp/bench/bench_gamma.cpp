@@ -14,6 +14,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "multiarm_sca/gamma.hpp"
@@ -40,67 +41,107 @@ std::pair<double, double> time_us(F&& f, int repeats) {
   return {t[t.size() / 2], t[t.size() * 99 / 100]};
 }
 
-// Peak multiply-add rate: 8 independent chains of vector-wide multiply-adds in registers,
-// compiled for the best instruction set of the machine like the evaluator's kernel.
-template <class T, int L>
+// The limit is measured with the instruction set of the kernel's copy in use (the same
+// vector width, the same MULTIARM_SCA_KERNEL choice): peak multiply-adds (8 independent
+// chains of vectors of B bytes in registers), the kernel's exponential on data in L1, and one
+// read of the block.
+template <class T, int B>
 __attribute__((always_inline)) inline T fma_chains(long iters, T a, T b) {
-  T acc[8][L];
-  for (int j = 0; j < 8; ++j)
-    for (int l = 0; l < L; ++l) acc[j][l] = T(j + l) * T(1e-3);
+  using V = typename multiarm_sca::detail::VecOf<T, B>::V;
+  V acc[8];
+  for (int j = 0; j < 8; ++j) acc[j] = V{} + T(j + 1) * T(1e-3);
   for (long i = 0; i < iters; ++i)
-    for (int j = 0; j < 8; ++j)
-      for (int l = 0; l < L; ++l) acc[j][l] = acc[j][l] * a + b;
+    for (int j = 0; j < 8; ++j) acc[j] = acc[j] * a + b;
   T s = 0;
   for (int j = 0; j < 8; ++j)
-    for (int l = 0; l < L; ++l) s += acc[j][l];
+    for (int l = 0; l < int(B / sizeof(T)); ++l) s += acc[j][l];
   return s;
 }
-MULTIARM_SCA_CLONES static float fma_f32(long iters) { return fma_chains<float, 16>(iters, 0.999f, 1e-4f); }
-MULTIARM_SCA_CLONES static double fma_f64(long iters) { return fma_chains<double, 8>(iters, 0.999, 1e-4); }
-template <class T>
+template <class T, int B>
 __attribute__((always_inline)) inline double sum_block(const T* x, long n) {
-  T acc[8][64 / sizeof(T)] = {};
-  constexpr long W = 64 / sizeof(T);
+  using V = typename multiarm_sca::detail::VecOf<T, B>::V;
+  constexpr long W = B / sizeof(T);
+  V acc[8] = {};
   for (long i = 0; i + 8 * W <= n; i += 8 * W)
-    for (int j = 0; j < 8; ++j)
-      for (long l = 0; l < W; ++l) acc[j][l] += x[i + j * W + l];
+    for (int j = 0; j < 8; ++j) acc[j] += multiarm_sca::detail::load<V>(x + i + j * W);
   double s = 0;
   for (auto& a : acc)
-    for (T v : a) s += double(v);
+    for (long l = 0; l < W; ++l) s += double(a[l]);
   return s;
 }
-MULTIARM_SCA_CLONES static double read_f32(const float* x, long n) { return sum_block(x, n); }
-MULTIARM_SCA_CLONES static double read_f64(const double* x, long n) { return sum_block(x, n); }
+template <class T, int B>
+__attribute__((always_inline)) inline void exp_block(T* e, int n) {
+  using V = typename multiarm_sca::detail::VecOf<T, B>::V;
+  constexpr int W = int(B / sizeof(T));
+  for (int l = 0; l < n; l += W)
+    multiarm_sca::detail::store(e + l, multiarm_sca::detail::vexp<B>(multiarm_sca::detail::load<V>(e + l), T()));
+}
+struct LimitCopy {
+  float (*fma_f32)(long);
+  double (*fma_f64)(long);
+  double (*read_f32)(const float*, long);
+  double (*read_f64)(const double*, long);
+  void (*exp_f32)(float*, int);
+  void (*exp_f64)(double*, int);
+};
+#define BENCH_COPY(NAME, ATTR, B)                                                              \
+  ATTR static float NAME##_fma_f32(long n) { return fma_chains<float, B>(n, 0.999f, 1e-4f); }  \
+  ATTR static double NAME##_fma_f64(long n) { return fma_chains<double, B>(n, 0.999, 1e-4); }  \
+  ATTR static double NAME##_read_f32(const float* x, long n) { return sum_block<float, B>(x, n); } \
+  ATTR static double NAME##_read_f64(const double* x, long n) { return sum_block<double, B>(x, n); } \
+  ATTR static void NAME##_exp_f32(float* e, int n) { exp_block<float, B>(e, n); }              \
+  ATTR static void NAME##_exp_f64(double* e, int n) { exp_block<double, B>(e, n); }            \
+  static const LimitCopy NAME{NAME##_fma_f32, NAME##_fma_f64, NAME##_read_f32,                 \
+                              NAME##_read_f64,  NAME##_exp_f32, NAME##_exp_f64};
+#if defined(MULTIARM_SCA_X86_COPIES)
+BENCH_COPY(limit_avx512, __attribute__((target("avx512f,avx2,fma"))), 64)
+BENCH_COPY(limit_avx2, __attribute__((target("avx2,fma"))), 32)
+BENCH_COPY(limit_baseline, , 16)
+const LimitCopy& limit_copy() {
+  const std::string& name = multiarm_sca::detail::kernel_choice().name;
+  return name == "avx512" ? limit_avx512 : name == "avx2" ? limit_avx2 : limit_baseline;
+}
+#else
+#if defined(__AVX512F__)
+BENCH_COPY(limit_build, , 64)
+#elif defined(__AVX2__)
+BENCH_COPY(limit_build, , 32)
+#else
+BENCH_COPY(limit_build, , 16)
+#endif
+const LimitCopy& limit_copy() { return limit_build; }
+#endif
 
 template <class T>
 double read_us(size_t n, int repeats) {  // µs to read n values that stay in the cache (L2)
-  std::vector<T> x(n, T(1));
+  std::vector<T, multiarm_sca::detail::CacheAligned<T>> x(n, T(1));
+  const LimitCopy& c = limit_copy();
   auto f = [&] {
-    if constexpr (sizeof(T) == 4) sink = sink + read_f32(reinterpret_cast<const float*>(x.data()), long(n));
-    else sink = sink + read_f64(reinterpret_cast<const double*>(x.data()), long(n));
+    if constexpr (sizeof(T) == 4) sink = sink + c.read_f32(reinterpret_cast<const float*>(x.data()), long(n));
+    else sink = sink + c.read_f64(reinterpret_cast<const double*>(x.data()), long(n));
   };
   return time_us(f, repeats).first;
 }
 
-MULTIARM_SCA_CLONES static void exp_f32(float* e, int n) { multiarm_sca::detail::exp_lanes(e, n); }
-MULTIARM_SCA_CLONES static void exp_f64(double* e, int n) { multiarm_sca::detail::exp_lanes(e, n); }
-
 template <class T>
 double fma_rate(int repeats) {  // multiply-adds per µs
+  const LimitCopy& c = limit_copy();
   const long iters = 2000;
-  const double per_call = double(iters) * 8 * (64 / sizeof(T));
-  auto f = [&] { sink = sink + double(sizeof(T) == 4 ? fma_f32(iters) : fma_f64(iters)); };
+  const int lanes = multiarm_sca::detail::kernel_choice().name == "avx512" ? 64 : multiarm_sca::detail::kernel_choice().name == "avx2" ? 32 : 16;
+  const double per_call = double(iters) * 8 * double(lanes / int(sizeof(T)));
+  auto f = [&] { sink = sink + double(sizeof(T) == 4 ? c.fma_f32(iters) : c.fma_f64(iters)); };
   return per_call / time_us(f, std::max(repeats / 10, 100)).first;
 }
 
 template <class T>
 double exp_cost(int repeats) {  // µs per exponential (the evaluator's), data in L1
+  const LimitCopy& c = limit_copy();
   std::vector<T> x(2048), y(2048);
   for (size_t i = 0; i < x.size(); ++i) x[i] = T(-5.0 + 6.0 * double(i) / double(x.size()));
   auto f = [&] {
     y = x;
-    if constexpr (sizeof(T) == 4) exp_f32(reinterpret_cast<float*>(y.data()), int(y.size()));
-    else exp_f64(reinterpret_cast<double*>(y.data()), int(y.size()));
+    if constexpr (sizeof(T) == 4) c.exp_f32(reinterpret_cast<float*>(y.data()), int(y.size()));
+    else c.exp_f64(reinterpret_cast<double*>(y.data()), int(y.size()));
     sink = sink + double(y[7]);
   };
   return time_us(f, std::max(repeats / 10, 100)).first / double(x.size());
@@ -150,8 +191,9 @@ int main(int argc, char** argv) {
   std::vector<double> psi(nf), grad(nf);
   for (double& x : psi) x = 0.5 * normal(rng);
 
-  std::printf("Γ + ∂Γ/∂ψ from C++, %zu support vectors × %zu inputs, %d repeats (median / p99 µs)\n",
-              n_sv, nf, repeats);
+  const auto& kc = multiarm_sca::detail::kernel_choice();
+  std::printf("Γ + ∂Γ/∂ψ from C++, %zu support vectors × %zu inputs, %d repeats (median / p99 µs)\n"
+              "kernel copy: %s (%s)\n", n_sv, nf, repeats, kc.name.c_str(), kc.reason.c_str());
   for (auto p : {multiarm_sca::Precision::Float64, multiarm_sca::Precision::Float32}) {
     auto [med, p99] = time_us([&] { sink = sink + ev.gamma_psi(psi.data(), grad.data(), p); }, repeats);
     const double fastest = last_min;

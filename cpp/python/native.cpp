@@ -57,6 +57,13 @@ void register_nearfield(nb::module_& mod);  // nearfield_bindings.cpp
 NB_MODULE(multiarm_sca_native, mod) {
   register_nearfield(mod);
   mod.doc() = "Compiled Γ evaluator of multiarm-sca (see multiarm_sca.runtime.native)";
+  mod.def(
+      "kernel",
+      [] {
+        const auto& k = multiarm_sca::detail::kernel_choice();
+        return nb::make_tuple(k.name, k.reason);
+      },
+      "(name, reason) of the Γ kernel's copy in use: avx512 | avx2 | baseline | neon");
   nb::exception<multiarm_sca::ModelFormatError>(mod, "ModelFormatError", PyExc_ValueError);
   register_clearance(mod);
 #ifdef MULTIARM_SCA_WITH_STEP

@@ -182,6 +182,7 @@ int main(int argc, char** argv) {
     return 2;
   }
   const std::string mode = argv[1], dir = argv[2];
+  if (!multiarm_sca_test::requested_kernel_in_use()) return multiarm_sca_test::kSkipped;
   try {
     if (mode == "vectors") test_vectors(dir);
     else if (mode == "corrupt") test_corrupt(dir);

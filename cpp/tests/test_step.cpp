@@ -183,6 +183,7 @@ int main(int argc, char** argv) {
     return 2;
   }
   const std::string what = argv[1], dir = argv[2];
+  if (!multiarm_sca_test::requested_kernel_in_use()) return multiarm_sca_test::kSkipped;
   try {
     if (what == "kinematics") return test_kinematics(dir) ? 1 : 0;
     if (what == "step") return test_step(dir) ? 1 : 0;

@@ -5,11 +5,13 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <cstdlib>
 #include <iostream>
 #include <map>
 #include <string>
 #include <vector>
 
+#include "multiarm_sca/kernel.hpp"
 #include "multiarm_sca/npz.hpp"
 
 namespace multiarm_sca_test {
@@ -17,6 +19,23 @@ namespace multiarm_sca_test {
 using multiarm_sca::NpyArray;
 
 inline int failures = 0;
+
+/// CTest's code of a skipped test (SKIP_RETURN_CODE)
+inline constexpr int kSkipped = 77;
+
+/// Whether the Γ kernel's copy that MULTIARM_SCA_KERNEL asks for is the one in use (true when
+/// none is asked for); prints why not. A test run under a copy the processor cannot run is
+/// then skipped, not passed on another copy.
+inline bool requested_kernel_in_use() {
+  const char* want = std::getenv("MULTIARM_SCA_KERNEL");
+  const auto& k = multiarm_sca::detail::kernel_choice();
+  std::cout << "kernel copy: " << k.name << " (" << k.reason << ")\n";
+  if (want && *want && k.name != want) {
+    std::cout << "skipped: this processor does not run the " << want << " copy\n";
+    return false;
+  }
+  return true;
+}
 
 inline void check(bool ok, const std::string& what) {
   if (!ok) {

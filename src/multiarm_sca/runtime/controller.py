@@ -49,6 +49,7 @@ from multiarm_sca.runtime.clearance import ClearanceModel
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import GammaModel
 from multiarm_sca.runtime.limits import VelocityBounds
+from multiarm_sca.runtime import native as native_module
 from multiarm_sca.runtime.native import ENV as NATIVE_ENV
 from multiarm_sca.runtime.native import wanted as native_wanted
 from multiarm_sca.runtime.native_step import NativeQPSolver, NativeStep, Unsupported
@@ -325,10 +326,18 @@ class SelfCollisionController:
         self.compiled, self.compiled_reason = False, ""
         self._attach_native(native)
 
+    @property
+    def backend(self) -> str:
+        """Which path runs the step, and why: one line (the compiled step or Python, and the
+        compiled Γ kernel's copy or why there is none)."""
+        where = "compiled step" if self.compiled else f"Python step ({self.compiled_reason})"
+        return f"{where}; {native_module.backend()}"
+
     def _attach_native(self, native: bool | None) -> None:
         """Run the step in C++ if wanted and supported: the QP, Γ and ∇Γ buffers become views
         of the compiled step's memory (filled with the QP built above), so that the Python
         code around the step (command, clearance rows, checks, fallback) reads the same QP."""
+        native_module.say_if_missing()
         try:
             if not native_wanted(native):
                 self.compiled_reason = f"switched off (native=False or {NATIVE_ENV}=0)"

@@ -14,6 +14,7 @@ the extension also holds the compiled near field (``NearFieldEvaluator``), which
 
 from __future__ import annotations
 
+import logging
 import os
 from types import ModuleType
 from typing import Any
@@ -33,9 +34,36 @@ except ImportError as exc:  # not built: the numpy path
     _import_error = str(exc)
 
 
+_log = logging.getLogger("multiarm_sca.runtime")
+_said_numpy = False
+
+
 def available() -> bool:
     """Whether the extension imports."""
     return _module is not None
+
+
+def say_if_missing() -> None:
+    """Log once per process (warning, logger ``multiarm_sca.runtime``) that the extension is
+    not built and the numpy path runs: an install without a compiler works, slower, and says
+    so."""
+    global _said_numpy
+    if _module is None and not _said_numpy:
+        _said_numpy = True
+        _log.warning(
+            "the compiled extension multiarm_sca_native is not available (%s): the numpy path "
+            "runs (install a C++17 compiler and reinstall multiarm-sca for the compiled step)",
+            _import_error,
+        )
+
+
+def backend() -> str:
+    """One line on the compiled code of this process: the Γ kernel's copy and why, or why
+    there is none."""
+    if _module is None:
+        return f"numpy (multiarm_sca_native not available: {_import_error})"
+    name, reason = kernel()
+    return f"compiled, Γ kernel {name} ({reason})"
 
 
 def wanted(native: bool | None) -> bool:
@@ -48,6 +76,19 @@ def wanted(native: bool | None) -> bool:
             f"the compiled evaluator multiarm_sca_native is not built: {_import_error}"
         )
     return bool(native)
+
+
+#: environment variable naming the copy of the compiled Γ kernel (avx512, avx2, baseline);
+#: unset, the widest the processor runs
+KERNEL_ENV = "MULTIARM_SCA_KERNEL"
+
+
+def kernel() -> tuple[str, str]:
+    """(name, reason) of the compiled Γ kernel's copy in use in this process: ``avx512``,
+    ``avx2`` (with FMA), ``baseline`` (SSE2) on x86-64, the build's (``neon``) elsewhere; the
+    reason says whether :data:`KERNEL_ENV` chose it. ``ImportError`` if not built."""
+    name, reason = module().kernel()
+    return str(name), str(reason)
 
 
 def module() -> ModuleType:
