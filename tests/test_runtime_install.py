@@ -63,11 +63,17 @@ q = scene.home.copy()
 q[0] += 0.6
 q[7] += 0.6
 res = ctrl.step(q, np.array([[0.0, -0.1, 0.0], [0.0, 0.1, 0.0]]))
+from multiarm_sca.runtime import NearField, native
+near = SelfCollisionController(scene, [], near_field=NearField(scene), twist=True)
+near_res = near.step(q, np.zeros((2, 6)))
 installed = sorted({d.metadata["Name"].lower() for d in metadata.distributions()})
 requires = {n: metadata.requires(n) or [] for n in ("proxsuite", "pin", "example-robot-data")}
 print(json.dumps({
     "status": str(res.status), "qdot": res.qdot.tolist(), "gamma": res.gamma.tolist(),
     "n_support": model.n_support, "file": str(model.path),
+    "native": native.available(), "near_compiled": near.compiled,
+    "near_reason": near.compiled_reason, "near_status": str(near_res.status),
+    "backend": near.backend,
     "installed": installed, "modules": sorted(sys.modules), "requires": requires,
 }))
 """
@@ -93,8 +99,15 @@ def runtime_env(tmp_path_factory) -> Path:
     wheelhouse.mkdir(parents=True, exist_ok=True)
     pip = [sys.executable, "-m", "pip", "--disable-pip-version-check"]
     constraints = ["-c", str(ROOT / "constraints.txt")]
+    # the checkout's runtime dependencies, and the build requirements of its wheel (the
+    # compiled extension: buildsys/multiarm_sca_build.py)
+    sys.path.insert(0, str(ROOT / "buildsys"))
+    try:
+        from multiarm_sca_build import NATIVE_REQUIRES
+    finally:
+        sys.path.pop(0)
     dl = _run([*pip, "download", "-q", *constraints, "-d", str(wheelhouse), str(ROOT),
-               "setuptools>=77"])  # fmt: skip
+               "setuptools>=77", "wheel", *NATIVE_REQUIRES])  # fmt: skip
     if dl.returncode:
         text = dl.stdout + dl.stderr
         if any(e in text for e in NETWORK_ERRORS):
@@ -117,6 +130,10 @@ def test_runtime_install_steps_a_shipped_model_without_the_other_layers(runtime_
     assert r["status"] in ("solved", "fallback") and len(r["qdot"]) == 14
     assert r["gamma"][0] > 1.0 and r["n_support"] > 0
     assert "site-packages/multiarm_sca/models/" in r["file"]  # package data, not the checkout
+    # `pip install .` builds the extension with the control step and the near field
+    assert r["native"], r["backend"]
+    assert r["near_compiled"], r["near_reason"]
+    assert r["near_status"] == "solved" and r["backend"].startswith("compiled step")
     # proxsuite's own metadata requires scipy; the runtime never imports it (below)
     allowed = {"scipy"} if any(q.startswith("scipy") for q in r["requires"]["proxsuite"]) else set()
     installed = set(r["installed"])
