@@ -36,12 +36,15 @@ is never warm started from (the solver starts on a new proxsuite object).
 
 from __future__ import annotations
 
+import functools
 import math
+import threading
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
+from typing import ParamSpec, TypeVar
 
 import numpy as np
 
@@ -67,6 +70,9 @@ from multiarm_sca.scene import JointVectorError, Scene, SceneError
 #: the near field's activation distance must exceed every margin by this much [m]: a pair
 #: without a row is at least that far from its margin, more than one step can cover
 ACTIVATION_BUFFER = 0.005
+
+P = ParamSpec("P")
+R = TypeVar("R")
 
 
 class StepStatus(StrEnum):
@@ -132,6 +138,19 @@ class StepResult:
         return self.status == StepStatus.SOLVED
 
 
+def _serialised(method: Callable[P, R]) -> Callable[P, R]:
+    """Run a public method of the controller under its lock: calls from several threads are
+    served one after the other (they share the QP, the solver and the compiled step's
+    buffers). Uncontended, the lock costs well under a microsecond per call."""
+
+    @functools.wraps(method)
+    def locked(*args: P.args, **kwargs: P.kwargs) -> R:
+        with args[0]._lock:  # type: ignore[attr-defined]
+            return method(*args, **kwargs)
+
+    return locked
+
+
 class LearnedClearanceWarning(UserWarning):
     """A controller's clearance rows come from a learned clearance model alone (no exact near
     field): d̂ is accurate, but its rows have let contacts happen in adversarial motions."""
@@ -176,6 +195,11 @@ class SelfCollisionController:
     Γ rows, clearance rows and near-field rows can be mixed freely; each keeps its own
     invariant (Γ ≥ min(Γ(0), 2), d ≥ min(d(0), m), see :mod:`.barrier`) while the QP is solved.
 
+    Threads: a controller may be shared; ``step``, ``reset``, ``velocity_box``, ``build_qp``
+    and ``build_fallback_qp`` take its lock, so that concurrent calls are served one after
+    the other (each is the call a single thread would have made at that point of the call
+    sequence).
+
     Raises:
         ControllerError: invalid settings, or a model of another scene.
     """
@@ -192,6 +216,7 @@ class SelfCollisionController:
         native: bool | None = None,
         **options,
     ):
+        self._lock = threading.Lock()  # see _serialised
         settings = settings or ControllerSettings()
         if dt is not None:
             options["dt"] = dt
@@ -435,6 +460,7 @@ class SelfCollisionController:
             d = min(d, self._near_state.min_distance)
         return d
 
+    @_serialised
     def reset(self) -> None:
         """Drop the warm start (call between episodes): the next step solves from scratch."""
         self._solver.reset()
@@ -480,6 +506,7 @@ class SelfCollisionController:
         timings.gamma = time.perf_counter() - t1
         return self._A_qdot
 
+    @_serialised
     def velocity_box(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q̇_min, q̇_max) at q [rad/s] (new arrays; checks q)."""
         return self._box(self.scene.check_q(q))
@@ -489,6 +516,7 @@ class SelfCollisionController:
         self.bounds(q, lo, hi)
         return lo, hi
 
+    @_serialised
     def build_qp(self, q: np.ndarray, xdot_des: np.ndarray) -> ControlQP:
         """The control QP at (q, ẋ_des) (a new object, for inspection; checks its inputs)."""
         q = self.scene.check_q(q)
@@ -508,6 +536,7 @@ class SelfCollisionController:
         extra = self._qp.n_in - len(a)
         return np.concatenate([a, np.zeros((extra, *a.shape[1:]))]) if extra else a.copy()
 
+    @_serialised
     def build_fallback_qp(self, q: np.ndarray) -> ControlQP:
         """The fallback QP at q (a new object, for inspection)."""
         q = self.scene.check_q(q)
@@ -548,6 +577,7 @@ class SelfCollisionController:
         return True
 
     # ------------------------------------------------------------------ step
+    @_serialised
     def step(self, q: np.ndarray, xdot_des: np.ndarray) -> StepResult:
         """Joint velocities for one control period.
 
