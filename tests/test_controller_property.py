@@ -1,7 +1,9 @@
 """Property: no input knocks the controller out of its normal operation.
 
-``step`` is driven with random joint vectors and commands of every shape, finite (also huge,
-also a little or far past the limits) and non-finite. After any input the next normal step is
+``step`` is driven with random joint vectors and commands of every shape and type (lists,
+float32, integers; complex, booleans, strings, object arrays, ragged nesting: refused), finite
+(also huge, also a little or far past the limits) and non-finite; so is the near field's
+``clearance_and_grad``. After any input the next normal step is
 ``solved`` in a normal number of solver iterations, and no step returns a non-finite q̇ or one
 outside the velocity box. The default run draws a few hundred inputs; ``pytest -m slow`` draws
 10 000 (the issue's bar), and ``pytest -m latency -s`` times the recovery.
@@ -9,6 +11,7 @@ outside the velocity box. The default run draws a few hundred inputs; ``pytest -
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -17,9 +20,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
+from _input_strategies import of_every_type, real_array
 from _runtime_helpers import synthetic_model_file
 from multiarm_sca.runtime import ControllerError, GammaModel, SelfCollisionController
+from multiarm_sca.runtime.nearfield import NearField
 from multiarm_sca.scene import JointVectorError
+from multiarm_sca.scene.joints import LIMIT_TOL
 
 NORMAL = np.array([[0.05, 0.0, 0.02], [-0.05, 0.01, 0.0]])
 #: solver iterations a normal step may take after a bad input: a cold start of the normal
@@ -74,17 +80,24 @@ def commands(draw, n_arms):
     return draw(_any_array((n_arms, 3)))
 
 
+def _refused(value, shape) -> bool:
+    """What ``step`` must refuse: not real numbers, the wrong shape, not finite."""
+    arr = real_array(value)
+    return arr is None or arr.shape != shape or not bool(np.all(np.isfinite(arr)))
+
+
 def _check_one(ctrl, q, x) -> None:
     scene = ctrl.scene
+    bad_q = _refused(q, (scene.n_active,))
+    bad_x = _refused(x, NORMAL.shape)
     try:
         res = ctrl.step(q, x)
-    except (JointVectorError, ControllerError):
-        arr_q = np.asarray(q, dtype=float)
-        arr_x = np.asarray(x, dtype=float)
-        bad_q = arr_q.shape != (scene.n_active,) or not np.all(np.isfinite(arr_q))
-        bad_x = arr_x.shape != NORMAL.shape or not np.all(np.isfinite(arr_x))
-        assert bad_q or bad_x  # raises only for shapes and non-finite values
+    except JointVectorError:
+        assert bad_q  # raises only for types, shapes and non-finite values
+    except ControllerError:
+        assert bad_x and not bad_q
     else:
+        assert not (bad_q or bad_x)
         assert np.all(np.isfinite(res.qdot))
         q_in, _ = scene.limits.clamp(q)
         lo, hi = ctrl.velocity_box(q_in)
@@ -97,8 +110,8 @@ def _check_one(ctrl, q, x) -> None:
 
 
 def _property(ctrl, data) -> None:
-    q = data.draw(joint_vectors(ctrl.scene), label="q")
-    x = data.draw(commands(len(ctrl.scene.arms)), label="xdot_des")
+    q, _ = data.draw(of_every_type(joint_vectors(ctrl.scene)), label="q")
+    x, _ = data.draw(of_every_type(commands(len(ctrl.scene.arms))), label="xdot_des")
     _check_one(ctrl, q, x)
 
 
@@ -177,3 +190,38 @@ def test_after_any_single_bad_input_the_next_100_steps_are_normal(ctrl):
         print(f"{name:<24} {summary:<14} {medw:17.1f} {p99w:14.1f} {p99c:13.1f}")
         assert statuses == ["solved"] * 100
         assert p99c < 1000.0
+
+
+@pytest.fixture(scope="module")
+def near_field(panda_pair):
+    return NearField(panda_pair)
+
+
+def _near_field_property(nf, data) -> None:
+    scene = nf.scene
+    q, _ = data.draw(of_every_type(joint_vectors(scene)), label="q")
+    arr = real_array(q)
+    inside = not _refused(q, (scene.n_active,)) and bool(
+        np.all((arr >= scene.lower - LIMIT_TOL) & (arr <= scene.upper + LIMIT_TOL))
+    )
+    try:
+        d, grad = nf.clearance_and_grad(q)
+    except JointVectorError:
+        assert not inside  # refused: of another type or shape, not finite, past a limit
+    else:
+        assert inside
+        assert not math.isnan(d) and d > -math.inf and grad.shape == (scene.n_active,)
+        assert np.all(np.isfinite(grad))
+
+
+@FAST
+@given(data=st.data())
+def test_no_input_gets_a_wrong_answer_from_the_near_field(near_field, data):
+    _near_field_property(near_field, data)
+
+
+@pytest.mark.slow
+@SLOW
+@given(data=st.data())
+def test_no_input_gets_a_wrong_answer_from_the_near_field_10k(near_field, data):
+    _near_field_property(near_field, data)

@@ -66,6 +66,7 @@ from multiarm_sca.runtime.qp import (
 from multiarm_sca.runtime.settings import ControllerSettings
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult, is_diagonal
 from multiarm_sca.scene import JointVectorError, Scene, SceneError
+from multiarm_sca.scene.joints import as_real_array
 
 #: the near field's activation distance must exceed every margin by this much [m]: a pair
 #: without a row is at least that far from its margin, more than one step can cover
@@ -444,6 +445,8 @@ class SelfCollisionController:
                 self._src_d, self._src_g, self._src_m, lo, hi, self.barrier, out,
                 self._src_rows,
             )  # fmt: skip
+            if not bool(np.all(self._src_d > -math.inf)):  # d = NaN or −inf: undefined
+                out.finite = False
         if near and self._near_state is not None and self.near_field is not None:
             self.near_field.fill_rows(
                 out, self._near_rows, lo, hi, self._pair_margin, self.barrier
@@ -469,7 +472,7 @@ class SelfCollisionController:
 
     # ------------------------------------------------------------------ inputs
     def _check_xdot(self, xdot_des) -> np.ndarray:
-        x = np.asarray(xdot_des, dtype=float)
+        x = as_real_array(xdot_des, "xdot_des", ControllerError)
         shape = (len(self.scene.arms), self.task_dim)
         if x.shape != shape:
             raise ControllerError(
@@ -606,13 +609,14 @@ class SelfCollisionController:
             except JointVectorError:
                 q, q_clamped = self._clamp_q(q)  # raises for the shape and non-finite values
                 if q_clamped > self.q_tolerance:
+                    self._check_xdot(xdot_des)  # a bad command is refused here too
                     return self._stopped(q_clamped, t_start)
             if native is not None:
                 q = np.ascontiguousarray(q, dtype=np.float64)
         lo, hi = self._lo, self._hi  # views of the QP box
         if native is None:  # (the compiled step computes the box)
             self.bounds(q, lo, hi)
-        x = np.asarray(xdot_des, dtype=float)
+        x = as_real_array(xdot_des, "xdot_des", ControllerError)
         if x.shape != self._xdot_shape:
             self._check_xdot(xdot_des)  # raises ControllerError
         qp = self._qp

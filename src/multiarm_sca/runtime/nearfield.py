@@ -52,6 +52,7 @@ import pinocchio as pin
 from multiarm_sca.runtime import native as _native
 from multiarm_sca.runtime.barrier import BarrierSettings
 from multiarm_sca.runtime.qp import ControlQP, fill_clearance_rows
+from multiarm_sca.runtime.settings import check_near_field_options
 from multiarm_sca.scene import Scene
 
 #: default activation distance [m]: pairs whose broad-phase bound is below get exact distances
@@ -120,13 +121,12 @@ class NearField:
         merge_links: bool = True,
         native: bool | None = None,
     ):
-        if not (math.isfinite(activation) and activation > 0):
-            raise ValueError(f"activation must be a distance > 0 [m], got {activation}")
-        if int(max_rows) < 1:
-            raise ValueError(f"max_rows must be ≥ 1, got {max_rows}")
+        activation, max_rows = check_near_field_options(
+            activation, arm_pairs, max_rows, len(scene.collision_pairs)
+        )  # ControllerError (a ValueError) naming the option
         self.scene = scene
-        self.activation = float(activation)
-        self.max_rows = int(max_rows)
+        self.activation = activation
+        self.max_rows = max_rows
         model = scene.model
         self.model = model
         self.data = model.createData()
@@ -521,8 +521,13 @@ class NearField:
         out.finite = out.finite and finite
 
     def evaluate(self, q: np.ndarray) -> NearFieldState:
-        """The near field at q (scene order, unchecked): one FK pass with joint Jacobians on
-        the near field's own data, then :meth:`evaluate_from_data`."""
+        """The near field at q (scene order): one FK pass with joint Jacobians on the near
+        field's own data, then :meth:`evaluate_from_data`.
+
+        Raises:
+            JointVectorError: q has the wrong shape or type, is not finite, or lies outside the
+                position limits (``scene.check_q``)."""
+        q = self.scene.check_q(q)
         pin.computeJointJacobians(self.model, self.data, self.scene.to_pinocchio(q))
         return self.evaluate_from_data(self.data)
 

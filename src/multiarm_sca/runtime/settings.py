@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+import numbers
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 
 from multiarm_sca.runtime.barrier import BarrierSettings
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import PRECISIONS
-from multiarm_sca.scene.joints import MEASURED_Q_TOLERANCE
+from multiarm_sca.scene.joints import MEASURED_Q_TOLERANCE, as_real_array
 
 
 @dataclass(frozen=True)
@@ -70,38 +72,14 @@ class ControllerSettings:
     pair_margins: Mapping[str, float] | None = None
 
     def __post_init__(self) -> None:
-        for name in ("max_task_speed", "max_task_rate"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ControllerError(f"{name} must be a finite number > 0, got {value}", value)
-        if not (math.isfinite(self.q_tolerance) and self.q_tolerance >= 0):
-            raise ControllerError(
-                f"q_tolerance must be a finite number >= 0 [rad], got {self.q_tolerance}"
-            )
-        if not (math.isfinite(self.dt) and self.dt > 0):
-            raise ControllerError(f"dt must be > 0 [s], got {self.dt}", self.dt)
+        for name, check in _CHECKS.items():  # each field alone, normalised (float, bool)
+            object.__setattr__(self, name, check(name, getattr(self, name)))
         if self.k * self.dt >= 1:
             raise ControllerError(
                 f"k·dt = {self.k * self.dt:g} must be < 1 for the discrete barrier "
                 f"(k={self.k}, dt={self.dt})",
                 self.k,
             )
-        if not (0 < self.velocity_scale <= 1):
-            raise ControllerError(f"velocity_scale must be in (0, 1], got {self.velocity_scale}")
-        if not self.rho > 0:
-            raise ControllerError(f"rho must be > 0, got {self.rho}", self.rho)
-        if self.precision not in PRECISIONS:
-            raise ControllerError(
-                f"precision must be one of {PRECISIONS}, got {self.precision!r}", self.precision
-            )
-        if not (self.limit_margin > 0 and 0 < self.limit_gain <= 1):
-            raise ControllerError(
-                f"limit_margin must be > 0 and limit_gain in (0, 1], got {self.limit_margin} "
-                f"and {self.limit_gain}"
-            )
-        for what, m in [("margin", self.margin), *(self.pair_margins or {}).items()]:
-            if not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
-                raise ControllerError(f"clearance margin of {what} must be ≥ 0 [m], got {m}", m)
         try:
             self.barrier  # noqa: B018 (validates k, delta, push_fraction)
         except ValueError as exc:
@@ -127,3 +105,145 @@ class ControllerSettings:
                 f"(settings: {', '.join(sorted(names))})"
             )
         return replace(self, **options)
+
+
+# ---------------------------------------------------------------------- validation
+#: a setting's check: (name, value) -> the value normalised, or ControllerError naming it
+Check = Callable[[str, Any], Any]
+
+
+def _real(name: str, value: Any) -> float:
+    """A real number (int, float or numpy scalar of either; not bool, not complex) as float64."""
+    if isinstance(value, bool | np.bool_) or not isinstance(value, numbers.Real):
+        raise ControllerError(
+            f"{name} must be a real number, got {value!r} ({type(value).__name__})", value
+        )
+    return float(value)
+
+
+def real(
+    low: float = -math.inf,
+    high: float = math.inf,
+    *,
+    low_open: bool = True,
+    high_open: bool = False,
+    unit: str = "",
+) -> Check:
+    """Check: a finite real number in the interval (``low``, ``high``] (``low_open``,
+    ``high_open`` choose the brackets); the message names the setting and the interval."""
+
+    if low == -math.inf and high == math.inf:
+        where = ""
+    elif high == math.inf:
+        where = f" {'>' if low_open else '≥'} {low:g}"
+    else:
+        where = f" in {'(' if low_open else '['}{low:g}, {high:g}{')' if high_open else ']'}"
+    suffix = f" [{unit}]" if unit else ""
+
+    def check(name: str, value: Any) -> float:
+        v = _real(name, value)
+        inside = (v > low if low_open else v >= low) and (v < high if high_open else v <= high)
+        if not (math.isfinite(v) and inside):
+            raise ControllerError(
+                f"{name} must be a finite number{where}{suffix}, got {value!r}", value
+            )
+        return v
+
+    return check
+
+
+def boolean(name: str, value: Any) -> bool:
+    """Check: True or False (numpy's too); ``"no"``, 0 or None are refused, not read as truth
+    values."""
+    if not isinstance(value, bool | np.bool_):
+        raise ControllerError(
+            f"{name} must be True or False, got {value!r} ({type(value).__name__})", value
+        )
+    return bool(value)
+
+
+def one_of(*choices: str) -> Check:
+    """Check: one of ``choices``."""
+
+    def check(name: str, value: Any) -> str:
+        if not isinstance(value, str) or value not in choices:
+            raise ControllerError(f"{name} must be one of {choices}, got {value!r}", value)
+        return value
+
+    return check
+
+
+def _pair_margins(name: str, value: Any) -> Mapping[str, float] | None:
+    """Check: None, or a mapping of arm pairs (names or indices, see ``Scene.arm_pair``) to
+    margins ≥ 0 [m]."""
+    if value is None:
+        return None
+    if not isinstance(value, Mapping):
+        raise ControllerError(
+            f"{name} must map arm pairs to margins [m], e.g. {{'left,right': 0.02}}, got "
+            f"{type(value).__name__}",
+            value,
+        )
+    margin = real(0.0, low_open=False, unit="m")
+    return {key: margin(f"{name}[{key!r}]", m) for key, m in value.items()}
+
+
+def _weights(name: str, value: Any) -> np.ndarray | float:
+    """Check: a finite real number or array of them (its shape and definiteness are checked
+    against the scene's n by the controller)."""
+    if isinstance(value, np.ndarray | list | tuple):
+        arr = as_real_array(value, name, ControllerError)
+        if not np.all(np.isfinite(arr)):
+            raise ControllerError(f"{name} must be finite, got {value!r}", value)
+        return arr
+    return real()(name, value)
+
+
+#: the check of each setting (a field without an entry is not checked here)
+_CHECKS: dict[str, Check] = {
+    "dt": real(0.0, unit="s"),
+    "k": real(0.0, unit="1/s"),
+    "delta": real(0.0, 1.0, high_open=True),
+    "push_fraction": real(0.0, 1.0),
+    "weights": _weights,
+    "rho": real(0.0),
+    "twist": boolean,
+    "velocity_scale": real(0.0, 1.0),
+    "limit_margin": real(0.0, unit="rad"),
+    "limit_gain": real(0.0, 1.0),
+    "eps_abs": real(0.0),
+    "tol": real(0.0),
+    "keep_duals": boolean,
+    "precision": one_of(*PRECISIONS),
+    "max_task_speed": real(0.0, unit="m/s"),
+    "max_task_rate": real(0.0, unit="rad/s"),
+    "q_tolerance": real(0.0, low_open=False, unit="rad"),
+    "margin": real(0.0, low_open=False, unit="m"),
+    "pair_margins": _pair_margins,
+}
+
+
+def check_near_field_options(
+    activation: Any, arm_pairs: Any, max_rows: Any, n_geometry_pairs: int
+) -> tuple[float, int]:
+    """The options of a :class:`~multiarm_sca.runtime.nearfield.NearField`, checked:
+    ``activation`` a distance > 0 [m]; ``arm_pairs`` None or a non-empty sequence;
+    ``max_rows`` an integer ≥ 1, capped to ``n_geometry_pairs`` (more rows than pairs could
+    never be filled, and their buffers are allocated: ``10**6`` would take terabytes).
+    Returns (activation, max_rows).
+
+    Raises:
+        ControllerError: naming the option and the value.
+    """
+    activation = real(0.0, unit="m")("activation", activation)
+    if arm_pairs is not None and (isinstance(arm_pairs, str) or len(arm_pairs) == 0):
+        raise ControllerError(
+            f"arm_pairs must be None (every arm pair) or a non-empty sequence of arm pairs, "
+            f"got {arm_pairs!r}",
+            arm_pairs,
+        )
+    if isinstance(max_rows, bool | np.bool_) or not isinstance(max_rows, numbers.Integral):
+        raise ControllerError(f"max_rows must be an integer, got {max_rows!r}", max_rows)
+    if int(max_rows) < 1:
+        raise ControllerError(f"max_rows must be ≥ 1, got {max_rows}", max_rows)
+    return activation, min(int(max_rows), max(n_geometry_pairs, 1))

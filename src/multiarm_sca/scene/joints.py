@@ -9,6 +9,7 @@ inside the limits) is decided with three vectorised operations; anything else ge
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -20,6 +21,34 @@ LIMIT_TOL = 1e-9
 #: still be clamped onto it by the controller (:meth:`JointLimits.clamp`); further out the
 #: controller stops the arms instead (``ControllerSettings.q_tolerance``)
 MEASURED_Q_TOLERANCE = 1e-3
+
+
+def as_real_array(value: Any, what: str, error: type[Exception] = JointVectorError) -> np.ndarray:
+    """``value`` as a float64 array of any shape, or ``error(message, value)``.
+
+    The one conversion of numeric inputs (joint vectors, commands): real numbers (floats of
+    any width, integers) are converted; what would be converted wrongly or not at all is
+    refused with a line naming ``what``: ragged nesting, strings, bytes, ``None``, complex
+    numbers (``np.asarray(..., dtype=float)`` would drop the imaginary part), booleans and
+    object arrays. Finiteness and shape are the caller's checks.
+    """
+    if type(value) is np.ndarray:
+        arr = value
+    else:
+        try:
+            arr = np.asarray(value)
+        except (ValueError, TypeError) as exc:  # ragged nesting
+            raise error(
+                f"{what} is not an array of numbers ({' '.join(str(exc).split())})", value
+            ) from None
+    kind = arr.dtype.kind
+    if kind == "f":
+        return arr if arr.dtype == np.float64 else arr.astype(np.float64)
+    if kind in "iu":
+        return arr.astype(np.float64)
+    kinds = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "bytes"}
+    got = kinds.get(kind, f"values of dtype {arr.dtype}")
+    raise error(f"{what} must be real numbers, got {got}", value)
 
 
 class JointLimits:
@@ -52,7 +81,7 @@ class JointLimits:
 
     def check(self, q, what: str = "q") -> np.ndarray:
         """q as a float array (n,), or :class:`JointVectorError` (thread-safe)."""
-        arr = np.asarray(q, dtype=float)
+        arr = as_real_array(q, what)
         if arr.shape == self._shape:
             if bool(np.all(np.abs(arr - self._mid) <= self._half)):  # NaN compares False
                 return arr
@@ -73,7 +102,7 @@ class JointLimits:
             (q clamped into [lower, upper] (a new array), the largest distance [rad or m] of
             a joint past its limit, 0.0 if q is inside).
         """
-        arr = np.asarray(q, dtype=float)
+        arr = as_real_array(q, what)
         if arr.shape != self._shape:
             self.check(arr, what)  # raises for the shape
         if not np.all(np.isfinite(arr)):
@@ -83,7 +112,7 @@ class JointLimits:
 
     def check_batch(self, Q, what: str = "Q") -> np.ndarray:
         """Q as a float array (N, n), or :class:`JointVectorError` naming the row and joint."""
-        arr = np.asarray(Q, dtype=float)
+        arr = as_real_array(Q, what)
         if arr.ndim != 2 or arr.shape[1] != self.n:
             raise JointVectorError(
                 f"{what} has shape {arr.shape}; scene '{self.scene_name}' needs (N, {self.n})", Q
