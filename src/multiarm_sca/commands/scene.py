@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from multiarm_sca.commands.arguments import positive_float
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("scene", help="inspect scenes (arms, joints, limits, pairs, fingerprint)")
@@ -30,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     init.add_argument("--out", required=True, help="scene TOML to write (not overwritten)")
     init.add_argument("--name", help="scene name (default: the output file's stem)")
     init.add_argument(
-        "--spacing", type=float, default=1.0, help="base spacing along x [m] (default 1.0)"
+        "--spacing", type=positive_float, default=1.0, help="base spacing along x [m] (default 1.0)"
     )
     init.add_argument(
         "--xacro-arg",

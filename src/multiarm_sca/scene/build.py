@@ -117,6 +117,16 @@ def build_model(spec: SceneSpec) -> BuiltModel:
     velocity = model.velocityLimit[order.perm].copy()
     if np.any(lower > upper) or not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
         raise SceneError(f"scene '{spec.name}': active joints need finite position limits")
+    slow = np.flatnonzero(~(np.isfinite(velocity) & (velocity > 0)))  # NaN fails too
+    if slow.size:
+        k = int(slow[0])
+        arm = next(a for a in arms if a.index.start <= k < a.index.stop)
+        robot = next(r for r in spec.robots if r.name == arm.robot)
+        raise SceneError(
+            f"{robot.urdf}: active joint '{joint_names[k].split(SEP, 1)[1]}' of arm "
+            f"'{arm.name}' has velocity limit {velocity[k]:g}; the controller needs a finite "
+            "<limit velocity> > 0 [rad/s or m/s]"
+        )
     return BuiltModel(
         model=model,
         geom_model=geom_model,

@@ -12,6 +12,7 @@ else the deepest such link.
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 import xml.etree.ElementTree as ET
@@ -27,6 +28,8 @@ MIN_ARM_JOINTS = 3
 #: base spacing of the placeholder placements [m]
 SPACING = 1.0
 MOVING = ("revolute", "continuous", "prismatic")
+#: URDF joint types with several coordinates: never in an arm, locked where the URDF puts them
+MULTI_DOF = ("floating", "planar")
 _GRIPPER = re.compile(r"gripper|finger|jaw", re.IGNORECASE)
 _TOOL_WORDS = ("tcp", "tool0", "tool", "eef", "end_effector", "ee_link", "ee", "gripper", "hand")
 
@@ -164,6 +167,11 @@ def init_scene(
     """
     if not urdfs:
         raise SceneError("scene init needs at least one URDF")
+    if not (isinstance(spacing, int | float) and math.isfinite(spacing) and spacing > 0):
+        raise SceneError(
+            f"scene init: the base spacing must be a finite number > 0 [m] (0 puts every base "
+            f"at the origin), got {spacing!r}"
+        )
     lines = [
         f'name = "{_ident(name)}"',
         "",
@@ -207,6 +215,12 @@ def init_scene(
         if others:
             lines.append(f"# locked at 0 unless set here: {', '.join(others)}")
             lines.append("fixed = {}")
+        multi = [str(jt.get("name")) for jt in root.findall("joint") if jt.get("type") in MULTI_DOF]
+        if multi:
+            lines.append(
+                f"# locked at their neutral placement (not 1-DoF, cannot be active): "
+                f"{', '.join(multi)}"
+            )
         for i, arm in enumerate(arms):
             aname = rname if len(arms) == 1 else _arm_name(arm.joints, f"{rname}-{i}")
             if aname in arm_names:

@@ -31,6 +31,7 @@ Arms appear in the order given; the active joint vector q is the concatenation o
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -77,12 +78,69 @@ class SceneSpec:
     source: str = ""
 
 
+#: the keys each table of a scene file may hold, and what each holds (said when a key is
+#: unknown). To add a key: an entry here, and its reading in :func:`spec_from_dict`.
+SCHEMA: dict[str, dict[str, str]] = {
+    "scene": {
+        "name": "string",
+        "geometry": "table",
+        "robots": "array of tables",
+        "arms": "array of tables",
+    },
+    "geometry": {
+        "mode": '"mesh" or "convex"',
+        "inflation": "number [m]",
+        "intra_arm": "true or false",
+    },
+    "robots": {
+        "name": "string",
+        "urdf": "path",
+        "srdf": "path",
+        "xyz": "3 numbers [m]",
+        "rpy": "3 numbers [rad]",
+        "fixed": "table: joint name = number [rad or m]",
+        "xacro_args": "table: argument = value",
+    },
+    "arms": {
+        "name": "string",
+        "robot": "string",
+        "joints": "array of joint names",
+        "task_frame": "frame name",
+        "feature_frames": "array of frame names",
+        "base_frame": "frame name",
+    },
+}
+
+#: largest |coordinate| [m] of a robot's base: a scene is a workcell, not a map
+MAX_BASE_DISTANCE = 1e3
+#: largest |angle| [rad] of a robot's rpy (one turn either way; degrees are a mistake)
+MAX_RPY = 2.0 * math.pi + 1e-9
+#: largest geometry inflation [m] (more makes every pair of links collide)
+MAX_INFLATION = 1.0
+
+
 def _finite_number(value: Any) -> bool:
     """An int or float (not a bool) that is finite."""
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _vec3(value: Any, what: str) -> tuple[float, float, float]:
+def _table(value: Any, kind: str, what: str) -> dict:
+    """``value`` if it is a table holding only keys of ``SCHEMA[kind]``; an unknown key is
+    refused with the nearest known one."""
+    if not isinstance(value, dict):
+        raise SceneError(f"{what} must be a table, got {type(value).__name__}")
+    allowed = SCHEMA[kind]
+    for key in value:
+        if key not in allowed:
+            near = difflib.get_close_matches(str(key), list(allowed), n=1, cutoff=0.6)
+            hint = f"did you mean '{near[0]}'? " if near else ""
+            raise SceneError(
+                f"{what}: unknown key '{key}' ({hint}keys of [{kind}]: {', '.join(allowed)})"
+            )
+    return value
+
+
+def _vec3(value: Any, what: str, bound: float, unit: str) -> tuple[float, float, float]:
     if value is None:
         return (0.0, 0.0, 0.0)
     if (
@@ -90,7 +148,11 @@ def _vec3(value: Any, what: str) -> tuple[float, float, float]:
         or len(value) != 3
         or not all(_finite_number(v) for v in value)
     ):
-        raise SceneError(f"{what} must be a list of 3 finite numbers, got {value!r}")
+        raise SceneError(f"{what} must be a list of 3 finite numbers [{unit}], got {value!r}")
+    if any(abs(v) > bound for v in value):
+        raise SceneError(
+            f"{what} must lie within ±{bound:g} [{unit}] in each coordinate, got {value!r}"
+        )
     return (float(value[0]), float(value[1]), float(value[2]))
 
 
@@ -103,10 +165,29 @@ def _require(table: dict, key: str, what: str, kind: type | tuple[type, ...] = s
     return value
 
 
+def _optional_string(table: dict, key: str, what: str) -> str | None:
+    value = table.get(key)
+    if value is not None and (not isinstance(value, str) or not value):
+        raise SceneError(f"{what}: '{key}' must be a non-empty string, got {value!r}")
+    return value
+
+
+def _names(value: Any, key: str, what: str) -> tuple[str, ...]:
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) and v for v in value):
+        raise SceneError(f"{what}: '{key}' must be a non-empty list of names, got {value!r}")
+    return tuple(value)
+
+
 def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
-    """Validate a parsed scene table (see the module docstring for the schema)."""
+    """Validate a parsed scene table (see the module docstring and :data:`SCHEMA`).
+
+    Raises:
+        SceneError: naming ``source``, the table and the key: an unknown key (with the
+            nearest known one), a missing one, a value of the wrong type or out of range.
+    """
     from multiarm_sca.scene.paths import resolve_path
 
+    data = _table(data, "scene", source or "scene")
     name = data.get("name", Path(source).stem if source else "scene")
     if not isinstance(name, str) or not name:
         raise SceneError(f"{source}: 'name' must be a non-empty string")
@@ -119,13 +200,13 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
     robots = []
     for i, r in enumerate(robots_raw):
         what = f"{source}: robots[{i}]"
-        if not isinstance(r, dict):
-            raise SceneError(f"{what} must be a table")
+        r = _table(r, "robots", what)
         rname = _require(r, "name", what)
         if not rname or "/" in rname:
             raise SceneError(f"{what}: 'name' must be non-empty and without '/', got {rname!r}")
         urdf = resolve_path(_require(r, "urdf", what), base_dir)
-        srdf = resolve_path(r["srdf"], base_dir) if r.get("srdf") else None
+        srdf_name = _optional_string(r, "srdf", what)
+        srdf = resolve_path(srdf_name, base_dir) if srdf_name else None
         fixed = r.get("fixed", {})
         if not isinstance(fixed, dict):
             raise SceneError(f"{what}: 'fixed' must map joint names to numbers")
@@ -136,7 +217,7 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
                 )
         xacro_args = r.get("xacro_args", {})
         if not isinstance(xacro_args, dict) or not all(
-            isinstance(v, str | int | float | bool) for v in xacro_args.values()
+            isinstance(v, str | bool) or _finite_number(v) for v in xacro_args.values()
         ):
             raise SceneError(f"{what}: 'xacro_args' must map argument names to values")
         robots.append(
@@ -144,8 +225,8 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
                 name=rname,
                 urdf=urdf,
                 srdf=srdf,
-                xyz=_vec3(r.get("xyz"), f"{what}.xyz"),
-                rpy=_vec3(r.get("rpy"), f"{what}.rpy"),
+                xyz=_vec3(r.get("xyz"), f"{what}.xyz", MAX_BASE_DISTANCE, "m"),
+                rpy=_vec3(r.get("rpy"), f"{what}.rpy", MAX_RPY, "rad"),
                 fixed={k: float(v) for k, v in fixed.items()},
                 xacro_args={
                     k: (str(v).lower() if isinstance(v, bool) else str(v))
@@ -159,55 +240,73 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
     arms = []
     for i, a in enumerate(arms_raw):
         what = f"{source}: arms[{i}]"
-        if not isinstance(a, dict):
-            raise SceneError(f"{what} must be a table")
+        a = _table(a, "arms", what)
         aname = _require(a, "name", what)
         if not aname or "/" in aname:
             raise SceneError(f"{what}: 'name' must be non-empty and without '/', got {aname!r}")
         robot = a.get("robot", aname if len(robots) > 1 else robots[0].name)
-        if robot not in names:
-            raise SceneError(f"{what}: unknown robot '{robot}' (robots: {', '.join(names)})")
-        joints = _require(a, "joints", what, list)
-        if not joints or not all(isinstance(j, str) for j in joints):
-            raise SceneError(f"{what}: 'joints' must be a non-empty list of joint names")
+        if not isinstance(robot, str) or robot not in names:
+            raise SceneError(f"{what}: unknown robot {robot!r} (robots: {', '.join(names)})")
+        joints = _names(_require(a, "joints", what, list), "joints", what)
         ff = a.get("feature_frames")
-        if ff is not None and (not isinstance(ff, list) or not all(isinstance(f, str) for f in ff)):
-            raise SceneError(f"{what}: 'feature_frames' must be a list of frame names")
         arms.append(
             ArmSpec(
                 name=aname,
                 robot=robot,
-                joints=tuple(joints),
+                joints=joints,
                 task_frame=_require(a, "task_frame", what),
-                feature_frames=tuple(ff) if ff else None,
-                base_frame=a.get("base_frame"),
+                feature_frames=None
+                if ff is None or ff == []
+                else _names(ff, "feature_frames", what),
+                base_frame=_optional_string(a, "base_frame", what),
             )
         )
     anames = [a.name for a in arms]
     if len(set(anames)) != len(anames):
         raise SceneError(f"{source}: arm names must be unique, got {anames}")
-    g = data.get("geometry", {})
+    g = _table(data.get("geometry", {}), "geometry", f"{source}: geometry")
     mode = g.get("mode", "mesh")
-    if mode not in ("mesh", "convex"):
+    if not isinstance(mode, str) or mode not in ("mesh", "convex"):
         raise SceneError(f"{source}: geometry.mode must be 'mesh' or 'convex', got {mode!r}")
     inflation = g.get("inflation", 0.0)
-    if not _finite_number(inflation) or inflation < 0:
+    if not _finite_number(inflation) or not 0 <= inflation <= MAX_INFLATION:
         raise SceneError(
-            f"{source}: geometry.inflation must be a finite number >= 0 [m], got {inflation!r}"
+            f"{source}: geometry.inflation must be a finite number >= 0 [m] (at most "
+            f"{MAX_INFLATION:g}), got {inflation!r}"
         )
-    geometry = GeometryOptions(
-        mode=mode, inflation=float(inflation), intra_arm=bool(g.get("intra_arm", False))
-    )
+    intra_arm = g.get("intra_arm", False)
+    if not isinstance(intra_arm, bool):
+        raise SceneError(f"{source}: geometry.intra_arm must be true or false, got {intra_arm!r}")
+    geometry = GeometryOptions(mode=mode, inflation=float(inflation), intra_arm=intra_arm)
     return SceneSpec(
         name=name, robots=tuple(robots), arms=tuple(arms), geometry=geometry, source=source
     )
 
 
 def read_scene_file(path: Path) -> SceneSpec:
+    """The spec of a scene file.
+
+    Raises:
+        SceneError: the file is missing or unreadable, not UTF-8 text, not TOML, or not a
+            scene (:func:`spec_from_dict`).
+    """
     if not path.is_file():
         raise SceneError(f"scene file not found: {path}")
     try:
-        data = tomllib.loads(path.read_text())
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise SceneError(f"cannot read scene file {path}: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise SceneError(
+            f"scene file {path} is not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+            f"{exc.start})"
+        ) from None
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"invalid TOML in scene file {path}: {exc}") from None
+        raise SceneError(
+            f"invalid TOML in scene file {path}: {' '.join(str(exc).split())}"
+        ) from None
     return spec_from_dict(data, path.parent.resolve(), str(path))

@@ -110,6 +110,8 @@ def _check_structure(
         if child in children:
             raise SceneError(f"{where}: link '{child}' is the child of two joints")
         children.add(child)
+        if jtype in ("revolute", "continuous", "prismatic"):
+            _check_axis(jt, jname, where)
         mimic = jt.find("mimic")
         if mimic is not None:
             src = _name(mimic, "joint", where, f"<mimic> of joint '{jname}'")
@@ -121,6 +123,25 @@ def _check_structure(
     if len(roots) != 1:
         raise SceneError(f"{where}: expected one root link, found {roots}")
     return links, joints, roots[0]
+
+
+def _check_axis(joint: ET.Element, jname: str, where: Path) -> None:
+    """A moving joint's ``<axis xyz>`` (default 1 0 0) must be three finite numbers, not all
+    zero: a zero axis makes a joint that moves nothing (Pinocchio normalises it to NaN)."""
+    axis = joint.find("axis")
+    if axis is None or axis.get("xyz") is None:
+        return
+    raw = axis.get("xyz", "")
+    try:
+        xyz = [float(v) for v in raw.split()]
+    except ValueError:
+        xyz = []
+    if len(xyz) != 3 or not all(math.isfinite(v) for v in xyz):
+        raise SceneError(f"{where}: joint '{jname}' has a malformed <axis xyz={raw!r}>")
+    if math.hypot(*xyz) < 1e-12:
+        raise SceneError(
+            f"{where}: joint '{jname}' has a zero <axis xyz={raw!r}> (a direction is needed)"
+        )
 
 
 @dataclass(frozen=True)
