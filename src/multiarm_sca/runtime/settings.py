@@ -49,6 +49,12 @@ class ControllerSettings:
             near field), for every arm pair not in ``pair_margins``.
         pair_margins: margins [m] of single arm pairs, ``{"left,right": 0.02}`` (names or
             indices, as :meth:`Scene.arm_pair` reads them).
+
+    Every field is checked on construction by its entry of ``_CHECKS`` (numbers: real,
+    finite, in range, numpy scalars accepted and stored as float; flags: ``bool`` only).
+
+    Raises:
+        ControllerError: naming the setting, its range and the value.
     """
 
     dt: float = 0.002

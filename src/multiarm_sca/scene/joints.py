@@ -22,6 +22,8 @@ LIMIT_TOL = 1e-9
 #: controller stops the arms instead (``ControllerSettings.q_tolerance``)
 MEASURED_Q_TOLERANCE = 1e-3
 
+_FLOAT64 = np.dtype(np.float64)
+
 
 def as_real_array(value: Any, what: str, error: type[Exception] = JointVectorError) -> np.ndarray:
     """``value`` as a float64 array of any shape, or ``error(message, value)``.
@@ -33,6 +35,8 @@ def as_real_array(value: Any, what: str, error: type[Exception] = JointVectorErr
     object arrays. Finiteness and shape are the caller's checks.
     """
     if type(value) is np.ndarray:
+        if value.dtype is _FLOAT64:  # the common case
+            return value
         arr = value
     else:
         try:
