@@ -17,7 +17,7 @@ import os
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from multiarm_sca.scene import SceneError
@@ -224,7 +224,21 @@ def test_a_shipped_scene_with_bytes_changed(tmp, data):
     _flipped(tmp, data.draw)
 
 
+#: found by the 10 000-example run: a key holding a newline made a two-line message
+NEWLINE_KEY = {
+    "name": "left",
+    "robots": [{"name": n, "urdf": "robot.urdf"} for n in ("left", "right")],
+    "arms": [
+        {"name": n, "robot": n, "joints": ["j1"], "task_frame": "t"} for n in ("left", "right")
+    ],
+    "\n": 0.0,
+}
+NEWLINE_KEY_FREE = {k: v for k, v in NEWLINE_KEY.items() if k != "\n"}
+
+
 @FAST
+@example(doc=NEWLINE_KEY)
+@example(doc={**NEWLINE_KEY_FREE, "robots": [{"name": "a\nb", "urdf": "package://p\nq/x"}]})
 @given(doc=documents())
 def test_documents_from_the_schema_mutated(tmp, doc):
     _document(tmp, doc)

@@ -99,7 +99,7 @@ def resolve_path(path: str, base_dir: Path | None) -> Path:
                 if (parent / package).is_dir():
                     return parent / package / sub
         raise SceneError(
-            f"cannot resolve package '{package}' of {path}: not in ROS_PACKAGE_PATH, "
+            f"cannot resolve package {package!r} of {path!r}: not in ROS_PACKAGE_PATH, "
             "AMENT_PREFIX_PATH nor above the referencing file"
         )
     if path.startswith(FILE_PREFIX):

@@ -135,7 +135,7 @@ def _table(value: Any, kind: str, what: str) -> dict:
             near = difflib.get_close_matches(str(key), list(allowed), n=1, cutoff=0.6)
             hint = f"did you mean '{near[0]}'? " if near else ""
             raise SceneError(
-                f"{what}: unknown key '{key}' ({hint}keys of [{kind}]: {', '.join(allowed)})"
+                f"{what}: unknown key {key!r} ({hint}keys of [{kind}]: {', '.join(allowed)})"
             )
     return value
 
@@ -213,7 +213,7 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
         for jname, v in fixed.items():
             if not _finite_number(v):
                 raise SceneError(
-                    f"{what}: fixed value of joint '{jname}' must be a finite number, got {v!r}"
+                    f"{what}: fixed value of joint {jname!r} must be a finite number, got {v!r}"
                 )
         xacro_args = r.get("xacro_args", {})
         if not isinstance(xacro_args, dict) or not all(
@@ -246,7 +246,9 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
             raise SceneError(f"{what}: 'name' must be non-empty and without '/', got {aname!r}")
         robot = a.get("robot", aname if len(robots) > 1 else robots[0].name)
         if not isinstance(robot, str) or robot not in names:
-            raise SceneError(f"{what}: unknown robot {robot!r} (robots: {', '.join(names)})")
+            raise SceneError(
+                f"{what}: unknown robot {robot!r} (robots: {', '.join(map(repr, names))})"
+            )
         joints = _names(_require(a, "joints", what, list), "joints", what)
         ff = a.get("feature_frames")
         arms.append(
