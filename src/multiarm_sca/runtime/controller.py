@@ -36,12 +36,15 @@ is never warm started from (the solver starts on a new proxsuite object).
 
 from __future__ import annotations
 
+import functools
 import math
+import threading
 import time
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
+from typing import ParamSpec, TypeVar
 
 import numpy as np
 
@@ -64,10 +67,14 @@ from multiarm_sca.runtime.qp import (
 from multiarm_sca.runtime.settings import ControllerSettings
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult, is_diagonal
 from multiarm_sca.scene import JointVectorError, Scene, SceneError
+from multiarm_sca.scene.joints import as_real_array
 
 #: the near field's activation distance must exceed every margin by this much [m]: a pair
 #: without a row is at least that far from its margin, more than one step can cover
 ACTIVATION_BUFFER = 0.005
+
+P = ParamSpec("P")
+R = TypeVar("R")
 
 
 class StepStatus(StrEnum):
@@ -133,6 +140,19 @@ class StepResult:
         return self.status == StepStatus.SOLVED
 
 
+def _serialised(method: Callable[P, R]) -> Callable[P, R]:
+    """Run a public method of the controller under its lock: calls from several threads are
+    served one after the other (they share the QP, the solver and the compiled step's
+    buffers). Uncontended, the lock costs well under a microsecond per call."""
+
+    @functools.wraps(method)
+    def locked(*args: P.args, **kwargs: P.kwargs) -> R:
+        with args[0]._lock:  # type: ignore[attr-defined]
+            return method(*args, **kwargs)
+
+    return locked
+
+
 class LearnedClearanceWarning(UserWarning):
     """A controller's clearance rows come from a learned clearance model alone (no exact near
     field): d̂ is accurate, but its rows have let contacts happen in adversarial motions."""
@@ -177,6 +197,11 @@ class SelfCollisionController:
     Γ rows, clearance rows and near-field rows can be mixed freely; each keeps its own
     invariant (Γ ≥ min(Γ(0), 2), d ≥ min(d(0), m), see :mod:`.barrier`) while the QP is solved.
 
+    Threads: a controller may be shared; ``step``, ``reset``, ``velocity_box``, ``build_qp``
+    and ``build_fallback_qp`` take its lock, so that concurrent calls are served one after
+    the other (each is the call a single thread would have made at that point of the call
+    sequence).
+
     Raises:
         ControllerError: invalid settings, or a model of another scene.
     """
@@ -193,6 +218,7 @@ class SelfCollisionController:
         native: bool | None = None,
         **options,
     ):
+        self._lock = threading.Lock()  # see _serialised
         settings = settings or ControllerSettings()
         if dt is not None:
             options["dt"] = dt
@@ -428,6 +454,8 @@ class SelfCollisionController:
                 self._src_d, self._src_g, self._src_m, lo, hi, self.barrier, out,
                 self._src_rows,
             )  # fmt: skip
+            if not bool(np.all(self._src_d > -math.inf)):  # d = NaN or −inf: undefined
+                out.finite = False
         if near and self._near_state is not None and self.near_field is not None:
             self.near_field.fill_rows(
                 out, self._near_rows, lo, hi, self._pair_margin, self.barrier
@@ -444,6 +472,7 @@ class SelfCollisionController:
             d = min(d, self._near_state.min_distance)
         return d
 
+    @_serialised
     def reset(self) -> None:
         """Drop the warm start (call between episodes): the next step solves from scratch."""
         self._solver.reset()
@@ -452,7 +481,7 @@ class SelfCollisionController:
 
     # ------------------------------------------------------------------ inputs
     def _check_xdot(self, xdot_des) -> np.ndarray:
-        x = np.asarray(xdot_des, dtype=float)
+        x = as_real_array(xdot_des, "xdot_des", ControllerError)
         shape = (len(self.scene.arms), self.task_dim)
         if x.shape != shape:
             raise ControllerError(
@@ -489,6 +518,7 @@ class SelfCollisionController:
         timings.gamma = time.perf_counter() - t1
         return self._A_qdot
 
+    @_serialised
     def velocity_box(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q̇_min, q̇_max) at q [rad/s] (new arrays; checks q)."""
         return self._box(self.scene.check_q(q))
@@ -498,6 +528,7 @@ class SelfCollisionController:
         self.bounds(q, lo, hi)
         return lo, hi
 
+    @_serialised
     def build_qp(self, q: np.ndarray, xdot_des: np.ndarray) -> ControlQP:
         """The control QP at (q, ẋ_des) (a new object, for inspection; checks its inputs)."""
         q = self.scene.check_q(q)
@@ -517,6 +548,7 @@ class SelfCollisionController:
         extra = self._qp.n_in - len(a)
         return np.concatenate([a, np.zeros((extra, *a.shape[1:]))]) if extra else a.copy()
 
+    @_serialised
     def build_fallback_qp(self, q: np.ndarray) -> ControlQP:
         """The fallback QP at q (a new object, for inspection)."""
         q = self.scene.check_q(q)
@@ -557,6 +589,7 @@ class SelfCollisionController:
         return True
 
     # ------------------------------------------------------------------ step
+    @_serialised
     def step(self, q: np.ndarray, xdot_des: np.ndarray) -> StepResult:
         """Joint velocities for one control period.
 
@@ -585,13 +618,14 @@ class SelfCollisionController:
             except JointVectorError:
                 q, q_clamped = self._clamp_q(q)  # raises for the shape and non-finite values
                 if q_clamped > self.q_tolerance:
+                    self._check_xdot(xdot_des)  # a bad command is refused here too
                     return self._stopped(q_clamped, t_start)
             if native is not None:
                 q = np.ascontiguousarray(q, dtype=np.float64)
         lo, hi = self._lo, self._hi  # views of the QP box
         if native is None:  # (the compiled step computes the box)
             self.bounds(q, lo, hi)
-        x = np.asarray(xdot_des, dtype=float)
+        x = as_real_array(xdot_des, "xdot_des", ControllerError)
         if x.shape != self._xdot_shape:
             self._check_xdot(xdot_des)  # raises ControllerError
         qp = self._qp
