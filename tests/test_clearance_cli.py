@@ -44,10 +44,10 @@ def test_generate_train_evaluate(ns, capsys, panda_pair):
 def test_bad_clearance_arguments(ns, capsys):
     d, data = ns
     argv = ["dataset", "generate", "--n", "10", "--out", str(d / "x.zarr")]
-    assert main([*argv, "--clearance-cap", "0.1"]) == 1
+    assert main([*argv, "--clearance-cap", "0.1"]) == 2  # usage errors
     assert "needs --clearance" in capsys.readouterr().err
-    assert main([*argv, "--clearance", "--clearance-cap", "-1"]) == 1
-    assert "clearance cap" in capsys.readouterr().err
+    assert main([*argv, "--clearance", "--clearance-cap", "-1"]) == 2
+    assert "--clearance-cap" in capsys.readouterr().err
     model = d / "c2.npz"
     argv = ["train", "--kind", "clearance", "--dataset", str(data), "--out", str(model)]
     assert main([*argv, "--margin", "-0.01"]) == 2  # a usage error

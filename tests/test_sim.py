@@ -176,7 +176,7 @@ def test_simulate_cli_writes_table_plots_and_exports(small_model, tmp_path, caps
     assert (tmp_path / "m.json").exists()
     assert main(["simulate", "--model", str(tmp_path / "missing.npz")]) == 1
     assert main(["simulate", "--scenario", "swap", "--near-field"]) == 2  # near field + no model
-    assert main(["simulate", "--scenario", "close-work,dance", "--no-sca"]) == 1
+    assert main(["simulate", "--scenario", "close-work,dance", "--no-sca"]) == 2  # usage
 
 
 def test_simulate_default_is_the_near_field_with_close_work(tmp_path, capsys):

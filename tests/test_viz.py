@@ -173,7 +173,7 @@ def test_exported_episode_loads_and_bad_files_are_refused(episode_dir, tmp_path,
     np.savez(tmp_path / "other.npz", a=np.zeros(3))
     with pytest.raises(ViewerError, match="not an exported episode"):
         load_episode(tmp_path / "other.npz", scene)
-    with pytest.raises(ViewerError, match="scene 'panda-trio' needs"):
+    with pytest.raises(ViewerError, match="recorded on scene .panda-pair.*not on .panda-trio"):
         load_episode(episode_dir / "swap-0-nosca.npz", load_scene("panda-trio"))
     capsys.readouterr()
 
@@ -191,7 +191,7 @@ def test_view_rejects_bad_options(capsys):
     assert main(["view", "panda-pair", "--size", "big"]) == 2  # usage errors
     assert "--size must be WIDTHxHEIGHT" in capsys.readouterr().err
     assert main(["view", "panda-pair", "--q", "1,2,x"]) == 2
-    assert "--q must be comma-separated numbers" in capsys.readouterr().err
+    assert "--q: must be comma-separated numbers" in capsys.readouterr().err
     assert main(["view", "no-such-scene"]) == 1  # the work failed
     assert "unknown scene" in capsys.readouterr().err
 

@@ -80,7 +80,6 @@ def write_json(target: str | Path, data: Any) -> str:
         stream.write(text + "\n")
         stream.flush()
         return "standard output"
-    path = Path(target)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text + "\n")
-    return str(path)
+    from multiarm_sca.files import write_text
+
+    return str(write_text(Path(target), text + "\n"))

@@ -5,7 +5,14 @@ from __future__ import annotations
 import argparse
 import logging
 
-from multiarm_sca.commands.arguments import arm_pair, count, non_negative_int, positive_int
+from multiarm_sca.commands.arguments import (
+    arm_pair,
+    closed_fraction,
+    count,
+    positive_float,
+    positive_int,
+    seed,
+)
 
 GENERATE_HELP = """\
 Sample joint configurations of a scene, label them collided/free with exact mesh collision
@@ -50,7 +57,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--out", required=True, help="dataset directory to create (e.g. datasets/u.zarr)"
     )
     g.add_argument(
-        "--seed", type=non_negative_int, default=0, help="random seed (default %(default)s)"
+        "--seed", type=seed, default=0, help="random seed (default %(default)s)"
     )
     g.add_argument(
         "--workers",
@@ -70,25 +77,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     g.add_argument(
         "--ratio",
-        type=float,
+        type=closed_fraction,
         default=0.5,
         help="balanced: fraction of collided rows (default %(default)s)",
     )
     g.add_argument(
         "--tol",
-        type=float,
+        type=positive_float,
         default=1e-3,
         help="boundary: joint-space tolerance, Euclidean norm [rad] (default %(default)s)",
     )
     g.add_argument(
         "--sigma",
-        type=float,
+        type=positive_float,
         default=0.05,
         help="near-surface: perturbation scale per joint [rad] (default %(default)s)",
     )
     g.add_argument(
         "--per-point",
-        type=int,
+        type=positive_int,
         default=4,
         help="near-surface: draws around each boundary point (default %(default)s)",
     )
@@ -99,7 +106,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     g.add_argument(
         "--clearance-cap",
-        type=float,
+        type=positive_float,
         default=None,
         help="clip the clearance above this distance [m] (default 0.2; needs --clearance)",
     )
@@ -143,10 +150,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _generate(args: argparse.Namespace) -> int:
+    from multiarm_sca.commands.arguments import usage
     from multiarm_sca.outputs import check_new_dir
     from multiarm_sca.sampling import generate_dataset, make_sampler
     from multiarm_sca.scene import load_scene
 
+    if args.clearance_cap is not None and not args.clearance:
+        usage("--clearance-cap needs --clearance")
     check_new_dir(args.out, "--out")
     settings = {
         "balanced": {"ratio": args.ratio},

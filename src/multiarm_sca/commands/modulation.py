@@ -144,9 +144,13 @@ def _attractor(ax, x) -> None:
 
 def _save(fig, path: Path) -> None:
     plt = _pyplot()
+    from multiarm_sca.files import save_figure
+
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, dpi=110)
+    finally:
+        plt.close(fig)
 
 
 def figure_convex(path: Path, res: int, density: float) -> None:

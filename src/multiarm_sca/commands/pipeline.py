@@ -317,6 +317,6 @@ def _write_report(out: Path, args, preset: Preset, steps: list[StepRecord], tota
             lines += [""] + [f"![{p.stem}]({folder}/{p.name})" for p in plots]
         else:
             lines += ["```", s.output.strip(), "```"]
-    path = out / "report.md"
-    path.write_text("\n".join(lines) + "\n")
-    return path
+    from multiarm_sca.files import write_text
+
+    return write_text(out / "report.md", "\n".join(lines) + "\n")

@@ -61,12 +61,14 @@ def _list(args: argparse.Namespace) -> int:
 def _init(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from multiarm_sca.files import write_text
+    from multiarm_sca.outputs import check_output_file
     from multiarm_sca.scene import SceneError
     from multiarm_sca.scene.init import init_scene
     from multiarm_sca.scene.paths import resolve_path
 
-    out = Path(args.out)
-    if out.exists() and not args.force:
+    out = check_output_file(args.out, "--out")
+    if out.exists() and out.stat().st_size > 0 and not args.force:  # an empty file: replaced
         raise SceneError(f"{out} exists; pass --force to overwrite it")
     xacro_args = {}
     for item in args.xacro_arg:
@@ -76,7 +78,6 @@ def _init(args: argparse.Namespace) -> int:
         xacro_args[name] = value
     urdfs = [resolve_path(u, Path.cwd()) for u in args.urdf]
     text = init_scene(urdfs, args.name or out.stem, args.spacing, xacro_args)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(text)
+    write_text(out, text)
     print(f"wrote {out}: place the bases (xyz, rpy), then `multiarm-sca scene show {out}`")
     return 0

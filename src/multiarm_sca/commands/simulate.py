@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 
 from multiarm_sca.commands.arguments import (
+    keep_records,
     non_negative_float,
     non_negative_int,
     positive_float,
     positive_int,
+    usage,
 )
 
 DESCRIPTION = """\
@@ -97,7 +99,8 @@ def register(subparsers) -> None:
     p.add_argument("--csv", action="store_true", help="with --export, also write CSV files")
     p.add_argument(
         "--keep",
-        default="1",
+        type=keep_records,
+        default=1,
         help="records kept for --plot/--export: first K seeds, 'all', or 'collided'",
     )
     p.add_argument("--json", metavar="PATH", help="write the metrics table as JSON (- for stdout)")
@@ -115,8 +118,9 @@ def run(args) -> int:
     from multiarm_sca.sim.errors import SimulationError
     from multiarm_sca.sim.metrics import close_work_success, format_table, metrics_table
     from multiarm_sca.sim.runner import RunSettings, export_records, run_episodes
-    from multiarm_sca.sim.scenarios import explicit_names, scenario_names, undrawable_scenarios
+    from multiarm_sca.sim.scenarios import explicit_names, undrawable_scenarios
 
+    names = _check_options(args)
     if args.json and args.json != "-":
         check_output_file(args.json, "--json")
     for option, folder in (("--plot", args.plot), ("--export", args.export)):
@@ -125,8 +129,7 @@ def run(args) -> int:
     if args.near_field and not args.model:
         raise UsageError("--near-field adds the near field to --model; without --model it is on")
     for m in args.model:
-        if not Path(m).is_file():
-            raise SimulationError(f"model file '{m}' not found")
+        _check_model_file(m)
     scene = args.scene
     if scene is None and args.model:
         from multiarm_sca.runtime.model_file import read_model_file, scene_of_model
@@ -145,8 +148,7 @@ def run(args) -> int:
     )
     if args.plot:
         check_extras("multiarm-sca simulate --plot", ["viz"])
-    keep = args.keep if args.keep in ("all", "collided") else int(args.keep)
-    names = scenario_names(args.scenario)
+    keep = args.keep
     implied = [n for n in names if n not in explicit_names(args.scenario)]
     if implied:  # 'all' / 'every': leave out the scenarios this scene cannot set up
         from multiarm_sca.scene import load_scene
@@ -190,3 +192,53 @@ def run(args) -> int:
     if args.json:
         write_json(args.json, rows)
     return 0
+
+
+def _check_options(args) -> list[str]:
+    """The usage errors of options that depend on each other (exit status 2, before any
+    work); returns the scenario names."""
+    from multiarm_sca.runtime.controller import ACTIVATION_BUFFER
+    from multiarm_sca.runtime.nearfield import ACTIVATION
+    from multiarm_sca.runtime.settings import ControllerSettings
+    from multiarm_sca.sim.errors import ScenarioError
+    from multiarm_sca.sim.scenarios import scenario_names
+
+    try:
+        names = scenario_names(args.scenario)
+    except ScenarioError as exc:
+        usage(f"--scenario: {exc}")
+    k = ControllerSettings.k
+    if args.dt * k >= 1:
+        usage(
+            f"--dt {args.dt:g}: the control period must be below 1/k = {1 / k:g} s (the "
+            f"discrete barrier's gain k = {k:g}/s)"
+        )
+    if args.dt > args.duration:
+        usage(f"--dt {args.dt:g} s is longer than --duration {args.duration:g} s")
+    if args.near_field or not args.model:
+        activation = ACTIVATION if args.activation is None else args.activation
+        if activation < args.margin + ACTIVATION_BUFFER:
+            usage(
+                f"--activation {activation:g} m must exceed --margin {args.margin:g} m by at "
+                f"least {ACTIVATION_BUFFER:g} m (the near field gives rows only below it)"
+            )
+    elif args.activation is not None:
+        usage("--activation sets the near field's distance: it needs --near-field with --model")
+    return names
+
+
+def _check_model_file(path: str) -> None:
+    """A missing file, or a model of another kind than Γ, in one line."""
+    from pathlib import Path
+
+    from multiarm_sca.runtime.model_file import file_kind, read_arrays
+    from multiarm_sca.sim.errors import SimulationError
+
+    if not Path(path).is_file():
+        raise SimulationError(f"model file '{path}' not found")
+    kind = file_kind(read_arrays(path), path)
+    if kind != "gamma":
+        raise SimulationError(
+            f"--model {path} is a {kind} model: simulate takes Γ model files (made by "
+            "`multiarm-sca train`, --kind gamma)"
+        )

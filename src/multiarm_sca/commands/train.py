@@ -7,12 +7,23 @@ import logging
 
 from multiarm_sca.commands.arguments import (
     arm_pair,
-    count,
+    at_least,
     fraction,
+    non_negative_float,
     non_negative_int,
     positive_float,
     positive_int,
+    usage,
 )
+
+#: fewest rows a model is trained on (--max-points, and the dataset): the calibration and
+#: held-out splits then hold a few rows each
+MIN_ROWS = 100
+#: default margin [m] of the clearance calibration
+CLEARANCE_MARGIN = 0.01
+#: bytes of a model file per basis vector and input (float64), to check the free space of
+#: --out before the fit
+MODEL_BYTES_PER_BASIS = 8 * 80
 
 DESCRIPTION = """\
 Train the boundary function Γ(q) = 1 + h(ψ(φ(q))) − offset of one arm pair: a budgeted RBF SVM
@@ -132,9 +143,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--margin",
-        type=float,
-        default=0.01,
-        help="clearance: margin [m] of the calibration (default %(default)s)",
+        type=non_negative_float,
+        default=None,
+        help=f"clearance: margin [m] of the calibration, below the dataset's clearance cap "
+        f"(default {CLEARANCE_MARGIN})",
     )
     p.add_argument("--dataset", required=True, help="training dataset directory (zarr)")
     p.add_argument("--out", required=True, help="model file to write (e.g. models/m.npz)")
@@ -173,7 +185,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="max missed-collision rate on the calibration split (default 0.001)",
     )
     p.add_argument("--no-calibration", action="store_true", help="export with offset 0")
-    p.add_argument("--max-points", type=count, help="use only the first N rows of the dataset")
+    p.add_argument(
+        "--max-points",
+        type=at_least(MIN_ROWS),
+        help=f"use only the first N rows of the dataset (N >= {MIN_ROWS})",
+    )
     p.add_argument(
         "--calibration-fraction",
         type=fraction,
@@ -202,9 +218,14 @@ def _train(args: argparse.Namespace) -> int:
         export_outcome,
         train_pair_model,
     )
+    from multiarm_sca.files import check_free_space
     from multiarm_sca.outputs import check_output_file
 
-    check_output_file(args.out, "--out")  # before the data are read and the model fitted
+    if args.kind != "clearance" and (args.preset or args.margin is not None):
+        usage("--preset and --margin are options of --kind clearance (the Γ model has neither)")
+    # before the data are read and the model fitted: the folder is writable and has room
+    check_output_file(args.out, "--out")
+    check_free_space(args.out, args.budget * MODEL_BYTES_PER_BASIS, "the model")
     if args.kind == "clearance":
         return _train_clearance(args)
     auto = args.input == AUTO
@@ -216,6 +237,7 @@ def _train(args: argparse.Namespace) -> int:
         n_jobs=args.jobs,
     )
     data = load_pair_data(args.dataset, args.scene, request)
+    _check_rows(args.dataset, data.X.shape[0])
     n_col = int((data.y < 0).sum())
     print(
         f"dataset {args.dataset}: {data.X.shape[0]} rows ({n_col} collided), "
@@ -278,17 +300,28 @@ def _train(args: argparse.Namespace) -> int:
 
 def _train_clearance(args: argparse.Namespace) -> int:
     from multiarm_sca.commands.pipeline import PRESETS
-    from multiarm_sca.errors import UsageError
     from multiarm_sca.learning.clearance import train_clearance_model
     from multiarm_sca.scene.bodies import body_pairs, scene_bodies
 
     budget = PRESETS[args.preset].budget if args.preset else args.budget
-    if not args.margin >= 0:
-        raise UsageError(f"--margin must be >= 0 [m], got {args.margin}")
+    margin = CLEARANCE_MARGIN if args.margin is None else args.margin
     from multiarm_sca.sampling import open_dataset
     from multiarm_sca.scene import load_scene
 
-    scene = load_scene(args.scene or open_dataset(args.dataset).attrs["scene"])
+    ds = open_dataset(args.dataset)
+    cap = ds.attrs.get("clearance_cap")
+    if cap is not None and not margin < float(cap):
+        usage(
+            f"--margin {margin:g} m must be below the dataset's clearance cap {float(cap):g} m "
+            "(clearances above the cap are not stored)"
+        )
+    _check_rows(args.dataset, min(ds.n, args.max_points or ds.n))
+    scene_arg = args.scene or _dataset_scene(args.dataset, ds.attrs)
+    scene = load_scene(scene_arg)
+    if args.pair:
+        a, b = (scene.arm_index(x) for x in args.pair)
+        if a == b:
+            usage(f"--pair {','.join(map(str, args.pair))} names arm '{scene.arms[a].name}' twice")
     arms = tuple(str(scene.arms[scene.arm_index(a)].name) for a in args.pair) if args.pair else None
     a, b = sorted(scene.arm_index(x) for x in (arms or (0, 1)))
     n_pairs = len(body_pairs(scene, scene_bodies(scene), (a, b)))
@@ -296,13 +329,13 @@ def _train_clearance(args: argparse.Namespace) -> int:
     fit, path = train_clearance_model(
         args.dataset,
         args.out,
-        scene_name=args.scene,
+        scene_name=scene_arg,
         arms=arms,  # type: ignore[arg-type]
         n_basis=n_basis,
         max_points=args.max_points,
         calibration_fraction=max(args.calibration_fraction, 0.05),
         calibrate_target=None if args.no_calibration else args.calibrate_target,
-        margin=args.margin,
+        margin=margin,
         gamma=args.gamma or 0.08,
         n_jobs=args.jobs,
         seed=args.seed,
@@ -319,9 +352,40 @@ def _train_clearance(args: argparse.Namespace) -> int:
     )
     b0, b1 = c["before"], c["after"]
     print(
-        f"calibration: offset {c['offset_m'] * 1e3:.2f} mm at margin {args.margin * 1e3:.1f} mm: "
+        f"calibration: offset {c['offset_m'] * 1e3:.2f} mm at margin {margin * 1e3:.1f} mm: "
         f"missed_at_margin {b0['missed_at_margin']:.5f} -> {b1['missed_at_margin']:.5f}; near "
         f"MAE {b0['near_clearance_mae_mm']:.2f} mm, p99 {b0['near_clearance_p99_mm']:.2f} mm "
         "(before the offset)"
     )
     return 0
+
+
+def _check_rows(dataset: str, rows: int) -> None:
+    """Refuse to train on fewer than :data:`MIN_ROWS` rows (the splits would be empty)."""
+    from multiarm_sca.learning.errors import TrainingDataError
+
+    if rows < MIN_ROWS:
+        raise TrainingDataError(
+            f"dataset {dataset}: {rows} rows, and a model needs at least {MIN_ROWS} (training, "
+            "calibration and held-out rows)"
+        )
+
+
+def _dataset_scene(path: str, attrs: dict) -> str:
+    """The scene of a dataset, for ``--scene`` left out: a built-in by name, or the scene
+    file it was made from while that file exists; otherwise an error that asks for --scene."""
+    from pathlib import Path
+
+    from multiarm_sca.scene import SceneError, builtin_scenes
+
+    name = str(attrs.get("scene"))
+    if name in builtin_scenes():
+        return name
+    source = str((attrs.get("scene_record") or {}).get("source") or "")
+    if source and Path(source).is_file():
+        return source
+    made_from = f"the scene file {source}" if source else "a scene file"
+    raise SceneError(
+        f"dataset {path} was made from {made_from} (scene '{name}'), not a built-in scene: pass "
+        "--scene PATH to that scene TOML"
+    )

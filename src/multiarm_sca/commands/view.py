@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from multiarm_sca.commands.arguments import bounded_int, json_object, numbers, usage
+
 DESCRIPTION = """\
 Open a scene in the browser (prints the URL): visual meshes, collision meshes coloured by
 exact clearance, robot bases, task frames and key points, the closest checked geometry pairs
@@ -32,11 +34,14 @@ def register(subparsers) -> None:
         type=int,
         help="episode step shown first (negative: from the end; default the first contact)",
     )
-    p.add_argument("--q", help="configuration shown first: comma-separated joint values [rad]")
+    p.add_argument(
+        "--q", type=numbers, help="configuration shown first: comma-separated joint values [rad]"
+    )
     p.add_argument("--streamlines", action="store_true", help="draw modulated DS streamlines")
     p.add_argument(
         "--obstacle",
         action="append",
+        type=json_object,
         default=[],
         metavar="JSON",
         help='streamline obstacle, e.g. \'{"type": "sphere", "center": [0.5, 0, 0.5], '
@@ -44,7 +49,10 @@ def register(subparsers) -> None:
     )
     p.add_argument("--attractor", metavar="X,Y,Z", help="attractor of the streamlines [m]")
     p.add_argument("--host", default="127.0.0.1", help="address to serve on (default 127.0.0.1)")
-    p.add_argument("--port", type=int, default=8080, help="port (default 8080; next free if taken)")
+    p.add_argument(
+        "--port",
+        type=bounded_int(0, 65535),
+        default=8080, help="port (default 8080; next free if taken)")
     p.add_argument("--screenshot", metavar="PNG", help="save a browser screenshot and exit")
     p.add_argument(
         "--size", default="1280x800", metavar="WxH", help="screenshot size [px] (default 1280x800)"
@@ -53,14 +61,12 @@ def register(subparsers) -> None:
 
 
 def _size(text: str) -> tuple[int, int]:
-    from multiarm_sca.errors import UsageError
-
     try:
         w, h = (int(v) for v in text.lower().split("x"))
     except ValueError:
-        raise UsageError(f"--size must be WIDTHxHEIGHT, got '{text}'") from None
+        usage(f"--size must be WIDTHxHEIGHT, got '{text}'")
     if not (64 <= w <= 8192 and 64 <= h <= 8192):
-        raise UsageError(f"--size must be within 64..8192 px per side, got '{text}'")
+        usage(f"--size must be within 64..8192 px per side, got '{text}'")
     return w, h
 
 
@@ -69,31 +75,43 @@ def run(args) -> int:
 
     import numpy as np
 
-    from multiarm_sca.errors import UsageError
-    from multiarm_sca.scene import load_scene
+    from multiarm_sca.commands.arguments import check_host, check_length
+    from multiarm_sca.outputs import check_output_file
+    from multiarm_sca.scene import MultiarmScaError, load_scene
     from multiarm_sca.viz.errors import require_viser
 
     require_viser()
     from multiarm_sca.viz.app import ViewerOptions, serve
-    from multiarm_sca.viz.streamlines import parse_point
+    from multiarm_sca.viz.streamlines import build_obstacles, parse_point
 
-    if not 0 <= args.port <= 65535:
-        raise UsageError(f"--port must be in 0..65535, got {args.port}")
     size = _size(args.size)
+    check_host(args.host)
+    if args.screenshot:
+        check_output_file(args.screenshot, "--screenshot")
+    try:  # the obstacles' and the attractor's own checks, before the server starts
+        build_obstacles(args.obstacle)
+        attractor = parse_point(args.attractor, "--attractor") if args.attractor else None
+    except MultiarmScaError as exc:
+        usage(str(exc))
     scene = load_scene(args.scene)
     q = None
     if args.q:
-        try:
-            q = np.array([float(v) for v in args.q.split(",")])
-        except ValueError:
-            raise UsageError(f"--q must be comma-separated numbers, got '{args.q}'") from None
+        check_length("--q", args.q, scene.n_active, f"scene '{scene.name}'")
+        q = np.array(args.q)
+        out = np.maximum(scene.lower - q, q - scene.upper)
+        if (out > 0).any():
+            j = int(np.argmax(out))
+            usage(
+                f"--q value {q[j]:g} of joint '{scene.joint_names[j]}' is outside its limits "
+                f"[{scene.lower[j]:g}, {scene.upper[j]:g}]"
+            )
     options = ViewerOptions(
         models=tuple(args.model),
         episode=args.episode,
         frame=args.frame,
         streamlines=args.streamlines or bool(args.obstacle),
         obstacles=tuple(args.obstacle),
-        attractor=parse_point(args.attractor, "--attractor") if args.attractor else None,
+        attractor=attractor,
         q=q,
     )
     viewer = serve(scene, options, host=args.host, port=args.port)

@@ -145,7 +145,6 @@ def evaluate_models(
 
 
 def write_report(report: EvaluationReport, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(report.to_json(), indent=2, sort_keys=True))
-    return path
+    from multiarm_sca.files import write_text
+
+    return write_text(Path(path), json.dumps(report.to_json(), indent=2, sort_keys=True))

@@ -139,14 +139,15 @@ def plot_accuracy_vs_budget(
 
 
 def _save(fig, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path)
     import matplotlib.pyplot as plt
 
-    plt.close(fig)
-    return path
+    from multiarm_sca.files import save_figure
+
+    fig.tight_layout()
+    try:
+        return save_figure(fig, path)
+    finally:
+        plt.close(fig)
 
 
 def plot_clearance_scatter(
@@ -168,8 +169,9 @@ def plot_clearance_scatter(
         ax.set_title(name)
         ax.legend(loc="upper left", fontsize=8)
     fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    from multiarm_sca.files import save_figure
+
+    try:
+        return save_figure(fig, path, dpi=110)
+    finally:
+        plt.close(fig)

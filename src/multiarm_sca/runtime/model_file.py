@@ -50,6 +50,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from multiarm_sca.files import write_npz
 from multiarm_sca.runtime.archive import read_npz_arrays
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.file_checks import check_arms_and_metadata, check_fields, check_keys
@@ -327,16 +328,7 @@ def save_model(path: str | Path, model: ModelFile | ClearanceModelFile) -> Path:
         arrays = clearance_file.to_arrays(model, path)
     else:
         arrays = to_arrays(model, path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **arrays)  # type: ignore[arg-type]
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    return write_npz(path, arrays)
 
 
 def read_arrays(path: str | Path) -> dict[str, np.ndarray]:

@@ -125,10 +125,9 @@ def save_step_scene(scene: Scene, path: str | Path) -> Path:
         upper=np.asarray(scene.upper, float),
         velocity=np.asarray(scene.velocity_limit, float),
     )  # fmt: skip
-    out = Path(path)
-    with open(out, "wb") as fh:
-        np.savez(fh, **arrays)
-    return out
+    from multiarm_sca.files import write_npz
+
+    return write_npz(Path(path), arrays)
 
 
 class NativeKinematics:

@@ -396,6 +396,14 @@ def _fill(
         return chunk_rows(n, chunk_size, k).stop - k * chunk_size
 
     tasks = [(k, size(k)) for k in range(a["n_chunks"]) if k not in done]
+    if scheduler is None and workers > max(1, len(tasks)):  # a process per chunk at most
+        log.debug(
+            "%d worker processes asked for %d chunk(s) to make: using %d",
+            workers,
+            len(tasks),
+            max(1, len(tasks)),
+        )
+        workers = max(1, len(tasks))
     t0 = time.perf_counter()
     previous = float(a.get("generation_seconds") or 0.0)
     bar = None

@@ -15,13 +15,17 @@ pass through each other), so collision counts and task success are measured on t
 
 from __future__ import annotations
 
+import logging
 import time
+import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
 from multiarm_sca.scene import Scene
+from multiarm_sca.sim.errors import SimulationError
 from multiarm_sca.sim.ground_truth import GroundTruth
 from multiarm_sca.sim.scenarios import Episode
 from multiarm_sca.sim.stepper import ClosedLoopStepper
@@ -71,6 +75,8 @@ class EpisodeRecord:
     obstacles: tuple = ()  # the episode's SphereSpec obstacles
     ground_truth_time: float = 0.0  # total wall time of the per-step collision checks [s]
     summary: dict = field(default_factory=dict)
+    scene_name: str = ""  # the scene the episode ran on (written to its episode file)
+    scene_fingerprint: str = ""
 
 
 @dataclass(frozen=True)
@@ -236,6 +242,196 @@ def run_episode(
         obstacle_distance=obstacle_distance,
         obstacles=tuple(episode.obstacles),
         ground_truth_time=gt_time,
+        scene_name=scene.name,
+        scene_fingerprint=scene.fingerprint,
     )
     rec.summary = summarize(rec)
     return rec
+
+
+# --- episode files (``simulate --export``, read by ``view --episode``) ----------------------
+
+#: arrays of an episode file, each as in :class:`EpisodeRecord`
+EPISODE_KEYS = ("t", "q", "hands", "targets", "gamma", "collided", "clearance_t", "clearance", "dt")
+#: the scene the episode ran on (written since the files record it; older files have neither)
+SCENE_KEYS = ("scene_name", "scene_fingerprint")
+#: how far a stored q may lie past a joint limit [rad or m] (the stepper clips onto them)
+EPISODE_LIMIT_TOL = 1e-6
+
+log = logging.getLogger(__name__)
+_warned_unrecorded: set[str] = set()
+
+
+class EpisodeFileError(SimulationError):
+    """An episode file cannot be read, is not an episode, or does not fit the scene it is read
+    for (the message names the file and the problem)."""
+
+    def __init__(self, path: str | Path, problem: str):
+        self.path = Path(path)
+        self.problem = problem
+        super().__init__(f"episode file {path}: {problem}")
+
+    def __reduce__(self):
+        return (type(self), (self.path, self.problem))
+
+
+def episode_arrays(rec: EpisodeRecord) -> dict[str, np.ndarray]:
+    """The arrays of ``rec``'s episode file (see :func:`read_episode_file`)."""
+    return {
+        "t": rec.t,
+        "q": rec.q,
+        "qdot": rec.qdot,
+        "hands": rec.hands,
+        "targets": rec.targets,
+        "gamma": rec.gamma,
+        "status": rec.status.astype(str),
+        "latency": rec.latency,
+        "collided": rec.collided,
+        "clearance_t": rec.clearance_t,
+        "clearance": rec.clearance,
+        "dt": np.asarray(rec.dt, dtype=float),
+        "scene_name": np.asarray(rec.scene_name),
+        "scene_fingerprint": np.asarray(rec.scene_fingerprint),
+    }
+
+
+def write_episode_file(path: str | Path, rec: EpisodeRecord) -> Path:
+    """Write ``rec`` as a compressed ``.npz`` at ``path`` (atomically: nothing is left of a
+    failed write). Returns the path."""
+    from multiarm_sca.files import write_npz
+
+    return write_npz(Path(path), episode_arrays(rec), compressed=True)
+
+
+def _read_arrays(path: Path) -> dict[str, np.ndarray]:
+    from multiarm_sca.runtime.archive import read_npz_arrays
+    from multiarm_sca.runtime.errors import ModelFormatError
+
+    if not path.is_file():
+        raise EpisodeFileError(path, "not found" if not path.exists() else "is not a file")
+    try:
+        is_zip = zipfile.is_zipfile(path)
+    except OSError as exc:
+        raise EpisodeFileError(path, f"cannot be read ({exc.strerror or exc})") from None
+    if not is_zip:
+        raise EpisodeFileError(
+            path, "not an episode file (npz); write one with `multiarm-sca simulate --export DIR`"
+        )
+    try:
+        return read_npz_arrays(path)
+    except ModelFormatError as exc:
+        raise EpisodeFileError(path, f"not a readable episode file (npz): {exc.problem}") from None
+
+
+def _numeric(path: Path, key: str, a: np.ndarray) -> np.ndarray:
+    if a.dtype.kind not in "biuf":
+        raise EpisodeFileError(path, f"'{key}' holds {a.dtype} values, expected numbers")
+    return a
+
+
+def _finite(path: Path, key: str, a: np.ndarray) -> None:
+    bad = ~np.isfinite(a)
+    if bad.any():
+        first = tuple(int(i) for i in np.argwhere(bad)[0])
+        raise EpisodeFileError(path, f"'{key}' is not finite at index {first}")
+
+
+def read_episode_file(path: str | Path, scene: Scene) -> dict[str, np.ndarray]:
+    """The arrays of an episode file, checked against each other and against ``scene``:
+
+    - it is an npz with every key of :data:`EPISODE_KEYS`, numeric;
+    - the scene it records (name and fingerprint) is ``scene``; a file without them (written
+      before they were recorded) gets one warning and the shape checks alone;
+    - ``t`` (K,) with K ≥ 1, strictly increasing; ``dt`` a finite number > 0; ``q``, ``hands``,
+      ``targets`` (K + 1, ...), ``collided`` (K,), ``gamma`` (K, ...), ``clearance`` one row
+      per ``clearance_t`` entry (each mismatch named as such, before the scene's sizes);
+    - ``q`` (K + 1, n_active) finite and within the joint limits; the positions finite.
+
+    Raises:
+        EpisodeFileError: naming the file and the first problem found.
+    """
+    path = Path(path)
+    arr = _read_arrays(path)
+    missing = [k for k in EPISODE_KEYS if k not in arr]
+    if missing:
+        raise EpisodeFileError(
+            path,
+            f"not an exported episode (missing {', '.join(missing)}); write one with "
+            "`multiarm-sca simulate --export DIR`",
+        )
+    _check_scene(path, arr, scene)
+    a = {k: _numeric(path, k, arr[k]) for k in EPISODE_KEYS}
+    dt = a["dt"]
+    if dt.size != 1 or not (np.isfinite(dt).all() and float(dt.ravel()[0]) > 0):
+        raise EpisodeFileError(path, f"dt must be one finite number > 0 [s], got {dt.ravel()[:3]}")
+    t = a["t"]
+    if t.ndim != 1 or len(t) == 0:
+        raise EpisodeFileError(path, f"t has shape {t.shape}: the episode has no step")
+    _finite(path, "t", t)
+    if len(t) > 1 and not (np.diff(t) > 0).all():
+        raise EpisodeFileError(path, "t is not strictly increasing")
+    K = len(t)
+    rows = {"q": K + 1, "hands": K + 1, "targets": K + 1, "collided": K, "gamma": K}
+    for key, n in rows.items():
+        x = a[key]
+        if x.ndim == 0 or x.shape[0] != n:
+            have = "a scalar" if x.ndim == 0 else f"{x.shape[0]} rows"
+            raise EpisodeFileError(
+                path, f"t has {K} steps, so {key} needs {n} rows ({key} {x.shape}: {have})"
+            )
+    M = len(a["clearance_t"]) if a["clearance_t"].ndim == 1 else -1
+    if M < 0 or a["clearance"].ndim != 2 or a["clearance"].shape[0] != M:
+        raise EpisodeFileError(
+            path,
+            f"clearance {a['clearance'].shape} needs one row per clearance_t entry "
+            f"(clearance_t {a['clearance_t'].shape})",
+        )
+    if a["gamma"].ndim != 2 or a["collided"].ndim != 1:
+        raise EpisodeFileError(
+            path, f"gamma {a['gamma'].shape} must be (K, pairs) and collided {a['collided'].shape} (K,)"
+        )
+    n_arms = len(scene.arms)
+    need = {
+        "q": (K + 1, scene.n_active),
+        "hands": (K + 1, n_arms, 3),
+        "targets": (K + 1, n_arms, 3),
+    }
+    for key, shape in need.items():
+        if a[key].shape != shape:
+            raise EpisodeFileError(
+                path, f"{key} has shape {a[key].shape}, scene '{scene.name}' needs {shape}"
+            )
+    for key in ("q", "hands", "targets", "clearance_t"):
+        _finite(path, key, a[key])
+    q = a["q"].astype(float)
+    over = np.maximum(scene.lower - q, q - scene.upper)
+    if (over > EPISODE_LIMIT_TOL).any():
+        k, j = (int(i) for i in np.unravel_index(np.argmax(over), over.shape))
+        raise EpisodeFileError(
+            path,
+            f"q[{k}] of joint '{scene.joint_names[j]}' is {q[k, j]:.6g}, {over[k, j]:.3g} past "
+            f"its limits [{scene.lower[j]:.6g}, {scene.upper[j]:.6g}]",
+        )
+    return {**arr, **a}
+
+
+def _check_scene(path: Path, arr: dict[str, np.ndarray], scene: Scene) -> None:
+    if not all(k in arr for k in SCENE_KEYS):
+        if str(path) not in _warned_unrecorded:
+            _warned_unrecorded.add(str(path))
+            log.warning(
+                "episode file %s records no scene (written by an older version): only its "
+                "shapes are checked against scene '%s'",
+                path,
+                scene.name,
+            )
+        return
+    name, fingerprint = (arr[k] for k in SCENE_KEYS)
+    if name.dtype.kind != "U" or fingerprint.dtype.kind != "U" or name.ndim or fingerprint.ndim:
+        raise EpisodeFileError(path, "scene_name and scene_fingerprint must be strings")
+    if str(fingerprint) != scene.fingerprint:
+        raise EpisodeFileError(
+            path,
+            f"recorded on scene '{name}' ({str(fingerprint)[:12]}), not on '{scene.name}' "
+            f"({scene.fingerprint[:12]}): view it with that scene",
+        )

@@ -66,9 +66,12 @@ def plot_episode(records: Sequence[EpisodeRecord], path: Path, title: str = "") 
         a.legend(fontsize=7, loc="best")
     fig.suptitle(title or f"{records[0].scenario}, seed {records[0].seed}")
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    from multiarm_sca.files import save_figure
+
+    try:
+        save_figure(fig, path, dpi=90)
+    finally:
+        plt.close(fig)
     return path
 
 

@@ -208,26 +208,13 @@ def run_episodes(
 def export_records(records: Sequence[EpisodeRecord], out: Path, csv: bool = False) -> list[Path]:
     """Write each record as ``<scenario>-<seed>-<sca|nosca>.npz`` (and ``.csv``: time, q,
     hands, Γ, collided per step) in ``out`` for replay."""
-    out.mkdir(parents=True, exist_ok=True)
+    from multiarm_sca.files import atomic_write
+    from multiarm_sca.sim.episode import write_episode_file
+
     paths = []
     for r in records:
         stem = out / f"{r.scenario}-{r.seed}-{'sca' if r.sca else 'nosca'}"
-        np.savez_compressed(
-            stem.with_suffix(".npz"),
-            t=r.t,
-            q=r.q,
-            qdot=r.qdot,
-            hands=r.hands,
-            targets=r.targets,
-            gamma=r.gamma,
-            status=r.status.astype(str),
-            latency=r.latency,
-            collided=r.collided,
-            clearance_t=r.clearance_t,
-            clearance=r.clearance,
-            dt=r.dt,
-        )
-        paths.append(stem.with_suffix(".npz"))
+        paths.append(write_episode_file(stem.with_suffix(".npz"), r))
         if csv:
             n_arms = r.hands.shape[1]
             cols = [r.t[:, None], r.q[1:], r.hands[1:].reshape(len(r.t), 3 * n_arms), r.gamma]
@@ -239,8 +226,7 @@ def export_records(records: Sequence[EpisodeRecord], out: Path, csv: bool = Fals
                 + ["collided"]
             )
             data = np.hstack([*cols, r.collided[:, None].astype(float)])
-            np.savetxt(
-                stem.with_suffix(".csv"), data, delimiter=",", header=",".join(head), comments=""
-            )
+            with atomic_write(stem.with_suffix(".csv"), "w") as fh:
+                np.savetxt(fh, data, delimiter=",", header=",".join(head), comments="")
             paths.append(stem.with_suffix(".csv"))
     return paths

@@ -12,6 +12,7 @@ import shutil
 import time
 from pathlib import Path
 
+from multiarm_sca.files import write_bytes
 from multiarm_sca.viz.errors import EXTRA_HINT, ViewerError
 
 #: where to look for the browser, in order (``MULTIARM_SCA_CHROMIUM`` first)
@@ -71,7 +72,6 @@ def screenshot(
             f"screenshots need playwright, from the [viewer] extra: {EXTRA_HINT}"
         ) from None
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     deadline = time.monotonic() + timeout
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=exe, headless=True, args=list(GL_FLAGS))
@@ -93,7 +93,7 @@ def screenshot(
                 if time.monotonic() > deadline:
                     raise ViewerError(f"the page at {url} kept changing for {timeout:g} s")
                 last = shot
-            path.write_bytes(shot)
+            write_bytes(path, shot)
         finally:
             browser.close()
     return path

@@ -1,6 +1,6 @@
 """Replay of a closed-loop episode exported by ``multiarm-sca simulate --export DIR``.
 
-The npz holds (see ``multiarm_sca.sim.runner.export_records``): ``t`` (K,) [s], ``q``
+The npz holds (written and checked by ``multiarm_sca.sim.episode``): ``t`` (K,) [s], ``q``
 (K + 1, n) [rad], ``hands`` and ``targets`` (K + 1, n_arms, 3) [m, world], ``gamma`` (K, n_pairs),
 ``collided`` (K,), ``clearance_t`` (M,) [s] and ``clearance`` (M, n_pairs) [m], ``dt`` [s]. Its
 name ``<scenario>-<seed>-<sca|nosca>.npz`` names the episode, from which the obstacles of the
@@ -20,7 +20,6 @@ import numpy as np
 from multiarm_sca.scene import Scene
 from multiarm_sca.viz.errors import ViewerError
 
-KEYS = ("t", "q", "hands", "targets", "gamma", "collided", "clearance_t", "clearance", "dt")
 #: playback speeds offered (× real time)
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
 #: frames per second of the playback
@@ -69,35 +68,13 @@ def load_episode(path: str | Path, scene: Scene) -> EpisodeFile:
     Raises:
         ViewerError: missing file or key, or arrays that do not fit the scene or each other.
     """
+    from multiarm_sca.sim.episode import EpisodeFileError, read_episode_file
+
     path = Path(path)
-    if not path.is_file():
-        raise ViewerError(f"episode file not found: {path}")
     try:
-        with np.load(path, allow_pickle=False) as z:
-            missing = [k for k in KEYS if k not in z.files]
-            if missing:
-                raise ViewerError(
-                    f"{path} is not an exported episode (missing {', '.join(missing)}); "
-                    "write one with `multiarm-sca simulate --export DIR`"
-                )
-            arr = {k: np.asarray(z[k]) for k in KEYS}
-    except (OSError, ValueError) as exc:
-        raise ViewerError(f"cannot read {path}: {exc}") from None
-    K = len(arr["t"])
-    n_arms = len(scene.arms)
-    checks = {
-        "q": (K + 1, scene.n_active),
-        "hands": (K + 1, n_arms, 3),
-        "targets": (K + 1, n_arms, 3),
-        "collided": (K,),
-    }
-    for key, shape in checks.items():
-        if arr[key].shape != shape:
-            raise ViewerError(
-                f"{path}: {key} has shape {arr[key].shape}, scene '{scene.name}' needs {shape}"
-            )
-    if K == 0:
-        raise ViewerError(f"{path}: the episode has no step")
+        arr = read_episode_file(path, scene)  # every check of the file
+    except EpisodeFileError as exc:
+        raise ViewerError(str(exc)) from None
     m = re.fullmatch(r"(.+)-(\d+)-(sca|nosca)", path.stem)
     return EpisodeFile(
         path=path,
@@ -105,14 +82,14 @@ def load_episode(path: str | Path, scene: Scene) -> EpisodeFile:
         seed=int(m.group(2)) if m else None,
         sca=(m.group(3) == "sca") if m else None,
         t=arr["t"].astype(float),
-        q=np.clip(arr["q"].astype(float), scene.lower, scene.upper),
+        q=arr["q"].astype(float),
         hands=arr["hands"].astype(float),
         targets=arr["targets"].astype(float),
-        gamma=arr["gamma"].astype(float).reshape(K, -1),
+        gamma=arr["gamma"].astype(float),
         collided=arr["collided"].astype(bool),
         clearance_t=arr["clearance_t"].astype(float),
-        clearance=arr["clearance"].astype(float).reshape(len(arr["clearance_t"]), -1),
-        dt=float(arr["dt"]),
+        clearance=arr["clearance"].astype(float),
+        dt=float(arr["dt"].ravel()[0]),
     )
 
 
