@@ -28,7 +28,10 @@ import argparse
 import contextlib
 import importlib
 import logging
+import os
+import signal
 import sys
+import threading
 from collections.abc import Iterator, Sequence
 
 from multiarm_sca.errors import UsageError
@@ -221,7 +224,51 @@ def _json_to_stdout(args: argparse.Namespace) -> Iterator[None]:
         common.json_stream = saved
 
 
+#: exit status after SIGTERM, and when the reader of standard output has gone (SIGPIPE), as a
+#: shell reports a process ended by that signal
+EXIT_TERMINATED = 128 + signal.SIGTERM
+EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE
+
+
+def _terminate(signum, frame) -> None:
+    """SIGTERM ends the command as an exception, so that its clean-up runs (a dataset run
+    that finished no chunk removes its directory, temporary files are removed)."""
+    raise SystemExit(int(EXIT_TERMINATED))
+
+
+@contextlib.contextmanager
+def _sigterm_unwinds() -> Iterator[None]:
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _quiet_broken_pipe() -> int:
+    """Standard output was closed by its reader (``| head``): stop quietly, as Unix tools do.
+    Python would report the failed flush at exit, so standard output is pointed at
+    /dev/null first."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    return int(EXIT_BROKEN_PIPE)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        with _sigterm_unwinds():
+            rc = _main(argv)
+            sys.stdout.flush()  # here, not at exit, where a closed pipe cannot be handled
+            return rc
+    except BrokenPipeError:
+        return _quiet_broken_pipe()
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

@@ -22,6 +22,10 @@ import numpy as np
 
 #: group attribute holding the digests
 CHECKSUMS = "chunk_checksums"
+#: the expected digest of a completed chunk that has no entry in a dataset with digests
+NO_CHECKSUM = "none"
+#: the values each array may hold (checked on every read, as the digests)
+LABEL_VALUES = (-1, 1)
 
 
 def block_checksum(block: np.ndarray) -> str:
@@ -42,8 +46,9 @@ class ChunkProblem:
         chunk: dataset chunk index k.
         array: array name (q, label, features...).
         rows: (first, end) rows of the chunk.
-        kind: ``missing`` (no chunk file), ``unreadable`` (the codec fails) or ``damaged``
-            (the content differs from its checksum).
+        kind: ``missing`` (no chunk file), ``unreadable`` (the codec fails), ``damaged``
+            (the content differs from its checksum), ``unchecked`` (a completed chunk without
+            a checksum) or ``invalid`` (values an array cannot hold, e.g. a label 2).
         detail: the reader's message for ``unreadable``.
     """
 
@@ -80,10 +85,22 @@ def read_checked(
     except Exception as exc:  # the codecs raise several types for a corrupted chunk
         return None, ChunkProblem(k, name, span, "unreadable", f"{type(exc).__name__}: {exc}")
     if expected is not None and block_checksum(block) == expected:
-        return block, None
+        return block, _invalid(block, name, k, span)
     if not chunk_file(root, array, name, k).is_file():
         # zarr stores no file for a block equal to the fill value: missing only if it differs
         return block, ChunkProblem(k, name, span, "missing")
     if expected is None:
-        return block, None
+        return block, _invalid(block, name, k, span)
+    if expected == NO_CHECKSUM:
+        return block, ChunkProblem(k, name, span, "unchecked", "no checksum recorded")
     return block, ChunkProblem(k, name, span, "damaged", "checksum mismatch")
+
+
+def _invalid(block: np.ndarray, name: str, k: int, span: tuple[int, int]) -> ChunkProblem | None:
+    """A problem if the block holds values its array cannot (labels other than ±1)."""
+    if name == "label":
+        bad = np.unique(block[~np.isin(block, LABEL_VALUES)])
+        if bad.size:
+            values = ", ".join(str(int(v)) for v in bad[:5])
+            return ChunkProblem(k, name, span, "invalid", f"labels other than -1 and +1: {values}")
+    return None

@@ -12,8 +12,29 @@ import numpy as np
 from multiarm_sca.sampling.errors import SamplingError
 from multiarm_sca.scene import Scene
 
-#: never draw more than this many uniform configurations per chunk looking for a class
-MAX_DRAWS_PER_CHUNK = 50_000_000
+#: the draw budget of a chunk: at most this many uniform draws per row it asks for ...
+DRAWS_PER_ROW = 1000
+#: ... and at least this many
+MIN_DRAW_BUDGET = 1_000_000
+#: first batch of uniform draws; each later one is at most four times the draws so far (so that
+#: a class that does not occur is given up on after a few batches, not one huge one)
+FIRST_BATCH = 1024
+MAX_BATCH = 65536
+
+
+def draw_budget(rows: int) -> int:
+    """Most uniform draws a chunk of ``rows`` rows may label looking for its classes."""
+    return max(MIN_DRAW_BUDGET, DRAWS_PER_ROW * int(rows))
+
+
+def draws_still_needed(missing: int, hits: int, seen: int) -> float:
+    """Draws still needed to find ``missing`` more rows of a class seen ``hits`` times in
+    ``seen`` draws, at an optimistic (95 % upper) estimate of its rate: (hits + 3) / seen.
+    Giving up when even this exceeds the budget drops no chunk that could have finished."""
+    if missing <= 0:
+        return 0.0
+    rate = min(1.0, (hits + 3.0) / max(seen, 1))
+    return missing / rate
 
 
 @dataclass
@@ -73,25 +94,33 @@ def draw_both_classes(
     collided ones are found (each class is uniform over its region of the joint box).
 
     Batch sizes adapt to the collision rate seen so far; they depend only on the random
-    stream, so the result is reproducible.
+    stream, so the result is reproducible. The draws are bounded by :func:`draw_budget`: as
+    soon as the rate seen so far says a class cannot be found within it (no collision at all
+    in a scene whose arms cannot touch, nothing free where the bases coincide), the chunk
+    stops with a :class:`SamplingError` that says so, after a few seconds at most.
 
     Returns:
         (free (n_free, n_active), collided (n_collided, n_active), n_seen, n_seen_collided).
+
+    Raises:
+        SamplingError: the scene cannot give the rows asked within the budget.
     """
     limits = float32_limits(scene)
     free: list[np.ndarray] = []
     col: list[np.ndarray] = []
     have_f = have_c = 0
     seen = seen_c = 0
+    budget = draw_budget(n_free + n_collided)
     while have_f < n_free or have_c < n_collided:
-        if seen >= MAX_DRAWS_PER_CHUNK:
-            raise SamplingError(
-                f"scene '{scene.name}': found {have_c} collided and {have_f} free configurations "
-                f"in {seen} uniform draws, needed {n_collided} and {n_free}"
-            )
+        more = max(
+            draws_still_needed(n_collided - have_c, seen_c, seen),
+            draws_still_needed(n_free - have_f, seen - seen_c, seen),
+        )
+        if seen and seen + more > budget:
+            raise SamplingError(_budget_message(scene, have_c, have_f, n_collided, n_free, seen))
         rate_c = (seen_c + 1) / (seen + 2)
         need = max((n_collided - have_c) / rate_c, (n_free - have_f) / (1.0 - rate_c))
-        batch = int(np.clip(1.1 * need, 1024, 65536))
+        batch = int(np.clip(1.1 * need, FIRST_BATCH, min(MAX_BATCH, max(FIRST_BATCH, 4 * seen))))
         Q = uniform_draw(scene, rng, batch, limits)
         hit = labeller.collided(Q, check=False)
         seen += batch
@@ -110,6 +139,23 @@ def draw_both_classes(
         np.concatenate(col) if col else np.empty((0, n)),
         seen,
         seen_c,
+    )
+
+
+def _budget_message(scene: Scene, have_c, have_f, n_collided, n_free, seen) -> str:
+    seen_c = f"{have_c} collided" if have_c < n_collided else ""
+    seen_f = f"{have_f} free" if have_f < n_free else ""
+    if have_c == 0 and n_collided:
+        why = "its arms may be unable to touch (bases too far apart?)"
+    elif have_f == 0 and n_free:
+        why = "its arms may always be in contact (bases too close?)"
+    else:
+        why = "that class is too rare here"
+    return (
+        f"scene '{scene.name}': found only {' and '.join(x for x in (seen_c, seen_f) if x)} "
+        f"configuration(s) in {seen} uniform draws, and a chunk needs {n_collided} collided and "
+        f"{n_free} free: {why}; the sampler would not finish within {draw_budget(n_free + n_collided)} "
+        "draws (--sampler uniform takes the labels as they come)"
     )
 
 

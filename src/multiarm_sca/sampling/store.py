@@ -37,7 +37,13 @@ from typing import Any
 import numpy as np
 
 from multiarm_sca.sampling.errors import DatasetError
-from multiarm_sca.sampling.integrity import CHECKSUMS, ChunkProblem, block_checksum, read_checked
+from multiarm_sca.sampling.integrity import (
+    CHECKSUMS,
+    NO_CHECKSUM,
+    ChunkProblem,
+    block_checksum,
+    read_checked,
+)
 
 FORMAT = "multiarm-sca-dataset"
 FORMAT_VERSION = 1
@@ -114,6 +120,7 @@ def _check_layout(path: Path, group) -> dict[str, Any]:
             f"format version {attrs.get('format_version')} is not supported "
             f"(this version reads {FORMAT_VERSION})",
         )
+    _check_progress(path, attrs)
     arrays = set(group.array_keys())
     for name, (shape, dtype) in _array_specs(attrs).items():
         if name not in arrays:
@@ -126,6 +133,32 @@ def _check_layout(path: Path, group) -> dict[str, Any]:
                 f"expected {dtype} {shape}",
             )
     return attrs
+
+
+def _check_progress(path: Path, attrs: dict[str, Any]) -> None:
+    """The size and progress attributes agree with each other: n, chunk_size and n_chunks,
+    completed_chunks within range and without repeats, chunk_checksums a table."""
+
+    def bad(what: str) -> DatasetError:
+        return DatasetError(path, f"corrupted metadata: {what}")
+
+    n, cs, n_ch = attrs["n"], attrs["chunk_size"], attrs["n_chunks"]
+    if not all(isinstance(v, int) and not isinstance(v, bool) for v in (n, cs, n_ch)):
+        raise bad(f"n, chunk_size and n_chunks must be integers, got {n!r}, {cs!r}, {n_ch!r}")
+    if n < 1 or cs < 1 or n_ch != n_chunks(n, cs):
+        raise bad(f"n_chunks {n_ch} does not fit n = {n} rows in chunks of {cs}")
+    done = attrs.get("completed_chunks", [])
+    if not isinstance(done, list) or not all(
+        isinstance(k, int) and not isinstance(k, bool) for k in done
+    ):
+        raise bad(f"completed_chunks must be a list of chunk indices, got {done!r:.80}")
+    out = sorted({k for k in done if not 0 <= k < n_ch})
+    if out:
+        raise bad(f"completed_chunks lists chunk(s) {out[:5]}, the dataset has {n_ch} (0–{n_ch - 1})")
+    if len(set(done)) != len(done):
+        raise bad("completed_chunks lists a chunk twice")
+    if CHECKSUMS in attrs and not isinstance(attrs[CHECKSUMS], dict):
+        raise bad(f"{CHECKSUMS} must be a table of chunk digests, got {attrs[CHECKSUMS]!r:.40}")
 
 
 REMAKE_HINT = "remake it with `multiarm-sca dataset generate ... --resume` (same arguments)"
@@ -210,8 +243,7 @@ class Dataset:
         arr = self._group[name]
         if k not in self.checked_chunks:
             return arr[sl]
-        expected = a.get(CHECKSUMS, {}).get(str(k), {}).get(name)
-        block, problem = read_checked(self.path, arr, name, k, sl, expected)
+        block, problem = read_checked(self.path, arr, name, k, sl, self._expected(k, name))
         if problem is not None:
             raise DatasetError(self.path, f"{problem}; {REMAKE_HINT}")
         assert block is not None
@@ -229,17 +261,29 @@ class Dataset:
         """Check every chunk that must be intact (:attr:`checked_chunks`) of every array:
         present, readable and equal to its checksum. Returns the problems (empty: intact)."""
         a = self.attrs
-        sums = a.get(CHECKSUMS, {})
         cs = int(a["chunk_size"])
         problems = []
         for k in sorted(self.checked_chunks):
             sl = chunk_rows(self.n, cs, k)
             for name in _checked_arrays(self._group, a):
-                expected = sums.get(str(k), {}).get(name)
+                expected = self._expected(k, name)
                 _, problem = read_checked(self.path, self._group[name], name, k, sl, expected)
                 if problem is not None:
                     problems.append(problem)
         return problems
+
+    def _expected(self, k: int, name: str) -> str | None:
+        """The digest of chunk k of ``name``; None for a dataset written before the digests
+        (no ``chunk_checksums`` attribute). A dataset that has them must have one for every
+        completed chunk of its own arrays: a missing entry reads as
+        :data:`~.integrity.NO_CHECKSUM`, which no block matches (reported ``unchecked``)."""
+        if CHECKSUMS not in self.attrs:
+            return None
+        entry = self.attrs[CHECKSUMS].get(str(k))
+        digest = entry.get(name) if isinstance(entry, dict) else None
+        if digest is None and name in _array_specs(self.attrs):
+            return NO_CHECKSUM
+        return digest
 
     def iter_chunks(
         self, rows: int | None = None
@@ -361,6 +405,34 @@ def _lock_directory(path: Path) -> int:
     return fd
 
 
+def _remove_empty_incomplete(path: Path) -> bool:
+    """Remove ``path`` if it is a dataset that a run left without any finished chunk (killed
+    before its first chunk) and that no process is writing; True if removed. Such a store
+    holds no data, and a new run with the same --out replaces it instead of refusing."""
+    import logging
+
+    if not (path / "zarr.json").is_file():
+        return False
+    try:
+        group = _open_group(path, "r")
+        attrs = dict(group.attrs)
+    except DatasetError:
+        return False
+    if attrs.get("format") != FORMAT or attrs.get("complete") or attrs.get("completed_chunks"):
+        return False
+    fd = _lock_directory(path)  # raises if another process writes it
+    try:
+        shutil.rmtree(path)
+    except OSError:
+        return False
+    finally:
+        os.close(fd)
+    logging.getLogger(__name__).warning(
+        "dataset %s: replacing the incomplete dataset left there with no finished chunk", path
+    )
+    return True
+
+
 def _write_failed(path: Path, what: str, exc: OSError, n_done: int) -> DatasetError:
     reason = exc.strerror or str(exc)
     if exc.errno == errno.ENOSPC:
@@ -417,7 +489,7 @@ class DatasetWriter:
         exists = DatasetError(
             path, "already exists; pass --resume to continue it or choose another output path"
         )
-        if path.exists():
+        if path.exists() and not _remove_empty_incomplete(path):
             raise exists
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -472,10 +544,12 @@ class DatasetWriter:
                     raise DatasetError(
                         path, f"cannot resume: it was made with {what} {theirs}, not {mine}"
                     )
-            old.setdefault(CHECKSUMS, {})
+            legacy = CHECKSUMS not in old  # written before the digests
             writer = cls(path, group, old, fd, created=False)
             writer._ensure_arrays()
             writer._drop_damaged()
+            if legacy:
+                writer._adopt_checksums()
         except BaseException:
             os.close(fd)
             raise
@@ -494,7 +568,7 @@ class DatasetWriter:
         update = {
             "completed_chunks": keep,
             "chunk_stats": {k: v for k, v in a["chunk_stats"].items() if int(k) not in bad},
-            CHECKSUMS: {k: v for k, v in a[CHECKSUMS].items() if int(k) not in bad},
+            CHECKSUMS: {k: v for k, v in a.get(CHECKSUMS, {}).items() if int(k) not in bad},
             "complete": False,
         }
         try:
@@ -503,6 +577,28 @@ class DatasetWriter:
             raise _write_failed(self.path, "the attributes", exc, len(keep)) from None
         a.update(update)
         self.remade = bad
+
+    def _adopt_checksums(self) -> None:
+        """Record the digests of the completed chunks of a dataset written before digests
+        existed (checked for presence and readability just before), so that the chunks this
+        run adds and the old ones are checked alike."""
+        a = self.attrs
+        ds = Dataset(self.path, dict(a), self.group)
+        sums = {}
+        for k in sorted(ds.checked_chunks):
+            sl = chunk_rows(self.n_rows, int(a["chunk_size"]), k)
+            sums[str(k)] = {
+                name: block_checksum(self.group[name][sl]) for name in _array_specs(a)
+            }
+        try:
+            self.group.update_attributes({CHECKSUMS: sums})
+        except OSError as exc:
+            raise _write_failed(self.path, "the attributes", exc, len(sums)) from None
+        a[CHECKSUMS] = sums
+
+    @property
+    def n_rows(self) -> int:
+        return int(self.attrs["n"])
 
     def _ensure_arrays(self) -> None:
         cs = self.attrs["chunk_size"]
@@ -552,7 +648,7 @@ class DatasetWriter:
             update = {
                 "completed_chunks": sorted({*a["completed_chunks"], int(k)}),
                 "chunk_stats": {**a["chunk_stats"], str(k): [int(stats[0]), int(stats[1])]},
-                CHECKSUMS: {**a[CHECKSUMS], str(k): sums},
+                CHECKSUMS: {**a.get(CHECKSUMS, {}), str(k): sums},
                 **(extra or {}),
             }
             self.group.update_attributes(update)  # one atomic write of zarr.json

@@ -142,15 +142,21 @@ def _one_line(exc: BaseException) -> str:
 def _build_pinocchio(spec: SceneSpec, merged: MergedUrdf) -> tuple[pin.Model, pin.GeometryModel]:
     """The full model and collision geometry of the merged URDF; on failure, one line naming
     the robot file (and the mesh) Pinocchio or the mesh loader refused."""
+    from multiarm_sca.scene.quiet import c_stderr_silenced
+
     try:
-        full = pin.buildModelFromXML(merged.xml)
+        with c_stderr_silenced("the URDF parser") as printed:  # urdfdom prints errors there
+            full = pin.buildModelFromXML(merged.xml)
     except (RuntimeError, ValueError) as exc:
+        reason = next((p for p in printed if p.startswith("Error:")), "")  # urdfdom's first
         raise SceneError(
             f"Pinocchio cannot build scene '{spec.name}' "
             f"({', '.join(str(r.urdf) for r in spec.robots)}): {_one_line(exc)}"
+            + (f" ({reason.removeprefix('Error:').strip()})" if reason else "")
         ) from None
     try:
-        geom = pin.buildGeomFromUrdfString(full, merged.xml, pin.GeometryType.COLLISION)
+        with c_stderr_silenced("the URDF parser"):
+            geom = pin.buildGeomFromUrdfString(full, merged.xml, pin.GeometryType.COLLISION)
     except (RuntimeError, ValueError) as exc:
         import coal
 

@@ -207,7 +207,12 @@ def read_scene_file(path: Path) -> SceneSpec:
     if not path.is_file():
         raise SceneError(f"scene file not found: {path}")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:  # TOML is UTF-8
+        raise SceneError(
+            f"invalid TOML in scene file {path}: byte {exc.object[exc.start]:#04x} at offset "
+            f"{exc.start} is not UTF-8"
+        ) from None
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"invalid TOML in scene file {path}: {exc}") from None
     return spec_from_dict(data, path.parent.resolve(), str(path))
