@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import zipfile
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,19 @@ MAX_ARCHIVE_BYTES = 512 * 2**20
 MAX_MEMBERS = 64
 #: largest npy header [bytes] (numpy writes 64–128 bytes, format 2 allows up to 4 GiB)
 MAX_HEADER_BYTES = 65536
+#: what ``zipfile`` raises for a damaged archive: its own errors, the inflater's (zlib.error),
+#: an unsupported compression method (NotImplementedError) or an encrypted member
+#: (RuntimeError), besides OSError, EOFError and ValueError
+ZIP_ERRORS = (
+    OSError,
+    EOFError,
+    ValueError,
+    zipfile.BadZipFile,
+    zipfile.LargeZipFile,
+    zlib.error,
+    NotImplementedError,
+    RuntimeError,
+)
 
 
 def _header(fh, name: str, path: Path) -> tuple[tuple[int, ...], bool, np.dtype, int]:
@@ -42,7 +56,7 @@ def _header(fh, name: str, path: Path) -> tuple[tuple[int, ...], bool, np.dtype,
             )
         else:
             raise ValueError(f"npy format version {version}")
-    except (ValueError, OSError, EOFError, SyntaxError) as exc:
+    except (*ZIP_ERRORS, SyntaxError) as exc:
         raise ModelFormatError(path, f"member '{name}' has no valid npy header ({exc})") from None
     if dtype.hasobject:
         raise ModelFormatError(
@@ -62,7 +76,7 @@ def read_npz_arrays(path: str | Path, max_bytes: int = MAX_ARCHIVE_BYTES) -> dic
     path = Path(path)
     try:
         zf = zipfile.ZipFile(path)
-    except (OSError, zipfile.BadZipFile, EOFError) as exc:
+    except ZIP_ERRORS as exc:
         raise ModelFormatError(path, f"not a readable .npz archive: {exc}") from None
     with zf:
         infos = zf.infolist()
@@ -92,7 +106,7 @@ def read_npz_arrays(path: str | Path, max_bytes: int = MAX_ARCHIVE_BYTES) -> dic
                             f"({nbytes} bytes) but stores {info.file_size - header} bytes",
                         )
                     data = fh.read(nbytes)
-            except (OSError, zipfile.BadZipFile, EOFError, ValueError) as exc:
+            except ZIP_ERRORS as exc:
                 if isinstance(exc, ModelFormatError):
                     raise
                 raise ModelFormatError(

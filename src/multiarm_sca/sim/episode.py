@@ -268,8 +268,8 @@ class EpisodeFileError(SimulationError):
 
     def __init__(self, path: str | Path, problem: str):
         self.path = Path(path)
-        self.problem = problem
-        super().__init__(f"episode file {path}: {problem}")
+        self.problem = " ".join(str(problem).split())  # one line, whatever the reader said
+        super().__init__(f"episode file {path}: {self.problem}")
 
     def __reduce__(self):
         return (type(self), (self.path, self.problem))
