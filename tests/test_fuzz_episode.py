@@ -19,7 +19,6 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from _episode_helpers import synthetic_record
-
 from multiarm_sca.sim.episode import (
     EPISODE_KEYS,
     SCENE_KEYS,

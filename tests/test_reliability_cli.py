@@ -19,6 +19,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from _dataset_helpers import BOXES, DATA
+from _episode_helpers import synthetic_record
 from multiarm_sca import files
 from multiarm_sca.cli import main
 from multiarm_sca.sampling import SamplingError
@@ -27,9 +29,6 @@ from multiarm_sca.sampling.boundary import BoundarySampler
 from multiarm_sca.sampling.near_surface import NearSurfaceSampler
 from multiarm_sca.sampling.sampler import draw_budget
 from multiarm_sca.sim.episode import EpisodeFileError, read_episode_file, write_episode_file
-
-from _dataset_helpers import BOXES, DATA
-from _episode_helpers import synthetic_record
 
 ROOT = Path(__file__).resolve().parents[1]
 GEN = ["dataset", "generate", "--scene", str(BOXES), "--workers", "1", "--quiet"]
@@ -97,7 +96,9 @@ def test_a_sampler_still_finds_a_rare_class():
 def test_generate_with_a_scene_that_cannot_collide_ends_in_one_line(tmp_path, monkeypatch, capsys):
     from multiarm_sca.sampling.labeller import CollisionLabeller
 
-    monkeypatch.setattr(CollisionLabeller, "collided", lambda self, Q, check=True: np.zeros(len(Q), bool))
+    monkeypatch.setattr(
+        CollisionLabeller, "collided", lambda self, Q, check=True: np.zeros(len(Q), bool)
+    )
     out = tmp_path / "b.zarr"
     assert main([*GEN, "--sampler", "balanced", "--n", "200", "--out", str(out)]) == 1
     assert "unable to touch" in one_line(capsys.readouterr().err)
@@ -158,7 +159,7 @@ def test_atomic_write_leaves_nothing_of_a_failed_write(tmp_path, monkeypatch):
 
 def test_the_free_space_is_checked_before_writing(tmp_path, monkeypatch):
     _tiny_disk(monkeypatch)
-    with pytest.raises(files.FileWriteError, match="needs about .* MB free"):
+    with pytest.raises(files.FileWriteError, match=r"needs about .* MB free"):
         files.write_bytes(tmp_path / "big.bin", b"x" * 10_000)
     assert not (tmp_path / "big.bin").exists()
 
@@ -196,7 +197,6 @@ def test_episode_export_on_a_full_disk_leaves_no_file(tmp_path, monkeypatch, pan
 
 def test_save_model_on_a_full_disk_leaves_the_old_file(tmp_path, monkeypatch, panda_pair, rng):
     from _runtime_helpers import synthetic_model_file
-
     from multiarm_sca.runtime import save_model
 
     path = save_model(tmp_path / "m.npz", synthetic_model_file(panda_pair, rng))
@@ -396,7 +396,7 @@ def test_sigterm_before_the_first_chunk_leaves_no_directory(tmp_path):
 def test_view_refuses_an_episode_of_another_scene(episode):
     from multiarm_sca.scene import load_scene
 
-    with pytest.raises(EpisodeFileError, match="recorded on scene 'panda-pair'.*not on 'baxter'"):
+    with pytest.raises(EpisodeFileError, match=r"recorded on scene 'panda-pair'.*not on 'baxter'"):
         read_episode_file(episode, load_scene("baxter"))
 
 
@@ -435,7 +435,9 @@ def test_a_clearance_dataset_from_a_gone_scene_file_asks_for_scene():
     from multiarm_sca.scene import SceneError
 
     attrs = {"scene": "ur5-pair", "scene_record": {"source": "/gone/ur5-pair.toml"}}
-    with pytest.raises(SceneError, match="made from the scene file /gone/ur5-pair.toml .*--scene PATH"):
+    with pytest.raises(
+        SceneError, match=r"made from the scene file /gone/ur5-pair\.toml .*--scene PATH"
+    ):
         _dataset_scene("d.zarr", attrs)
     attrs["scene_record"]["source"] = str(BOXES)
     assert _dataset_scene("d.zarr", attrs) == str(BOXES)
@@ -475,16 +477,24 @@ USAGE = [
     (["dataset", "generate", "--n", "9", "--out", "x", "--sigma", "-1"], "--sigma"),
     (["dataset", "generate", "--n", "9", "--out", "x", "--per-point", "0"], "--per-point"),
     (["dataset", "generate", "--n", "9", "--out", "x", "--clearance-cap", "0"], "--clearance-cap"),
-    (["dataset", "generate", "--n", "9", "--out", "x", "--clearance-cap", "inf"], "--clearance-cap"),
+    (
+        ["dataset", "generate", "--n", "9", "--out", "x", "--clearance-cap", "inf"],
+        "--clearance-cap",
+    ),
     (["dataset", "generate", "--n", "9", "--out", "x", "--seed", str(2**64)], "--seed"),
     (["train", "--dataset", "d", "--out", "m.npz", "--max-points", "10"], "--max-points"),
     (["train", "--dataset", "d", "--out", "m.npz", "--preset", "quick"], "--preset and --margin"),
     (["train", "--dataset", "d", "--out", "m.npz", "--margin", "0.01"], "--preset and --margin"),
-    (["train", "--kind", "clearance", "--pair", "left,left", "--dataset", "d", "--out", "m"], "--pair"),
+    (
+        ["train", "--kind", "clearance", "--pair", "left,left", "--dataset", "d", "--out", "m"],
+        "--pair",
+    ),
 ]
 
 
-@pytest.mark.parametrize(("argv", "named"), USAGE, ids=lambda v: " ".join(v) if isinstance(v, list) else None)
+@pytest.mark.parametrize(
+    ("argv", "named"), USAGE, ids=lambda v: " ".join(v) if isinstance(v, list) else None
+)
 def test_invalid_values_are_usage_errors(argv, named, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert main(argv) == 2

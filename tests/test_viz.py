@@ -173,7 +173,7 @@ def test_exported_episode_loads_and_bad_files_are_refused(episode_dir, tmp_path,
     np.savez(tmp_path / "other.npz", a=np.zeros(3))
     with pytest.raises(ViewerError, match="not an exported episode"):
         load_episode(tmp_path / "other.npz", scene)
-    with pytest.raises(ViewerError, match="recorded on scene .panda-pair.*not on .panda-trio"):
+    with pytest.raises(ViewerError, match=r"recorded on scene .panda-pair.*not on .panda-trio"):
         load_episode(episode_dir / "swap-0-nosca.npz", load_scene("panda-trio"))
     capsys.readouterr()
 

@@ -16,7 +16,9 @@ Conventions of every command:
   :class:`~multiarm_sca.errors.UsageError`: an option value outside its range, options that
   do not go together); 1 the work failed (any other
   :class:`~multiarm_sca.MultiarmScaError`, e.g. a missing or corrupt file, an unknown scene,
-  or a command whose optional extra is not installed); 130 interrupted.
+  or a command whose optional extra is not installed); 130 interrupted (Ctrl-C); 143 after
+  SIGTERM (the command's clean-up runs: e.g. a dataset run that finished no chunk removes its
+  directory); 141, silently, when the reader of standard output has gone (``| head``).
 - A command whose extra is missing says which one in one line (``pip install
   'multiarm-sca[train]'``); a command module that fails to import is reported on standard
   error and its command exits 1 with the import error, instead of vanishing from the list.
@@ -132,7 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
             "configuration datasets, train a sparse SVM boundary function Gamma, evaluate "
             "it, and run the real-time QP controller that uses it."
         ),
-        epilog="exit status: 0 success, 1 the work failed, 2 usage error, 130 interrupted",
+        epilog="exit status: 0 success, 1 the work failed, 2 usage error, 130 interrupted, "
+        "143 terminated",
     )
     from multiarm_sca import __version__
 

@@ -132,8 +132,8 @@ def atomic_write(
         umask = os.umask(0)
         os.umask(umask)
         os.fchmod(fd, 0o666 & ~umask)  # as a plain open() would (mkstemp makes it 0600)
-        kwargs = {"encoding": encoding or "utf-8"} if mode == "w" else {}
-        with os.fdopen(fd, mode, **kwargs) as fh:
+        text = mode == "w"
+        with os.fdopen(fd, mode, encoding=(encoding or "utf-8") if text else None) as fh:
             yield fh
             fh.flush()
             os.fsync(fh.fileno())

@@ -141,7 +141,9 @@ def bounded_float(low: float, high: float) -> Callable[[str], float]:
     def parse(text: str) -> float:
         value = _real(text)
         if not low <= value <= high:
-            raise argparse.ArgumentTypeError(f"must be a number in [{low:g}, {high:g}], got '{text}'")
+            raise argparse.ArgumentTypeError(
+                f"must be a number in [{low:g}, {high:g}], got '{text}'"
+            )
         return value
 
     parse.__name__ = f"number in [{low:g}, {high:g}]"

@@ -56,9 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--out", required=True, help="dataset directory to create (e.g. datasets/u.zarr)"
     )
-    g.add_argument(
-        "--seed", type=seed, default=0, help="random seed (default %(default)s)"
-    )
+    g.add_argument("--seed", type=seed, default=0, help="random seed (default %(default)s)")
     g.add_argument(
         "--workers",
         type=positive_int,

@@ -210,6 +210,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _train(args: argparse.Namespace) -> int:
+    from multiarm_sca.files import check_free_space
     from multiarm_sca.learning.data import DataRequest, load_pair_data
     from multiarm_sca.learning.metrics import format_metrics_table
     from multiarm_sca.learning.workflow import (
@@ -218,7 +219,6 @@ def _train(args: argparse.Namespace) -> int:
         export_outcome,
         train_pair_model,
     )
-    from multiarm_sca.files import check_free_space
     from multiarm_sca.outputs import check_output_file
 
     if args.kind != "clearance" and (args.preset or args.margin is not None):

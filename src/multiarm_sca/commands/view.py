@@ -52,7 +52,9 @@ def register(subparsers) -> None:
     p.add_argument(
         "--port",
         type=bounded_int(0, 65535),
-        default=8080, help="port (default 8080; next free if taken)")
+        default=8080,
+        help="port (default 8080; next free if taken)",
+    )
     p.add_argument("--screenshot", metavar="PNG", help="save a browser screenshot and exit")
     p.add_argument(
         "--size", default="1280x800", metavar="WxH", help="screenshot size [px] (default 1280x800)"

@@ -13,9 +13,9 @@ from multiarm_sca.sampling.errors import SamplingError
 from multiarm_sca.scene import Scene
 
 #: the draw budget of a chunk: at most this many uniform draws per row it asks for ...
-DRAWS_PER_ROW = 1000
+DRAWS_PER_ROW = 500
 #: ... and at least this many
-MIN_DRAW_BUDGET = 1_000_000
+MIN_DRAW_BUDGET = 500_000
 #: first batch of uniform draws; each later one is at most four times the draws so far (so that
 #: a class that does not occur is given up on after a few batches, not one huge one)
 FIRST_BATCH = 1024
@@ -154,8 +154,9 @@ def _budget_message(scene: Scene, have_c, have_f, n_collided, n_free, seen) -> s
     return (
         f"scene '{scene.name}': found only {' and '.join(x for x in (seen_c, seen_f) if x)} "
         f"configuration(s) in {seen} uniform draws, and a chunk needs {n_collided} collided and "
-        f"{n_free} free: {why}; the sampler would not finish within {draw_budget(n_free + n_collided)} "
-        "draws (--sampler uniform takes the labels as they come)"
+        f"{n_free} free: {why}; the sampler would not finish within "
+        f"{draw_budget(n_free + n_collided)} draws (--sampler uniform takes the labels as they "
+        "come)"
     )
 
 

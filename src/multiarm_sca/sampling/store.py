@@ -154,7 +154,9 @@ def _check_progress(path: Path, attrs: dict[str, Any]) -> None:
         raise bad(f"completed_chunks must be a list of chunk indices, got {done!r:.80}")
     out = sorted({k for k in done if not 0 <= k < n_ch})
     if out:
-        raise bad(f"completed_chunks lists chunk(s) {out[:5]}, the dataset has {n_ch} (0–{n_ch - 1})")
+        raise bad(
+            f"completed_chunks lists chunk(s) {out[:5]}, the dataset has {n_ch} (0–{n_ch - 1})"
+        )
     if len(set(done)) != len(done):
         raise bad("completed_chunks lists a chunk twice")
     if CHECKSUMS in attrs and not isinstance(attrs[CHECKSUMS], dict):
@@ -587,9 +589,7 @@ class DatasetWriter:
         sums = {}
         for k in sorted(ds.checked_chunks):
             sl = chunk_rows(self.n_rows, int(a["chunk_size"]), k)
-            sums[str(k)] = {
-                name: block_checksum(self.group[name][sl]) for name in _array_specs(a)
-            }
+            sums[str(k)] = {name: block_checksum(self.group[name][sl]) for name in _array_specs(a)}
         try:
             self.group.update_attributes({CHECKSUMS: sums})
         except OSError as exc:

@@ -388,7 +388,8 @@ def read_episode_file(path: str | Path, scene: Scene) -> dict[str, np.ndarray]:
         )
     if a["gamma"].ndim != 2 or a["collided"].ndim != 1:
         raise EpisodeFileError(
-            path, f"gamma {a['gamma'].shape} must be (K, pairs) and collided {a['collided'].shape} (K,)"
+            path,
+            f"gamma {a['gamma'].shape} must be (K, pairs) and collided {a['collided'].shape} (K,)",
         )
     n_arms = len(scene.arms)
     need = {
