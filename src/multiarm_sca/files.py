@@ -174,10 +174,16 @@ def write_npz(path: str | Path, arrays: dict[str, Any], compressed: bool = False
 
 
 def save_figure(fig: Any, path: str | Path, **kwargs: Any) -> Path:
-    """``fig.savefig`` (matplotlib) to ``path`` atomically, in the format of its suffix."""
+    """``fig.savefig`` (matplotlib) to ``path`` atomically, in the format of its suffix; the
+    figure is closed afterwards, written or not."""
     import io
+
+    import matplotlib.pyplot as plt
 
     path = Path(path)
     buf = io.BytesIO()
-    fig.savefig(buf, format=path.suffix.lstrip(".") or "png", **kwargs)
+    try:
+        fig.savefig(buf, format=path.suffix.lstrip(".") or "png", **kwargs)
+    finally:
+        plt.close(fig)
     return write_bytes(path, buf.getvalue())

@@ -143,14 +143,10 @@ def _attractor(ax, x) -> None:
 
 
 def _save(fig, path: Path) -> None:
-    plt = _pyplot()
     from multiarm_sca.files import save_figure
 
     fig.tight_layout()
-    try:
-        save_figure(fig, path, dpi=110)
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, dpi=110)
 
 
 def figure_convex(path: Path, res: int, density: float) -> None:

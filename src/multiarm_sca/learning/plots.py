@@ -138,16 +138,11 @@ def plot_accuracy_vs_budget(
     return _save(fig, path)
 
 
-def _save(fig, path: str | Path) -> Path:
-    import matplotlib.pyplot as plt
-
+def _save(fig, path: str | Path, **kwargs) -> Path:
     from multiarm_sca.files import save_figure
 
     fig.tight_layout()
-    try:
-        return save_figure(fig, path)
-    finally:
-        plt.close(fig)
+    return save_figure(fig, path, **kwargs)
 
 
 def plot_clearance_scatter(
@@ -168,10 +163,4 @@ def plot_clearance_scatter(
         ax.set_ylabel("predicted clearance [mm]")
         ax.set_title(name)
         ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    from multiarm_sca.files import save_figure
-
-    try:
-        return save_figure(fig, path, dpi=110)
-    finally:
-        plt.close(fig)
+    return _save(fig, path, dpi=110)

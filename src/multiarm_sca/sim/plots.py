@@ -68,11 +68,7 @@ def plot_episode(records: Sequence[EpisodeRecord], path: Path, title: str = "") 
     fig.tight_layout()
     from multiarm_sca.files import save_figure
 
-    try:
-        save_figure(fig, path, dpi=90)
-    finally:
-        plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=90)
 
 
 def plot_records(records: Sequence[EpisodeRecord], out: Path) -> list[Path]:
