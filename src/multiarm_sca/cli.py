@@ -16,7 +16,9 @@ Conventions of every command:
   :class:`~multiarm_sca.errors.UsageError`: an option value outside its range, options that
   do not go together); 1 the work failed (any other
   :class:`~multiarm_sca.MultiarmScaError`, e.g. a missing or corrupt file, an unknown scene,
-  or a command whose optional extra is not installed); 130 interrupted.
+  or a command whose optional extra is not installed); 130 interrupted (Ctrl-C); 143 after
+  SIGTERM (the command's clean-up runs: e.g. a dataset run that finished no chunk removes its
+  directory); 141, silently, when the reader of standard output has gone (``| head``).
 - A command whose extra is missing says which one in one line (``pip install
   'multiarm-sca[train]'``); a command module that fails to import is reported on standard
   error and its command exits 1 with the import error, instead of vanishing from the list.
@@ -28,7 +30,10 @@ import argparse
 import contextlib
 import importlib
 import logging
+import os
+import signal
 import sys
+import threading
 from collections.abc import Iterator, Sequence
 
 from multiarm_sca.errors import UsageError
@@ -129,7 +134,8 @@ def build_parser() -> argparse.ArgumentParser:
             "configuration datasets, train a sparse SVM boundary function Gamma, evaluate "
             "it, and run the real-time QP controller that uses it."
         ),
-        epilog="exit status: 0 success, 1 the work failed, 2 usage error, 130 interrupted",
+        epilog="exit status: 0 success, 1 the work failed, 2 usage error, 130 interrupted, "
+        "143 terminated",
     )
     from multiarm_sca import __version__
 
@@ -221,7 +227,51 @@ def _json_to_stdout(args: argparse.Namespace) -> Iterator[None]:
         common.json_stream = saved
 
 
+#: exit status after SIGTERM, and when the reader of standard output has gone (SIGPIPE), as a
+#: shell reports a process ended by that signal
+EXIT_TERMINATED = 128 + signal.SIGTERM
+EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE
+
+
+def _terminate(signum, frame) -> None:
+    """SIGTERM ends the command as an exception, so that its clean-up runs (a dataset run
+    that finished no chunk removes its directory, temporary files are removed)."""
+    raise SystemExit(int(EXIT_TERMINATED))
+
+
+@contextlib.contextmanager
+def _sigterm_unwinds() -> Iterator[None]:
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _quiet_broken_pipe() -> int:
+    """Standard output was closed by its reader (``| head``): stop quietly, as Unix tools do.
+    Python would report the failed flush at exit, so standard output is pointed at
+    /dev/null first."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    return int(EXIT_BROKEN_PIPE)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    try:
+        with _sigterm_unwinds():
+            rc = _main(argv)
+            sys.stdout.flush()  # here, not at exit, where a closed pipe cannot be handled
+            return rc
+    except BrokenPipeError:
+        return _quiet_broken_pipe()
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

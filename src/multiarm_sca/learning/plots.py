@@ -138,15 +138,11 @@ def plot_accuracy_vs_budget(
     return _save(fig, path)
 
 
-def _save(fig, path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path)
-    import matplotlib.pyplot as plt
+def _save(fig, path: str | Path, **kwargs) -> Path:
+    from multiarm_sca.files import save_figure
 
-    plt.close(fig)
-    return path
+    fig.tight_layout()
+    return save_figure(fig, path, **kwargs)
 
 
 def plot_clearance_scatter(
@@ -167,9 +163,4 @@ def plot_clearance_scatter(
         ax.set_ylabel("predicted clearance [mm]")
         ax.set_title(name)
         ax.legend(loc="upper left", fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path, dpi=110)
