@@ -30,7 +30,13 @@ Controller: without --model, the exact near field (clearance rows -grad(d).qdot 
 the convex-hull pairs below the activation distance, margin m = --margin); this is the default,
 as it keeps the true clearance at the margin and reaches close-work goals. Each --model adds its
 Gamma rows (the classifier, which keeps Gamma >= 2, centimetres from contact); --near-field adds
-the near field to them."""
+the near field to them.
+
+--physics mujoco: the same episodes in MuJoCo (the scene's URDFs, 1 kHz physics, each joint a
+gravity-compensated position servo on the integrated command within the URDF effort limits);
+the controller runs at --control-rate, sees q with --noise rad of encoder noise, and its command
+reaches the servo --latency control ticks later. Contacts are counted by the exact check on the
+true q (collided) and by MuJoCo (arm-arm contacts of the convex hulls)."""
 
 
 def register(subparsers) -> None:
@@ -91,6 +97,33 @@ def register(subparsers) -> None:
     p.add_argument(
         "--clearance-every", type=positive_int, default=25, help="exact clearance period [steps]"
     )
+    p.add_argument(
+        "--physics",
+        choices=("none", "mujoco"),
+        default="none",
+        help="integrate q kinematically (none) or simulate the arms in MuJoCo",
+    )
+    p.add_argument(
+        "--latency",
+        type=non_negative_int,
+        default=None,
+        metavar="TICKS",
+        help="with --physics mujoco: command delay [control ticks] (default 1)",
+    )
+    p.add_argument(
+        "--noise",
+        type=non_negative_float,
+        default=None,
+        metavar="RAD",
+        help="with --physics mujoco: encoder noise, standard deviation [rad] (default 0)",
+    )
+    p.add_argument(
+        "--control-rate",
+        type=positive_float,
+        default=None,
+        metavar="HZ",
+        help="controller rate [Hz] (default 1/--dt); with --physics it must divide 1000 Hz",
+    )
     p.add_argument("--jobs", type=positive_int, default=2, help="worker processes")
     p.add_argument("--plot", metavar="DIR", help="write PNGs of the first episode per scenario")
     p.add_argument("--export", metavar="DIR", help="write the kept trajectories as npz")
@@ -133,15 +166,29 @@ def run(args) -> int:
 
         scene = scene_of_model(read_model_file(args.model[0]), args.model[0])
     modes = (True, False) if args.compare else ((False,) if args.no_sca else (True,))
+    dt = args.dt if args.control_rate is None else 1.0 / args.control_rate
+    physics = None
+    if args.physics == "mujoco":
+        check_extras("multiarm-sca simulate --physics mujoco", ["physics"])
+        from multiarm_sca.sim.physics import PhysicsSettings
+
+        physics = PhysicsSettings(
+            latency=1 if args.latency is None else args.latency,
+            noise=args.noise or 0.0,
+        )
+        physics.substeps(dt)
+    elif args.latency is not None or args.noise is not None:
+        raise UsageError("--latency and --noise belong to --physics mujoco")
     settings = RunSettings(
         scene=scene or "panda-pair",
         models=tuple(args.model),
         near_field=args.near_field or not args.model,
         near_field_options={} if args.activation is None else {"activation": args.activation},
         controller_options={"margin": args.margin},
-        dt=args.dt,
+        dt=dt,
         duration=args.duration,
         clearance_every=args.clearance_every,
+        physics=physics,
     )
     if args.plot:
         check_extras("multiarm-sca simulate --plot", ["viz"])

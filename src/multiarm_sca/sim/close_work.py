@@ -15,8 +15,7 @@ at the end. An episode is *reached* when every hand ends within ``POSITION_TOLER
 from __future__ import annotations
 
 import math
-import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -48,6 +47,7 @@ class PoseRecord:
         goal_clearance: exact clearance of the episode's goal configuration [m].
         latency: (K,) wall time of each ``controller.step`` [s].
         status_counts: how often each step status occurred.
+        extra: what the stepper adds to the summary (the physics' contacts and motion).
     """
 
     seed: int
@@ -60,6 +60,7 @@ class PoseRecord:
     goal_clearance: float
     latency: np.ndarray
     status_counts: dict
+    extra: dict = field(default_factory=dict)
 
 
 def _pose_errors(scene: Scene, data, q: np.ndarray, ep: PoseEpisode, fids: list[int]):
@@ -83,6 +84,7 @@ def run_pose_episode(
     max_speed: float = 0.3,
     max_angular_speed: float = 1.0,
     clearance_every: int = 25,
+    stepper=None,
 ) -> PoseRecord:
     """Run one close-work episode in closed loop.
 
@@ -96,7 +98,13 @@ def run_pose_episode(
         gain: DS gain g [1/s] of position and orientation.
         max_speed, max_angular_speed: caps of the DS [m/s], [rad/s].
         clearance_every: period of the exact clearance recording [steps].
+        stepper: what advances the loop (default
+            :class:`~multiarm_sca.sim.stepper.ClosedLoopStepper`), as in
+            :func:`~multiarm_sca.sim.episode.run_episode`.
     """
+    from multiarm_sca.sim.episode import start_episode, stepper_summary
+    from multiarm_sca.sim.stepper import ClosedLoopStepper
+
     gt = ground_truth or GroundTruth(scene)
     data = scene.model.createData()
     fids = [existing_frame_id(scene.model, a.task_frame) for a in scene.arms]
@@ -107,18 +115,16 @@ def run_pose_episode(
     contacts = 0
     clearances: list[float] = []
     statuses: dict[str, int] = {}
-    lower, upper = scene.lower, scene.upper
+    stepper = stepper or ClosedLoopStepper(scene, controller, dt)
+    start_episode(stepper, q, episode.seed)
     for k in range(n_steps):
         dp, dr = _pose_errors(scene, data, q, episode, fids)
         for a in range(len(fids)):
             xdot[a, :3] = cap_speed(gain * dp[a], max_speed)
             xdot[a, 3:] = cap_speed(gain * dr[a], max_angular_speed)
-        t0 = time.perf_counter()
-        res = controller.step(q, xdot)
-        lat[k] = time.perf_counter() - t0
+        q, res, lat[k] = stepper.advance(q, xdot)
         key = str(getattr(res.status, "value", res.status))
         statuses[key] = statuses.get(key, 0) + 1
-        q = np.clip(q + dt * np.asarray(res.qdot, dtype=float), lower, upper)
         if gt.collided(q):
             contacts += 1
         if (k + 1) % clearance_every == 0:
@@ -139,6 +145,7 @@ def run_pose_episode(
         goal_clearance=episode.goal_clearance,
         latency=lat,
         status_counts=statuses,
+        extra=stepper_summary(stepper),
     )
 
 
@@ -168,4 +175,5 @@ def pose_summary(rec: PoseRecord, sca: bool) -> dict:
         "min_obstacle_distance": float("nan"),
         "latency": rec.latency,
         "status_counts": dict(rec.status_counts),
+        **rec.extra,
     }

@@ -144,6 +144,7 @@ def run_episode(
     sca: bool = True,
     models: Sequence = (),
     ground_truth: GroundTruth | None = None,
+    stepper=None,
 ) -> EpisodeRecord:
     """Run one episode in closed loop and record it.
 
@@ -157,6 +158,10 @@ def run_episode(
         models: Γ models (one per arm pair) evaluated along the run when the controller does
             not report Γ (``--no-sca``), so Γ can be plotted for both runs.
         ground_truth: reusable :class:`GroundTruth` of the scene.
+        stepper: what advances the loop by one control period (default
+            :class:`~multiarm_sca.sim.stepper.ClosedLoopStepper`; e.g. the MuJoCo
+            :class:`~multiarm_sca.sim.physics.PhysicsStepper`, reset to the episode's start
+            and seed, its ``summary()`` added to the record's summary).
     """
     settings = settings or EpisodeSettings()
     dt, clearance_every = settings.dt, settings.clearance_every
@@ -181,8 +186,9 @@ def run_episode(
     ctrl_cols = _pair_columns(scene, getattr(controller, "models", None) or models or [])
     if not ctrl_cols:
         ctrl_cols = list(range(n_pairs))
-    stepper = ClosedLoopStepper(scene, controller, dt)
+    stepper = stepper or ClosedLoopStepper(scene, controller, dt)
     q = episode.q0.astype(float).copy()
+    start_episode(stepper, q, episode.seed)
     Q[0] = q
     gt_time = 0.0
     for k in range(n_steps):
@@ -238,4 +244,18 @@ def run_episode(
         ground_truth_time=gt_time,
     )
     rec.summary = summarize(rec)
+    rec.summary.update(stepper_summary(stepper))
     return rec
+
+
+def start_episode(stepper, q0: np.ndarray, seed: int) -> None:
+    """Reset a stepper that keeps state (the physics) to an episode's start q0 and seed."""
+    reset = getattr(stepper, "reset", None)
+    if callable(reset):
+        reset(q0, seed=seed)
+
+
+def stepper_summary(stepper) -> dict:
+    """What a stepper adds to an episode summary (the physics' contacts and motion)."""
+    summary = getattr(stepper, "summary", None)
+    return dict(summary()) if callable(summary) else {}

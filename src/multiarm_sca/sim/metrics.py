@@ -16,6 +16,9 @@ Per group of episodes (one scenario, one controller setting):
 * ``min_obstacle_distance``: smallest distance [m] of a hand point to the true surface of an
   external obstacle (``obstacle`` scenario; < 0 means the hand entered it).
 * ``latency``: median and p99 of the wall time of ``ctrl.step`` over all steps [µs].
+* in MuJoCo (:mod:`.physics`): ``mujoco_collisions`` episodes with an arm–arm MuJoCo contact
+  (``collisions`` stays the exact coal check), ``max_tracking_error`` the largest servo
+  tracking error [rad], ``peak_acceleration`` the largest simulated |q̈| [rad/s²].
 """
 
 from __future__ import annotations
@@ -39,6 +42,14 @@ def aggregate(summaries: Sequence[dict]) -> dict:
         for k, v in s["status_counts"].items():
             status[k] = status.get(k, 0) + v
     collided = [s for s in summaries if s["collided"]]
+    physics: dict = {}
+    if any("mujoco_collided" in s for s in summaries):
+        physics = {
+            "mujoco_collisions": sum(bool(s.get("mujoco_collided")) for s in summaries),
+            "mujoco_contact_steps": sum(int(s.get("mujoco_contact_steps", 0)) for s in summaries),
+            "max_tracking_error": _nanmax([s.get("max_tracking_error") for s in summaries]),
+            "peak_acceleration": _nanmax([s.get("sim_peak_acceleration") for s in summaries]),
+        }
     return {
         "episodes": n,
         "collisions": len(collided),
@@ -57,6 +68,7 @@ def aggregate(summaries: Sequence[dict]) -> dict:
         "latency_p99_us": float(np.percentile(lat, 99)),
         "steps": int(lat.size),
         "status": status,
+        **physics,
     }
 
 
@@ -75,6 +87,11 @@ def close_work_success(summaries: Sequence[dict]) -> tuple[int, int] | None:
 def _nanmin(values) -> float:
     v = np.asarray(values, dtype=float)
     return float(np.nanmin(v)) if np.isfinite(v).any() else float("nan")
+
+
+def _nanmax(values) -> float:
+    v = np.asarray([np.nan if x is None else x for x in values], dtype=float)
+    return float(np.nanmax(v)) if np.isfinite(v).any() else float("nan")
 
 
 def _nanmedian(values) -> float:
@@ -109,6 +126,7 @@ COLUMNS = (
     ("episodes", "episodes", "{}"),
     ("collisions", "collided", "{}"),
     ("collision_rate", "coll. rate", "{:.3f}"),
+    ("mujoco_collisions", "MuJoCo coll.", "{}"),
     ("goal_reached_rate", "reached", "{:.3f}"),
     ("arm_reached_rate", "arm reached", "{:.3f}"),
     ("final_distance", "final dist [m]", "{:.3f}"),
@@ -122,12 +140,14 @@ COLUMNS = (
 
 
 def format_table(rows: Sequence[dict], markdown: bool = False) -> str:
-    """Text (or markdown) table of :func:`metrics_table` rows."""
-    head = [h for _, h, _ in COLUMNS]
+    """Text (or markdown) table of :func:`metrics_table` rows (the MuJoCo column only when
+    the rows have it)."""
+    columns = [c for c in COLUMNS if c[0] != "mujoco_collisions" or any(c[0] in r for r in rows)]
+    head = [h for _, h, _ in columns]
     body = []
     for r in rows:
         cells = []
-        for key, _, fmt in COLUMNS:
+        for key, _, fmt in columns:
             v = r.get(key, "")
             if key == "sca":
                 v = "on" if v else "off"

@@ -39,6 +39,8 @@ class RunSettings(EpisodeSettings):
         duration: episode time limit [s].
         controller_options: settings of the controller (fields of ``ControllerSettings``,
             e.g. the clearance ``margin`` [m]).
+        physics: run the episodes in MuJoCo with these
+            :class:`~multiarm_sca.sim.physics.PhysicsSettings` (None: the kinematic loop).
     """
 
     scene: str | Scene
@@ -47,6 +49,7 @@ class RunSettings(EpisodeSettings):
     near_field_options: dict = field(default_factory=dict)
     duration: float = DURATION
     controller_options: dict = field(default_factory=dict)
+    physics: object | None = None
 
 
 def build_controller(
@@ -91,6 +94,12 @@ def _run_chunk(
     models = load_models(scene, settings.models)
     builder = ScenarioBuilder(scene, duration=settings.duration)
     ctrls: dict[tuple[bool, bool], object] = {}
+    steppers: dict[tuple[bool, bool], object] = {}
+    physics = None
+    if settings.physics is not None:
+        from multiarm_sca.sim.physics import PhysicsModel
+
+        physics = PhysicsModel(scene, settings.physics)  # type: ignore[arg-type]
     out: list[tuple[dict, EpisodeRecord | None]] = []
     for scenario, seed, sca in jobs:
         if bar is not None:
@@ -98,7 +107,14 @@ def _run_chunk(
         pose = scenario == CLOSE_WORK
         if (sca, pose) not in ctrls:
             ctrls[sca, pose] = build_controller(scene, models, sca, settings, twist=pose)
+            if physics is not None:
+                from multiarm_sca.sim.physics import PhysicsStepper
+
+                steppers[sca, pose] = PhysicsStepper(
+                    scene, ctrls[sca, pose], settings.dt, physics=physics
+                )
         ctrl = ctrls[sca, pose]
+        stepper = steppers.get((sca, pose))
         reset = getattr(ctrl, "reset", None)
         if callable(reset):
             reset()
@@ -112,6 +128,7 @@ def _run_chunk(
                 gain=settings.gain,
                 max_speed=settings.max_speed,
                 clearance_every=settings.clearance_every,
+                stepper=stepper,
             )
             out.append((pose_summary(pose_rec, sca), None))
         else:
@@ -123,6 +140,7 @@ def _run_chunk(
                 sca=sca,
                 models=models,
                 ground_truth=builder.gt,
+                stepper=stepper,
             )
             rec.summary["ground_truth_us"] = 1e6 * rec.ground_truth_time / max(len(rec.t), 1)
             out.append((rec.summary, rec if (scenario, seed, sca) in keep else None))
