@@ -34,11 +34,11 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
+from multiarm_sca.bench.ik_peers import PinkController
 from multiarm_sca.runtime import SelfCollisionController, load_model
 from multiarm_sca.runtime.nearfield import NearField
 from multiarm_sca.scene import load_scene
@@ -50,67 +50,6 @@ from multiarm_sca.sim.scenarios import close_work_episode
 MARGIN = 0.01
 #: the parts of a step (StepTimings fields); "gamma" holds the near field's evaluation
 STEP_PARTS = ("kinematics", "gamma", "qp_update", "solve")
-
-
-@dataclass
-class PinkResult:
-    qdot: np.ndarray
-    status: str
-    gamma: np.ndarray
-
-
-class PinkController:
-    """pink differential IK with ``SelfCollisionBarrier`` behind the controller interface
-    ``step(q, xdot_des)`` (q̇ in scene order)."""
-
-    def __init__(self, scene, geom_model, twist: bool, dt: float = 0.002, d_min: float = MARGIN):
-        import qpsolvers
-        from pink import Configuration
-        from pink.barriers import SelfCollisionBarrier
-        from pink.tasks import FrameTask
-
-        self.scene, self.dt, self.twist = scene, dt, twist
-        solvers = qpsolvers.available_solvers
-        self.backend = "proxqp" if "proxqp" in solvers else solvers[0]
-        model = scene.model
-        self.conf = Configuration(
-            model, model.createData(), pin.neutral(model), collision_model=geom_model,
-            collision_data=pin.GeometryData(geom_model),
-        )  # fmt: skip
-        self.tasks = [
-            FrameTask(a.task_frame, position_cost=1.0, orientation_cost=1.0 if twist else 0.0)
-            for a in scene.arms
-        ]
-        self.barrier = SelfCollisionBarrier(
-            n_collision_pairs=len(geom_model.collisionPairs), d_min=d_min
-        )
-
-    def reset(self) -> None:
-        pass
-
-    def step(self, q: np.ndarray, xdot: np.ndarray) -> PinkResult:
-        from pink import solve_ik
-
-        qp = self.scene.to_pinocchio(q)
-        self.conf.update(qp)
-        for a, (arm, task) in enumerate(zip(self.scene.arms, self.tasks, strict=True)):
-            M = self.conf.get_transform_frame_to_world(arm.task_frame).copy()
-            M.translation = M.translation + self.dt * xdot[a, :3]
-            if self.twist:
-                M.rotation = pin.exp3(self.dt * xdot[a, 3:]) @ M.rotation
-            task.set_target(M)
-        try:
-            v = solve_ik(
-                self.conf, self.tasks, self.dt, solver=self.backend, barriers=[self.barrier],
-                safety_break=False,
-            )  # fmt: skip
-            status = "solved"
-        except Exception as exc:  # pink raises solver-specific errors
-            v, status = np.zeros(len(q)), f"zero ({type(exc).__name__})"
-        order = self.scene.order
-        v = np.asarray(v, dtype=float)
-        qdot = v if order.identity else v[order.perm]
-        return PinkResult(qdot, status, np.zeros(0))
 
 
 def make_controllers(scene, models: dict, names, twist: bool) -> dict:
