@@ -33,7 +33,7 @@ def test_bench_command_prints_the_tables(tmp_path, panda_pair, capsys):
     assert "block/s" not in out and "\r" not in out
     assert "| 60 | " in out and "solved 200" in out
     for peer in ("coal distance", "meshes", "convex hulls", "SVC.decision_function",
-                 "pink SelfCollisionBarrier"):  # fmt: skip
+                 "pink SelfCollisionBarrier", "mink CollisionAvoidanceLimit"):  # fmt: skip
         assert peer in out
     assert out_json.exists()
     quiet_json = tmp_path / "quiet.json"
@@ -84,6 +84,7 @@ def test_a_failing_pink_step_is_reported_as_the_peer_s_failure(panda_pair, monke
     monkeypatch.setattr(peers, "time_coal_distance", lambda *a, **k: {"median": 1.0})
     monkeypatch.setattr(peers, "time_svc", lambda *a, **k: {"median": 1.0})
     monkeypatch.setattr(peers, "time_pink", no_solution)
+    monkeypatch.setattr(peers, "time_mink", lambda *a, **k: {"median": 1.0})
     out = peers.time_peers(panda_pair, [10], repeats=5)
     assert "NoSolutionFound" in out["pink"]["error"]
 

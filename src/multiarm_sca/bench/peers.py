@@ -1,7 +1,8 @@
 """The peers timed beside our step, at one collision-free configuration: exact coal distances
 between the arms (meshes and convex hulls), scikit-learn ``SVC.decision_function`` with the same
-number of support vectors, and one step of pink's ``SelfCollisionBarrier`` IK (imported lazily:
-pink and qpsolvers are in the ``bench`` extra)."""
+number of support vectors, one step of pink's ``SelfCollisionBarrier`` IK and one of mink's
+``CollisionAvoidanceLimit`` IK on the scene's MuJoCo model (imported lazily: pink, mink and
+qpsolvers are in the ``bench`` extra, mujoco in ``physics``)."""
 
 from __future__ import annotations
 
@@ -109,6 +110,24 @@ def time_pink(scene_convex, q: np.ndarray, repeats: int, dt: float = 0.002) -> d
     return stats
 
 
+def time_mink(scene, q: np.ndarray, repeats: int, dt: float = 0.002) -> dict[str, Any]:
+    """One step of mink IK on the scene's MuJoCo model (:mod:`multiarm_sca.sim.physics`):
+    ``CollisionAvoidanceLimit`` over the arm–arm geom pairs (10 mm, detection 15 cm), the
+    configuration and velocity limits, a position ``FrameTask`` per arm moving each hand up at
+    5 cm/s: ``Configuration.update`` + ``solve_ik`` (:class:`~.ik_peers.MinkController`)."""
+    from multiarm_sca.bench.ik_peers import MinkController
+    from multiarm_sca.sim.physics import PhysicsModel
+
+    ctrl = MinkController(PhysicsModel(scene), twist=False, dt=dt)
+    xdot = np.zeros((len(scene.arms), 3))
+    xdot[:, 2] = 0.05
+    stats: dict[str, Any] = dict(time_calls(lambda: ctrl.step(q, xdot), repeats))
+    stats["backend"] = ctrl.backend
+    arms = ctrl.physics.geom_arm
+    stats["pairs"] = int(sum(np.sum(arms == a) * np.sum(arms == b) for a, b in scene.arm_pairs))
+    return stats
+
+
 def free_configuration(scene_convex, clearance: float = 0.05, seed: int = 0) -> np.ndarray:
     """A seeded random configuration whose convex hulls are ``clearance`` [m] apart (then the
     meshes are too): a collision-free point for the peers."""
@@ -140,4 +159,16 @@ def time_peers(scene, n_svs: Sequence[int], repeats: int) -> dict[str, Any]:
         if type(exc).__module__.split(".")[0] not in ("pink", "qpsolvers"):
             raise
         peers["pink"] = {"error": f"pink step failed at this configuration ({type(exc).__name__})"}
+    try:
+        peers["mink"] = time_mink(scene, q, max(20, repeats // 4))
+    except ImportError as exc:
+        peers["mink"] = {
+            "error": f"mink or mujoco not installed ({exc}); pip install -e '.[bench,physics]'"
+        }
+    except Exception as exc:  # a scene MuJoCo cannot compile: the peer's limit, not ours
+        from multiarm_sca.sim.errors import SimulationError
+
+        if not isinstance(exc, SimulationError):
+            raise
+        peers["mink"] = {"error": str(exc)}
     return peers

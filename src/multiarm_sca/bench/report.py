@@ -96,4 +96,12 @@ def format_report(
             f"pink SelfCollisionBarrier IK step, {pink['pairs']} convex pairs, "
             f"qpsolvers '{pink['backend']}'", pink,
         )  # fmt: skip
+    mink = peers.get("mink")
+    if mink is not None and "error" in mink:
+        lines.append(f"| mink CollisionAvoidanceLimit step | {mink['error']} | | | |")
+    elif mink is not None:
+        row(
+            f"mink CollisionAvoidanceLimit IK step (MuJoCo), {mink['pairs']} geom pairs, "
+            f"qpsolvers '{mink['backend']}'", mink,
+        )  # fmt: skip
     return "\n".join(lines)
