@@ -21,7 +21,9 @@ the episodes ``none`` reaches; adversarial: every hand within 2 cm of its target
 a contact (MuJoCo: arm–arm contact of the convex hulls; coal: the exact meshes on the true q),
 smallest exact clearance, peak |q̈| and |jerk| of the simulated motion (and of the command),
 sign changes of q̈ per joint per second (|q̈| ≥ 0.5 rad/s²), step time median / p99 and its
-ratio to ours. Peaks include the start transient: the DS commands full speed at t = 0.
+ratio to ours. Peaks include the start transient: the DS commands full speed at t = 0. pink
+runs on the first ``--pink-close`` / ``--pink-adversarial`` episodes only (its step takes tens
+of milliseconds in close work); its success is over the same episodes of ``none``.
 """
 
 from __future__ import annotations
@@ -57,10 +59,14 @@ def make_controller(name: str, scene, physics: PhysicsModel, twist: bool, dt: fl
     raise SystemExit(f"unknown controller '{name}'")
 
 
-def run_set(scene, builder, physics, names, episodes, twist: bool, dt: float) -> dict:
-    """Summaries of every controller on the same episodes (pose episodes with ``twist``)."""
+def run_set(scene, builder, physics, names, episodes, twist: bool, dt: float, n_pink: int) -> dict:
+    """Summaries of every controller on the same episodes (pose episodes with ``twist``);
+    pink on the first ``n_pink`` of them only (its step is the slowest by far)."""
     out: dict = {}
     for name in names:
+        todo = episodes[:n_pink] if name == "pink" else episodes
+        if not todo:
+            continue
         try:
             ctrl = make_controller(name, scene, physics, twist, dt)
         except PeerUnavailable as exc:
@@ -69,7 +75,7 @@ def run_set(scene, builder, physics, names, episodes, twist: bool, dt: float) ->
         stepper = PhysicsStepper(scene, ctrl, dt, physics=physics)
         summaries = []
         t0 = time.perf_counter()
-        for ep in episodes:
+        for ep in todo:
             reset = getattr(ctrl, "reset", None)
             if callable(reset):
                 reset()
@@ -156,6 +162,10 @@ def main() -> int:
     p.add_argument("--controllers", default="ours,mink,pink")
     p.add_argument("--close", type=int, default=5, help="close-work episodes")
     p.add_argument("--adversarial", type=int, default=2, help="episodes per adversarial scenario")
+    p.add_argument("--pink-close", type=int, default=2, help="close-work episodes of pink")
+    p.add_argument(
+        "--pink-adversarial", type=int, default=4, help="adversarial episodes of pink (in all)"
+    )
     p.add_argument("--seed", type=int, default=0, help="first seed")
     p.add_argument("--latency", type=int, default=1, help="command latency [control ticks]")
     p.add_argument("--noise", type=float, default=0.0, help="encoder noise [rad]")
@@ -179,13 +189,17 @@ def main() -> int:
     text = []
     if args.close:
         eps = [close_work_episode(builder, args.seed + i) for i in range(args.close)]
-        runs = run_set(scene, builder, physics, ["none", *names], eps, True, dt)
-        rows = {k: row(v, runs["none"] if k != "none" else None) for k, v in runs.items()}
+        runs = run_set(scene, builder, physics, ["none", *names], eps, True, dt, args.pink_close)
+        rows = {k: row(v, runs["none"][: len(v)] if k != "none" else None) for k, v in runs.items()}
         res["close"] = {"rows": rows}
         text.append(report(rows, f"Close work, {scene.name} ({len(eps)} episodes)"))
     if args.adversarial:
-        eps = [ep for sc in ADVERSARIAL for ep in builder.episodes(sc, args.adversarial, args.seed)]
-        runs = run_set(scene, builder, physics, ["none", *names], eps, False, dt)
+        per = [builder.episodes(sc, args.adversarial, args.seed) for sc in ADVERSARIAL]
+        # interleaved (swap 0, same-point 0, ..., swap 1, ...): pink's first episodes cover all
+        eps = [group[k] for k in range(args.adversarial) for group in per]
+        runs = run_set(
+            scene, builder, physics, ["none", *names], eps, False, dt, args.pink_adversarial
+        )
         rows = {k: row(v, None) for k, v in runs.items()}
         res["adversarial"] = {"rows": rows}
         text.append(
