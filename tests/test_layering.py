@@ -15,7 +15,7 @@ from pathlib import Path
 
 import multiarm_sca.runtime
 
-FORBIDDEN = ("sklearn", "zarr", "joblib", "dask", "matplotlib", "scipy", "fcl")
+FORBIDDEN = ("sklearn", "zarr", "joblib", "dask", "matplotlib", "scipy", "fcl", "mujoco", "mink")
 FORBIDDEN_PROJECT = ("multiarm_sca.sampling", "multiarm_sca.learning", "multiarm_sca.sim")
 # multiarm_sca_native: the project's own optional compiled evaluator (cpp/); coal: shipped
 # with pinocchio (the exact near field)
