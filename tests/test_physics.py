@@ -203,3 +203,21 @@ def test_simulate_cli_physics_exports_the_kinematic_fields(tmp_path, capsys):
     assert phys["q"].shape == (201, 14)
     assert main([*argv, "--latency", "1"]) == 2  # latency without physics
     assert main([*argv, "--physics", "mujoco", "--control-rate", "300"]) == 1
+
+
+def test_dae_meshes_go_through_coal_and_a_shared_torso_does_not_collide():
+    """Baxter's collision meshes are DAE (MuJoCo reads STL/OBJ only): they are passed as
+    vertices and faces; its torso belongs to no arm, so it collides with nothing."""
+    scene = load_scene("baxter")
+    ph = PhysicsModel(scene)
+    assert ph.model.nv == scene.n_active
+    assert (ph.model.mesh_vertnum > 0).all()
+    shared = ph.geom_arm < 0
+    assert shared.any() and (ph.model.geom_contype[shared] == 0).all()
+    data = ph.new_data()
+    q = 0.5 * (scene.lower + scene.upper)
+    ph.set_state(data, q)
+    kin = scene.kinematics()
+    kin.update(q)
+    mj = np.array([data.xpos[b] for b in ph.task_bodies])
+    np.testing.assert_allclose(mj, kin.task_positions(), atol=1e-9)

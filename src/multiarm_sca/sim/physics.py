@@ -195,10 +195,11 @@ def _inline_meshes(spec, where: str) -> None:
             import coal
 
             bvh = coal.MeshLoader().load(path, np.ones(3))
-            verts = np.asarray([bvh.vertices(i) for i in range(bvh.num_vertices)], dtype=float)
-            faces = np.asarray(
-                [list(bvh.tri_indices(i)) for i in range(bvh.num_tris)], dtype=np.int32
-            )
+            verts = np.asarray(bvh.vertices(), dtype=float).reshape(-1, 3)
+            faces = np.empty((bvh.num_tris, 3), dtype=np.int32)
+            for i in range(bvh.num_tris):
+                tri = bvh.tri_indices(i)
+                faces[i] = (tri[0], tri[1], tri[2])
         except Exception as exc:  # coal's loader raises RuntimeError/ValueError, or is missing
             raise SimulationError(
                 f"{where}: MuJoCo cannot read mesh {path} and it could not be converted "
