@@ -11,7 +11,8 @@ each step solved from scratch (proxsuite's eps_abs 1e-12, GJK tolerance 1e-12):
 * the near field: ``hull_points`` (Σk, 3) and ``hull_sizes`` (n_hulls,) (the vertices each hull
   is built from), ``centres``, ``radii``, ``pairs``, ``pair_arm``, ``support``, ``perm``,
   ``activation``, ``max_rows`` (:meth:`NearField.evaluator_arrays`), ``gjk_tolerance``,
-  ``gjk_max_iterations``, ``cached_guess``; ``hull_joint``, ``hull_placement``
+  ``gjk_max_iterations``, ``cached_guess`` (0: every GJK from the same start), ``fade`` and
+  ``witness_smoothing`` [m]; ``hull_joint``, ``hull_placement``
   (:meth:`NearField.hull_frames`), ``pair_margin`` (per arm pair [m]) and ``row`` (the first
   near-field row of the QP);
 * the step's settings as in ``step.npz`` (tests/_step_vectors.py; no Γ model, twist tasks);
@@ -109,7 +110,8 @@ def path_vectors() -> dict[str, np.ndarray]:
         **{k: np.asarray(v) for k, v in ev.items()},
         gjk_tolerance=np.array(float(req.gjk_tolerance)),
         gjk_max_iterations=np.array(int(req.gjk_max_iterations)),
-        cached_guess=np.array(int(nf._cached_guess)), hull_joint=joints,
+        cached_guess=np.array(0), fade=np.array(nf.fade),
+        witness_smoothing=np.array(nf.witness_smoothing), hull_joint=joints,
         hull_placement=placement, pair_margin=np.asarray(ctrl._pair_margin, dtype=float),
         row=np.array(ctrl._near_rows.start),
         lower=b.lower, upper=b.upper, velocity=b.velocity_limit, kappa=b.kappa,

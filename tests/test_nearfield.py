@@ -54,7 +54,7 @@ def test_distance_equals_the_exact_mesh_distance_near_contact(panda_pair, near_s
 
 def test_gradient_matches_finite_differences(panda_pair, near_surface):
     Q, _ = near_surface
-    nf = NearField(panda_pair, activation=0.05)
+    nf = NearField(panda_pair, activation=0.05, witness_smoothing=0.0)  # coal's witnesses
     nf.set_gjk(1e-12, 1000)  # GJK to round-off, so that differences resolve
     h = 1e-5
     for q in Q[:6]:

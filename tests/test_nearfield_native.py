@@ -56,6 +56,9 @@ def test_compiled_rows_equal_the_python_rows(panda_pair, approach, max_rows):
         np.testing.assert_array_equal(a[5], b[5])
         np.testing.assert_array_equal(a[2], b[2])  # the same coal calls: the same distances
         np.testing.assert_allclose(a[3], b[3], rtol=0, atol=1e-12)  # summation order only
+        np.testing.assert_allclose(  # the smoothed row distances: summation order only
+            py.state.value[: a[0]], cc.state.value[: b[0]], rtol=0, atol=1e-12
+        )
         counts.append(a[0])
         overflow += a[1]
     assert py.exact_calls == cc.exact_calls > 0
@@ -68,7 +71,7 @@ def test_compiled_rows_equal_the_python_rows(panda_pair, approach, max_rows):
 
 @needs_native
 def test_compiled_gradient_matches_finite_differences(panda_pair, approach):
-    nf = NearField(panda_pair, activation=0.05, native=True)
+    nf = NearField(panda_pair, activation=0.05, native=True, witness_smoothing=0.0)
     nf.set_gjk(1e-12, 1000)
     h = 1e-5
     checked = 0
@@ -157,9 +160,10 @@ def test_compiled_rows_in_the_qp_equal_the_python_rows(panda_pair, approach):
         a, b = (c.build_qp(q, xdot) for c in ctrls)
         fa, fb = (c.build_fallback_qp(q) for c in ctrls)
         np.testing.assert_allclose(a.C, b.C, rtol=0, atol=1e-14)
-        np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-14)
+        # bounds: faded ones add the box's largest row value (a sum in another order)
+        np.testing.assert_allclose(a.u, b.u, rtol=1e-13, atol=1e-14)
         np.testing.assert_allclose(fa.C, fb.C, rtol=0, atol=1e-14)
-        np.testing.assert_allclose(fa.u, fb.u, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(fa.u, fb.u, rtol=1e-13, atol=1e-14)
         assert a.finite and b.finite
         st = ctrls[1].near_field.state
         below += bool(st.count and st.distance[: st.count].min() < 0.012)

@@ -251,8 +251,9 @@ def test_infeasible_near_field_step_falls_back_as_the_python_step(panda_pair):
     assert a.status == b.status == "fallback"
     assert a.near_pairs == b.near_pairs > 0
     assert a.solver.split(";")[0] == b.solver.split(";")[0]  # the same refusal
-    # rows equal to 1e-14; the fallback QP is solved to the default tolerance
-    np.testing.assert_allclose(a.qdot, b.qdot, rtol=0, atol=1e-6)
+    # rows equal to 1e-14; the fallback QP is solved to eps_abs = 1e-9 in residuals that its
+    # slack weight σ = 1e6 scales up: q̇ agree to that (3e-5 measured here with 8 rows)
+    np.testing.assert_allclose(a.qdot, b.qdot, rtol=0, atol=1e-4)
     src.grad = np.zeros_like(g)  # no opposing demand: solved again
     assert py.step(q, x).status == cc.step(q, x).status == "solved"
 

@@ -41,7 +41,7 @@ using multiarm_sca_py::to_vector;
 // The evaluator with the output buffers it writes (the NearFieldState arrays of Python).
 struct PyNearField {
   std::unique_ptr<NearFieldEvaluator> ev;
-  OutVec distance;
+  OutVec distance, value;
   OutMat grad;
   OutIVec pair, arm_pair;
   std::vector<double> margin;  // per row, from its arm pair
@@ -98,19 +98,23 @@ void register_nearfield(nb::module_& mod) {
           "scene-order permutation, activation distance [m] and row capacity.")
       .def(
           "bind",
-          [](PyNearField& s, OutVec distance, OutMat grad, OutIVec pair, OutIVec arm_pair) {
+          [](PyNearField& s, OutVec distance, OutMat grad, OutIVec pair, OutIVec arm_pair,
+             OutVec value) {
             const size_t r = size_t(s.ev->max_rows());
-            need(distance.shape(0) == r && pair.shape(0) == r && arm_pair.shape(0) == r,
-                 "distance, pair and arm_pair must have max_rows entries");
+            need(distance.shape(0) == r && pair.shape(0) == r && arm_pair.shape(0) == r &&
+                     value.shape(0) == r,
+                 "distance, pair, arm_pair and value must have max_rows entries");
             need(grad.shape(0) == r && grad.shape(1) == size_t(s.ev->n_active()),
                  "grad must have shape (max_rows, n_active)");
             s.distance = distance;
             s.grad = grad;
             s.pair = pair;
             s.arm_pair = arm_pair;
+            s.value = value;
             s.bound = true;
           },
           nb::arg("distance"), nb::arg("grad"), nb::arg("pair"), nb::arg("arm_pair"),
+          nb::arg("value"),
           "The output buffers every evaluate writes (kept referenced).")
       .def(
           "set_gjk",
@@ -119,6 +123,18 @@ void register_nearfield(nb::module_& mod) {
             s.ev->set_gjk(tol, iters, cached_guess);
           },
           nb::arg("tolerance"), nb::arg("max_iterations"), nb::arg("cached_guess"))
+      .def(
+          "set_smoothing",
+          [](PyNearField& s, double fade, double witness) {
+            try {
+              s.ev->set_smoothing(fade, witness);
+            } catch (const std::invalid_argument& e) {
+              throw nb::value_error(e.what());
+            }
+          },
+          nb::arg("fade"), nb::arg("witness"),
+          "Fade width [m] of the rows below the activation distance and the witness smoothing "
+          "delta [m] (0: off).")
       .def(
           "evaluate",
           [](PyNearField& s, AnyMat placements, AnyMat J) {
@@ -129,7 +145,7 @@ void register_nearfield(nb::module_& mod) {
             multiarm_sca::StridedView P{placements.data(), placements.stride(0), placements.stride(1)};
             multiarm_sca::StridedView JV{J.data(), J.stride(0), J.stride(1)};
             multiarm_sca::NearFieldOutput out{s.distance.data(), s.grad.data(), s.pair.data(),
-                                              s.arm_pair.data()};
+                                              s.arm_pair.data(), s.value.data()};
             const auto c = s.ev->evaluate(P, JV, out);
             return nb::make_tuple(c.count, c.overflow, c.exact);
           },
@@ -156,10 +172,12 @@ void register_nearfield(nb::module_& mod) {
               need(ap[r] >= 0 && size_t(ap[r]) < margins.shape(0), "arm pair index outside margins");
               s.margin[size_t(r)] = margins.data()[ap[r]];
             }
-            return multiarm_sca::clearance_rows(count, cap, n, s.distance.data(), s.grad.data(),
-                                                s.margin.data(),
-                                                lo.data(), hi.data(), k, push, C.data(),
-                                                C.stride(0), C.stride(1), u.data(), u.stride(0));
+            const bool finite = multiarm_sca::clearance_rows(
+                count, cap, n, s.value.data(), s.grad.data(), s.margin.data(), lo.data(),
+                hi.data(), k, push, C.data(), C.stride(0), C.stride(1), u.data(), u.stride(0));
+            s.ev->apply_fade(count, s.distance.data(), s.margin.data(), lo.data(), hi.data(), C.data(),
+                       C.stride(0), C.stride(1), u.data(), u.stride(0));
+            return finite;
           },
           nb::arg("count"), nb::arg("C"), nb::arg("u"), nb::arg("lo"), nb::arg("hi"),
           nb::arg("margins"), nb::arg("k"), nb::arg("push"),
@@ -190,7 +208,7 @@ void register_nearfield(nb::module_& mod) {
             const std::vector<double> hp = to_vector(hull_placement);
             const std::vector<double> pm = to_vector(pair_margin);
             multiarm_sca::NearFieldOutput out{s.distance.data(), s.grad.data(), s.pair.data(),
-                                              s.arm_pair.data()};
+                                              s.arm_pair.data(), s.value.data()};
             try {
               auto rows = std::make_shared<multiarm_sca::NearFieldRows>(
                   *s.ev, step.kinematics(), hj, hp, out, placements.data(), pm, k, push,

@@ -55,6 +55,7 @@ std::unique_ptr<NearFieldEvaluator> evaluator(const Arrays& v) {
                                                  v.scalar("activation"), int(v.scalar("max_rows")));
   ev->set_gjk(v.scalar("gjk_tolerance"), size_t(v.scalar("gjk_max_iterations")),
               v.scalar("cached_guess") != 0);
+  ev->set_smoothing(v.scalar("fade"), v.scalar("witness_smoothing"));
   return ev;
 }
 

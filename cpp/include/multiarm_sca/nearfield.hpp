@@ -20,6 +20,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <numeric>
 #include <stdexcept>
@@ -29,6 +30,71 @@ namespace multiarm_sca {
 
 /// Slack [m] of the cached bound below: covers the GJK tolerance of the reference distance.
 constexpr double kBoundSlack = 1e-5;
+/// Rows are full (not faded) at least up to this distance above their margin [m].
+constexpr double kFullAboveMargin = 0.005;
+
+/// The weight w ∈ [0, 1] of a near-field row at distance d [m] with margin m [m]
+/// (multiarm_sca.runtime.nearfield.fade_weight): 1 up to activation − f, 0 from the activation
+/// distance on, s²(3 − 2s) between (s = (activation − d)/f, C¹), f = min(fade, activation − m −
+/// 5 mm) clipped at 0 (f = 0: 1 below the activation distance, else 0).
+inline double fade_weight(double d, double m, double activation, double fade) {
+  const double f = std::min(fade, std::max(activation - m - kFullAboveMargin, 0.0));
+  double s = f > 0.0 ? (activation - d) / f : (d < activation ? 1.0 : 0.0);
+  s = std::min(std::max(s, 0.0), 1.0);
+  return s * s * (3.0 - 2.0 * s);
+}
+
+/// The smoothed witness point [m] of one hull and the log-sum L >= 0 of its soft support
+/// (multiarm_sca.runtime.nearfield.smoothed_witness): with t_i the distance of world vertex
+/// R·v_i + t behind the support plane along n in units of delta (side 0: hull A, support max
+/// v·n; side 1: hull B, support min v·n), weights exp(−t_i), the point Σ w_i v_i / Σ w_i and
+/// L = log Σ w_i. R: the hull's world rotation (9 doubles, column-major), t its translation;
+/// dots and world are scratch buffers.
+inline Eigen::Vector3d smoothed_witness(const std::vector<coal::Vec3s>& local, const double* R,
+                                        const double* t, const Eigen::Vector3d& n, int side,
+                                        double delta, std::vector<double>& dots,
+                                        std::vector<Eigen::Vector3d>& world, double& L) {
+  const size_t k = local.size();
+  dots.resize(k);
+  world.resize(k);
+  double best = side == 0 ? -std::numeric_limits<double>::infinity()
+                          : std::numeric_limits<double>::infinity();
+  for (size_t i = 0; i < k; ++i) {
+    const coal::Vec3s& v = local[i];
+    Eigen::Vector3d w;
+    for (int r = 0; r < 3; ++r) w[r] = R[r] * v[0] + R[3 + r] * v[1] + R[6 + r] * v[2] + t[r];
+    world[i] = w;
+    const double s = w[0] * n[0] + w[1] * n[1] + w[2] * n[2];
+    dots[i] = s;
+    best = side == 0 ? std::max(best, s) : std::min(best, s);
+  }
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  double total = 0.0;
+  for (size_t i = 0; i < k; ++i) {
+    const double x = (side == 0 ? best - dots[i] : dots[i] - best) / delta;
+    const double w = std::exp(-x);
+    sum += w * world[i];
+    total += w;
+  }
+  L = std::log(total);
+  return sum / total;
+}
+
+/// Relax the rows C q̇ ≤ u by their weights w (multiarm_sca.runtime.nearfield.fade_rows):
+/// u_r += (1 − w_r)·max(R_r − u_r, 0), R_r = Σ_j max(C_rj hi_j, C_rj lo_j) the largest value of
+/// row r in the velocity box. C(r, j) at C[r * c0 + j * c1], u_r at u[r * u0].
+inline void fade_rows(int count, int n, const double* w, const double* lo, const double* hi,
+                      const double* C, int64_t c0, int64_t c1, double* u, int64_t u0) {
+  for (int r = 0; r < count; ++r) {
+    const double* row = C + int64_t(r) * c0;
+    double best = 0.0;
+    for (int j = 0; j < n; ++j) {
+      const double c = row[j * c1];
+      best += std::max(c * hi[j], c * lo[j]);
+    }
+    u[r * u0] += (1.0 - w[r]) * std::max(best - u[r * u0], 0.0);
+  }
+}
 
 /// A strided read-only view of doubles: element (i, j) at data[i * s0 + j * s1].
 struct StridedView {
@@ -43,6 +109,8 @@ struct NearFieldOutput {
   double* grad;       // (max_rows, n_active) ∂d/∂q [m/rad], scene order, row-major
   int64_t* pair;      // (max_rows,) pair index
   int64_t* arm_pair;  // (max_rows,) arm-pair index
+  double* value = nullptr;  // (max_rows,) the distance each row keeps [m] (d, or its smooth
+                            // lower bound with witness smoothing); null: kept inside
 };
 
 /// Result counts of one evaluation.
@@ -103,7 +171,10 @@ class NearFieldEvaluator {
     ref_d_.assign(pairs.size(), 0.0);
     ref_ok_.assign(pairs.size(), 0);
     requests_.resize(pairs.size());
-    for (auto& req : requests_) req.enable_signed_distance = true;
+    for (auto& req : requests_) {
+      req.enable_signed_distance = true;
+      req.gjk_initial_guess = coal::GJKInitialGuess::CachedGuess;  // reset before every call
+    }
     world_centres_.resize(n);
     tf_.resize(n);
     tf_ready_.assign(n, 0);
@@ -113,13 +184,16 @@ class NearFieldEvaluator {
     pb_.resize(pairs.size());
     normal_.resize(pairs.size());
     keep_.reserve(pairs.size());
+    value_.assign(size_t(max_rows), 0.0);
     gpin_.resize(nv_);
   }
 
-  /// GJK settings of every exact distance (coal's DistanceRequest fields; cached_guess: the
-  /// field enable_cached_gjk_guess, which Pinocchio's GeometryData sets: each pair's GJK then
-  /// starts from its own previous result, one request per pair as in GeometryData).
+  /// GJK settings of every exact distance (coal's DistanceRequest fields). Every GJK starts
+  /// from the guess (1, 0, 0) and support vertex 0, whatever ran before (cached_guess true: each
+  /// pair's GJK starts from its own previous result instead, as Pinocchio's GeometryData does;
+  /// the distances then depend on the evaluation history).
   void set_gjk(double tolerance, size_t max_iterations, bool cached_guess) {
+    warm_ = cached_guess;
     for (auto& req : requests_) {
       req.gjk_tolerance = tolerance;
       req.gjk_max_iterations = max_iterations;
@@ -130,12 +204,39 @@ class NearFieldEvaluator {
     }
   }
 
+  /// Fade width [m] of the rows below the activation distance (fade_weight; 0: none) and the
+  /// witness smoothing δ [m] (smoothed_witness; 0: coal's witness points).
+  void set_smoothing(double fade, double witness) {
+    if (!(fade >= 0.0) || !std::isfinite(fade) || !(witness >= 0.0) || !std::isfinite(witness))
+      throw std::invalid_argument("fade and witness smoothing must be >= 0");
+    fade_ = fade;
+    witness_ = witness;
+  }
+  double activation() const { return activation_; }
+  double fade() const { return fade_; }
+  double witness_smoothing() const { return witness_; }
+
+  /// The fade of rows 0..count−1 written by clearance_rows into C and u, by the exact
+  /// distances of the last evaluation (the activation's criterion) and the margins per row;
+  /// nothing when the fade width is 0.
+  void apply_fade(int count, const double* distance, const double* margin, const double* lo,
+            const double* hi, const double* C, int64_t c0, int64_t c1, double* u,
+            int64_t u0) {
+    if (!(fade_ > 0.0) || count <= 0) return;
+    weight_.resize(size_t(count));
+    for (int r = 0; r < count; ++r)
+      weight_[size_t(r)] = fade_weight(distance[r], margin[r], activation_, fade_);
+    fade_rows(count, n_active(), weight_.data(), lo, hi, C, c0, c1, u, u0);
+  }
+
   size_t n_pairs() const { return pairs_.size(); }
   size_t n_hulls() const { return hulls_.size(); }
   int max_rows() const { return max_rows_; }
   int n_active() const { return int(perm_.size()); }
   int nv() const { return nv_; }
   int64_t exact_calls() const { return exact_calls_; }
+  /// The row distances of the last evaluation when the output had no value buffer.
+  const double* values() const { return value_.data(); }
 
   /// Vertices (k, 3) of the hull rebuilt here (for checks against the Python hulls).
   const coal::ConvexBase& hull(size_t k) const { return *hulls_.at(k); }
@@ -181,6 +282,10 @@ class NearFieldEvaluator {
           ref_d_[p] - (travel_[size_t(a)] + travel_[size_t(b)]) >= activation_ + kBoundSlack)
         continue;  // still farther than the activation distance: no row, no exact distance
       coal::DistanceResult res;
+      if (!warm_) {  // the same start every time: a function of the placements alone
+        requests_[p].cached_gjk_guess = coal::Vec3s(1, 0, 0);
+        requests_[p].cached_support_func_guess = coal::support_func_guess_t::Zero();
+      }
       const double d =
           (*functors_[p])(transform(P, size_t(a)), transform(P, size_t(b)), requests_[p], res);
       ++c.exact;
@@ -214,10 +319,26 @@ class NearFieldEvaluator {
       } else {
         nrm = normal_[p];
       }
-      double wa[6], wb[6];  // (n, p × n) of both witness points
-      wrench(A, nrm, wa);
-      wrench(B, nrm, wb);
       const int ha = pairs_[p].first, hb = pairs_[p].second;
+      coal::Vec3s As = A, Bs = B;
+      double value = d;
+      if (witness_ > 0.0) {  // the witness points smoothed over the support patches
+        double Ra[12], Rb[12];
+        for (int i = 0; i < 12; ++i) {
+          Ra[i] = P(ha, i);
+          Rb[i] = P(hb, i);
+        }
+        double La = 0.0, Lb = 0.0;
+        As = smoothed_witness(*hulls_[size_t(ha)]->points, Ra, Ra + 9, nrm, 0, witness_, dots_,
+                              world_, La);
+        Bs = smoothed_witness(*hulls_[size_t(hb)]->points, Rb, Rb + 9, nrm, 1, witness_, dots_,
+                              world_, Lb);
+        value -= witness_ * La;
+        value -= witness_ * Lb;
+      }
+      double wa[6], wb[6];  // (n, p × n) of both witness points
+      wrench(As, nrm, wa);
+      wrench(Bs, nrm, wb);
       for (int col = 0; col < nv_; ++col) {
         double ga = 0.0, gb = 0.0;
         for (int i = 0; i < 6; ++i) {
@@ -230,6 +351,7 @@ class NearFieldEvaluator {
       double* g = out.grad + int64_t(r) * n_act;
       for (int k = 0; k < n_act; ++k) g[k] = gpin_[size_t(perm_[size_t(k)])];
       out.distance[r] = d;
+      (out.value ? out.value : value_.data())[r] = value;
       out.pair[r] = int64_t(p);
       out.arm_pair[r] = pair_arm_[p];
     }
@@ -259,6 +381,10 @@ class NearFieldEvaluator {
   }
 
   double activation_;
+  double fade_ = 0.0, witness_ = 0.0;
+  bool warm_ = false;
+  std::vector<double> weight_, dots_, value_;
+  std::vector<Eigen::Vector3d> world_;
   int max_rows_;
   int nv_;
   std::vector<int64_t> perm_;

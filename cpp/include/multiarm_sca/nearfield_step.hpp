@@ -117,9 +117,11 @@ class NearFieldRows {
         margin_[size_t(r)] = pair_margin_[size_t(a)];
       }
     }
-    const bool finite = clearance_rows(counts_.count, ev_.max_rows(), int(nv), out_.distance,
-                                       out_.grad, margin_.data(), lo, hi, k_, push_,
+    const double* value = out_.value ? out_.value : ev_.values();
+    const bool finite = clearance_rows(counts_.count, ev_.max_rows(), int(nv), value, out_.grad, margin_.data(), lo, hi, k_, push_,
                                        C + row_ * ldC, ldC, 1, u + row_, 1);
+    ev_.apply_fade(counts_.count, out_.distance, margin_.data(), lo, hi, C + row_ * ldC, ldC, 1,
+             u + row_, 1);
     return ok && finite;
   }
 

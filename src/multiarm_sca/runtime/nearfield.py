@@ -35,6 +35,14 @@ points are unique, with
 world-frame joint Jacobians, restricted to the joints supporting that body). Row by row this
 is ``(nᵀJ_v + (p × n)ᵀ J_ω)`` over the supporting joints: one (6,) wrench times ``data.J``.
 
+A function of q, without steps. Every GJK starts from the same guess and support vertex, so
+the rows at a configuration do not depend on the evaluations before it. Rows fade in below the
+activation distance (:func:`fade_weight`, :func:`fade_rows`: the bound is relaxed to the
+velocity box at the activation distance), and the witness points are smoothed over each hull's
+support patch (:func:`smoothed_witness`): a row keeps the smooth lower bound
+``d̃ = d − δ·(L_A + L_B) ≤ d`` of the distance, with the gradient ``nᵀ(J_{p̃_B} − J_{p̃_A})``
+at the pair's normal n, continuous where the closest features switch.
+
 Units: metres and radians; gradients in m/rad, scene joint order.
 """
 
@@ -60,6 +68,16 @@ ACTIVATION = 0.03
 BOUND_SLACK = 1e-5
 #: default number of constraint rows the near field may fill per step (the closest pairs)
 MAX_ROWS = 8
+#: default fade width [m]: a row's bound is relaxed smoothly over the last ``FADE`` below the
+#: activation distance (no row at the activation distance, the full row below it − FADE)
+FADE = 0.01
+#: rows are full (not faded) at least up to this distance above their margin [m]
+FULL_ABOVE_MARGIN = 0.005
+#: default witness smoothing δ [m]: the temperature of the soft support of each hull
+#: (:func:`smoothed_witness`)
+WITNESS_SMOOTHING = 0.001
+#: GJK's start, the same for every call (no warm start: the result is a function of q alone)
+GJK_GUESS = np.array([1.0, 0.0, 0.0])
 
 
 @dataclass
@@ -72,6 +90,9 @@ class NearFieldState:
         overflow: pairs below the activation distance beyond the row capacity (their rows
             were dropped, farthest first; 0 in normal operation).
         distance: (max_rows,) exact signed distances [m] (negative: penetration depth).
+        value: (max_rows,) the distance each row keeps [m]: with witness smoothing the smooth
+            lower bound ``d̃ = d − δ·(L_A + L_B) ≤ d`` of :func:`smoothed_witness` (``grad``
+            is its gradient), else the distance.
         grad: (max_rows, n_active) ∂d/∂q [m/rad], scene order.
         pair: (max_rows,) indices into ``hull_pairs`` of the near field.
         arm_pair: (max_rows,) index into ``scene.arm_pairs`` of each row.
@@ -80,6 +101,7 @@ class NearFieldState:
     count: int
     overflow: int
     distance: np.ndarray
+    value: np.ndarray
     grad: np.ndarray
     pair: np.ndarray
     arm_pair: np.ndarray
@@ -107,6 +129,11 @@ class NearField:
             phase, coal distances and gradient rows in C++; same rows as the Python path):
             True requires it, False refuses it, None uses it when built and not switched off
             by ``MULTIARM_SCA_NATIVE=0``.
+        fade: width [m] below the activation distance over which a row fades in
+            (:func:`fade_weight`, :func:`fade_rows`; at most ``activation − margin − 5 mm``);
+            0: rows switch on at the activation distance.
+        witness_smoothing: δ [m] of the smoothed witness points (:func:`smoothed_witness`);
+            0: coal's witness points.
 
     Not thread-safe (owns Pinocchio data): one per thread.
     """
@@ -119,9 +146,18 @@ class NearField:
         max_rows: int = MAX_ROWS,
         merge_links: bool = True,
         native: bool | None = None,
+        fade: float = FADE,
+        witness_smoothing: float = WITNESS_SMOOTHING,
     ):
         if not (math.isfinite(activation) and activation > 0):
             raise ValueError(f"activation must be a distance > 0 [m], got {activation}")
+        if not (math.isfinite(fade) and fade >= 0):
+            raise ValueError(f"fade must be ≥ 0 [m], got {fade}")
+        if not (math.isfinite(witness_smoothing) and witness_smoothing >= 0):
+            raise ValueError(f"witness_smoothing must be ≥ 0 [m], got {witness_smoothing}")
+        #: fade width [m] and witness smoothing δ [m] (see the class docstring)
+        self.fade = float(fade)
+        self.witness_smoothing = float(witness_smoothing)
         if int(max_rows) < 1:
             raise ValueError(f"max_rows must be ≥ 1, got {max_rows}")
         self.scene = scene
@@ -190,6 +226,10 @@ class NearField:
         self.geom_data = gm.createData()
         for req in self.geom_data.distanceRequests:
             req.enable_signed_distance = True
+        #: each hull's vertices (k, 3) in its geometry frame [m] (of the hull qhull built)
+        self.hull_vertices = [
+            np.asarray(g.geometry.points(), dtype=float) for g in gm.geometryObjects
+        ]
         self._centres = np.asarray(centres)  # (n_hulls, 3), geometry frames
         self._radii = np.asarray(radii)
         #: the checked hull pairs ``(i, j)`` (indices into ``geom_model``), row ids of the state
@@ -220,6 +260,7 @@ class NearField:
             count=0,
             overflow=0,
             distance=np.zeros(self.max_rows),
+            value=np.zeros(self.max_rows),
             grad=np.zeros((self.max_rows, n)),
             pair=np.zeros(self.max_rows, dtype=np.intp),
             arm_pair=np.zeros(self.max_rows, dtype=np.intp),
@@ -238,12 +279,17 @@ class NearField:
         self._seen = False
         self._pose = np.zeros((len(groups), 12))
         self._prev_pose = np.zeros((len(groups), 12))
-        # Pinocchio's requests start each pair's GJK from that pair's previous result (a
-        # deprecated coal field, read once); the compiled path does the same
+        # every GJK starts from the same guess and support vertex (Pinocchio's requests would
+        # start each pair from its previous result, and coal's solver keeps its last support
+        # vertex: witness points and gradients would depend on the evaluations before); the
+        # compiled path does the same
+        self._requests = list(self.geom_data.distanceRequests)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", DeprecationWarning)
-            reqs = self.geom_data.distanceRequests
-            self._cached_guess = bool(len(reqs) and reqs[0].enable_cached_gjk_guess)
+            for req in self._requests:
+                req.enable_cached_gjk_guess = False
+                req.gjk_initial_guess = coal.GJKInitialGuess.CachedGuess
+        self._no_hint = np.zeros(2, dtype=np.int32)
         #: the vertices (k, 3) each hull is built from, in its geometry frame [m]
         self.hull_points = hull_points
         self._ev = self._compiled(native, hull_points)
@@ -268,10 +314,11 @@ class NearField:
             return None
         ev = cls(**self.evaluator_arrays(hull_points))
         st = self.state
-        ev.bind(st.distance, st.grad, st.pair, st.arm_pair)
+        ev.bind(st.distance, st.grad, st.pair, st.arm_pair, st.value)
         if len(self.hull_pairs):
             req = self.geom_data.distanceRequests[0]
-            ev.set_gjk(float(req.gjk_tolerance), int(req.gjk_max_iterations), self._cached_guess)
+            ev.set_gjk(float(req.gjk_tolerance), int(req.gjk_max_iterations), False)
+        ev.set_smoothing(self.fade, self.witness_smoothing)
         return ev
 
     def evaluator_arrays(self, hull_points: list[np.ndarray] | None = None) -> dict[str, Any]:
@@ -358,7 +405,7 @@ class NearField:
             req.gjk_tolerance = float(tolerance)
             req.gjk_max_iterations = int(max_iterations)
         if self._ev is not None:
-            self._ev.set_gjk(float(tolerance), int(max_iterations), self._cached_guess)
+            self._ev.set_gjk(float(tolerance), int(max_iterations), False)
 
     # ------------------------------------------------------------------ evaluation
     def bounds(self) -> np.ndarray:
@@ -447,6 +494,10 @@ class NearField:
         compute = pin.computeDistance
         act = self.activation
         pairs = self._pin_pair[active].tolist()
+        reqs, hint = self._requests, self._no_hint
+        for k in pairs:  # the same start every time: a function of q alone
+            reqs[k].cached_gjk_guess = GJK_GUESS
+            reqs[k].cached_support_func_guess = hint
         dist = [compute(gm, gd, k).min_distance for k in pairs]
         self._exact_calls += len(pairs)
         self._remember(active, dist)
@@ -482,6 +533,16 @@ class NearField:
                 else:
                     n[r] = gd.distanceResults[int(self._pin_pair[active[r]])].normal
         n[rows:] = n[:rows]
+        st.value[:rows] = d
+        if self.witness_smoothing > 0.0:  # witness points smoothed over the support patches
+            Pl = self._placements_now()
+            delta = self.witness_smoothing
+            for r in range(rows):
+                p = int(active[r])
+                for side, h in ((0, int(self._gi[p])), (1, int(self._gj[p]))):
+                    V = self.hull_vertices[h] @ Pl[h, :9].reshape(3, 3) + Pl[h, 9:]
+                    P[side * rows + r], L = smoothed_witness(V, n[r], side, delta)
+                    st.value[r] -= delta * L
         # ∂d/∂q = nᵀ(J_pB − J_pA), nᵀJ_p = nᵀJ_v + (p × n)ᵀJ_ω on the body's supporting joints
         W = self._w[: 2 * rows]
         W[:, :3] = n
@@ -508,9 +569,12 @@ class NearField:
         st = self.state
         k = st.count
         if self._ev is None:
-            fill_clearance_rows(
-                st.distance[:k], st.grad[:k], margins[st.arm_pair[:k]], lo, hi, barrier, out, rows
-            )
+            m = margins[st.arm_pair[:k]]
+            fill_clearance_rows(st.value[:k], st.grad[:k], m, lo, hi, barrier, out, rows)
+            if k and self.fade > 0.0:
+                start = rows.start or 0
+                w = fade_weight(st.distance[:k], m, self.activation, self.fade)
+                fade_rows(out.C[start : start + k, : len(lo)], out.u[start : start + k], w, lo, hi)
             return
         start = rows.start or 0
         stop = start + self.max_rows
@@ -527,13 +591,63 @@ class NearField:
         return self.evaluate_from_data(self.data)
 
     def clearance_and_grad(self, q: np.ndarray) -> tuple[float, np.ndarray]:
-        """The smallest exact hull distance [m] over the active pairs and its gradient (scene
-        order, m/rad); ``(inf, zeros)`` when no pair is within the activation distance."""
+        """The smallest row distance [m] over the active pairs (:attr:`NearFieldState.value`:
+        the exact hull distance, or its smooth lower bound with witness smoothing) and its
+        gradient (scene order, m/rad); ``(inf, zeros)`` when no pair is within the activation
+        distance."""
         st = self.evaluate(q)
         if not st.count:
             return math.inf, np.zeros(self.scene.n_active)
-        i = int(np.argmin(st.distance[: st.count]))
-        return float(st.distance[i]), st.grad[i].copy()
+        i = int(np.argmin(st.value[: st.count]))
+        return float(st.value[i]), st.grad[i].copy()
+
+
+def fade_weight(
+    distance: np.ndarray, margin: np.ndarray, activation: float, fade: float
+) -> np.ndarray:
+    """The weight w ∈ [0, 1] of each near-field row: 1 up to ``activation − f``, 0 from the
+    activation distance on, and between them ``w = s²(3 − 2s)``, ``s = (activation − d)/f``
+    (C¹: w and dw/dd are continuous, so a row fades in and out without a step), with the
+    width ``f = min(fade, activation − margin − 5 mm)`` (≥ 0): rows are full within
+    ``FULL_ABOVE_MARGIN`` of their margin. Distances and margins [m], per row."""
+    d = np.asarray(distance, dtype=float)
+    f = np.minimum(fade, np.maximum(activation - np.asarray(margin) - FULL_ABOVE_MARGIN, 0.0))
+    s = np.where(
+        f > 0.0, (activation - d) / np.where(f > 0.0, f, 1.0), np.where(d < activation, 1.0, 0.0)
+    )
+    s = np.clip(s, 0.0, 1.0)
+    return s * s * (3.0 - 2.0 * s)
+
+
+def fade_rows(C: np.ndarray, u: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> None:
+    """Relax the rows ``C q̇ ≤ u`` (in place) by their weights w: ``u += (1 − w)·max(R − u, 0)``
+    with ``R = max_{lo ≤ q̇ ≤ hi} C q̇ = Σⱼ max(Cⱼ hiⱼ, Cⱼ loⱼ)`` the largest value the row
+    takes in the velocity box [rad/s]. At w = 1 the row is unchanged, at w = 0 every q̇ of
+    the box satisfies it (as if it were absent), and u is continuous in w, C and the bound."""
+    R = np.maximum(C * hi, C * lo).sum(axis=1)
+    u += (1.0 - w) * np.maximum(R - u, 0.0)
+
+
+def smoothed_witness(
+    V: np.ndarray, n: np.ndarray, side: int, delta: float
+) -> tuple[np.ndarray, float]:
+    """The witness point of one hull smoothed over its support patch, and the log-sum L ≥ 0 of
+    its soft support. With ``tᵢ`` the distance [m] of world vertex vᵢ (V: (k, 3)) behind the
+    hull's support plane along the normal n (from A to B) in units of δ,
+    ``tᵢ = (max V·n − vᵢ·n)/δ`` for A (``side`` 0) and ``tᵢ = (vᵢ·n − min V·n)/δ`` for B (1),
+    the weights are ``wᵢ = exp(−tᵢ)``, the point ``p̃ = Σ wᵢvᵢ / Σ wᵢ`` [m] and ``L = log Σ wᵢ``.
+
+    ``max V·n + δ·L_A`` is the soft maximum (log-sum-exp) of A's support and ``min V·n − δ·L_B``
+    the soft minimum of B's, so ``d̃ = d − δ·(L_A + L_B)`` is a smooth lower bound of the
+    distance along n (never above it, at most ``δ·log k`` below per hull) whose gradient at
+    fixed n is ``nᵀ(J_{p̃_B} − J_{p̃_A})``: where the closest features of two hulls switch (a
+    vertex to a face, one face corner to another) coal's witness point jumps across the patch
+    and with it the lever arm ``p × n`` of the gradient; here it moves continuously."""
+    s = V @ n
+    t = (s.max() - s) / delta if side == 0 else (s - s.min()) / delta
+    w = np.exp(-t)
+    total = float(w.sum())
+    return (w @ V) / total, math.log(total)
 
 
 _BLOCKS = np.array([0, 3])  # the centre and the rotation columns of a pose row
