@@ -42,8 +42,9 @@ def _rows(st):
 @needs_native
 @pytest.mark.parametrize("max_rows", [8, 2])
 def test_compiled_rows_equal_the_python_rows(panda_pair, approach, max_rows):
-    py = NearField(panda_pair, activation=0.05, max_rows=max_rows, native=False)
-    cc = NearField(panda_pair, activation=0.05, max_rows=max_rows, native=True)
+    kw = {"activation": 0.05, "max_rows": max_rows, "witness_smoothing": 0.001}
+    py = NearField(panda_pair, native=False, **kw)  # the smoothed witnesses too
+    cc = NearField(panda_pair, native=True, **kw)
     assert cc.native and not py.native
     kin = panda_pair.kinematics()
     counts, overflow = [], 0

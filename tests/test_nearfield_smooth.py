@@ -30,17 +30,18 @@ def into_contact(panda_pair):
     return np.clip(ep.q0 + s * (ep.q_goal - ep.q0), panda_pair.lower, panda_pair.upper)
 
 
+@pytest.mark.parametrize("delta", [0.0, 0.001])
 @pytest.mark.parametrize("native", PATHS)
-def test_rows_are_a_function_of_q_alone(panda_pair, into_contact, native):
+def test_rows_are_a_function_of_q_alone(panda_pair, into_contact, native, delta):
     """A near field that evaluated a sequence (forwards, then jumps back and forth) gives at
     every q the rows of a new near field: GJK starts from the same guess every time."""
     rng = np.random.default_rng(2)
     Q = np.vstack([into_contact, into_contact[rng.permutation(len(into_contact))[:30]]])
-    nf = NearField(panda_pair, native=native)
+    nf = NearField(panda_pair, native=native, witness_smoothing=delta)
     worst, free, pen = 0.0, 0, 0
     for q in Q:
         st = nf.evaluate(q)
-        ref = NearField(panda_pair, native=native).evaluate(q)
+        ref = NearField(panda_pair, native=native, witness_smoothing=delta).evaluate(q)
         k = st.count
         assert (k, st.overflow) == (ref.count, ref.overflow)
         np.testing.assert_array_equal(st.pair[:k], ref.pair[:k])
@@ -128,7 +129,7 @@ def test_value_is_a_lower_bound_with_its_gradient(panda_pair, into_contact):
     normal n, and ∇d̃ is that gap's gradient at fixed n (finite differences). Any fixed n gives
     a lower bound of the distance (a separating slab), and the next evaluation's n, the best
     direction, only raises the gap: so the row keeps a lower bound of d."""
-    nf = NearField(panda_pair, native=False)
+    nf = NearField(panda_pair, native=False, witness_smoothing=0.001)
     nf.set_gjk(1e-12, 1000)
     delta = nf.witness_smoothing
     h = 1e-6

@@ -38,10 +38,11 @@ is ``(nᵀJ_v + (p × n)ᵀ J_ω)`` over the supporting joints: one (6,) wrench 
 A function of q, without steps. Every GJK starts from the same guess and support vertex, so
 the rows at a configuration do not depend on the evaluations before it. Rows fade in below the
 activation distance (:func:`fade_weight`, :func:`fade_rows`: the bound is relaxed to the
-velocity box at the activation distance), and the witness points are smoothed over each hull's
-support patch (:func:`smoothed_witness`): a row keeps the smooth lower bound
-``d̃ = d − δ·(L_A + L_B) ≤ d`` of the distance, with the gradient ``nᵀ(J_{p̃_B} − J_{p̃_A})``
-at the pair's normal n, continuous where the closest features switch.
+velocity box at the activation distance). Optionally (``witness_smoothing`` δ > 0, off by
+default) the witness points are smoothed over each hull's support patch
+(:func:`smoothed_witness`): a row then keeps the smooth lower bound ``d̃ = d − δ·(L_A + L_B)
+≤ d`` with the gradient ``nᵀ(J_{p̃_B} − J_{p̃_A})`` at the pair's normal n, continuous where
+the closest features switch, but not the gradient of d̃ along a path (n moves).
 
 Units: metres and radians; gradients in m/rad, scene joint order.
 """
@@ -74,8 +75,10 @@ FADE = 0.01
 #: rows are full (not faded) at least up to this distance above their margin [m]
 FULL_ABOVE_MARGIN = 0.005
 #: default witness smoothing δ [m]: the temperature of the soft support of each hull
-#: (:func:`smoothed_witness`)
-WITNESS_SMOOTHING = 0.001
+#: (:func:`smoothed_witness`); off: with δ = 0.5–2 mm the rows let the exact clearance fall
+#: below the margin in adversarial episodes (docs/clearance.md), because the gradient is taken
+#: at a fixed normal and the soft support's change with the normal is left out
+WITNESS_SMOOTHING = 0.0
 #: GJK's start, the same for every call (no warm start: the result is a function of q alone)
 GJK_GUESS = np.array([1.0, 0.0, 0.0])
 
@@ -133,7 +136,7 @@ class NearField:
             (:func:`fade_weight`, :func:`fade_rows`; at most ``activation − margin − 5 mm``);
             0: rows switch on at the activation distance.
         witness_smoothing: δ [m] of the smoothed witness points (:func:`smoothed_witness`);
-            0: coal's witness points.
+            0 (the default): coal's witness points. Not safe yet: see ``WITNESS_SMOOTHING``.
 
     Not thread-safe (owns Pinocchio data): one per thread.
     """
