@@ -240,3 +240,28 @@ def test_compiled_and_numpy_controllers_agree_along_a_long_sequence(panda_pair):
         q = np.clip(q + 0.002 * a.qdot, panda_pair.lower, panda_pair.upper)
     assert near >= 200  # the rows act over much of the sequence
     assert worst <= 1e-6  # [rad/s]
+
+
+@pytest.mark.parametrize("native", PATHS)
+def test_arms_in_contact_are_freed_within_a_second_with_a_zero_command(
+    panda_pair, into_contact, native
+):
+    """Faded rows are full in contact (w = 1 below the band): from an overlap the rows push the
+    arms apart, free within 1 s with a zero command, then to the margin's side."""
+    from multiarm_sca.sim.ground_truth import GroundTruth
+
+    gt = GroundTruth(panda_pair)
+    q = into_contact[45].copy()
+    assert gt.collided(q)
+    ctrl = SelfCollisionController(
+        panda_pair, [], twist=True, margin=0.01, near_field=NearField(panda_pair, native=native),
+        native=native,
+    )  # fmt: skip
+    x = np.zeros((2, 6))
+    free_at = None
+    for k in range(500):  # 1 s at 2 ms
+        q = np.clip(q + 0.002 * ctrl.step(q, x).qdot, panda_pair.lower, panda_pair.upper)
+        if free_at is None and not gt.collided(q):
+            free_at = k
+    assert free_at is not None and free_at < 500
+    assert not gt.collided(q) and gt.min_clearance(q) > 0.0
