@@ -14,8 +14,6 @@ A value that went through an iterative solver is compared at the solver's own ac
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 EPS64 = float(np.finfo(np.float64).eps)
@@ -53,11 +51,3 @@ def assert_sums_close(actual, desired, n: int, magnitude=None, dtype=np.float64,
     tol = sum_tolerance(n, mag, dtype)
     diff = float(np.abs(actual - desired).max(initial=0.0))
     assert diff <= tol, f"{what}: differs by {diff:.3g} > {tol:.3g} ({n} terms, |terms| {mag})"
-
-
-def solver_tolerance(eps_abs: float, n: int, lambda_min: float) -> float:
-    """Largest difference (∞-norm) of two solutions of one strictly convex QP, each solved to
-    ``eps_abs`` in the ∞-norm of its KKT residuals: with the Hessian's smallest eigenvalue
-    ``lambda_min`` and ``n`` variables, a residual r moves the solution by at most
-    ‖r‖₂/λ_min ≤ √n·‖r‖∞/λ_min, and two solutions differ by twice that."""
-    return 2.0 * math.sqrt(n) * eps_abs / lambda_min
