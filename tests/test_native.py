@@ -217,12 +217,12 @@ def test_cpp_tests_pass_under_ctest(tmp_path):
     run("cmake", "-S", ROOT / "cpp", "-B", build, *gen, *opts)
     run("cmake", "--build", build, "--parallel", "2")
     out = run("ctest", "--test-dir", build, "--output-on-failure", "-V")
-    # 4 tests of the evaluator and the installed package; 2 of the kinematics and step where
-    # proxsuite is found, 1 of the near field in the step where coal is found too; on x86-64
-    # the vectors (and the step) again under each copy of the kernel, skipped where the
-    # processor cannot run it
+    # 4 tests of the evaluator and the installed package; 3 of the kinematics, the step and
+    # its QP solver where proxsuite is found, 1 of the near field in the step where coal is
+    # found too; on x86-64 the vectors (and the step) again under each copy of the kernel,
+    # skipped where the processor cannot run it
     x86 = platform.machine().lower() in ("x86_64", "amd64")
-    counts = (8, 13, 14) if x86 else (5, 7, 8)
+    counts = (8, 14, 15) if x86 else (5, 8, 9)
     found = re.search(r"100% tests passed, 0 tests failed out of (\d+)", out)
     assert found and int(found.group(1)) in counts, out[-2000:]
     if x86:
@@ -230,6 +230,7 @@ def test_cpp_tests_pass_under_ctest(tmp_path):
     assert "ok: control_loop against the installed package" in out
     if "step_qp" in out:
         assert "ok: control_step against the installed package" in out
+        assert re.search(r"dense QP: \d+ solved", out)
     if "nearfield_step" in out:
         assert "ok: the near field through add_subdirectory" in out
         assert "ok: without coal the near field is refused" in out

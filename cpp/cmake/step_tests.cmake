@@ -15,3 +15,8 @@ if(TARGET multiarm_sca_nearfield)
   # whose C is all zero (a step without Γ models and no near pair), which its release accepts
   add_test(NAME nearfield_step COMMAND test_nearfield_step "${MULTIARM_SCA_VECTORS}")
 endif()
+# the dual active-set solver of the step's reduced QP against proxsuite (tests/test_dense_qp.cpp)
+add_executable(test_dense_qp tests/test_dense_qp.cpp)
+target_link_libraries(test_dense_qp PRIVATE multiarm_sca::step)
+target_compile_options(test_dense_qp PRIVATE -UNDEBUG)
+add_test(NAME dense_qp COMMAND test_dense_qp)

@@ -241,6 +241,14 @@ void register_step(nb::module_& mod) {
             return int64_t(q.shape(0)) == s.n_q() && s.kinematics().within_limits(q.data());
           },
           nb::arg("q"), "Whether q has one entry per joint and is within the limits.")
+      .def_prop_rw(
+          "active_set",
+          [](ControlStep& s) { return s.settings().active_set; },
+          [](ControlStep& s, bool on) { s.set_active_set(on); },
+          "Solve with the dual active set on the reduced QP (proxsuite where it does not end "
+          "solved); False: proxsuite always.")
+      .def_prop_ro("active_set_solved", &ControlStep::active_set_solved,
+                   "Whether the last solve was the dual active set's.")
       .def_prop_ro("status", &ControlStep::status)
       .def_prop_ro("iterations", &ControlStep::iterations)
       .def_prop_ro("primal_residual", &ControlStep::primal_residual)

@@ -1,7 +1,10 @@
 // The control step of SelfCollisionController (src/multiarm_sca/runtime/controller.py) in
 // C++: velocity box, forward kinematics, Γ and ∇Γ of every model, the control QP refilled in
-// place and solved with proxsuite's dense solver (warm started), with the numerics of
-// runtime/limits.py, runtime/qp.py and runtime/barrier.py.
+// place and solved, with the numerics of runtime/limits.py, runtime/qp.py and
+// runtime/barrier.py. The solve: the QP reduced to q̇ (the slacks s = J q̇ − ẋ_des eliminated:
+// 14 variables for two Pandas, no equalities) by the dual active set of dense_qp.hpp, exact
+// and from scratch; where it does not end solved (infeasible, or its iteration limit),
+// proxsuite's dense solver on the full QP (warm started), whose status the caller then reads.
 //
 // The control QP (z = [q̇; s], n joints, m task rows, p Γ rows, r extra rows):
 //
@@ -32,6 +35,7 @@
 #include <string>
 #include <vector>
 
+#include "multiarm_sca/dense_qp.hpp"
 #include "multiarm_sca/gamma.hpp"
 #include "multiarm_sca/kinematics.hpp"
 
@@ -48,6 +52,9 @@ struct StepSettings {
   double eps_abs = 1e-9;                                ///< proxsuite tolerance
   int64_t max_iter = 100;                               ///< proxsuite iteration limit
   bool diagonal_hessian = false;                        ///< W diagonal
+  /// solve the QP reduced to q̇ (s = J q̇ − ẋ_des eliminated) with the dual active-set solver
+  /// (dense_qp.hpp), proxsuite only where it does not end solved; false: proxsuite always
+  bool active_set = true;
 };
 
 /// One control step (owns its QP, its kinematics and copies of the evaluators).
@@ -193,6 +200,11 @@ class ControlStep {
   /// Never throws: a proxsuite exception gives status() = -1 and a reset.
   int solve() {
     const auto t0 = Clock::now();
+    own_duals_ = false;
+    if (s_.active_set && solve_reduced()) {
+      t_.solve = seconds(t0, Clock::now());
+      return status_;
+    }
     try {
       if (!qp_) make_qp();
       if (ready_) {
@@ -257,9 +269,18 @@ class ControlStep {
   const std::string& error() const { return error_; }
   /// The last solution z = [q̇; s] (candidate only: see the header comment).
   const Eigen::VectorXd& x() const { return x_; }
-  /// Multipliers of the last solve (proxsuite's y, z), empty before the first.
-  const Eigen::VectorXd& y() const { return qp_ ? qp_->results.y : empty_; }
-  const Eigen::VectorXd& z() const { return qp_ ? qp_->results.z : empty_; }
+  /// Multipliers of the last solve (proxsuite's convention: Hz + g + Aᵀy + Cᵀz[:n_in] +
+  /// z[n_in:] = 0), empty before the first.
+  const Eigen::VectorXd& y() const { return own_duals_ ? y_own_ : qp_ ? qp_->results.y : empty_; }
+  const Eigen::VectorXd& z() const { return own_duals_ ? z_own_ : qp_ ? qp_->results.z : empty_; }
+  const StepSettings& settings() const { return s_; }
+  /// Solve with the dual active set (true, the default) or with proxsuite always.
+  void set_active_set(bool on) {
+    s_.active_set = on;
+    reset();
+  }
+  /// Whether the last solve was the dual active set's (else proxsuite's).
+  bool active_set_solved() const { return own_duals_; }
 
  private:
   using Clock = std::chrono::steady_clock;
@@ -271,6 +292,53 @@ class ControlStep {
     const double u = gamma - 1.0, d = s_.delta;
     if (u >= d) return s_.k * std::log(u);
     return s_.k * (std::log(d) + (u - d) / d);
+  }
+
+  /// The QP reduced to q̇: with s = J q̇ − b, min ½q̇ᵀ(W + JᵀR J)q̇ + (g_q + Jᵀg_s − JᵀR b)ᵀq̇
+  /// under the rows and the box of q̇ (R: H's slack block). Solved by the dual active set
+  /// when the QP has that shape (A's slack block −I, no cross terms in H, one-sided rows
+  /// without slack columns, no bound on s); true if it ended solved (x, duals and the
+  /// residual set; proxsuite's warm start is dropped), false to leave it to proxsuite.
+  bool solve_reduced() {
+    const Eigen::Index n = n_, m = m_;
+    if (n > DualActiveSetQP::kMaxN) return false;
+    constexpr double inf = std::numeric_limits<double>::infinity();
+    for (Eigen::Index i = 0; i < m; ++i)
+      for (Eigen::Index j = 0; j < m; ++j)
+        if (A_(i, n + j) != (i == j ? -1.0 : 0.0)) return false;
+    if (H_.topRightCorner(n, m).cwiseAbs().maxCoeff() != 0.0 ||
+        H_.bottomLeftCorner(m, n).cwiseAbs().maxCoeff() != 0.0)
+      return false;
+    for (Eigen::Index i = 0; i < n_in_; ++i)
+      if (l_[i] != -inf) return false;
+    if (n_in_ > 0 && C_.rightCols(m).cwiseAbs().maxCoeff() != 0.0) return false;
+    for (Eigen::Index j = n; j < nz_; ++j)
+      if (l_box_[j] != -inf || u_box_[j] != inf) return false;
+    const auto J = A_.leftCols(n);
+    const auto R = H_.bottomRightCorner(m, m);
+    RJ_.noalias() = R * J;
+    G_.noalias() = J.transpose() * RJ_;
+    G_ += H_.topLeftCorner(n, n);
+    c_ = g_.head(n) + J.transpose() * g_.tail(m);
+    c_.noalias() -= RJ_.transpose() * b_;
+    const auto st = as_.solve(G_, c_, C_.leftCols(n), u_, l_box_.head(n), u_box_.head(n),
+                              s_.eps_abs, int(4 * (n + n_in_) + 20));
+    if (st != DualActiveSetQP::Solved) return false;
+    x_.head(n) = as_.x();
+    x_.tail(m).noalias() = J * x_.head(n);
+    x_.tail(m) -= b_;
+    status_ = 0;  // PROXQP_SOLVED
+    iterations_ = as_.iterations();
+    primal_residual_ = DualActiveSetQP::violation(C_.leftCols(n), u_, l_box_.head(n),
+                                                  u_box_.head(n), as_.x());
+    y_own_.noalias() = R * x_.tail(m);
+    y_own_ += g_.tail(m);
+    z_own_.setZero(n_in_ + nz_);
+    for (Eigen::Index i = 0; i < n_in_; ++i) z_own_[i] = as_.lambda_rows()[size_t(i)];
+    for (Eigen::Index j = 0; j < n; ++j) z_own_[n_in_ + j] = as_.lambda_box()[size_t(j)];
+    own_duals_ = true;
+    ready_ = false;  // a later proxsuite solve starts from scratch
+    return true;
   }
 
   void make_qp() {
@@ -295,6 +363,10 @@ class ControlStep {
   RowMat H_, A_, C_, grads_;
   Eigen::VectorXd g_, b_, l_, u_, l_box_, u_box_, gammas_, x_, empty_;
   std::unique_ptr<QP> qp_;
+  DualActiveSetQP as_;
+  RowMat G_, RJ_;
+  Eigen::VectorXd c_, y_own_, z_own_;
+  bool own_duals_ = false;
   ExtraRows extra_;
   std::vector<double> q_prev_;
   double jump_ = -1.0;
