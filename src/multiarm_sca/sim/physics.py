@@ -27,9 +27,9 @@ with g(q) the gravity torque (MuJoCo's ``gravcomp`` routed through the actuators
 ``actuatorgravcomp``, so it counts against the effort limit as on a real drive). The gains are
 the joint's own inertia times the servo bandwidth: ``K_p = m_i ω²``, ``K_d = 2 ζ m_i ω`` with
 ``m_i`` the diagonal of the joint-space inertia at the middle of the joint ranges, ω = 2π·25 Hz
-and ζ = 1 (:class:`PhysicsSettings`): a critically damped servo about 25 times faster than the
-task DS (3 /s), which follows a 1 kHz velocity command to well under a milliradian (measured by
-``tests/test_physics.py``).
+and ζ = 1 (:class:`PhysicsSettings`): a critically damped servo about 50 times faster than the
+task DS (3 /s); it follows the command to a fraction of a milliradian per tick (median), a few
+milliradians where the command jumps and the drives saturate (measured: ``docs/physics.md``).
 
 Our controller (:class:`PhysicsStepper`) runs every ``dt`` (1 kHz or 500 Hz: ``dt`` a whole
 number of physics steps); it sees the true joint positions plus Gaussian encoder noise
