@@ -18,6 +18,7 @@ from multiarm_sca.scene import Scene
 from multiarm_sca.sim.close_work import pose_summary, run_pose_episode
 from multiarm_sca.sim.episode import EpisodeRecord, EpisodeSettings, run_episode
 from multiarm_sca.sim.errors import SimulationError
+from multiarm_sca.sim.physics import PhysicsSettings
 from multiarm_sca.sim.scenarios import CLOSE_WORK, DURATION, ScenarioBuilder, close_work_episode
 
 #: most episodes in one worker task (the progress bar moves once per task)
@@ -49,7 +50,7 @@ class RunSettings(EpisodeSettings):
     near_field_options: dict = field(default_factory=dict)
     duration: float = DURATION
     controller_options: dict = field(default_factory=dict)
-    physics: object | None = None
+    physics: PhysicsSettings | None = None
 
 
 def build_controller(
@@ -99,7 +100,7 @@ def _run_chunk(
     if settings.physics is not None:
         from multiarm_sca.sim.physics import PhysicsModel
 
-        physics = PhysicsModel(scene, settings.physics)  # type: ignore[arg-type]
+        physics = PhysicsModel(scene, settings.physics)
     out: list[tuple[dict, EpisodeRecord | None]] = []
     for scenario, seed, sca in jobs:
         if bar is not None:
