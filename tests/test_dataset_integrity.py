@@ -202,7 +202,7 @@ def test_cli_huge_n_and_negative_seed(tmp_path, capsys):
     assert "chunks (at most 100000)" in capsys.readouterr().err
     assert not out.exists()
     assert _generate(out, "--seed", "-1") == 2
-    assert "argument --seed: must be an integer >= 0, got '-1'" in capsys.readouterr().err
+    assert "argument --seed: must be an integer in [0, 2**63), got '-1'" in capsys.readouterr().err
     assert not out.exists()
 
 

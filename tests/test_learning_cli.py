@@ -133,7 +133,7 @@ def test_bad_inputs_give_one_line_errors(sets, capsys):
                 "left,left",
             ]
         )
-        == 1
+        == 2  # a usage error
     )
     assert "two different arms" in capsys.readouterr().err
     args = ["train", "--dataset", str(sets["train"]), "--out", str(d / "x.npz"), "--pair", "0,2"]

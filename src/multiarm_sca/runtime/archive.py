@@ -56,7 +56,7 @@ def _header(fh, name: str, path: Path) -> tuple[tuple[int, ...], bool, np.dtype,
             )
         else:
             raise ValueError(f"npy format version {version}")
-    except (*ZIP_ERRORS, SyntaxError) as exc:
+    except (ValueError, OSError, EOFError, SyntaxError) as exc:  # the archive's own: below
         raise ModelFormatError(path, f"member '{name}' has no valid npy header ({exc})") from None
     if dtype.hasobject:
         raise ModelFormatError(
