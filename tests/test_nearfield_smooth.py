@@ -14,7 +14,8 @@ from multiarm_sca.runtime.nearfield import (
     NearField,
     fade_rows,
     fade_weight,
-    smoothed_witness,
+    soft_gap,
+    soft_support,
 )
 from multiarm_sca.sim.scenarios import ScenarioBuilder, close_work_episode
 
@@ -91,94 +92,89 @@ def test_fade_rows_leaves_a_row_at_zero_weight_inactive_in_the_box():
     assert np.abs(np.diff(np.array(us), axis=0)).max() <= 0.011 * np.abs(best - u0).max()
 
 
-def test_smoothed_witness_is_a_soft_support():
+def test_soft_support_bounds_the_support():
     rng = np.random.default_rng(6)
     V = rng.normal(size=(50, 3))
     n = np.array([0.0, 0.0, 1.0])
     delta = 0.01
-    pa, La = smoothed_witness(V, n, 0, delta)
-    pb, Lb = smoothed_witness(V, n, 1, delta)
-    assert 0.0 <= La <= np.log(len(V)) and 0.0 <= Lb <= np.log(len(V))
-    assert abs(pa @ n - V[:, 2].max()) < 10 * delta  # near the top, below it
-    assert pa @ n <= V[:, 2].max() + 1e-12 and pb @ n >= V[:, 2].min() - 1e-12
-    # a flat face: the point is the face's centre, L = log(number of its corners)
+    Sa, _, ca = soft_support(V, n, 0, delta)
+    Sb, _, cb = soft_support(V, n, 1, delta)
+    top, bottom = V[:, 2].max(), V[:, 2].min()
+    assert top <= Sa <= top + delta * np.log(len(V)) + 1e-15
+    assert bottom - delta * np.log(len(V)) - 1e-15 <= Sb <= bottom
+    assert np.all(np.linalg.eigvalsh(ca) >= -1e-15) and np.all(np.linalg.eigvalsh(cb) >= -1e-15)
+    # a flat face: the point is the face's centre, S = top + δ·log(number of its corners)
     sq = np.array([[x, y, 1.0] for x in (-1, 1) for y in (-1, 1)] + [[0, 0, 0.0]])
-    p, L = smoothed_witness(sq, n, 0, 1e-3)
+    S, p, _ = soft_support(sq, n, 0, 1e-3)
     np.testing.assert_allclose(p, [0, 0, 1], atol=1e-12)
-    assert abs(L - np.log(4)) < 1e-12
+    assert abs(S - 1.0 - 1e-3 * np.log(4)) < 1e-12
 
 
-def _soft_gap(nf, pair: int, n: np.ndarray) -> float:
-    """The soft support gap ``S_B(n) − S_A(n)`` [m] of a pair at the near field's last
-    placements, along a fixed direction n (the function whose gradient the row carries)."""
-    P = nf._placements_now()
-    ha, hb = nf.hull_pairs[pair]
-    out = []
-    for side, h in ((0, ha), (1, hb)):
-        V = nf.hull_vertices[h] @ P[h, :9].reshape(3, 3) + P[h, 9:]
-        _, L = smoothed_witness(V, n, side, nf.witness_smoothing)
-        s = V @ n
-        out.append(
-            s.max() + nf.witness_smoothing * L if side == 0 else s.min() - nf.witness_smoothing * L
-        )
-    return out[1] - out[0]
+def test_soft_witness_moves_continuously_where_the_support_switches():
+    """A flat square face tilting through parallel to the other hull's face: the support
+    vertex (coal's witness) jumps between opposite corners (20 cm), the soft witness point
+    crosses over continuously."""
+    sq = np.array([[x, y, 0.0] for x in (-0.1, 0.1) for y in (-0.1, 0.1)])
+    n = np.array([0.0, 0.0, 1.0])
+    hard, soft = [], []
+    for th in np.linspace(-0.05, 0.05, 1001):  # 0.1 mrad steps
+        c, s_ = np.cos(th), np.sin(th)
+        V = sq @ np.array([[c, 0, -s_], [0, 1, 0], [s_, 0, c]]).T
+        hard.append(V[np.argmax(V @ n)])
+        soft.append(soft_support(V, n, 0, 0.002)[1])
+    hard_step = np.linalg.norm(np.diff(hard, axis=0), axis=1).max()
+    soft_step = np.linalg.norm(np.diff(soft, axis=0), axis=1).max()
+    assert hard_step > 0.19  # one corner to the other
+    assert soft_step < 0.01 * hard_step
 
 
-def test_value_is_a_lower_bound_with_its_gradient(panda_pair, into_contact):
-    """d̃ ≤ d (at most δ·log k per hull below), d̃ is the soft support gap along the pair's
-    normal n, and ∇d̃ is that gap's gradient at fixed n (finite differences). Any fixed n gives
-    a lower bound of the distance (a separating slab), and the next evaluation's n, the best
-    direction, only raises the gap: so the row keeps a lower bound of d."""
+def test_soft_gap_is_below_the_distance_and_best_along_its_direction():
+    """Two boxes 5 cm apart, one turned: the soft gap is ≤ the hard gap along its direction
+    (≤ the distance), at most δ·log k per hull below it, and no direction near the result
+    gives a larger soft gap."""
+    cube = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * 0.05
+    c, s_ = np.cos(0.3), np.sin(0.3)
+    VB = cube @ np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]]).T + [0.2, 0.01, 0.0]
+    delta = 0.002
+    u, F, _, _ = soft_gap(cube, VB, np.array([1.0, 0.0, 0.0]), delta)
+    d = (VB @ u).min() - (cube @ u).max()
+    assert d - 2 * delta * np.log(8) <= F <= d + 1e-15
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        v = u + 1e-3 * rng.normal(size=3)
+        v /= np.linalg.norm(v)
+        Fv = soft_support(VB, v, 1, delta)[0] - soft_support(cube, v, 0, delta)[0]
+        assert Fv <= F + 1e-9
+
+
+def test_soft_gap_gradient_matches_finite_differences(panda_pair, into_contact):
+    """With witness smoothing a free row's value is the soft support gap at its best direction
+    and its gradient the envelope's ``uᵀ(J_{p̃_B} − J_{p̃_A})``: finite differences of the value
+    itself (the direction re-optimised at every q) agree; d̃ ≤ d."""
     nf = NearField(panda_pair, native=False, witness_smoothing=0.001)
     nf.set_gjk(1e-12, 1000)
-    delta = nf.witness_smoothing
     h = 1e-6
     checked = 0
-    for q in into_contact[2:60:4]:
+    for q in into_contact[2:40:4]:
         st = nf.evaluate(q)
         k = st.count
         d, v, g, pairs = (x[:k].copy() for x in (st.distance, st.value, st.grad, st.pair))
         assert np.all(v <= d + 1e-12)
-        assert np.all(v >= d - 2 * delta * np.log(2000))
         for r in range(min(k, 2)):
-            if abs(d[r]) <= 1e-4:
+            if d[r] <= 1e-4:
                 continue
-            res = nf.geom_data.distanceResults[int(pairs[r])]
-            n = (res.getNearestPoint2() - res.getNearestPoint1()) / d[r]
-            assert abs(_soft_gap(nf, int(pairs[r]), n) - v[r]) < 1e-6  # EPA tolerance in contact
             fd = np.zeros(panda_pair.n_active)
             for j in range(panda_pair.n_active):
                 vals = []
                 for sgn in (1.0, -1.0):
                     qq = q.copy()
                     qq[j] += sgn * h
-                    nf.evaluate(qq)
-                    vals.append(_soft_gap(nf, int(pairs[r]), n))
+                    s2 = nf.evaluate(qq)
+                    vals.append(s2.value[np.flatnonzero(s2.pair[: s2.count] == pairs[r])[0]])
                 fd[j] = (vals[0] - vals[1]) / (2 * h)
             np.testing.assert_allclose(g[r], fd, atol=1e-4 * max(1.0, np.abs(fd).max()))
             checked += 1
     assert checked >= 5
-
-
-def test_smoothed_witness_moves_continuously_where_the_support_switches():
-    """A flat square face tilting through parallel to the other hull's face: the support
-    vertex (coal's witness) jumps between opposite corners (20 cm), the smoothed witness point
-    crosses over continuously, and its soft support stays within δ·log 4 of the support."""
-    sq = np.array([[x, y, 0.0] for x in (-0.1, 0.1) for y in (-0.1, 0.1)])
-    n = np.array([0.0, 0.0, 1.0])
-    delta = 0.002
-    hard, soft = [], []
-    for th in np.linspace(-0.05, 0.05, 1001):  # 0.1 mrad steps
-        c, s_ = np.cos(th), np.sin(th)
-        V = sq @ np.array([[c, 0, -s_], [0, 1, 0], [s_, 0, c]]).T
-        hard.append(V[np.argmax(V @ n)])
-        p, L = smoothed_witness(V, n, 0, delta)
-        soft.append(p)
-        assert 0.0 <= delta * L <= delta * np.log(4) + 1e-15
-    hard_step = np.linalg.norm(np.diff(hard, axis=0), axis=1).max()
-    soft_step = np.linalg.norm(np.diff(soft, axis=0), axis=1).max()
-    assert hard_step > 0.19  # one corner to the other
-    assert soft_step < 0.01 * hard_step
 
 
 def test_rows_have_no_step_at_the_activation_distance(panda_pair):

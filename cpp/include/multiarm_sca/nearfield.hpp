@@ -44,40 +44,81 @@ inline double fade_weight(double d, double m, double activation, double fade) {
   return s * s * (3.0 - 2.0 * s);
 }
 
-/// The smoothed witness point [m] of one hull and the log-sum L >= 0 of its soft support
-/// (multiarm_sca.runtime.nearfield.smoothed_witness): with t_i the distance of world vertex
-/// R·v_i + t behind the support plane along n in units of delta (side 0: hull A, support max
-/// v·n; side 1: hull B, support min v·n), weights exp(−t_i), the point Σ w_i v_i / Σ w_i and
-/// L = log Σ w_i. R: the hull's world rotation (9 doubles, column-major), t its translation;
-/// dots and world are scratch buffers.
-inline Eigen::Vector3d smoothed_witness(const std::vector<coal::Vec3s>& local, const double* R,
-                                        const double* t, const Eigen::Vector3d& n, int side,
-                                        double delta, std::vector<double>& dots,
-                                        std::vector<Eigen::Vector3d>& world, double& L) {
-  const size_t k = local.size();
-  dots.resize(k);
-  world.resize(k);
-  double best = side == 0 ? -std::numeric_limits<double>::infinity()
-                          : std::numeric_limits<double>::infinity();
-  for (size_t i = 0; i < k; ++i) {
+/// World vertices R·v + t of a hull (R: 9 doubles column-major, t: 3) into `world`.
+inline void world_vertices(const std::vector<coal::Vec3s>& local, const double* R, const double* t,
+                           std::vector<Eigen::Vector3d>& world) {
+  world.resize(local.size());
+  for (size_t i = 0; i < local.size(); ++i) {
     const coal::Vec3s& v = local[i];
-    Eigen::Vector3d w;
-    for (int r = 0; r < 3; ++r) w[r] = R[r] * v[0] + R[3 + r] * v[1] + R[6 + r] * v[2] + t[r];
-    world[i] = w;
-    const double s = w[0] * n[0] + w[1] * n[1] + w[2] * n[2];
-    dots[i] = s;
-    best = side == 0 ? std::max(best, s) : std::min(best, s);
+    for (int r = 0; r < 3; ++r)
+      world[i][r] = R[r] * v[0] + R[3 + r] * v[1] + R[6 + r] * v[2] + t[r];
   }
-  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-  double total = 0.0;
+}
+
+/// The soft support of world vertices V along the unit u (multiarm_sca.runtime.nearfield.
+/// soft_support): side 0 the soft maximum, 1 the soft minimum, with the weights' mean point p and
+/// covariance cov. Returns S [m].
+inline double soft_support(const std::vector<Eigen::Vector3d>& V, const Eigen::Vector3d& u,
+                           int side, double delta, std::vector<double>& w, Eigen::Vector3d& p,
+                           Eigen::Matrix3d& cov) {
+  const size_t k = V.size();
+  w.resize(k);
+  double m = side == 0 ? -std::numeric_limits<double>::infinity()
+                       : std::numeric_limits<double>::infinity();
   for (size_t i = 0; i < k; ++i) {
-    const double x = (side == 0 ? best - dots[i] : dots[i] - best) / delta;
-    const double w = std::exp(-x);
-    sum += w * world[i];
-    total += w;
+    w[i] = V[i].dot(u);
+    m = side == 0 ? std::max(m, w[i]) : std::min(m, w[i]);
   }
-  L = std::log(total);
-  return sum / total;
+  double total = 0.0;
+  p.setZero();
+  for (size_t i = 0; i < k; ++i) {
+    w[i] = std::exp(side == 0 ? (w[i] - m) / delta : (m - w[i]) / delta);
+    total += w[i];
+    p += w[i] * V[i];
+  }
+  p /= total;
+  cov.setZero();
+  for (size_t i = 0; i < k; ++i) {
+    const Eigen::Vector3d x = V[i] - p;
+    cov.noalias() += (w[i] / total) * (x * x.transpose());
+  }
+  return side == 0 ? m + delta * std::log(total) : m - delta * std::log(total);
+}
+
+/// Newton steps of the soft support gap's direction (multiarm_sca.runtime.nearfield).
+constexpr int kSoftGapSteps = 4;
+
+/// The soft support gap S_B(u) − S_A(u) maximised over the unit u from n by kSoftGapSteps
+/// Newton steps on the sphere (multiarm_sca.runtime.nearfield.soft_gap): u is updated in place,
+/// pa and pb are the soft witnesses at the final u. Returns the gap [m].
+inline double soft_gap(const std::vector<Eigen::Vector3d>& VA,
+                       const std::vector<Eigen::Vector3d>& VB, Eigen::Vector3d& u, double delta,
+                       std::vector<double>& w, Eigen::Vector3d& pa, Eigen::Vector3d& pb) {
+  Eigen::Matrix3d ca, cb;
+  for (int it = 0; it < kSoftGapSteps; ++it) {
+    soft_support(VA, u, 0, delta, w, pa, ca);
+    soft_support(VB, u, 1, delta, w, pb, cb);
+    const Eigen::Vector3d g = pb - pa;
+    Eigen::Vector3d e1 = u.cross(Eigen::Vector3d(1, 0, 0));
+    if (e1.dot(e1) < 0.01) e1 = u.cross(Eigen::Vector3d(0, 1, 0));
+    e1 /= e1.norm();
+    const Eigen::Vector3d e2 = u.cross(e1);
+    const Eigen::Matrix3d H = -(ca + cb) / delta;
+    const double ug = u.dot(g);
+    const double h11 = e1.dot(H * e1) - ug;
+    const double h22 = e2.dot(H * e2) - ug;
+    const double h12 = e1.dot(H * e2);
+    const double det = h11 * h22 - h12 * h12;
+    if (!(h11 < 0.0 && det > 0.0)) break;
+    const double g1 = e1.dot(g), g2 = e2.dot(g);
+    const double s1 = -(h22 * g1 - h12 * g2) / det;
+    const double s2 = -(h11 * g2 - h12 * g1) / det;
+    u = u + s1 * e1 + s2 * e2;
+    u /= u.norm();
+  }
+  const double SA = soft_support(VA, u, 0, delta, w, pa, ca);
+  const double SB = soft_support(VB, u, 1, delta, w, pb, cb);
+  return SB - SA;
 }
 
 /// Relax the rows C q̇ ≤ u by their weights w (multiarm_sca.runtime.nearfield.fade_rows):
@@ -205,7 +246,7 @@ class NearFieldEvaluator {
   }
 
   /// Fade width [m] of the rows below the activation distance (fade_weight; 0: none) and the
-  /// witness smoothing δ [m] (smoothed_witness; 0: coal's witness points).
+  /// witness smoothing δ [m] (soft_gap on free rows; 0: coal's witness points).
   void set_smoothing(double fade, double witness) {
     if (!(fade >= 0.0) || !std::isfinite(fade) || !(witness >= 0.0) || !std::isfinite(witness))
       throw std::invalid_argument("fade and witness smoothing must be >= 0");
@@ -322,19 +363,19 @@ class NearFieldEvaluator {
       const int ha = pairs_[p].first, hb = pairs_[p].second;
       coal::Vec3s As = A, Bs = B;
       double value = d;
-      if (witness_ > 0.0) {  // the witness points smoothed over the support patches
+      if (witness_ > 0.0 && d > 0.0) {  // free rows: the soft support gap, best direction
         double Ra[12], Rb[12];
         for (int i = 0; i < 12; ++i) {
           Ra[i] = P(ha, i);
           Rb[i] = P(hb, i);
         }
-        double La = 0.0, Lb = 0.0;
-        As = smoothed_witness(*hulls_[size_t(ha)]->points, Ra, Ra + 9, nrm, 0, witness_, dots_,
-                              world_, La);
-        Bs = smoothed_witness(*hulls_[size_t(hb)]->points, Rb, Rb + 9, nrm, 1, witness_, dots_,
-                              world_, Lb);
-        value -= witness_ * La;
-        value -= witness_ * Lb;
+        world_vertices(*hulls_[size_t(ha)]->points, Ra, Ra + 9, world_);
+        world_vertices(*hulls_[size_t(hb)]->points, Rb, Rb + 9, world_b_);
+        Eigen::Vector3d u = nrm, pa, pb;
+        value = std::min(soft_gap(world_, world_b_, u, witness_, dots_, pa, pb), d);
+        nrm = u;
+        As = pa;
+        Bs = pb;
       }
       double wa[6], wb[6];  // (n, p × n) of both witness points
       wrench(As, nrm, wa);
@@ -384,7 +425,7 @@ class NearFieldEvaluator {
   double fade_ = 0.0, witness_ = 0.0;
   bool warm_ = false;
   std::vector<double> weight_, dots_, value_;
-  std::vector<Eigen::Vector3d> world_;
+  std::vector<Eigen::Vector3d> world_, world_b_;
   int max_rows_;
   int nv_;
   std::vector<int64_t> perm_;

@@ -39,10 +39,10 @@ A function of q, without steps. Every GJK starts from the same guess and support
 the rows at a configuration do not depend on the evaluations before it. Rows fade in below the
 activation distance (:func:`fade_weight`, :func:`fade_rows`: the bound is relaxed to the
 velocity box at the activation distance). Optionally (``witness_smoothing`` δ > 0, off by
-default) the witness points are smoothed over each hull's support patch
-(:func:`smoothed_witness`): a row then keeps the smooth lower bound ``d̃ = d − δ·(L_A + L_B)
-≤ d`` with the gradient ``nᵀ(J_{p̃_B} − J_{p̃_A})`` at the pair's normal n, continuous where
-the closest features switch, but not the gradient of d̃ along a path (n moves).
+default) a free row keeps the soft support gap of its hulls (:func:`soft_gap`): a smooth
+lower bound d̃ ≤ d (log-sum-exp supports of the vertices, temperature δ) at its best
+direction, whose gradient ``uᵀ(J_{p̃_B} − J_{p̃_A})`` (soft witnesses p̃) has no step where the
+closest features switch.
 
 Units: metres and radians; gradients in m/rad, scene joint order.
 """
@@ -74,10 +74,8 @@ MAX_ROWS = 8
 FADE = 0.01
 #: rows are full (not faded) at least up to this distance above their margin [m]
 FULL_ABOVE_MARGIN = 0.005
-#: default witness smoothing δ [m]: the temperature of the soft support of each hull
-#: (:func:`smoothed_witness`); off: with δ = 0.5–2 mm the rows let the exact clearance fall
-#: below the margin in adversarial episodes (docs/clearance.md), because the gradient is taken
-#: at a fixed normal and the soft support's change with the normal is left out
+#: default witness smoothing δ [m]: the temperature of the soft supports (:func:`soft_gap`);
+#: off by default: it keeps the exact clearance δ·log(k)-ish above the margin (docs/clearance.md)
 WITNESS_SMOOTHING = 0.0
 #: GJK's start, the same for every call (no warm start: the result is a function of q alone)
 GJK_GUESS = np.array([1.0, 0.0, 0.0])
@@ -93,9 +91,9 @@ class NearFieldState:
         overflow: pairs below the activation distance beyond the row capacity (their rows
             were dropped, farthest first; 0 in normal operation).
         distance: (max_rows,) exact signed distances [m] (negative: penetration depth).
-        value: (max_rows,) the distance each row keeps [m]: with witness smoothing the smooth
-            lower bound ``d̃ = d − δ·(L_A + L_B) ≤ d`` of :func:`smoothed_witness` (``grad``
-            is its gradient), else the distance.
+        value: (max_rows,) the distance each row keeps [m] (``grad`` is its gradient): with
+            witness smoothing, on free rows, the soft support gap d̃ ≤ d of :func:`soft_gap`;
+            else the distance.
         grad: (max_rows, n_active) ∂d/∂q [m/rad], scene order.
         pair: (max_rows,) indices into ``hull_pairs`` of the near field.
         arm_pair: (max_rows,) index into ``scene.arm_pairs`` of each row.
@@ -135,8 +133,8 @@ class NearField:
         fade: width [m] below the activation distance over which a row fades in
             (:func:`fade_weight`, :func:`fade_rows`; at most ``activation − margin − 5 mm``);
             0: rows switch on at the activation distance.
-        witness_smoothing: δ [m] of the smoothed witness points (:func:`smoothed_witness`);
-            0 (the default): coal's witness points. Not safe yet: see ``WITNESS_SMOOTHING``.
+        witness_smoothing: δ [m] of the soft support gap of free rows (:func:`soft_gap`);
+            0 (the default): the distance and coal's witness points.
 
     Not thread-safe (owns Pinocchio data): one per thread.
     """
@@ -537,15 +535,19 @@ class NearField:
                     n[r] = gd.distanceResults[int(self._pin_pair[active[r]])].normal
         n[rows:] = n[:rows]
         st.value[:rows] = d
-        if self.witness_smoothing > 0.0:  # witness points smoothed over the support patches
+        if self.witness_smoothing > 0.0:  # free rows: the soft support gap, best direction
             Pl = self._placements_now()
-            delta = self.witness_smoothing
             for r in range(rows):
+                if d[r] <= 0.0:
+                    continue
                 p = int(active[r])
-                for side, h in ((0, int(self._gi[p])), (1, int(self._gj[p]))):
-                    V = self.hull_vertices[h] @ Pl[h, :9].reshape(3, 3) + Pl[h, 9:]
-                    P[side * rows + r], L = smoothed_witness(V, n[r], side, delta)
-                    st.value[r] -= delta * L
+                ha, hb = int(self._gi[p]), int(self._gj[p])
+                VA = self.hull_vertices[ha] @ Pl[ha, :9].reshape(3, 3) + Pl[ha, 9:]
+                VB = self.hull_vertices[hb] @ Pl[hb, :9].reshape(3, 3) + Pl[hb, 9:]
+                u, gap, pa, pb = soft_gap(VA, VB, n[r], self.witness_smoothing)
+                st.value[r] = min(gap, float(d[r]))
+                n[r] = n[rows + r] = u
+                P[r], P[rows + r] = pa, pb
         # ∂d/∂q = nᵀ(J_pB − J_pA), nᵀJ_p = nᵀJ_v + (p × n)ᵀJ_ω on the body's supporting joints
         W = self._w[: 2 * rows]
         W[:, :3] = n
@@ -631,28 +633,65 @@ def fade_rows(C: np.ndarray, u: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: n
     u += (1.0 - w) * np.maximum(R - u, 0.0)
 
 
-def smoothed_witness(
-    V: np.ndarray, n: np.ndarray, side: int, delta: float
-) -> tuple[np.ndarray, float]:
-    """The witness point of one hull smoothed over its support patch, and the log-sum L ≥ 0 of
-    its soft support. With ``tᵢ`` the distance [m] of world vertex vᵢ (V: (k, 3)) behind the
-    hull's support plane along the normal n (from A to B) in units of δ,
-    ``tᵢ = (max V·n − vᵢ·n)/δ`` for A (``side`` 0) and ``tᵢ = (vᵢ·n − min V·n)/δ`` for B (1),
-    the weights are ``wᵢ = exp(−tᵢ)``, the point ``p̃ = Σ wᵢvᵢ / Σ wᵢ`` [m] and ``L = log Σ wᵢ``.
+#: Newton steps of the soft support gap's direction (:func:`soft_gap`)
+SOFT_GAP_STEPS = 4
 
-    ``max V·n + δ·L_A`` is the soft maximum (log-sum-exp) of A's support and ``min V·n − δ·L_B``
-    the soft minimum of B's, so ``d̃ = d − δ·(L_A + L_B)`` is a smooth lower bound of the
-    distance along n (never above it, at most ``δ·log k`` below per hull) whose gradient at
-    fixed n is ``nᵀ(J_{p̃_B} − J_{p̃_A})``: where the closest features of two hulls switch (a
-    vertex to a face, one face corner to another) coal's witness point jumps across the patch
-    and with it the lever arm ``p × n`` of the gradient; here it moves continuously."""
-    s = V @ n
-    t = (s.max() - s) / delta if side == 0 else (s - s.min()) / delta
-    w = np.exp(-t)
+
+def soft_support(V: np.ndarray, u: np.ndarray, side: int, delta: float):
+    """The soft support of the vertices V (k, 3) [m] along the unit u: for ``side`` 0 the soft
+    maximum ``S = max V·u + δ·log Σ exp((vᵢ·u − max)/δ)`` (≥ the support), for 1 the soft
+    minimum ``S = min V·u − δ·log Σ exp(−(vᵢ·u − min)/δ)``; with the weights' mean point p̃
+    (= ∂S/∂u) and covariance Σ (∂²S/∂u² = ±Σ/δ). Returns (S, p̃, Σ)."""
+    s = V @ u
+    m = s.max() if side == 0 else s.min()
+    w = np.exp((s - m) / delta if side == 0 else (m - s) / delta)
     total = float(w.sum())
-    return (w @ V) / total, math.log(total)
+    p = (w @ V) / total
+    X = V - p
+    cov = (X * (w / total)[:, None]).T @ X
+    S = m + delta * math.log(total) if side == 0 else m - delta * math.log(total)
+    return S, p, cov
 
 
+def soft_gap(VA: np.ndarray, VB: np.ndarray, n: np.ndarray, delta: float):
+    """The soft support gap ``F(u) = S_B(u) − S_A(u)`` of hulls A and B (world vertices [m])
+    maximised over the unit direction u by ``SOFT_GAP_STEPS`` Newton steps on the sphere from
+    the normal n: ``F ≤`` the hard gap along u ``≤ d`` for every u (a separating slab), smooth
+    in the placements, and at its best direction (∂F/∂u tangent to the sphere = 0) its
+    gradient in q is ``uᵀ(J_{p̃_B} − J_{p̃_A})`` with the soft witnesses p̃ (envelope
+    theorem). A step is taken only where the tangent Hessian
+    ``Eᵀ(−(Σ_A + Σ_B)/δ)E − (u·∇F)·I`` is negative definite (E: a tangent basis).
+    Returns (u, F(u) [m], p̃_A, p̃_B)."""
+    u = np.asarray(n, dtype=float).copy()
+    for _ in range(SOFT_GAP_STEPS):
+        _, pa, ca = soft_support(VA, u, 0, delta)
+        _, pb, cb = soft_support(VB, u, 1, delta)
+        g = pb - pa
+        e1 = np.cross(u, _EX)
+        if e1 @ e1 < 0.01:
+            e1 = np.cross(u, _EY)
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(u, e1)
+        H = -(ca + cb) / delta
+        ug = float(u @ g)
+        h11 = e1 @ H @ e1 - ug
+        h22 = e2 @ H @ e2 - ug
+        h12 = e1 @ H @ e2
+        det = h11 * h22 - h12 * h12
+        if not (h11 < 0.0 and det > 0.0):
+            break
+        g1, g2 = float(e1 @ g), float(e2 @ g)
+        s1 = -(h22 * g1 - h12 * g2) / det
+        s2 = -(h11 * g2 - h12 * g1) / det
+        u = u + s1 * e1 + s2 * e2
+        u /= np.linalg.norm(u)
+    SA, pa, _ = soft_support(VA, u, 0, delta)
+    SB, pb, _ = soft_support(VB, u, 1, delta)
+    return u, SB - SA, pa, pb
+
+
+_EX = np.array([1.0, 0.0, 0.0])
+_EY = np.array([0.0, 1.0, 0.0])
 _BLOCKS = np.array([0, 3])  # the centre and the rotation columns of a pose row
 _I1 = np.array([1, 2, 0])
 _I2 = np.array([2, 0, 1])
