@@ -266,7 +266,7 @@ def test_a_toml_that_is_not_utf8_is_one_line(tmp_path, capsys):
     p = tmp_path / "bad.toml"
     p.write_bytes(b'name = "x\xff"\n')
     assert main(["scene", "show", str(p)]) == 1
-    assert "byte 0xff at offset 9 is not UTF-8" in one_line(capsys.readouterr().err)
+    assert "is not UTF-8 text (byte 0xff at offset 9)" in one_line(capsys.readouterr().err)
 
 
 def test_unwritable_outputs_are_usage_errors(tmp_path, capsys):
