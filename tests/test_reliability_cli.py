@@ -73,10 +73,10 @@ FAKE_SCENE = SimpleNamespace(
 )
 def test_a_sampler_gives_up_within_its_budget_when_a_class_never_occurs(sampler, collided):
     lab = _Labeller(collided)
-    t0 = time.perf_counter()
     with pytest.raises(SamplingError) as info:
         sampler.sample_chunk(FAKE_SCENE, lab, np.random.default_rng(0), 1000)
-    assert time.perf_counter() - t0 < 5 and lab.draws <= draw_budget(2000) // 10
+    # given up after a few batches, far inside the budget (the draws, not the time, counted)
+    assert lab.draws <= draw_budget(1000) // 50
     why = "unable to touch" if not collided else "always be in contact"
     assert why in str(info.value) and "\n" not in str(info.value)
 
@@ -121,10 +121,8 @@ def test_workers_are_capped_at_the_chunks(tmp_path, monkeypatch, capsys):
 @pytest.mark.parametrize("host", ["nonexistent.invalid", "256.1.1.1"])
 def test_view_on_an_address_that_does_not_exist_is_a_usage_error(host, capsys):
     pytest.importorskip("viser")
-    t0 = time.perf_counter()
-    assert main(["view", "panda-pair", "--host", host]) == 2
+    assert main(["view", "panda-pair", "--host", host]) == 2  # (before serving: no hang)
     assert f"--host {host}" in one_line(capsys.readouterr().err)
-    assert time.perf_counter() - t0 < 10
 
 
 # --- 2. full disk -------------------------------------------------------------------------

@@ -12,8 +12,10 @@ import numpy as np
 from multiarm_sca.sampling.errors import SamplingError
 from multiarm_sca.scene import Scene
 
-#: the draw budget of a chunk: at most this many uniform draws per row it asks for ...
-DRAWS_PER_ROW = 500
+#: the draw budget of a chunk: at most this many uniform draws per row it asks for (a class
+#: as rare as 1 in 10 000 draws, mixed-trio's panda–UR5 pair at 0.02 %, still fills a balanced
+#: chunk; one that never occurs is given up on after a few batches, see draws_still_needed) ...
+DRAWS_PER_ROW = 20_000
 #: ... and at least this many
 MIN_DRAW_BUDGET = 500_000
 #: first batch of uniform draws; each later one is at most four times the draws so far (so that
