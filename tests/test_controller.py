@@ -87,7 +87,9 @@ def test_velocity_bounds_closed_form():
 
 
 def test_qp_matrices(panda_pair, setup):
-    ctrl = SelfCollisionController(panda_pair, [setup["model"]], weights=2e-3, rho=3.0)
+    ctrl = SelfCollisionController(
+        panda_pair, [setup["model"]], weights=2e-3, rho=3.0, limits=False
+    )
     q = setup["free_path"][900]
     qp = ctrl.build_qp(q, setup["xdot"])
     n, m = panda_pair.n_active, 6
@@ -120,7 +122,7 @@ def test_qp_matrices(panda_pair, setup):
 @pytest.mark.parametrize("where", [0, 900, 1200])
 def test_kkt_and_constraints_at_the_solution(panda_pair, setup, where):
     """Far from (0), at (900: Γ≈1.5 without control) and inside the bump region (1200)."""
-    ctrl = SelfCollisionController(panda_pair, [setup["model"]], keep_duals=True)
+    ctrl = SelfCollisionController(panda_pair, [setup["model"]], keep_duals=True, limits=False)
     q = setup["free_path"][where]
     xdot = 5.0 * setup["xdot"]  # fast enough that velocity bounds become active
     res = ctrl.step(q, xdot)
@@ -158,7 +160,9 @@ def test_full_weight_matrix_uses_the_dense_hessian(panda_pair, setup):
     n = panda_pair.n_active
     L = np.tril(np.random.default_rng(4).normal(size=(n, n))) * 0.1 + np.eye(n)
     W = 1e-3 * (L @ L.T)
-    ctrl = SelfCollisionController(panda_pair, [setup["model"]], weights=W, keep_duals=True)
+    ctrl = SelfCollisionController(
+        panda_pair, [setup["model"]], weights=W, keep_duals=True, limits=False
+    )
     assert not ctrl._solver.diagonal_hessian
     assert SelfCollisionController(panda_pair, [], weights=np.ones(n))._solver.diagonal_hessian
     q = setup["free_path"][900]
@@ -274,7 +278,7 @@ def test_infeasible_problem_falls_back(panda_pair, setup, monkeypatch):
     q = setup["free_path"][1000]
     g1, g2 = m1.gamma(q), m2.gamma(q)
     assert 1 < g1 < 2 and 1 < g2 < 2 and g1 + g2 == pytest.approx(3.0)
-    ctrl = SelfCollisionController(panda_pair, [m1, m2], keep_duals=True)
+    ctrl = SelfCollisionController(panda_pair, [m1, m2], keep_duals=True, limits=False)
     res = ctrl.step(q, setup["xdot"])
     assert res.status == "fallback" and not res.ok
     assert "fallback PROXQP_SOLVED" in res.solver
@@ -312,7 +316,7 @@ def test_bounds_honoured_at_joint_limits(panda_pair):
 
 
 def test_twist_tracking(panda_pair):
-    ctrl = SelfCollisionController(panda_pair, [], twist=True, weights=1e-8)
+    ctrl = SelfCollisionController(panda_pair, [], twist=True, weights=1e-8, limits=False)
     xdot = np.array([[0.01, 0, 0, 0, 0, 0.02], [0, 0.01, 0, 0.02, 0, 0]])
     q = panda_pair.home + 0.1
     res = ctrl.step(q, xdot)

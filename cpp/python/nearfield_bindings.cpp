@@ -3,6 +3,7 @@
 // Built only when coal's C++ library is found (MULTIARM_SCA_WITH_COAL); without it the module
 // has no NearFieldEvaluator and the near field runs its Python path.
 #include <nanobind/nanobind.h>
+#include <nanobind/stl/optional.h>
 #include <nanobind/ndarray.h>
 
 #include "binding_util.hpp"
@@ -139,7 +140,8 @@ void register_nearfield(nb::module_& mod) {
       .def(
           "fill_rows",
           [](PyNearField& s, int count, OutAnyMat C, OutAnyVec u, AnyVec lo, AnyVec hi,
-             AnyVec margins, double k, double push) {
+             AnyVec margins, double k, double push, std::optional<AnyVec> accel, double brake,
+             std::optional<AnyVec> outer_lo, std::optional<AnyVec> outer_hi) {
             need(s.bound, "bind the output buffers first");
             const int cap = s.ev->max_rows();
             const int n = s.ev->n_active();
@@ -149,6 +151,18 @@ void register_nearfield(nb::module_& mod) {
             need(lo.shape(0) == size_t(n) && hi.shape(0) == size_t(n), "lo and hi must have n_active entries");
             need(lo.stride(0) == 1 && hi.stride(0) == 1, "lo and hi must be contiguous");
             need(margins.stride(0) == 1, "margins must be contiguous");
+            const double* acc = nullptr;
+            if (accel) {
+              need(accel->shape(0) == size_t(n) && accel->stride(0) == 1,
+                   "accel must have n_active contiguous entries");
+              acc = accel->data();
+            }
+            const double* olo = outer_lo ? outer_lo->data() : nullptr;
+            const double* ohi = outer_hi ? outer_hi->data() : nullptr;
+            need(!outer_lo || (outer_lo->shape(0) == size_t(n) && outer_lo->stride(0) == 1),
+                 "outer_lo must have n_active contiguous entries");
+            need(!outer_hi || (outer_hi->shape(0) == size_t(n) && outer_hi->stride(0) == 1),
+                 "outer_hi must have n_active contiguous entries");
             // the margin of each row from its arm pair
             s.margin.resize(size_t(cap));
             const int64_t* ap = s.arm_pair.data();
@@ -159,10 +173,13 @@ void register_nearfield(nb::module_& mod) {
             return multiarm_sca::clearance_rows(count, cap, n, s.distance.data(), s.grad.data(),
                                                 s.margin.data(),
                                                 lo.data(), hi.data(), k, push, C.data(),
-                                                C.stride(0), C.stride(1), u.data(), u.stride(0));
+                                                C.stride(0), C.stride(1), u.data(), u.stride(0),
+                                                acc, brake, olo, ohi);
           },
           nb::arg("count"), nb::arg("C"), nb::arg("u"), nb::arg("lo"), nb::arg("hi"),
-          nb::arg("margins"), nb::arg("k"), nb::arg("push"),
+          nb::arg("margins"), nb::arg("k"), nb::arg("push"), nb::arg("accel").none() = nb::none(),
+          nb::arg("brake") = 0.5, nb::arg("outer_lo").none() = nb::none(),
+          nb::arg("outer_hi").none() = nb::none(),
           "The clearance rows of the first count rows (margins per arm pair) into C and u; the "
           "rest inactive. Returns whether all are finite.")
       .def("hull_vertices",

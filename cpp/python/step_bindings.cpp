@@ -158,7 +158,9 @@ void register_step(nb::module_& mod) {
           [](ControlStep* self, const SceneKinematics& kin, std::vector<GammaEvaluator*> models,
              std::vector<bool> float32, double k, double delta, double push_fraction, Vec lower,
              Vec upper, Vec velocity, Vec kappa, bool twist, int64_t extra_rows,
-             double eps_abs, int64_t max_iter, bool diagonal_hessian) {
+             double eps_abs, int64_t max_iter, bool diagonal_hessian,
+             std::vector<double> acceleration, std::vector<double> jerk, double dt,
+             double brake) {
             std::vector<GammaEvaluator> copies;
             for (auto* m : models) copies.push_back(*m);
             multiarm_sca::StepSettings s;
@@ -174,6 +176,10 @@ void register_step(nb::module_& mod) {
             s.eps_abs = eps_abs;
             s.max_iter = max_iter;
             s.diagonal_hessian = diagonal_hessian;
+            s.acceleration = std::move(acceleration);
+            s.jerk = std::move(jerk);
+            s.dt = dt;
+            s.brake = brake;
             try {
               new (self) ControlStep(kin, copies, float32, s);
             } catch (const std::invalid_argument& e) {
@@ -184,7 +190,11 @@ void register_step(nb::module_& mod) {
           nb::arg("delta"), nb::arg("push_fraction"), nb::arg("lower"), nb::arg("upper"),
           nb::arg("velocity"), nb::arg("kappa"), nb::arg("twist"), nb::arg("extra_rows"),
           nb::arg("eps_abs"), nb::arg("max_iter"), nb::arg("diagonal_hessian"),
-          "The control step (copies of the kinematics and the evaluators).")
+          nb::arg("acceleration") = std::vector<double>{}, nb::arg("jerk") = std::vector<double>{},
+          nb::arg("dt") = 0.0, nb::arg("brake") = 0.5,
+          "The control step (copies of the kinematics and the evaluators); with acceleration "
+          "and jerk limits (n each, empty: off) and the period dt the box is bounded from "
+          "qdot_prev and acc_prev.")
       .def(
           "configure",
           [](ControlStep& s, Mat W, double rho) {
@@ -209,6 +219,12 @@ void register_step(nb::module_& mod) {
       .def_prop_ro("gammas", [](ControlStep& s) { return view(s.gammas()); }, internal)
       .def_prop_ro("grads", [](ControlStep& s) { return view(s.grads()); }, internal)
       .def_prop_ro("x", [](ControlStep& s) { return view(s.x()); }, internal)
+      .def_prop_ro("qdot_prev", [](ControlStep& s) { return view(s.qdot_prev()); }, internal,
+                   "The previous command [rad/s] the limited box starts from (a writable view).")
+      .def_prop_ro("acc_prev", [](ControlStep& s) { return view(s.acc_prev()); }, internal,
+                   "Its acceleration [rad/s²] (a writable view).")
+      .def_prop_ro("relaxed", &ControlStep::relaxed,
+                   "Relaxation of the last box: 0 none, 1 jerk, 2 acceleration.")
       .def("duals", [](ControlStep& s) { return nb::make_tuple(copy(s.y()), copy(s.z())); },
            "(y, z) of the last solve: equality, then inequality and box multipliers (copies)")
       .def("evaluate",

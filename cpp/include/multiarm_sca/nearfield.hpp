@@ -293,18 +293,34 @@ class NearFieldEvaluator {
 /// −η·Σ_j max(∇d_rj·hi_j, ∇d_rj·lo_j) at the least (the box's best rate); a zero gradient gives a
 /// zero row with bound max(b_r, 0). Rows count..capacity−1 become inactive (zero, bound 1).
 /// C(r, j) is at C[r * c0 + j * c1], u_r at u[r * u0]. Returns whether every value written is
-/// finite.
+/// finite. With the joint acceleration limits `accel` (n, or null) the bound is braked
+/// (runtime/barrier.py): max(min(k·(d − m), √(2β·a_d·(d − m)) above m), −c), a_d = Σⱼ |gⱼ| aⱼ,
+/// c = min(η·max(ḋ_max of the velocity box outer_lo/outer_hi, 0), ḋ_max) (β = brake).
 inline bool clearance_rows(int count, int capacity, int n, const double* distance,
                            const double* grad, const double* margin, const double* lo,
                            const double* hi, double k, double push, double* C, int64_t c0,
-                           int64_t c1, double* u, int64_t u0) {
+                           int64_t c1, double* u, int64_t u0, const double* accel = nullptr,
+                           double brake = 0.0, const double* outer_lo = nullptr,
+                           const double* outer_hi = nullptr) {
   double check = 0.0;
   for (int r = 0; r < count; ++r) {
     const double* g = grad + int64_t(r) * n;
     double b = k * (distance[r] - margin[r]);
     double norm2 = 0.0;
     for (int j = 0; j < n; ++j) norm2 += g[j] * g[j];
-    if (b < 0.0) {
+    if (accel) {
+      const double* olo = outer_lo ? outer_lo : lo;
+      const double* ohi = outer_hi ? outer_hi : hi;
+      double best = 0.0, outer = 0.0, a_d = 0.0;
+      for (int j = 0; j < n; ++j) {
+        best += (g[j] > 0.0 ? hi[j] : lo[j]) * g[j];
+        outer += (g[j] > 0.0 ? ohi[j] : olo[j]) * g[j];
+        a_d += std::abs(g[j]) * accel[j];
+      }
+      const double room = std::max(b, 0.0) / k;
+      if (room > 0.0) b = std::min(b, std::sqrt(2.0 * brake * a_d * room));
+      b = std::max(b, -std::min(push * std::max(outer, 0.0), best));
+    } else if (b < 0.0) {
       double best = 0.0;
       for (int j = 0; j < n; ++j) best += (g[j] > 0.0 ? hi[j] : lo[j]) * g[j];
       b = std::max(b, -push * best);

@@ -75,8 +75,11 @@ class NearFieldRows {
   /// The near field at the kinematics' last update (with Jacobians) and its rows into C (row
   /// stride ldC) and u, with the velocity box lo/hi [rad/s]. Returns whether they are finite
   /// (false, too, for a row whose arm pair has no margin).
+  /// With `accel` (n joint acceleration limits, or null) the rows' bounds are braked (β =
+  /// brake, see clearance_rows).
   bool operator()(const SceneKinematics& kin, const double* lo, const double* hi, double* C,
-                  int64_t ldC, double* u) {
+                  int64_t ldC, double* u, const double* accel = nullptr, double brake = 0.0,
+                  const double* outer_lo = nullptr, const double* outer_hi = nullptr) {
     const size_t n = hull_joint_.size();
     for (size_t h = 0; h < n; ++h) {  // oMg = oMi · iMg
       const Eigen::Index j = Eigen::Index(hull_joint_[h]);
@@ -119,7 +122,8 @@ class NearFieldRows {
     }
     const bool finite = clearance_rows(counts_.count, ev_.max_rows(), int(nv), out_.distance,
                                        out_.grad, margin_.data(), lo, hi, k_, push_,
-                                       C + row_ * ldC, ldC, 1, u + row_, 1);
+                                       C + row_ * ldC, ldC, 1, u + row_, 1, accel, brake,
+                                       outer_lo, outer_hi);
     return ok && finite;
   }
 
@@ -143,7 +147,8 @@ class NearFieldRows {
 /// The near field's rows at the step's last kinematics into its QP (see NearFieldRows).
 inline bool fill_near_field_rows(NearFieldRows& rows, ControlStep& s) {
   return rows(s.kinematics(), s.l_box().data(), s.u_box().data(), s.C().data(),
-              int64_t(s.C().cols()), s.u().data());
+              int64_t(s.C().cols()), s.u().data(), s.acceleration(), s.brake(), s.outer_lo(),
+              s.outer_hi());
 }
 
 /// Let `step` fill the near field's rows in every evaluate() (replaces any previous function).

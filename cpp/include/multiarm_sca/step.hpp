@@ -13,6 +13,20 @@
 //   Γ̇_max = Σⱼ ∇Γⱼ (q̇_max,ⱼ if ∇Γⱼ > 0 else q̇_min,ⱼ)
 //   q̇_max = min(max(κ (q_upper − q), 0), v),  q̇_min = min(max(κ (q_lower − q), −v), 0)
 //
+// With acceleration and jerk limits (StepSettings::acceleration non-empty; runtime/limits.py
+// MotionLimits), from the previous command q̇ₚ and its acceleration aₚ (qdot_prev(),
+// acc_prev(), kept by the caller), per joint:
+//
+//   B = the box above with the speed towards a limit ≤ f(s) = √((a'τ)² + 2a's) − a'τ,
+//       a' = a/2, τ = dt + a/J (s the distance to the limit)
+//   box = B ∩ [q̇ₚ ± a·dt] ∩ (q̇ₚ + dt·aₚ ± J·dt²), relaxed per joint when empty: jerk first
+//         (B ∩ [q̇ₚ ± a·dt]), then acceleration (the point of B nearest q̇ₚ); relaxed() says
+//         which (0, 1, 2)
+//
+// and the bounds of the rows (runtime/barrier.py) are, with a_Γ = Σⱼ |∇Γⱼ| aⱼ and β = brake,
+//   bᵢ = max(min(r(Γᵢ), √(2β a_Γ (Γᵢ − 2)) where Γᵢ > 2), −c),  c = η Γ̇_max if Γ̇_max ≥ 0,
+//   else Γ̇_max (the box need not contain 0).
+//
 // The caller writes ẋ_des into b() and the extra rows (clearance rows, say) into C() and u()
 // (after evaluate(), which computes the box they may need, or from a set_extra_rows function
 // that evaluate() calls); H, g, the slack columns of A and
@@ -48,7 +62,32 @@ struct StepSettings {
   double eps_abs = 1e-9;                                ///< proxsuite tolerance
   int64_t max_iter = 100;                               ///< proxsuite iteration limit
   bool diagonal_hessian = false;                        ///< W diagonal
+  std::vector<double> acceleration, jerk;  ///< (n) limits [rad/s², rad/s³]; empty: off
+  double dt = 0.0;                         ///< control period [s] (with the limits)
+  double brake = 0.5;                      ///< β of the braking bound (with the limits)
 };
+
+/// The duality-gap tolerance of the solves with the limits (runtime/solver.py DUALITY_GAP): a
+/// warm start from the previous command's solution can satisfy proxsuite's primal and dual
+/// residuals with its old box multipliers where the box has moved (not optimal).
+constexpr double kDualityGap = 1e-7;
+
+/// f(s) of the header comment: the speed [rad/s] from which a joint that keeps going for τ
+/// and then brakes at a2 stops within s ≥ 0 (a2tau = a2·τ).
+inline double braking_speed(double s, double a2, double a2tau) {
+  return std::sqrt(a2tau * a2tau + 2.0 * a2 * std::max(s, 0.0)) - a2tau;
+}
+
+/// The bound of a barrier row (runtime/barrier.py) given its unlimited bound b, the room
+/// h − h* above its level, the guaranteed deceleration a_h = Σⱼ |∇hⱼ| aⱼ and the box's best
+/// rate `best` and that of the velocity box B `outer_best`: max(min(b, √(2β a_h room)) where
+/// room > 0, −c), c = min(η·max(outer_best, 0), best): push or brake as hard as the limited box
+/// allows, up to η of what the velocity box allows.
+inline double braked_bound(double b, double room, double a_h, double best, double outer_best,
+                           double push, double brake) {
+  if (room > 0.0) b = std::min(b, std::sqrt(2.0 * brake * a_h * room));
+  return std::max(b, -std::min(push * std::max(outer_best, 0.0), best));
+}
 
 /// One control step (owns its QP, its kinematics and copies of the evaluators).
 class ControlStep {
@@ -79,6 +118,25 @@ class ControlStep {
     need(s.k > 0 && s.delta > 0 && s.delta < 1 && s.push_fraction > 0 && s.push_fraction <= 1,
          "barrier settings out of range");
     need(s.extra_rows >= 0 && s.max_iter > 0 && s.eps_abs > 0, "solver settings out of range");
+    limits_ = !s.acceleration.empty();
+    if (limits_) {
+      need(s.acceleration.size() == size_t(n_) && s.jerk.size() == size_t(n_),
+           "acceleration and jerk need one entry per joint");
+      need(s.dt > 0 && s.brake > 0 && s.brake <= 1, "dt must be > 0 and brake in (0, 1]");
+      for (size_t j = 0; j < size_t(n_); ++j) {
+        const double a = s.acceleration[j], jk = s.jerk[j];
+        need(a > 0 && jk > 0 && std::isfinite(a) && std::isfinite(jk),
+             "acceleration and jerk limits must be finite and > 0");
+        step_acc_.push_back(a * s.dt);
+        step_jerk_.push_back(jk * s.dt * s.dt);
+        a2_.push_back(0.5 * a);
+        a2tau_.push_back(0.5 * a * (s.dt + a / jk));
+      }
+      outer_lo_.assign(size_t(n_), 0.0);
+      outer_hi_.assign(size_t(n_), 0.0);
+    }
+    qdot_prev_ = Eigen::VectorXd::Zero(n_);
+    acc_prev_ = Eigen::VectorXd::Zero(n_);
     p_ = Eigen::Index(models_.size());
     m_ = kin_.n_tasks() * (s.twist ? 6 : 3);
     nz_ = n_ + m_;
@@ -136,6 +194,19 @@ class ControlStep {
   const Timings& timings() const { return t_; }
   /// Whether every Γᵢ and ‖∇Γᵢ‖ of the last evaluate() is finite.
   bool finite() const { return finite_; }
+  /// The previous command q̇ₚ [rad/s] and its acceleration aₚ [rad/s²] the box starts from
+  /// (with the limits; the caller keeps them).
+  Eigen::VectorXd& qdot_prev() { return qdot_prev_; }
+  Eigen::VectorXd& acc_prev() { return acc_prev_; }
+  /// Whether the acceleration and jerk limits are on; their acceleration limits (n) or null.
+  bool limits() const { return limits_; }
+  const double* acceleration() const { return limits_ ? s_.acceleration.data() : nullptr; }
+  /// The velocity and position box B of the last evaluate() (with the limits; else null).
+  const double* outer_lo() const { return limits_ ? outer_lo_.data() : nullptr; }
+  const double* outer_hi() const { return limits_ ? outer_hi_.data() : nullptr; }
+  double brake() const { return s_.brake; }
+  /// Relaxation of the last evaluate()'s box: 0 none, 1 jerk, 2 acceleration (some joint).
+  int relaxed() const { return relaxed_; }
 
   /// The velocity box, forward kinematics, task Jacobians, Γ rows at q (n, scene order,
   /// within the limits: not checked here). Returns finite().
@@ -146,6 +217,8 @@ class ControlStep {
       l_box_[j] = std::min(std::max((s_.lower[js] - q[j]) * s_.kappa[js], -s_.velocity[js]), 0.0);
       u_box_[j] = std::min(std::max((s_.upper[js] - q[j]) * s_.kappa[js], 0.0), s_.velocity[js]);
     }
+    relaxed_ = 0;
+    if (limits_) limit_box(q);
     kin_.update(q, true);
     kin_.task_jacobian_into(A_.data(), nz_, s_.twist);
     const auto t1 = Clock::now();
@@ -160,7 +233,16 @@ class ControlStep {
     for (Eigen::Index i = 0; i < p_; ++i) {
       const double gamma = gammas_[i];
       double b = log_bound(gamma);
-      if (b < 0.0) {
+      if (limits_) {
+        double best = 0.0, outer = 0.0, a_h = 0.0;
+        for (Eigen::Index j = 0; j < n_; ++j) {
+          const double gj = grads_(i, j);
+          best += (gj > 0.0 ? u_box_[j] : l_box_[j]) * gj;
+          outer += (gj > 0.0 ? outer_hi_[size_t(j)] : outer_lo_[size_t(j)]) * gj;
+          a_h += std::abs(gj) * s_.acceleration[size_t(j)];
+        }
+        b = braked_bound(b, gamma - 2.0, a_h, best, outer, s_.push_fraction, s_.brake);
+      } else if (b < 0.0) {
         double best = 0.0;
         for (Eigen::Index j = 0; j < n_; ++j) {
           const double gj = grads_(i, j);
@@ -267,6 +349,36 @@ class ControlStep {
     return std::chrono::duration<double>(b - a).count();
   }
 
+  /// The acceleration and jerk bounds into the box (see the header comment).
+  void limit_box(const double* q) {
+    for (Eigen::Index j = 0; j < n_; ++j) {
+      const size_t js = size_t(j);
+      double lo = std::max(l_box_[j], -braking_speed(q[j] - s_.lower[js], a2_[js], a2tau_[js]));
+      double hi = std::min(u_box_[j], braking_speed(s_.upper[js] - q[j], a2_[js], a2tau_[js]));
+      outer_lo_[js] = lo;
+      outer_hi_[js] = hi;
+      const double qp = qdot_prev_[j];
+      const double alo = std::max(lo, qp - step_acc_[js]);
+      const double ahi = std::min(hi, qp + step_acc_[js]);
+      const double base = qp + s_.dt * acc_prev_[j];
+      const double jlo = std::max(alo, base - step_jerk_[js]);
+      const double jhi = std::min(ahi, base + step_jerk_[js]);
+      if (jlo <= jhi) {
+        lo = jlo;
+        hi = jhi;
+      } else if (alo <= ahi) {
+        lo = alo;
+        hi = ahi;
+        relaxed_ = std::max(relaxed_, 1);
+      } else {
+        lo = hi = std::min(std::max(qp, lo), hi);
+        relaxed_ = 2;
+      }
+      l_box_[j] = lo;
+      u_box_[j] = hi;
+    }
+  }
+
   double log_bound(double gamma) const {
     const double u = gamma - 1.0, d = s_.delta;
     if (u >= d) return s_.k * std::log(u);
@@ -285,6 +397,11 @@ class ControlStep {
     st.max_iter = s_.max_iter;
     st.verbose = false;
     st.initial_guess = InitialGuessStatus::WARM_START_WITH_PREVIOUS_RESULT;
+    if (limits_) {  // the box moves every step: a stale warm start can pass the residuals
+      st.check_duality_gap = true;
+      st.eps_duality_gap_abs = kDualityGap;
+      st.eps_duality_gap_rel = 0.0;
+    }
   }
 
   SceneKinematics kin_;
@@ -298,7 +415,10 @@ class ControlStep {
   ExtraRows extra_;
   std::vector<double> q_prev_;
   double jump_ = -1.0;
-  bool ready_ = false, finite_ = true;
+  bool ready_ = false, finite_ = true, limits_ = false;
+  int relaxed_ = 0;
+  Eigen::VectorXd qdot_prev_, acc_prev_;
+  std::vector<double> step_acc_, step_jerk_, a2_, a2tau_, outer_lo_, outer_hi_;
   int status_ = 5;  // PROXQP_NOT_RUN
   int64_t iterations_ = 0;
   double primal_residual_ = 0.0;

@@ -48,7 +48,7 @@ import numpy as np
 from multiarm_sca.runtime.clearance import ClearanceModel
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import GammaModel
-from multiarm_sca.runtime.limits import VelocityBounds
+from multiarm_sca.runtime.limits import RELAXED, MotionLimits, VelocityBounds
 from multiarm_sca.runtime.native import ENV as NATIVE_ENV
 from multiarm_sca.runtime.native import wanted as native_wanted
 from multiarm_sca.runtime.native_step import NativeQPSolver, NativeStep, Unsupported
@@ -67,6 +67,27 @@ from multiarm_sca.scene import JointVectorError, Scene, SceneError
 #: the near field's activation distance must exceed every margin by this much [m]: a pair
 #: without a row is at least that far from its margin, more than one step can cover
 ACTIVATION_BUFFER = 0.005
+
+
+def brake_speed(band: float, motion: MotionLimits, brake: float) -> float:
+    """The fastest approach V [m/s] of two bodies that rows appearing ``band`` [m] above the
+    margin brake before it, under the acceleration limits of ``motion``.
+
+    A pair's row appears at d ≤ activation (one step later at most: d ≥ activation − V·dt).
+    With ḋ = ∇dᵀq̇ = −V, braking every joint at β·aⱼ (β = ``brake``) after a reaction time
+    τⱼ = dt + aⱼ/Jⱼ covers ``V·τ + Σⱼ |∇dⱼ|·q̇ⱼ²/(2β·aⱼ)``; by Cauchy–Schwarz
+    ``Σⱼ |∇dⱼ| q̇ⱼ²/aⱼ ≤ V_abs·maxⱼ |q̇ⱼ|/aⱼ`` with V_abs = Σⱼ |∇dⱼ q̇ⱼ| (= V when every joint
+    approaches), so with the joints within their velocity limits vⱼ the distance is at most
+    ``V·(dt + τ_max + T/(2β))``, T = maxⱼ vⱼ/aⱼ (the longest stop of a joint from its
+    velocity limit). The band must hold it: ``V ≤ band / (dt + τ_max + T/(2β))``. A bound
+    free of the geometry, and pessimistic: it assumes the slowest-braking joint carries the
+    whole approach at its velocity limit.
+    """
+    if band <= 0:
+        return 0.0
+    v = motion.bounds.velocity_limit
+    t_stop = float(np.max(v / motion.acceleration))
+    return band / (motion.dt + float(np.max(motion.tau)) + t_stop / (2.0 * brake))
 
 
 class StepStatus(StrEnum):
@@ -112,6 +133,11 @@ class StepResult:
         clearance: smallest clearance d [m] of the clearance sources and the near field at
             the input q (inf if none is near or none is used).
         near_pairs: geometry pairs the near field computed exactly at the input q.
+        limits_relaxed: which joint limits the command may break (limits on): ``""`` none
+            (velocity, position, acceleration and jerk limits all hold), ``"jerk"`` (the
+            jerk limit was dropped for some joints: the tighter box was empty or the QP
+            infeasible with it), ``"acceleration"`` (the acceleration limit too: safety
+            first). Velocity and position limits are never relaxed.
     """
 
     qdot: np.ndarray
@@ -125,6 +151,7 @@ class StepResult:
     q_clamped: float = 0.0
     clearance: float = math.inf
     near_pairs: int = 0
+    limits_relaxed: str = ""
 
     @property
     def ok(self) -> bool:
@@ -236,6 +263,25 @@ class SelfCollisionController:
         except ValueError as exc:
             raise ControllerError(str(exc)) from None
         self.scene = scene
+        n = scene.n_active
+        #: the acceleration and jerk bounds (None: limits off) and the previous command's
+        #: state they start from: q̇ₚ [rad/s] and its acceleration aₚ [rad/s²]
+        self.motion: MotionLimits | None = None
+        self._accel: np.ndarray | None = None
+        if s.limits:
+            try:
+                self.motion = MotionLimits(
+                    self.bounds, scene.acceleration_limit, scene.jerk_limit, s.dt
+                )
+            except ValueError as exc:
+                raise ControllerError(str(exc)) from None
+            self._accel = self.motion.acceleration
+        #: what the rows' bounds take with the limits: (accel, velocity box B), else ()
+        self._limited: tuple = (
+            (self._accel, (self.motion._b_lo, self.motion._b_hi)) if self.motion else ()
+        )
+        self._qdot_prev = np.zeros(n)
+        self._acc_prev = np.zeros(n)
         # each controller evaluates its own copies (own buffers): controllers that share a
         # model may run in different threads
         self.models = [m.copy() for m in models]
@@ -246,7 +292,6 @@ class SelfCollisionController:
         self.twist = bool(s.twist)
         self.weights = weights = s.weights
         self.rho = rho = float(s.rho)
-        n = scene.n_active
         n_arms = len(scene.arms)
         self.task_dim = s.task_dim
         self.n_task = n_arms * self.task_dim
@@ -268,6 +313,25 @@ class SelfCollisionController:
                 raise ControllerError(
                     f"near-field activation {near_field.activation} m must exceed the margin "
                     f"{worst} m by at least {ACTIVATION_BUFFER} m (pairs get rows only below it)",
+                    near_field,
+                )
+        #: the fastest approach [m/s] of a pair (−ḋ as its row appears) that the near field's
+        #: rows are guaranteed to brake before its margin (inf: limits off or no near field)
+        self.brake_speed = math.inf
+        if near_field is not None and self.motion is not None:
+            self.brake_speed = brake_speed(
+                near_field.activation - worst - ACTIVATION_BUFFER, self.motion, s.brake
+            )
+            if s.approach_speed is not None and self.brake_speed < s.approach_speed:
+                need = (
+                    worst
+                    + ACTIVATION_BUFFER
+                    + s.approach_speed / brake_speed(1.0, self.motion, s.brake)
+                )
+                raise ControllerError(
+                    f"near-field activation {near_field.activation} m brakes approaches up to "
+                    f"{self.brake_speed:.3f} m/s within the acceleration limits, below "
+                    f"approach_speed {s.approach_speed} m/s: use an activation ≥ {need:.3f} m",
                     near_field,
                 )
         c = len(self.sources)
@@ -309,7 +373,7 @@ class SelfCollisionController:
         self._solver: DenseQPSolver | NativeQPSolver = DenseQPSolver(
             self._qp.n, self._qp.n_eq, self._qp.n_in, s.eps_abs, tol=s.tol,
             keep_duals=s.keep_duals,
-            diagonal_hessian=diagonal,
+            diagonal_hessian=diagonal, duality_gap=self.motion is not None,
         )  # fmt: skip
         self._fallback_solver = DenseQPSolver(
             self._fallback.n, 0, self._fallback.n_in, s.eps_abs, tol=s.tol,
@@ -353,6 +417,7 @@ class SelfCollisionController:
                 b.velocity_limit, b.kappa, self.barrier, self.twist,
                 len(self.sources) + (self.near_field.max_rows if self.near_field else 0),
                 s.eps_abs, self._solver.max_iter, self._solver.diagonal_hessian,
+                motion=self.motion,
             )  # fmt: skip
         except (Unsupported, ImportError) as exc:
             if native:
@@ -374,6 +439,10 @@ class SelfCollisionController:
         n = self.scene.n_active
         self._native = step
         self._gammas, self._grads = step.gammas, step.grads
+        if self.motion is not None:  # the state the compiled box starts from, shared
+            step.qdot_prev[...] = self._qdot_prev
+            step.acc_prev[...] = self._acc_prev
+            self._qdot_prev, self._acc_prev = step.qdot_prev, step.acc_prev
         self._evaluators = [(m, self._grads[i]) for i, m in enumerate(self.models)]
         self._lo, self._hi = qp.l_box[:n], qp.u_box[:n]
         self._C_qdot = qp.C[:, :n]
@@ -417,11 +486,11 @@ class SelfCollisionController:
         if self.sources:
             fill_clearance_rows(
                 self._src_d, self._src_g, self._src_m, lo, hi, self.barrier, out,
-                self._src_rows,
+                self._src_rows, *self._limited,
             )  # fmt: skip
         if near and self._near_state is not None and self.near_field is not None:
             self.near_field.fill_rows(
-                out, self._near_rows, lo, hi, self._pair_margin, self.barrier
+                out, self._near_rows, lo, hi, self._pair_margin, self.barrier, *self._limited
             )  # fmt: skip
 
     def _evaluate_sources(self, q: np.ndarray) -> None:
@@ -435,11 +504,31 @@ class SelfCollisionController:
             d = min(d, self._near_state.min_distance)
         return d
 
-    def reset(self) -> None:
-        """Drop the warm start (call between episodes): the next step solves from scratch."""
+    def reset(self, qdot: np.ndarray | None = None) -> None:
+        """Drop the warm start (call between episodes): the next step solves from scratch.
+        The limits' state restarts from ``qdot`` (n_active,) [rad/s] at zero acceleration,
+        or from rest (q̇ₚ = 0, aₚ = 0) without it."""
         self._solver.reset()
         self._fallback_solver.reset()
         self.last_solve = None
+        self._qdot_prev[...] = 0.0 if qdot is None else self._check_qdot(qdot)
+        self._acc_prev[...] = 0.0
+
+    @property
+    def previous_command(self) -> tuple[np.ndarray, np.ndarray]:
+        """(q̇ₚ [rad/s], aₚ [rad/s²]) the next step's acceleration and jerk bounds start from
+        (copies)."""
+        return self._qdot_prev.copy(), self._acc_prev.copy()
+
+    def _check_qdot(self, qdot) -> np.ndarray:
+        v = np.asarray(qdot, dtype=float)
+        if v.shape != self._q_shape or not np.all(np.isfinite(v)):
+            raise ControllerError(
+                f"qdot must be a finite vector of shape {self._q_shape} [rad/s], got shape "
+                f"{v.shape}",
+                qdot,
+            )
+        return v
 
     # ------------------------------------------------------------------ inputs
     def _check_xdot(self, xdot_des) -> np.ndarray:
@@ -486,7 +575,10 @@ class SelfCollisionController:
 
     def _box(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = np.empty_like(q), np.empty_like(q)
-        self.bounds(q, lo, hi)
+        if self.motion is not None:  # from the current state (the next step's box)
+            self.motion(q, self._qdot_prev, self._acc_prev, lo, hi)
+        else:
+            self.bounds(q, lo, hi)
         return lo, hi
 
     def build_qp(self, q: np.ndarray, xdot_des: np.ndarray) -> ControlQP:
@@ -499,7 +591,7 @@ class SelfCollisionController:
             jt, x.ravel(), self._all(self._gammas), self._all(self._grads), lo, hi,
             weights=self.weights, rho=self.rho, barrier=self.barrier,
         )  # fmt: skip
-        fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp)
+        fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp, *self._limited)
         self._fill_clearance(qp, lo, hi)
         return qp
 
@@ -517,7 +609,7 @@ class SelfCollisionController:
             self._all(self._gammas), self._all(self._grads), lo, hi, weights=self.weights,
             barrier=self.barrier,
         )  # fmt: skip
-        fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, fb)
+        fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, fb, *self._limited)
         self._fill_clearance(fb, lo, hi)
         return fb
 
@@ -528,6 +620,8 @@ class SelfCollisionController:
         fb = build_fallback_qp(
             self._gammas, self._grads, lo, hi, barrier=self.barrier, out=self._fallback
         )
+        if self._accel is not None:
+            fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, fb, *self._limited)
         self._fill_clearance(fb, lo, hi)
         fres = self._fallback_solver.solve(fb)
         if fres.found:
@@ -548,7 +642,9 @@ class SelfCollisionController:
         return True
 
     # ------------------------------------------------------------------ step
-    def step(self, q: np.ndarray, xdot_des: np.ndarray) -> StepResult:
+    def step(
+        self, q: np.ndarray, xdot_des: np.ndarray, qdot_measured: np.ndarray | None = None
+    ) -> StepResult:
         """Joint velocities for one control period.
 
         Args:
@@ -557,11 +653,17 @@ class SelfCollisionController:
             xdot_des: (n_arms, 3) desired linear velocities [m/s] of the task frames, world
                 frame (or (n_arms, 6) twists [m/s, rad/s] with ``twist=True``); scaled down
                 as a whole if an arm is faster than ``max_task_speed`` / ``max_task_rate``.
+            qdot_measured: (n_active,) measured joint velocities [rad/s], or None: the
+                acceleration and jerk bounds start from it instead of the last command (the
+                previous acceleration stays the last command's).
 
         Returns:
             :class:`StepResult`; ``qdot`` is always inside the velocity box and comes with its
             ``status`` (never an unchecked solver output); q further than ``q_tolerance`` past
-            a limit gives ``zero`` (q̇ = 0).
+            a limit gives ``zero`` (q̇ = 0). With the limits on, ``qdot`` is also within the
+            acceleration and jerk limits from the previous command unless
+            ``limits_relaxed`` says otherwise (relaxed only where the limits and the
+            collision rows cannot hold together: jerk first, then acceleration).
 
         Raises:
             JointVectorError: q has the wrong shape or is not finite.
@@ -570,6 +672,9 @@ class SelfCollisionController:
         t_start = time.perf_counter()
         q_clamped = 0.0
         native = self._native
+        motion = self.motion
+        if qdot_measured is not None:
+            self._qdot_prev[...] = self._check_qdot(qdot_measured)
         if native is None or not native.valid(q):  # (compiled: the common case in C++)
             try:
                 q = self._check_q(q)
@@ -581,7 +686,10 @@ class SelfCollisionController:
                 q = np.ascontiguousarray(q, dtype=np.float64)
         lo, hi = self._lo, self._hi  # views of the QP box
         if native is None:  # (the compiled step computes the box)
-            self.bounds(q, lo, hi)
+            if motion is None:
+                self.bounds(q, lo, hi)
+            else:
+                motion(q, self._qdot_prev, self._acc_prev, lo, hi)
         x = np.asarray(xdot_des, dtype=float)
         if x.shape != self._xdot_shape:
             self._check_xdot(xdot_des)  # raises ControllerError
@@ -598,7 +706,7 @@ class SelfCollisionController:
         if native is None:
             self._evaluate(q, timings)  # task Jacobians straight into the QP's A
             t1 = time.perf_counter()
-            fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp)
+            fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp, *self._limited)
             self._fill_clearance(qp, lo, hi)
             timings.qp_update = time.perf_counter() - t1
         else:
@@ -621,6 +729,11 @@ class SelfCollisionController:
             if res.found and not self._collision_ok(qdot):
                 res.found = False
                 res.status += " but the clipped velocity violates a collision row"
+            if not res.found and motion is not None:  # safety first: relax jerk, then acc.
+                for stage in (1, 2):
+                    res, qdot = self._relaxed_solve(q, stage, res)
+                    if res.found:
+                        break
             if res.found:
                 status = StepStatus.SOLVED
                 task_error = res.x[n:].reshape(self._xdot_shape)
@@ -629,11 +742,13 @@ class SelfCollisionController:
                 status, qdot, fb_status = self._fallback_velocity(lo, hi)
                 solver = f"{res.status}; fallback {fb_status}"
                 task_error = np.zeros(self._xdot_shape)
+        relaxed = self._advance_state(qdot)
         t3 = time.perf_counter()
         timings.solve += t3 - t2
         timings.total = t3 - t_start
         return StepResult(
             qdot=qdot,
+            limits_relaxed=relaxed,
             status=status,
             gamma=self._gammas.copy(),
             timings=timings,
@@ -645,6 +760,37 @@ class SelfCollisionController:
             command_scale=command_scale,
             q_clamped=q_clamped,
         )
+
+    def _relaxed_solve(
+        self, q: np.ndarray, stage: int, failed: SolveResult
+    ) -> tuple[SolveResult, np.ndarray]:
+        """The control QP again with the box of relaxation ``stage`` (1: no jerk bound, 2: no
+        acceleration bound either) and the collision rows refilled for it; returns the checked
+        result (the failed one's status prefixed) and its clipped velocity."""
+        assert self.motion is not None
+        lo, hi, qp = self._lo, self._hi, self._qp
+        self.motion(q, self._qdot_prev, self._acc_prev, lo, hi, stage)
+        fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp, *self._limited)
+        self._fill_clearance(qp, lo, hi)
+        res = self._solver.solve(qp)
+        qdot = np.minimum(np.maximum(res.x[: len(lo)], lo), hi)
+        if res.found and not self._collision_ok(qdot):
+            res.found = False
+            res.status += " but the clipped velocity violates a collision row"
+        res.status = f"{failed.status}; without the {RELAXED[stage]} limit: {res.status}"
+        res.iterations += failed.iterations
+        self.last_solve = res
+        return res, qdot
+
+    def _advance_state(self, qdot: np.ndarray) -> str:
+        """The returned command becomes the previous one (q̇ₚ, aₚ); returns which limits it
+        breaks (``StepResult.limits_relaxed``; always ``""`` with the limits off)."""
+        prev, acc = self._qdot_prev, self._acc_prev
+        relaxed = "" if self.motion is None else self.motion.broken(qdot, prev, acc)
+        np.subtract(qdot, prev, out=acc)
+        acc /= self.dt
+        prev[...] = qdot
+        return relaxed
 
     def _step_native(self, q: np.ndarray, timings: StepTimings) -> SolveResult | None:
         """The compiled part of the step: velocity box, kinematics, Γ rows into the shared QP
@@ -715,9 +861,12 @@ class SelfCollisionController:
     def _stopped(self, q_clamped: float, t_start: float) -> StepResult:
         """The result for a q too far past a limit to be trusted: q̇ = 0, Γ not evaluated."""
         timings = StepTimings()
+        qdot = np.zeros(self._q_shape[0])
+        relaxed = self._advance_state(qdot)
         timings.total = time.perf_counter() - t_start
         return StepResult(
-            qdot=np.zeros(self._q_shape[0]),
+            qdot=qdot,
+            limits_relaxed=relaxed,
             status=StepStatus.ZERO,
             gamma=np.full(len(self.models), np.nan),
             timings=timings,

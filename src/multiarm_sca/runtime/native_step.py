@@ -267,6 +267,9 @@ class NativeStep:
         twist: 6 task rows per arm.
         extra_rows: inequality rows after the Γ rows (filled in Python).
         eps_abs, max_iter, diagonal_hessian: the solver's settings.
+        motion: the controller's :class:`~multiarm_sca.runtime.limits.MotionLimits` (the
+            acceleration and jerk bounds, computed in C++ from :attr:`qdot_prev` and
+            :attr:`acc_prev`), or None (limits off).
 
     Raises:
         Unsupported: the scene's joints are not supported.
@@ -287,6 +290,7 @@ class NativeStep:
         eps_abs: float,
         max_iter: int,
         diagonal_hessian: bool,
+        motion: Any = None,
     ):
         if not step_available():
             raise Unsupported("multiarm_sca_native is not built with the control step")
@@ -296,13 +300,25 @@ class NativeStep:
         def vec(a: np.ndarray) -> np.ndarray:
             return np.ascontiguousarray(a, dtype=np.float64)
 
-        self.impl: Any = mod.Step(
-            kin, evaluators, [bool(f) for f in float32], float(barrier.k),
-            float(barrier.delta), float(barrier.push_fraction), vec(lower), vec(upper),
-            vec(velocity), vec(kappa), bool(twist), int(extra_rows), float(eps_abs),
-            int(max_iter), bool(diagonal_hessian),
-        )  # fmt: skip
+        empty = np.zeros(0)
+        try:
+            self.impl: Any = mod.Step(
+                kin, evaluators, [bool(f) for f in float32], float(barrier.k),
+                float(barrier.delta), float(barrier.push_fraction), vec(lower), vec(upper),
+                vec(velocity), vec(kappa), bool(twist), int(extra_rows), float(eps_abs),
+                int(max_iter), bool(diagonal_hessian),
+                vec(motion.acceleration) if motion is not None else empty,
+                vec(motion.jerk) if motion is not None else empty,
+                float(motion.dt) if motion is not None else 0.0, float(barrier.brake),
+            )  # fmt: skip
+        except TypeError:
+            raise Unsupported(
+                "the extension was built without the acceleration and jerk limits"
+            ) from None
         s = self.impl
+        #: the previous command and its acceleration the box starts from (views, n)
+        self.qdot_prev = s.qdot_prev
+        self.acc_prev = s.acc_prev
         #: views of the QP, the Γ values and gradients (p, n) and the solution
         self.qp_arrays = {
             k: getattr(s, k) for k in ("H", "g", "A", "b", "C", "l", "u", "l_box", "u_box")

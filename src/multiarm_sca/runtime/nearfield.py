@@ -500,23 +500,27 @@ class NearField:
         hi: np.ndarray,
         margins: np.ndarray,
         barrier: BarrierSettings,
+        accel: np.ndarray | None = None,
+        outer: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
         """The clearance rows of the last evaluation into the rows ``rows`` (``max_rows`` of
         them) of ``out``, as :func:`~multiarm_sca.runtime.qp.fill_clearance_rows` writes them
         (in C++ on the compiled path); ``margins`` [m] per arm pair (``scene.arm_pairs``
-        order), ``lo``/``hi`` the velocity box [rad/s]."""
+        order), ``lo``/``hi`` the velocity box [rad/s], ``accel`` the joint acceleration
+        limits [rad/s²] of the braking bound (or None), ``outer`` the velocity box B."""
         st = self.state
         k = st.count
         if self._ev is None:
             fill_clearance_rows(
-                st.distance[:k], st.grad[:k], margins[st.arm_pair[:k]], lo, hi, barrier, out, rows
-            )
+                st.distance[:k], st.grad[:k], margins[st.arm_pair[:k]], lo, hi, barrier, out, rows,
+                accel, outer,
+            )  # fmt: skip
             return
         start = rows.start or 0
         stop = start + self.max_rows
         finite = self._ev.fill_rows(
             k, out.C[start:stop, : len(lo)], out.u[start:stop], lo, hi, margins, barrier.k,
-            barrier.push_fraction,
+            barrier.push_fraction, accel, barrier.brake, *(outer or (None, None)),
         )  # fmt: skip
         out.finite = out.finite and finite
 

@@ -164,9 +164,12 @@ def fill_collision_rows(
     hi: np.ndarray,
     barrier: BarrierSettings,
     out: ControlQP,
+    accel: np.ndarray | None = None,
+    outer: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:
     """Rows ``−∇Γᵢᵀ/‖∇Γᵢ‖`` and bounds ``bᵢ/‖∇Γᵢ‖`` (same feasible set as ``−∇Γᵢᵀq̇ ≤ bᵢ``,
-    b from :meth:`BarrierSettings.bound`; better conditioned); a zero gradient
+    b from :meth:`BarrierSettings.bound`, with the acceleration limits ``accel`` if given;
+    better conditioned); a zero gradient
     gives a zero row with bound ``bᵢ ≥ 0``. Sets ``out.finite`` (Γᵢ and ‖∇Γᵢ‖ finite for
     every i)."""
     n = len(lo)
@@ -174,7 +177,7 @@ def fill_collision_rows(
     for i in range(len(gammas)):
         g, row = grads[i], out.C[i, :n]
         gamma = float(gammas[i])
-        b = barrier.bound(gamma, g, lo, hi)
+        b = barrier.bound(gamma, g, lo, hi, accel, outer)
         norm = math.sqrt(float(g @ g))
         if norm > 0.0:
             np.multiply(g, -1.0 / norm, out=row)
@@ -195,9 +198,12 @@ def fill_clearance_rows(
     barrier: BarrierSettings,
     out: ControlQP,
     rows: slice,
+    accel: np.ndarray | None = None,
+    outer: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> None:
     """Clearance rows ``−∇dᵢᵀ/‖∇dᵢ‖ q̇ ≤ bᵢ/‖∇dᵢ‖`` (b from
-        :meth:`BarrierSettings.clearance_bounds`) into the rows ``rows`` of ``out``, the first
+        :meth:`BarrierSettings.clearance_bounds`, with ``accel`` if given) into the rows
+        ``rows`` of ``out``, the first
         ``len(distance)`` of them; the rest of the slice, and rows with d = +inf (a source with
     nothing near), become inactive (zero row, bound 1). A zero
         gradient gives a zero row with bound ``max(b, 0)``. ANDs ``out.finite`` with the finiteness
@@ -212,7 +218,7 @@ def fill_clearance_rows(
         far = np.isposinf(distance)  # a source with nothing near: no row
         any_far = bool(far.any())
         d = np.where(far, 1.0, distance) if any_far else distance
-        b = barrier.clearance_bounds(d, margin, grads, lo, hi)
+        b = barrier.clearance_bounds(d, margin, grads, lo, hi, accel, outer)
         norm = np.sqrt(np.einsum("ij,ij->i", grads, grads))
         if not any_far and bool(norm.min() > 0.0):  # the common case
             np.divide(grads, -norm[:, None], out=C)

@@ -47,6 +47,18 @@ class ControllerSettings:
             near field), for every arm pair not in ``pair_margins``.
         pair_margins: margins [m] of single arm pairs, ``{"left,right": 0.02}`` (names or
             indices, as :meth:`Scene.arm_pair` reads them).
+        limits: bound every command by the joints' acceleration and jerk limits
+            (``Scene.acceleration_limit``, ``jerk_limit``) from the previous command, leave
+            room to brake before the position limits and the barriers
+            (:class:`~multiarm_sca.runtime.limits.MotionLimits`); False: velocity and position
+            limits only, as before the limits existed.
+        brake: β ∈ (0, 1], the share of the guaranteed deceleration the barriers' braking
+            bound counts on (:class:`~multiarm_sca.runtime.barrier.BarrierSettings`).
+        approach_speed: with the limits and a near field, the fastest approach [m/s] of two
+            bodies the near field's activation must brake before the margin
+            (:func:`~multiarm_sca.runtime.controller.brake_speed`); a smaller activation is a
+            :class:`ControllerError` naming the one needed. None: not checked
+            (``SelfCollisionController.brake_speed`` still says what the activation brakes).
     """
 
     dt: float = 0.002
@@ -68,6 +80,9 @@ class ControllerSettings:
     q_tolerance: float = MEASURED_Q_TOLERANCE
     margin: float = 0.01
     pair_margins: Mapping[str, float] | None = None
+    limits: bool = True
+    brake: float = 0.5
+    approach_speed: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("max_task_speed", "max_task_rate"):
@@ -102,6 +117,10 @@ class ControllerSettings:
         for what, m in [("margin", self.margin), *(self.pair_margins or {}).items()]:
             if not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
                 raise ControllerError(f"clearance margin of {what} must be ≥ 0 [m], got {m}", m)
+        if self.approach_speed is not None and not (
+            math.isfinite(self.approach_speed) and self.approach_speed > 0
+        ):
+            raise ControllerError(f"approach_speed must be > 0 [m/s], got {self.approach_speed}")
         try:
             self.barrier  # noqa: B018 (validates k, delta, push_fraction)
         except ValueError as exc:
@@ -110,7 +129,9 @@ class ControllerSettings:
     @property
     def barrier(self) -> BarrierSettings:
         """The collision-constraint part of the settings."""
-        return BarrierSettings(k=self.k, delta=self.delta, push_fraction=self.push_fraction)
+        return BarrierSettings(
+            k=self.k, delta=self.delta, push_fraction=self.push_fraction, brake=self.brake
+        )
 
     @property
     def task_dim(self) -> int:

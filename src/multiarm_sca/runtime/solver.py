@@ -86,6 +86,14 @@ def retried(warm: bool, first: SolveResult, again: Callable[[], SolveResult]) ->
     return retry
 
 
+#: duality-gap tolerance of the solves whose box moves every step (the acceleration and jerk
+#: limits): a warm start from the previous solution can pass proxsuite's primal and dual
+#: residuals with its old box multipliers on a bound that is no longer active (the previous
+#: command at the bottom of a box that moved up by a·dt: 0 iterations, not optimal); the gap
+#: catches it. (step.hpp kDualityGap)
+DUALITY_GAP = 1e-7
+
+
 class DenseQPSolver:
     """A proxsuite dense QP of fixed size, initialised on the first solve and updated after.
 
@@ -109,8 +117,10 @@ class DenseQPSolver:
         tol: float = 1e-6,
         keep_duals: bool = True,
         diagonal_hessian: bool = False,
+        duality_gap: bool = False,
     ):
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
+        self.duality_gap = bool(duality_gap)
         self.tol = tol
         self.keep_duals = keep_duals
         self.diagonal_hessian = bool(diagonal_hessian)
@@ -135,6 +145,10 @@ class DenseQPSolver:
         s.max_iter = self.max_iter
         s.verbose = False
         s.initial_guess = proxqp.WARM_START_WITH_PREVIOUS_RESULT
+        if self.duality_gap:  # see DUALITY_GAP
+            s.check_duality_gap = True
+            s.eps_duality_gap_abs = DUALITY_GAP
+            s.eps_duality_gap_rel = 0.0
         return qp
 
     def reset(self) -> None:

@@ -48,6 +48,9 @@ def spec_to_dict(spec: SceneSpec) -> dict[str, Any]:
             arm["feature_frames"] = list(a.feature_frames)
         if a.base_frame:
             arm["base_frame"] = a.base_frame
+        for key in ("acceleration", "jerk"):
+            if getattr(a, key):
+                arm[key] = dict(getattr(a, key))
         arms.append(arm)
     g = spec.geometry
     return {

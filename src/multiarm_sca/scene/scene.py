@@ -24,6 +24,7 @@ from multiarm_sca.scene.fingerprint import scene_fingerprint
 from multiarm_sca.scene.joints import JointLimits
 from multiarm_sca.scene.keypoints import add_centre_frames, auto_feature_frames, build_key_points
 from multiarm_sca.scene.kinematics import Kinematics
+from multiarm_sca.scene.motion_limits import arm_limits
 from multiarm_sca.scene.pairs import checked_pairs, geometry_owners, make_convex, pairs_of_arm_pairs
 from multiarm_sca.scene.spec import SceneSpec
 from multiarm_sca.scene.urdf import SEP, prefixed
@@ -41,6 +42,8 @@ class Scene:
         joint_names: ``arm/joint`` names of q, in order.
         lower, upper: position limits of q [rad or m].
         velocity_limit: velocity limits of q [rad/s or m/s].
+        acceleration_limit, jerk_limit: acceleration [rad/s²] and jerk [rad/s³] limits of q
+            (:mod:`.motion_limits`: the robots' table, the scene file's overrides).
         limits: the :class:`~multiarm_sca.scene.joints.JointLimits` that validate q.
         order: scene order ↔ Pinocchio order.
         model, geom_model: the reduced Pinocchio model (inactive joints locked) and its
@@ -72,6 +75,7 @@ class Scene:
         self.limits = JointLimits(
             spec.name, self.joint_names, self.lower, self.upper, self.velocity_limit
         )
+        self.acceleration_limit, self.jerk_limit = self._motion_limits(spec, built.arms)
 
         if self.geometry.mode == "convex":
             make_convex(self.geom_model)
@@ -111,6 +115,17 @@ class Scene:
             self.collision_pairs,
             built.urdf_hashes,
         )
+
+    def _motion_limits(self, spec: SceneSpec, arms: Sequence[Arm]) -> tuple[np.ndarray, np.ndarray]:
+        """(n_active,) acceleration and jerk limits, arm by arm (:func:`.arm_limits`)."""
+        urdf = {r.name: r.urdf for r in spec.robots}
+        acc, jerk = np.empty(self.n_active), np.empty(self.n_active)
+        for arm, a in zip(arms, spec.arms, strict=True):
+            acc[arm.index], jerk[arm.index] = arm_limits(
+                urdf[a.robot], a.joints, self.velocity_limit[arm.index], dict(a.acceleration),
+                dict(a.jerk), f"scene '{spec.name}': arm '{a.name}'",
+            )  # fmt: skip
+        return acc, jerk
 
     def _with_key_point_frames(self, arm: Arm) -> Arm:
         """The arm with its key-point frames: those of the spec, else chosen automatically."""

@@ -25,6 +25,8 @@ A scene file is TOML::
     task_frame = "panda_hand_tcp"
     feature_frames = ["panda_link3", ...]           # optional; key points of φ(q)
     base_frame = "panda_link0"                      # optional; default the robot's root link
+    acceleration = { panda_joint2 = 5.0 }           # optional [rad/s²]: a number, a list or
+    jerk = 2000.0                                   # a table per joint [rad/s³] (motion_limits)
 
 Arms appear in the order given; the active joint vector q is the concatenation of their joints.
 """
@@ -59,6 +61,9 @@ class ArmSpec:
     task_frame: str
     feature_frames: tuple[str, ...] | None = None
     base_frame: str | None = None
+    # (joint, limit) pairs of the scene file's acceleration [rad/s²] and jerk [rad/s³] keys
+    acceleration: tuple[tuple[str, float], ...] = ()
+    jerk: tuple[tuple[str, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -101,6 +106,13 @@ def _require(table: dict, key: str, what: str, kind: type | tuple[type, ...] = s
     if not isinstance(value, kind):
         raise SceneError(f"{what}: '{key}' has the wrong type ({type(value).__name__})")
     return value
+
+
+def _joint_values(value: Any, joints: list, what: str) -> tuple[tuple[str, float], ...]:
+    """An arm's ``acceleration`` / ``jerk`` key as (joint, value) pairs (validated)."""
+    from multiarm_sca.scene.motion_limits import joint_overrides
+
+    return () if value is None else tuple(joint_overrides(value, joints, what).items())
 
 
 def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
@@ -181,6 +193,8 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
                 task_frame=_require(a, "task_frame", what),
                 feature_frames=tuple(ff) if ff else None,
                 base_frame=a.get("base_frame"),
+                acceleration=_joint_values(a.get("acceleration"), joints, f"{what}.acceleration"),
+                jerk=_joint_values(a.get("jerk"), joints, f"{what}.jerk"),
             )
         )
     anames = [a.name for a in arms]

@@ -1,0 +1,254 @@
+"""Acceleration and jerk limits: the table and the scene file's overrides, the bounded box, the
+controller's state (reset, measured q̇), the invariant with the limits, and safety first."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from multiarm_sca import scene as scene_package
+from multiarm_sca.runtime import ControllerError, SelfCollisionController
+from multiarm_sca.runtime.limits import MotionLimits, VelocityBounds
+from multiarm_sca.runtime.nearfield import NearField
+from multiarm_sca.scene import SceneError, load_scene
+from multiarm_sca.scene.motion_limits import arm_limits, family
+from multiarm_sca.sim.scenarios import ScenarioBuilder, close_work_episode
+
+PANDA_TOML = Path(scene_package.__file__).parent / "scenes" / "panda-pair.toml"
+
+PANDA_ACC = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]
+PANDA_JERK = [7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0]
+DT = 0.002
+
+
+@pytest.fixture(scope="module")
+def close_q(panda_pair):
+    """A free configuration of panda-pair with the hands ~15 cm apart (a close-work start)."""
+    return close_work_episode(ScenarioBuilder(panda_pair), 3).q0.copy()
+
+
+def test_the_panda_has_its_datasheet_limits(panda_pair):
+    np.testing.assert_array_equal(panda_pair.acceleration_limit, PANDA_ACC * 2)
+    np.testing.assert_array_equal(panda_pair.jerk_limit, PANDA_JERK * 2)
+
+
+def test_table_by_urdf_and_the_default_rule():
+    assert family("x/ur5_robot.urdf") == "ur" and family("ur10e.urdf") == "ur"
+    assert family("panda.urdf") == "panda" and family("z1.urdf") is None
+    joints = ["shoulder_pan_joint", "elbow_joint"]
+    a, j = arm_limits("ur5_robot.urdf", joints, np.array([3.15, 3.15]))
+    np.testing.assert_array_equal(a, [5.0, 5.0])
+    np.testing.assert_array_equal(j, [250.0, 250.0])  # default rule 50·a
+    a, j = arm_limits("z1.urdf", ["joint1"], np.array([2.0]))
+    np.testing.assert_allclose(a, [5.0])  # default rule 2.5·v
+    np.testing.assert_allclose(j, [250.0])
+
+
+def _panda_toml(tmp_path, extra: str) -> str:
+    """panda-pair with ``extra`` keys in its right arm (a new file each time: scenes are
+    cached by path)."""
+    text = PANDA_TOML.read_text()
+    marker = 'name = "right"\nrobot = "right"\n'
+    assert marker in text
+    path = tmp_path / f"limits-{abs(hash(extra))}.toml"
+    path.write_text(text.replace(marker, marker + extra))
+    return str(path)
+
+
+def test_scene_file_overrides_per_arm_and_joint(tmp_path):
+    sc = load_scene(_panda_toml(tmp_path, "acceleration = { panda_joint2 = 3.0 }\njerk = 900.0\n"))
+    acc, jerk = sc.acceleration_limit, sc.jerk_limit
+    np.testing.assert_array_equal(acc[:7], PANDA_ACC)  # the left arm keeps the table
+    assert acc[8] == 3.0 and acc[7] == 15.0
+    np.testing.assert_array_equal(jerk[7:], 900.0)
+    sc = load_scene(_panda_toml(tmp_path, "acceleration = [1, 2, 3, 4, 5, 6, 7]\n"))
+    np.testing.assert_array_equal(sc.acceleration_limit[7:], [1, 2, 3, 4, 5, 6, 7])
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        "acceleration = { nope = 3.0 }\n",
+        "acceleration = [1, 2]\n",
+        "jerk = -1.0\n",
+        "acceleration = { panda_joint1 = nan }\n",
+    ],
+)
+def test_bad_overrides_are_refused(tmp_path, extra):
+    with pytest.raises(SceneError):
+        load_scene(_panda_toml(tmp_path, extra))
+
+
+def _motion(scene) -> MotionLimits:
+    vb = VelocityBounds(scene.lower, scene.upper, scene.velocity_limit, DT)
+    return MotionLimits(vb, scene.acceleration_limit, scene.jerk_limit, DT)
+
+
+def test_driving_into_a_position_limit_brakes_within_the_limits(panda_pair):
+    """Full speed command towards the upper limits from mid-range, every step the box's
+    top: position, velocity, acceleration and jerk limits all hold and the joints stop."""
+    m = _motion(panda_pair)
+    q = 0.5 * (panda_pair.lower + panda_pair.upper)
+    qd, acc = np.zeros_like(q), np.zeros_like(q)
+    lo, hi = np.empty_like(q), np.empty_like(q)
+    for _ in range(3000):
+        assert m(q, qd, acc, lo, hi) == 0
+        new = hi.copy()
+        assert m.broken(new, qd, acc) == ""
+        acc = (new - qd) / DT
+        qd = new
+        q = q + DT * qd
+        assert np.all(q <= panda_pair.upper + 1e-12)
+        assert np.all(np.abs(qd) <= panda_pair.velocity_limit + 1e-12)
+    assert np.all(np.abs(qd) < 1e-3)
+
+
+def test_the_first_command_after_reset_starts_from_rest(panda_pair, close_q):
+    ctrl = SelfCollisionController(panda_pair, [], native=False)
+    big = np.array([[0.3, 0.0, 0.0], [-0.3, 0.0, 0.0]])
+    r = ctrl.step(close_q, big)
+    assert r.limits_relaxed == ""
+    assert np.all(np.abs(r.qdot) <= panda_pair.acceleration_limit * DT * (1 + 1e-9))
+    r2 = ctrl.step(close_q, big)
+    assert np.any(np.abs(r2.qdot) > np.abs(r.qdot) + 1e-6)  # it keeps accelerating
+    ctrl.reset()
+    assert not ctrl.previous_command[0].any()
+    r3 = ctrl.step(close_q, big)
+    np.testing.assert_allclose(r3.qdot, r.qdot, atol=1e-7)
+    start = np.full(panda_pair.n_active, 0.2)
+    ctrl.reset(start)
+    r4 = ctrl.step(close_q, np.zeros((2, 3)))
+    assert np.all(np.abs(r4.qdot - start) <= panda_pair.acceleration_limit * DT * (1 + 1e-9))
+    # a measured q̇ is the starting point instead of the last command
+    r5 = ctrl.step(close_q, np.zeros((2, 3)), qdot_measured=np.zeros(panda_pair.n_active))
+    assert np.all(np.abs(r5.qdot) <= panda_pair.acceleration_limit * DT * (1 + 1e-9))
+    with pytest.raises(ControllerError):
+        ctrl.reset(np.zeros(3))
+
+
+def test_limits_off_is_the_velocity_box(panda_pair, close_q):
+    ctrl = SelfCollisionController(panda_pair, [], native=False, limits=False)
+    r = ctrl.step(close_q, np.array([[0.3, 0.0, 0.0], [-0.3, 0.0, 0.0]]))
+    assert r.limits_relaxed == ""
+    assert np.max(np.abs(r.qdot)) > 10 * panda_pair.acceleration_limit.max() * DT
+
+
+def test_too_small_an_activation_for_the_approach_speed_is_refused(panda_pair):
+    nf = NearField(panda_pair, activation=0.03)
+    ctrl = SelfCollisionController(panda_pair, [], near_field=nf)
+    assert 0 < ctrl.brake_speed < 0.5
+    with pytest.raises(ControllerError, match="activation"):
+        SelfCollisionController(panda_pair, [], near_field=nf, approach_speed=0.5)
+
+
+def _within_limits(scene, qdots: np.ndarray) -> None:
+    """Every command of a run from rest (the first included) within the velocity,
+    acceleration and jerk limits (to round-off)."""
+    v = np.vstack([np.zeros(scene.n_active), qdots])
+    acc = np.diff(v, axis=0) / DT
+    jerk = np.diff(np.vstack([np.zeros(scene.n_active), acc]), axis=0) / DT
+    assert np.all(np.abs(qdots) <= scene.velocity_limit * (1 + 1e-9))
+    assert np.all(np.abs(acc) <= scene.acceleration_limit * (1 + 1e-6) + 1e-6)
+    assert np.all(np.abs(jerk) <= scene.jerk_limit * (1 + 1e-6) + 1e-3)
+
+
+#: velocity box of the invariant test (a fraction of the URDF limits) and the fastest
+#: approach its near field's activation must brake (the activation is derived from it)
+SCALE, APPROACH = 0.3, 0.6
+#: discrete-time deficit [m] allowed below min(d(0), m): dt·‖q̇‖²·L/(2k) with ‖q̇‖ ≤ 1.6 rad/s
+#: in this box and L ≈ 2 m/rad² a bound on ‖∇²d‖ along the paths (barrier.py), plus the
+#: near field's GJK tolerance
+INVARIANT_TOL = 5e-4
+
+
+@pytest.fixture(scope="module")
+def invariant_ctrl(panda_pair):
+    from multiarm_sca.runtime.controller import ACTIVATION_BUFFER, brake_speed
+
+    probe = SelfCollisionController(panda_pair, [], native=False, velocity_scale=SCALE)
+    assert probe.motion is not None
+    margin = probe.settings.margin
+    activation = margin + ACTIVATION_BUFFER + APPROACH / brake_speed(1.0, probe.motion, 0.5)
+    nf = NearField(panda_pair, activation=round(activation + 0.005, 3))
+    return SelfCollisionController(
+        panda_pair, [], near_field=nf, velocity_scale=SCALE, twist=True, approach_speed=APPROACH
+    )
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=list(HealthCheck))
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    scale=st.sampled_from([0.05, 0.5, 5.0, 1e3]),
+)
+def test_invariant_and_limits_under_random_commands(
+    panda_pair, close_q, invariant_ctrl, seed, scale
+):
+    """Random twists within and far beyond the limits, driving the hands at each other: no
+    step leaves d ≥ min(d(0), m) − tol, and no command breaks a velocity, acceleration or
+    jerk limit (from rest after reset(), the first command included)."""
+    ctrl = invariant_ctrl
+    ctrl.reset()
+    rng = np.random.default_rng(seed)
+    kin = panda_pair.kinematics()
+    q = close_q.copy()
+    m = ctrl.settings.margin
+    d0 = None
+    qdots, clear = [], []
+    for _ in range(250):
+        kin.update(q)
+        X = kin.task_positions()
+        u = (X[1] - X[0]) / np.linalg.norm(X[1] - X[0])
+        x = scale * rng.normal(size=(2, 6))
+        x[0, :3] += scale * u
+        x[1, :3] -= scale * u
+        r = ctrl.step(q, x)
+        assert r.status == "solved", r.solver
+        assert r.limits_relaxed == ""
+        d0 = r.clearance if d0 is None else d0
+        clear.append(r.clearance)
+        qdots.append(r.qdot)
+        q = np.clip(q + DT * r.qdot, panda_pair.lower, panda_pair.upper)
+    _within_limits(panda_pair, np.array(qdots))
+    assert min(clear) >= min(d0, m) - INVARIANT_TOL
+
+
+@pytest.mark.parametrize("native", [False, None])
+def test_penetration_is_left_within_a_second_with_the_limits(panda_pair, close_q, native):
+    """From configurations in contact (driven there without any barrier), a zero command
+    with the near field and the limits frees the arms within 1 s; a step that breaks a limit
+    to do it says so."""
+    from multiarm_sca.sim.ground_truth import GroundTruth
+
+    gt = GroundTruth(panda_pair)
+    free = SelfCollisionController(panda_pair, [], native=False, limits=False)
+    kin = panda_pair.kinematics()
+    kin.update(close_q)
+    X = kin.task_positions()
+    u = (X[1] - X[0]) / np.linalg.norm(X[1] - X[0])
+    xdot = np.stack([0.2 * u, -0.2 * u])
+    q, inside = close_q.copy(), []
+    for _ in range(1500):
+        q = np.clip(q + DT * free.step(q, xdot).qdot, panda_pair.lower, panda_pair.upper)
+        if gt.collided(q):
+            inside.append(q.copy())
+    assert len(inside) >= 20
+    starts = inside[:: max(1, len(inside) // 4)][:4]
+    for start in starts:
+        ctrl = SelfCollisionController(
+            panda_pair, [], near_field=NearField(panda_pair), native=native
+        )
+        q, prev, acc = start.copy(), np.zeros(panda_pair.n_active), np.zeros(panda_pair.n_active)
+        for _ in range(500):
+            r = ctrl.step(q, np.zeros((2, 3)))
+            assert r.status != "zero"
+            # safety first: where the rows and the limits conflict the limits give way, and
+            # the result says so (never a silent break)
+            broken = ctrl.motion.broken(r.qdot, prev, acc)
+            assert broken == r.limits_relaxed
+            acc, prev = (r.qdot - prev) / DT, r.qdot
+            q = np.clip(q + DT * r.qdot, panda_pair.lower, panda_pair.upper)
+        assert not gt.collided(q)
