@@ -252,3 +252,89 @@ def test_penetration_is_left_within_a_second_with_the_limits(panda_pair, close_q
             acc, prev = (r.qdot - prev) / DT, r.qdot
             q = np.clip(q + DT * r.qdot, panda_pair.lower, panda_pair.upper)
         assert not gt.collided(q)
+
+
+def _native_or_skip():
+    from multiarm_sca.runtime.native_step import step_available
+
+    if not step_available():
+        pytest.skip("the extension is not built with the control step")
+
+
+def test_compiled_step_agrees_with_the_python_step(panda_pair, close_q):
+    """The compiled step with the limits (its own box from the shared previous command, the
+    braked Γ rows) gives the Python step's commands, and the same Γ bounds, along a run from
+    rest that drives the hands into each other and back (box edges active)."""
+    from _runtime_helpers import synthetic_model_file
+    from multiarm_sca.runtime import GammaModel
+
+    _native_or_skip()
+    mf = synthetic_model_file(panda_pair, np.random.default_rng(3), n_sv=200, bias=2.0)
+    model = GammaModel.from_model_file(panda_pair, mf)
+    ctrls = [
+        SelfCollisionController(panda_pair, [model], native=native, precision="float64")
+        for native in (True, False)
+    ]
+    assert ctrls[0].compiled and not ctrls[1].compiled
+    kin = panda_pair.kinematics()
+    q = close_q.copy()
+    edges = 0
+    for k in range(400):
+        kin.update(q)
+        X = kin.task_positions()
+        u = (X[1] - X[0]) / np.linalg.norm(X[1] - X[0])
+        xdot = np.stack([0.4 * u, -0.4 * u]) * (1 if k < 300 else -1)
+        rc, rp = (c.step(q, xdot) for c in ctrls)
+        assert rc.status == rp.status == "solved"
+        assert rc.limits_relaxed == rp.limits_relaxed == ""
+        np.testing.assert_allclose(rc.qdot, rp.qdot, atol=1e-6)
+        np.testing.assert_allclose(ctrls[0]._qp.u, ctrls[1]._qp.u, rtol=1e-9, atol=1e-12)
+        c = ctrls[1]
+        edges += int(np.sum(np.minimum(rp.qdot - c._lo, c._hi - rp.qdot) < 1e-9))
+        q = np.clip(q + DT * rp.qdot, panda_pair.lower, panda_pair.upper)
+    assert edges > 100  # the acceleration and jerk bounds were active
+
+
+def test_compiled_near_field_rows_and_box_agree_with_python(panda_pair, close_q):
+    """Inside the compiled step, the limited box and the braked near-field rows are those of
+    MotionLimits and fill_clearance_rows on the same state (the near field's own distances),
+    and the near field's compiled fill_rows writes them too."""
+    from multiarm_sca.runtime.qp import ControlQP, fill_clearance_rows
+
+    _native_or_skip()
+    nf = NearField(panda_pair)
+    ctrl = SelfCollisionController(panda_pair, [], near_field=nf, native=True)
+    assert ctrl.compiled
+    motion, n = ctrl.motion, panda_pair.n_active
+    kin = panda_pair.kinematics()
+    q = close_q.copy()
+    lo, hi, blo, bhi = (np.empty(n) for _ in range(4))
+    checked = 0
+    for _ in range(1200):
+        kin.update(q)
+        X = kin.task_positions()
+        u = (X[1] - X[0]) / np.linalg.norm(X[1] - X[0])
+        prev, acc = ctrl.previous_command
+        r = ctrl.step(q, np.stack([0.1 * u, -0.1 * u]))
+        assert r.status == "solved" and "without" not in r.solver  # (no relaxed re-solve)
+        motion(q, prev, acc, lo, hi)
+        np.testing.assert_allclose(ctrl._lo, lo, atol=1e-12)
+        np.testing.assert_allclose(ctrl._hi, hi, atol=1e-12)
+        st = nf.state
+        if st.count:
+            motion.position_box(q, blo, bhi)
+            rows = ctrl._near_rows
+            ref = ControlQP.allocate(n, 0, 0, rows.stop)
+            args = (ctrl._accel, (blo, bhi))
+            margins = ctrl._pair_margin
+            fill_clearance_rows(
+                st.distance[: st.count], st.grad[: st.count], margins[st.arm_pair[: st.count]],
+                lo, hi, ctrl.barrier, ref, rows, *args,
+            )  # fmt: skip
+            np.testing.assert_allclose(ctrl._qp.u[rows], ref.u[rows], rtol=1e-9, atol=1e-12)
+            again = ControlQP.allocate(n, 0, 0, rows.stop)
+            nf.fill_rows(again, rows, lo, hi, margins, ctrl.barrier, *args)
+            np.testing.assert_allclose(again.u[rows], ref.u[rows], rtol=1e-9, atol=1e-12)
+            checked += 1
+        q = np.clip(q + DT * r.qdot, panda_pair.lower, panda_pair.upper)
+    assert checked > 20

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
@@ -25,6 +25,7 @@ from multiarm_sca.runtime.ds import cap_speed
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.keypoints import existing_frame_id
 from multiarm_sca.sim.ground_truth import GroundTruth
+from multiarm_sca.sim.metrics import motion_metrics
 from multiarm_sca.sim.scenarios import PoseEpisode
 
 #: a hand has reached its target within this distance [m] ...
@@ -48,6 +49,7 @@ class PoseRecord:
         goal_clearance: exact clearance of the episode's goal configuration [m].
         latency: (K,) wall time of each ``controller.step`` [s].
         status_counts: how often each step status occurred.
+        motion: :func:`~multiarm_sca.sim.metrics.motion_metrics` of the commands.
     """
 
     seed: int
@@ -60,6 +62,7 @@ class PoseRecord:
     goal_clearance: float
     latency: np.ndarray
     status_counts: dict
+    motion: dict = field(default_factory=dict)
 
 
 def _pose_errors(scene: Scene, data, q: np.ndarray, ep: PoseEpisode, fids: list[int]):
@@ -103,6 +106,7 @@ def run_pose_episode(
     n_steps = round(episode.duration / dt)
     q = episode.q0.astype(float).copy()
     lat = np.empty(n_steps)
+    commands = np.empty((n_steps, scene.n_active))
     xdot = np.empty((len(scene.arms), 6))
     contacts = 0
     clearances: list[float] = []
@@ -118,7 +122,8 @@ def run_pose_episode(
         lat[k] = time.perf_counter() - t0
         key = str(getattr(res.status, "value", res.status))
         statuses[key] = statuses.get(key, 0) + 1
-        q = np.clip(q + dt * np.asarray(res.qdot, dtype=float), lower, upper)
+        commands[k] = res.qdot
+        q = np.clip(q + dt * commands[k], lower, upper)
         if gt.collided(q):
             contacts += 1
         if (k + 1) % clearance_every == 0:
@@ -139,6 +144,9 @@ def run_pose_episode(
         goal_clearance=episode.goal_clearance,
         latency=lat,
         status_counts=statuses,
+        motion=motion_metrics(
+            commands, dt, scene.velocity_limit, scene.acceleration_limit, scene.jerk_limit
+        ),
     )
 
 
@@ -168,4 +176,5 @@ def pose_summary(rec: PoseRecord, sca: bool) -> dict:
         "min_obstacle_distance": float("nan"),
         "latency": rec.latency,
         "status_counts": dict(rec.status_counts),
+        "motion": dict(rec.motion),
     }

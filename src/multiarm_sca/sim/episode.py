@@ -23,6 +23,7 @@ import numpy as np
 
 from multiarm_sca.scene import Scene
 from multiarm_sca.sim.ground_truth import GroundTruth
+from multiarm_sca.sim.metrics import motion_metrics
 from multiarm_sca.sim.scenarios import Episode
 from multiarm_sca.sim.stepper import ClosedLoopStepper
 
@@ -238,4 +239,7 @@ def run_episode(
         ground_truth_time=gt_time,
     )
     rec.summary = summarize(rec)
+    rec.summary["motion"] = motion_metrics(
+        Qd, dt, scene.velocity_limit, scene.acceleration_limit, scene.jerk_limit
+    )
     return rec

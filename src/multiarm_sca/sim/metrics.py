@@ -16,6 +16,12 @@ Per group of episodes (one scenario, one controller setting):
 * ``min_obstacle_distance``: smallest distance [m] of a hand point to the true surface of an
   external obstacle (``obstacle`` scenario; < 0 means the hand entered it).
 * ``latency``: median and p99 of the wall time of ``ctrl.step`` over all steps [µs].
+* what a real arm executes (:func:`motion_metrics`, commands counted from rest, the first
+  included): ``peak_acceleration`` and ``peak_jerk`` (median and max over the episodes of the
+  largest ``|Δq̇|/dt`` [rad/s²] and ``|Δq̈|/dt`` [rad/s³] of any joint), ``acc_sign_changes``
+  (median and worst episode of the acceleration sign changes per joint per second), and
+  ``within_limits``: the share of all steps whose command is within every joint's velocity,
+  acceleration and jerk limits (the scene's).
 """
 
 from __future__ import annotations
@@ -57,7 +63,66 @@ def aggregate(summaries: Sequence[dict]) -> dict:
         "latency_p99_us": float(np.percentile(lat, 99)),
         "steps": int(lat.size),
         "status": status,
+        **_motion_aggregate(summaries),
     }
+
+
+#: accelerations below this fraction of a joint's limit have no sign (solver noise about 0)
+SIGN_DEADBAND = 1e-3
+
+
+def motion_metrics(
+    qdot: np.ndarray,
+    dt: float,
+    velocity: np.ndarray,
+    acceleration: np.ndarray,
+    jerk: np.ndarray,
+) -> dict:
+    """Per-episode motion metrics of the commands ``qdot`` (K, n) [rad/s] sent every ``dt``
+    [s] from rest: ``peak_acceleration`` [rad/s²], ``peak_jerk`` [rad/s³],
+    ``acc_sign_changes_per_s`` (sign changes of q̈ per joint per second; accelerations below
+    :data:`SIGN_DEADBAND` of the limit have no sign), ``steps_within_limits`` (steps whose
+    command is within the velocity, acceleration and jerk limits of every joint, to 1e-6
+    relative) and ``steps``."""
+    v = np.asarray(qdot, dtype=float)
+    k, n = v.shape
+    if k == 0:
+        return {"peak_acceleration": 0.0, "peak_jerk": 0.0, "acc_sign_changes_per_s": 0.0,
+                "steps_within_limits": 0, "steps": 0}  # fmt: skip
+    acc = np.diff(v, axis=0, prepend=np.zeros((1, n))) / dt
+    jrk = np.diff(acc, axis=0, prepend=np.zeros((1, n))) / dt
+    sign = np.where(np.abs(acc) > SIGN_DEADBAND * acceleration, np.sign(acc), 0.0)
+    changes = 0
+    for j in range(n):
+        s = sign[:, j][sign[:, j] != 0]
+        changes += int(np.count_nonzero(s[1:] != s[:-1]))
+    ok = (
+        np.all(np.abs(v) <= velocity * (1 + 1e-6), axis=1)
+        & np.all(np.abs(acc) <= acceleration * (1 + 1e-6), axis=1)
+        & np.all(np.abs(jrk) <= jerk * (1 + 1e-6), axis=1)
+    )
+    return {
+        "peak_acceleration": float(np.abs(acc).max()),
+        "peak_jerk": float(np.abs(jrk).max()),
+        "acc_sign_changes_per_s": changes / (n * k * dt),
+        "steps_within_limits": int(ok.sum()),
+        "steps": int(k),
+    }
+
+
+def _motion_aggregate(summaries: Sequence[dict]) -> dict:
+    rows = [s["motion"] for s in summaries if s.get("motion")]
+    if not rows:
+        return {}
+    out: dict = {}
+    for key in ("peak_acceleration", "peak_jerk", "acc_sign_changes_per_s"):
+        values = [r[key] for r in rows]
+        out[f"{key}_median"] = float(np.median(values))
+        out[f"{key}_max"] = float(np.max(values))
+    out["within_limits"] = sum(r["steps_within_limits"] for r in rows) / max(
+        1, sum(r["steps"] for r in rows)
+    )
+    return out
 
 
 def close_work_success(summaries: Sequence[dict]) -> tuple[int, int] | None:
@@ -118,6 +183,12 @@ COLUMNS = (
     ("min_obstacle_distance", "hand-obst. [mm]", "{:.1f}"),
     ("latency_median_us", "step p50 [µs]", "{:.0f}"),
     ("latency_p99_us", "step p99 [µs]", "{:.0f}"),
+    ("peak_acceleration_median", "q̈ p50 [rad/s²]", "{:.1f}"),
+    ("peak_acceleration_max", "q̈ max", "{:.1f}"),
+    ("peak_jerk_max", "jerk max [rad/s³]", "{:.0f}"),
+    ("acc_sign_changes_per_s_median", "q̈ flips/s p50", "{:.2f}"),
+    ("acc_sign_changes_per_s_max", "q̈ flips/s max", "{:.2f}"),
+    ("within_limits", "in limits", "{:.4f}"),
 )
 
 

@@ -1,0 +1,150 @@
+"""What a real arm executes: close work and the adversarial scenarios of panda-pair with the
+default controller (exact near field, margin 10 mm, 2 ms) with the acceleration and jerk
+limits off (before) and on (after), beside the unconstrained controller (no collision rows),
+on the same episodes; then the compiled step with and without the limits, interleaved on the
+states of one episode.
+
+    .venv/bin/python benchmarks/limits.py [--close 30] [--adversarial 5] [--timing 2000]
+        [--json out.json]
+
+Reported per controller (sim.metrics): close-work success (reached among the seeds the
+unconstrained controller reaches), contacts, peak |q̈| and |jerk| per episode (median, max),
+acceleration sign changes per joint per second (median, worst episode), the share of steps
+within every joint's velocity, acceleration and jerk limits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from multiarm_sca.runtime import SelfCollisionController
+from multiarm_sca.runtime.nearfield import NearField
+from multiarm_sca.scene import load_scene
+from multiarm_sca.sim import ADVERSARIAL, ScenarioBuilder
+from multiarm_sca.sim.close_work import pose_summary, run_pose_episode
+from multiarm_sca.sim.episode import run_episode
+from multiarm_sca.sim.metrics import aggregate
+from multiarm_sca.sim.scenarios import close_work_episode
+
+KEYS = (
+    "collisions",
+    "peak_acceleration_median",
+    "peak_acceleration_max",
+    "peak_jerk_median",
+    "peak_jerk_max",
+    "acc_sign_changes_per_s_median",
+    "acc_sign_changes_per_s_max",
+    "within_limits",
+    "latency_median_us",
+)
+
+
+def controllers(scene, twist: bool) -> dict:
+    def nf(limits: bool) -> SelfCollisionController:
+        return SelfCollisionController(
+            scene, [], twist=twist, near_field=NearField(scene), limits=limits
+        )
+
+    return {
+        "none (limits off)": SelfCollisionController(scene, [], twist=twist, limits=False),
+        "none (limits on)": SelfCollisionController(scene, [], twist=twist),
+        "near-field (limits off)": nf(False),
+        "near-field (limits on)": nf(True),
+    }
+
+
+def close_work(scene, n: int) -> dict:
+    builder = ScenarioBuilder(scene)
+    episodes = [close_work_episode(builder, seed) for seed in range(n)]
+    ctrls = controllers(scene, twist=True)
+    out: dict = {}
+    runs: dict = {name: [] for name in ctrls}
+    for ep in episodes:  # interleaved: each episode with every controller
+        for name, c in ctrls.items():
+            c.reset()
+            rec = run_pose_episode(scene, c, ep, ground_truth=builder.gt)
+            runs[name].append(pose_summary(rec, sca=not name.startswith("none")))
+    ref = {s["seed"] for s in runs["none (limits off)"] if s["reached"]}
+    for name, summaries in runs.items():
+        agg = aggregate(summaries)
+        reached = sum(s["reached"] for s in summaries if s["seed"] in ref)
+        out[name] = {"success": f"{reached}/{len(ref)}", **{k: agg.get(k) for k in KEYS}}
+        out[name]["compiled"] = ctrls[name].compiled
+    return out
+
+
+def adversarial(scene, n: int) -> dict:
+    builder = ScenarioBuilder(scene)
+    ctrls = {k: v for k, v in controllers(scene, twist=False).items() if "near" in k}
+    runs: dict = {name: [] for name in ctrls}
+    for scenario in ADVERSARIAL:
+        for ep in builder.episodes(scenario, n):
+            for name, c in ctrls.items():
+                c.reset()
+                runs[name].append(run_episode(scene, c, ep, ground_truth=builder.gt).summary)
+    return {name: {k: aggregate(s).get(k) for k in KEYS} for name, s in runs.items()}
+
+
+def timing(scene, steps: int) -> dict:
+    """The step with and without the limits on the states of one close-work episode (its
+    q and command recorded with the limits on), interleaved, median [µs]."""
+    ep = close_work_episode(ScenarioBuilder(scene), 0)
+    rec_ctrl = SelfCollisionController(scene, [], twist=True, near_field=NearField(scene))
+    states, q = [], ep.q0.copy()
+    rng = np.random.default_rng(0)
+    kin = scene.kinematics()
+    for _ in range(steps):
+        kin.update(q)
+        x = np.zeros((2, 6))
+        goal = kin.task_positions()
+        x[0, :3] = 0.1 * (goal[1] - goal[0]) + 0.01 * rng.normal(size=3)
+        x[1, :3] = -x[0, :3]
+        states.append((q.copy(), x))
+        q = np.clip(q + 0.002 * rec_ctrl.step(q, x).qdot, scene.lower, scene.upper)
+    on = SelfCollisionController(scene, [], twist=True, near_field=NearField(scene))
+    off = SelfCollisionController(scene, [], twist=True, near_field=NearField(scene), limits=False)
+    t_on, t_off = [], []
+    for q, x in states:  # interleaved
+        for c, t in ((on, t_on), (off, t_off)):
+            t0 = time.perf_counter()
+            c.step(q, x)
+            t.append(time.perf_counter() - t0)
+    a, b = 1e6 * np.median(t_on), 1e6 * np.median(t_off)
+    return {
+        "compiled": [on.compiled, off.compiled],
+        "median_on_us": a,
+        "median_off_us": b,
+        "ratio": a / b,
+    }
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--close", type=int, default=30)
+    p.add_argument("--adversarial", type=int, default=5, help="episodes per scenario")
+    p.add_argument("--timing", type=int, default=2000, help="steps of the timing run")
+    p.add_argument("--skip", default="", help="parts to skip: close,adversarial,timing")
+    p.add_argument("--json")
+    args = p.parse_args()
+    scene = load_scene("panda-pair")
+    result: dict = {}
+    if "timing" not in args.skip:
+        result["timing"] = timing(scene, args.timing)
+        print(json.dumps(result["timing"], indent=1), flush=True)
+    if "close" not in args.skip:
+        result["close_work"] = close_work(scene, args.close)
+        print(json.dumps(result["close_work"], indent=1), flush=True)
+    if "adversarial" not in args.skip:
+        result["adversarial"] = adversarial(scene, args.adversarial)
+        print(json.dumps(result["adversarial"], indent=1), flush=True)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(result, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
