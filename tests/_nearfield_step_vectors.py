@@ -60,7 +60,7 @@ def controller(scene, native: bool = False) -> SelfCollisionController:
     nf.set_gjk(1e-12, 1000)
     return SelfCollisionController(
         scene, [], near_field=nf, margin=0.01, twist=True, dt=0.002, precision="float64",
-        eps_abs=1e-12, native=native,
+        eps_abs=1e-12, native=native, limits=False,
     )  # fmt: skip
 
 

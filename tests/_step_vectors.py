@@ -80,8 +80,9 @@ def kinematics_vectors(scene, rng, gamma_models=()) -> dict[str, np.ndarray]:
 def step_vectors(scene, gamma_models, rng) -> dict[str, np.ndarray]:
     """The Python step's q̇ at random states (see the module docstring)."""
     ctrl = SelfCollisionController(
-        scene, gamma_models, dt=0.002, precision="float64", eps_abs=1e-12, native=False
-    )
+        scene, gamma_models, dt=0.002, precision="float64", eps_abs=1e-12, native=False,
+        limits=False,
+    )  # fmt: skip
     b = ctrl.bounds
     out: dict[str, list] = {k: [] for k in ("q", "xdot", "qdot", "gamma", "u")}
     while len(out["q"]) < N_ROWS:

@@ -208,7 +208,9 @@ def _step_setup(name: str, twist: bool):
 def _pair(scene, models, twist, **kw):
     from multiarm_sca.runtime.controller import SelfCollisionController
 
-    opts = {"dt": 0.002, "twist": twist, "precision": "float64", "eps_abs": 1e-12, **kw}
+    # the velocity QP (the limits' box and rows: test_limits.py)
+    opts = {"dt": 0.002, "twist": twist, "precision": "float64", "eps_abs": 1e-12,
+            "limits": False, **kw}  # fmt: skip
     py = SelfCollisionController(scene, models, native=False, **opts)
     cc = SelfCollisionController(scene, models, native=True, **opts)
     assert cc.compiled and not py.compiled and cc.compiled_reason == ""
@@ -419,8 +421,9 @@ def test_committed_step_vectors_are_the_python_truth():
     for native in paths:
         models = gm if not native else [GammaModel(scene, m.model_file) for m in gm]
         ctrl = SelfCollisionController(
-            scene, models, dt=0.002, precision="float64", eps_abs=1e-12, native=native
-        )
+            scene, models, dt=0.002, precision="float64", eps_abs=1e-12, native=native,
+            limits=False,
+        )  # fmt: skip
         np.testing.assert_array_equal(ctrl.bounds.kappa, v["kappa"])
         for i, q in enumerate(v["q"]):
             ctrl.reset()

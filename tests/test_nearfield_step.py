@@ -50,6 +50,7 @@ def _pair(scene, **options):
                 margin=0.01,
                 twist=True,
                 eps_abs=1e-12,
+                limits=False,
                 native=flag,
                 **options,
             )
@@ -158,6 +159,7 @@ def test_compiled_near_field_with_gamma_models_and_sources(panda_pair):
                     margin=0.01,
                     twist=True,
                     eps_abs=1e-12,
+                    limits=False,
                     native=flag,
                 )
             )
@@ -242,6 +244,7 @@ def test_infeasible_near_field_step_falls_back_as_the_python_step(panda_pair):
                 margin=0.01,
                 twist=True,
                 native=flag,
+                limits=False,
             )
         )
     py, cc = ctrls
