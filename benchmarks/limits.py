@@ -5,7 +5,7 @@ on the same episodes; then the compiled step with and without the limits, interl
 states of one episode.
 
     .venv/bin/python benchmarks/limits.py [--close 30] [--adversarial 5] [--timing 2000]
-        [--json out.json]
+        [--json out.json]   (--timing: close-work episodes whose states are timed)
 
 Reported per controller (sim.metrics): close-work success (reached among the seeds the
 unconstrained controller reaches), contacts, peak |q̈| and |jerk| per episode (median, max),
@@ -89,36 +89,46 @@ def adversarial(scene, n: int) -> dict:
     return {name: {k: aggregate(s).get(k) for k in KEYS} for name, s in runs.items()}
 
 
-def timing(scene, steps: int) -> dict:
-    """The step with and without the limits on the states of one close-work episode (its
-    q and command recorded with the limits on), interleaved, median [µs]."""
-    ep = close_work_episode(ScenarioBuilder(scene), 0)
-    rec_ctrl = SelfCollisionController(scene, [], twist=True, near_field=NearField(scene))
-    states, q = [], ep.q0.copy()
-    rng = np.random.default_rng(0)
-    kin = scene.kinematics()
-    for _ in range(steps):
-        kin.update(q)
-        x = np.zeros((2, 6))
-        goal = kin.task_positions()
-        x[0, :3] = 0.1 * (goal[1] - goal[0]) + 0.01 * rng.normal(size=3)
-        x[1, :3] = -x[0, :3]
-        states.append((q.copy(), x))
-        q = np.clip(q + 0.002 * rec_ctrl.step(q, x).qdot, scene.lower, scene.upper)
+class _Recorder:
+    """A controller that records the (q, command) of every step it forwards."""
+
+    def __init__(self, ctrl):
+        self.ctrl, self.states = ctrl, []
+
+    def step(self, q, xdot):
+        self.states.append((q.copy(), np.array(xdot, dtype=float)))
+        return self.ctrl.step(q, xdot)
+
+
+def timing(scene, episodes: int) -> dict:
+    """The step with and without the limits on the states of close-work episodes (q and
+    command recorded with the limits on), interleaved step by step, each controller keeping
+    its own state; medians [µs] and solver iterations."""
+    builder = ScenarioBuilder(scene)
+    rec = _Recorder(SelfCollisionController(scene, [], twist=True, near_field=NearField(scene)))
+    for seed in range(episodes):
+        rec.ctrl.reset()
+        run_pose_episode(scene, rec, close_work_episode(builder, seed), ground_truth=builder.gt)
     on = SelfCollisionController(scene, [], twist=True, near_field=NearField(scene))
     off = SelfCollisionController(scene, [], twist=True, near_field=NearField(scene), limits=False)
-    t_on, t_off = [], []
-    for q, x in states:  # interleaved
-        for c, t in ((on, t_on), (off, t_off)):
+    t = {"on": [], "off": []}
+    it = {"on": [], "off": []}
+    for q, x in rec.states:  # interleaved
+        for key, c in (("on", on), ("off", off)):
             t0 = time.perf_counter()
-            c.step(q, x)
-            t.append(time.perf_counter() - t0)
-    a, b = 1e6 * np.median(t_on), 1e6 * np.median(t_off)
+            r = c.step(q, x)
+            t[key].append(time.perf_counter() - t0)
+            it[key].append(r.iterations)
+    a, b = 1e6 * np.median(t["on"]), 1e6 * np.median(t["off"])
     return {
         "compiled": [on.compiled, off.compiled],
+        "steps": len(rec.states),
         "median_on_us": a,
         "median_off_us": b,
+        "p99_on_us": 1e6 * float(np.percentile(t["on"], 99)),
+        "p99_off_us": 1e6 * float(np.percentile(t["off"], 99)),
         "ratio": a / b,
+        "iterations_median": [float(np.median(it["on"])), float(np.median(it["off"]))],
     }
 
 
@@ -126,7 +136,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--close", type=int, default=30)
     p.add_argument("--adversarial", type=int, default=5, help="episodes per scenario")
-    p.add_argument("--timing", type=int, default=2000, help="steps of the timing run")
+    p.add_argument("--timing", type=int, default=2, help="close-work episodes timed")
     p.add_argument("--skip", default="", help="parts to skip: close,adversarial,timing")
     p.add_argument("--json")
     args = p.parse_args()

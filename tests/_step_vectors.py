@@ -12,6 +12,8 @@ Writes into ``DIR/step/``:
   panda-pair also, for the models ``points`` and ``distances`` of ``DIR``
   (tests/_native_vectors.py), the numpy evaluator's ``gamma_MODEL`` (N,) and ``grad_MODEL``
   (N, n) at q (float64).
+* ``limits.npz``: the step with the acceleration and jerk limits along a closed loop from
+  rest (:func:`limited_step_vectors`).
 * ``panda-pair.step.npz``: the step scene file of panda-pair (``save_step_scene``).
 * ``step.npz``: the control step of panda-pair with both models (float64, proxsuite's
   eps_abs 1e-12, each row solved from scratch): the step's settings (``lower``, ``upper``,
@@ -106,6 +108,56 @@ def step_vectors(scene, gamma_models, rng) -> dict[str, np.ndarray]:
     return arrays
 
 
+#: steps of the limited run (limits.npz)
+N_LIMITED = 80
+
+
+def limited_step_vectors(scene, gamma_models, rng) -> dict[str, np.ndarray]:
+    """The Python step with the acceleration and jerk limits along a closed loop from rest:
+    per step the state it starts from (``qdot_prev``, ``acc_prev``), ``q``, ``xdot`` and its
+    ``qdot`` and Γ rows' bounds ``u``, warm started as in a control loop; the settings of
+    :func:`step_vectors` plus ``acceleration``, ``jerk``, ``dt``, ``brake``. Only steps that
+    the first solve answers (no relaxed re-solve) are kept as rows (``keep``)."""
+    ctrl = SelfCollisionController(
+        scene, gamma_models, dt=0.002, precision="float64", eps_abs=1e-12, native=False
+    )
+    m = ctrl.motion
+    assert m is not None
+    out: dict[str, list] = {
+        k: [] for k in ("q", "xdot", "qdot", "u", "qdot_prev", "acc_prev", "keep")
+    }
+    q = 0.5 * (scene.lower + scene.upper) + 0.2 * rng.uniform(-1, 1, scene.n_active)
+    xdot = rng.normal(size=(2, 3)) * 0.3
+    for k in range(N_LIMITED):
+        if k % 20 == 0:
+            xdot = rng.normal(size=(2, 3)) * (0.3 if k < 40 else 3.0)
+        prev, acc = ctrl.previous_command
+        res = ctrl.step(q, xdot)
+        keep = res.status == "solved" and "without" not in res.solver
+        for key, v in (("q", q), ("xdot", xdot.ravel()), ("qdot", res.qdot),
+                       ("qdot_prev", prev), ("acc_prev", acc), ("keep", float(keep))):  # fmt: skip
+            out[key].append(v)
+        out["u"].append(ctrl._qp.u[: len(gamma_models)].copy())
+        q = np.clip(q + 0.002 * res.qdot, scene.lower, scene.upper)
+    arrays = {k: np.asarray(v) for k, v in out.items()}
+    b, s = ctrl.bounds, ctrl.barrier
+    arrays.update(
+        lower=b.lower, upper=b.upper, velocity=b.velocity_limit, kappa=b.kappa,
+        W=ctrl._qp.H[: scene.n_active, : scene.n_active].copy(), rho=np.array(ctrl.rho),
+        k=np.array(s.k), delta=np.array(s.delta), push_fraction=np.array(s.push_fraction),
+        eps_abs=np.array(1e-12), acceleration=m.acceleration, jerk=m.jerk, dt=np.array(m.dt),
+        brake=np.array(s.brake),
+    )  # fmt: skip
+    return arrays
+
+
+def write_limits(folder: Path) -> None:
+    """Write ``folder/step/limits.npz`` (:func:`limited_step_vectors`)."""
+    scene = load_scene("panda-pair")
+    rng = np.random.default_rng(SEED + 1)
+    _save(folder / "step" / "limits.npz", limited_step_vectors(scene, models(scene, folder), rng))
+
+
 def write_all(folder: Path) -> None:
     """Write the vectors of the module docstring into ``folder/step``."""
     out = folder / "step"
@@ -118,7 +170,12 @@ def write_all(folder: Path) -> None:
     scene = load_scene("panda-pair")
     _save(out / "step.npz", step_vectors(scene, models(scene, folder), rng))
     save_step_scene(scene, out / "panda-pair.step.npz")
+    write_limits(folder)
 
 
 if __name__ == "__main__":
-    write_all(Path(sys.argv[1] if len(sys.argv) > 1 else "cpp/tests/vectors"))
+    folder = Path(sys.argv[1] if len(sys.argv) > 1 else "cpp/tests/vectors")
+    if sys.argv[2:] == ["limits"]:
+        write_limits(folder)
+    else:
+        write_all(folder)

@@ -338,3 +338,23 @@ def test_compiled_near_field_rows_and_box_agree_with_python(panda_pair, close_q)
             checked += 1
         q = np.clip(q + DT * r.qdot, panda_pair.lower, panda_pair.upper)
     assert checked > 20
+
+
+def test_committed_limits_vectors_are_the_python_truth(panda_pair):
+    """cpp/tests/vectors/step/limits.npz (the C++ test's reference) is what the Python step
+    with the limits computes now, up to its first relaxed step."""
+    import _step_vectors
+
+    folder = Path(__file__).parent.parent / "cpp" / "tests" / "vectors"
+    v = np.load(folder / "step" / "limits.npz")
+    gm = _step_vectors.models(panda_pair, folder)
+    now = _step_vectors.limited_step_vectors(
+        panda_pair, gm, np.random.default_rng(_step_vectors.SEED + 1)
+    )
+    stop = int(np.flatnonzero(v["keep"] == 0)[0]) if (v["keep"] == 0).any() else len(v["keep"])
+    assert stop >= 20
+    for key in ("q", "qdot", "qdot_prev", "acc_prev", "u"):
+        tol = 1e-8 / DT if key == "acc_prev" else 1e-8  # (Δq̇/dt)
+        np.testing.assert_allclose(now[key][:stop], v[key][:stop], rtol=0, atol=tol, err_msg=key)
+    for key in ("acceleration", "jerk", "dt", "brake"):
+        np.testing.assert_array_equal(now[key], v[key])

@@ -175,17 +175,76 @@ int test_step(const std::string& dir) {
   return failures;
 }
 
+// The step with the acceleration and jerk limits (limits.npz of tests/_step_vectors.py): the
+// Python step's closed loop from rest, replayed with its previous command and acceleration as
+// the state (qdot_prev, acc_prev), warm started as in the loop, up to the first step Python
+// answered with a relaxed re-solve (the commands of 3 m/s that follow saturate the box: there
+// proxsuite's warm-started C++ solve and Python's part, measured up to 0.06 rad/s).
+int test_limits(const std::string& dir) {
+  const Arrays kv(dir + "/step/panda-pair.kinematics.npz");
+  const Arrays v(dir + "/step/limits.npz");
+  std::vector<GammaEvaluator> models;
+  for (const std::string m : {"points", "distances"})
+    models.emplace_back(read_model_file(dir + "/" + m + ".npz"));
+  multiarm_sca::StepSettings s = step_settings(v);
+  s.acceleration = v.all("acceleration");
+  s.jerk = v.all("jerk");
+  s.dt = v.scalar("dt");
+  s.brake = v.scalar("brake");
+  ControlStep step(SceneKinematics(tree_of(kv)), models, {false, false}, s);
+  const Eigen::Index n = step.n_q();
+  const Eigen::MatrixXd W = Eigen::Map<const ControlStep::RowMat>(v.all("W").data(), n, n);
+  step.configure(W, v.scalar("rho"));
+  step.set_jump(1.0);
+  double worst_q = 0, worst_u = 0, worst_box = 0;
+  int compared = 0;
+  for (size_t i = 0; i < v.rows("q"); ++i) {
+    const auto q = v.row("q", i), x = v.row("xdot", i);
+    const auto prev = v.row("qdot_prev", i), acc = v.row("acc_prev", i);
+    for (Eigen::Index j = 0; j < n; ++j) {
+      step.qdot_prev()[j] = prev[size_t(j)];
+      step.acc_prev()[j] = acc[size_t(j)];
+    }
+    for (size_t k = 0; k < x.size(); ++k) step.b()[Eigen::Index(k)] = x[k];
+    step.step(q.data(), i == 0);
+    if (v.row("keep", i)[0] == 0.0) break;  // Python relaxed: the solves differ from here
+    ++compared;
+    const auto want = v.row("qdot", i), u = v.row("u", i);
+    for (Eigen::Index j = 0; j < n; ++j) {
+      const double qd = std::min(std::max(step.x()[j], step.l_box()[j]), step.u_box()[j]);
+      worst_q = std::max(worst_q, std::abs(qd - want[size_t(j)]));
+      // the box: within a·dt of the previous command and within the velocity limits
+      const double a = s.acceleration[size_t(j)] * s.dt * (1 + 1e-12);
+      worst_box = std::max({worst_box, step.u_box()[j] - (prev[size_t(j)] + a),
+                            (prev[size_t(j)] - a) - step.l_box()[j],
+                            step.u_box()[j] - s.velocity[size_t(j)]});
+    }
+    for (size_t m = 0; m < models.size(); ++m)
+      worst_u = std::max(worst_u, std::abs(step.u()[Eigen::Index(m)] - u[m]) /
+                                      std::max(1.0, std::abs(u[m])));
+  }
+  check(compared >= 20, "the rows before the first relaxation compared (" + std::to_string(compared) + ")");
+  check(worst_q < 1e-7, "q̇ within 1e-7 of the Python step (" + std::to_string(worst_q) + ")");
+  check(worst_u < 1e-7, "the braked Γ rows' bounds within 1e-7 (" + std::to_string(worst_u) + ")");
+  check(worst_box <= 1e-12 || step.relaxed() > 0,
+        "the box within a·dt of the previous command (" + std::to_string(worst_box) + ")");
+  std::cout << "limits: " << compared << " rows, q̇ " << worst_q << ", Γ rows " << worst_u
+            << ", box " << worst_box << "\n";
+  return failures;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   if (argc != 3) {
-    std::cerr << "usage: test_step kinematics|step VECTOR_DIR\n";
+    std::cerr << "usage: test_step kinematics|step|limits VECTOR_DIR\n";
     return 2;
   }
   const std::string what = argv[1], dir = argv[2];
   try {
     if (what == "kinematics") return test_kinematics(dir) ? 1 : 0;
     if (what == "step") return test_step(dir) ? 1 : 0;
+    if (what == "limits") return test_limits(dir) ? 1 : 0;
   } catch (const std::exception& e) {
     std::cerr << "FAIL: " << e.what() << "\n";
     return 1;
