@@ -116,7 +116,9 @@ def test_qp_rows_of_the_clearance_barrier(panda_pair, approach):
     xdot, free = approach
     src = HandDistance(panda_pair, radius=0.15)
     nf = NearField(panda_pair)
-    ctrl = SelfCollisionController(panda_pair, [], clearance=[src], near_field=nf, margin=0.02)
+    ctrl = SelfCollisionController(
+        panda_pair, [], clearance=[src], near_field=nf, margin=0.02, limits=False
+    )  # the velocity box's rows (with the limits: test_limits.py)
     q = free[440]
     qp = ctrl.build_qp(q, xdot)
     d, g = src.clearance_and_grad(q)

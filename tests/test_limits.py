@@ -3,6 +3,7 @@ controller's state (reset, measured q̇), the invariant with the limits, and saf
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -358,3 +359,41 @@ def test_committed_limits_vectors_are_the_python_truth(panda_pair):
         np.testing.assert_allclose(now[key][:stop], v[key][:stop], rtol=0, atol=tol, err_msg=key)
     for key in ("acceleration", "jerk", "dt", "brake"):
         np.testing.assert_array_equal(now[key], v[key])
+
+
+def test_braked_bounds_of_the_rows():
+    """The rows' bounds with the acceleration limits: above the level the rate is also
+    bounded by √(2β·a_h·(h − h*)); the cap is min(η·max(ḣ_B, 0), ḣ_max) of the limited box."""
+    from multiarm_sca.runtime.barrier import BarrierSettings
+
+    bs = BarrierSettings(k=10.0, push_fraction=0.5, brake=0.5)
+    g = np.array([[0.5, -0.2, 0.1]])
+    accel = np.array([10.0, 5.0, 20.0])
+    a_h = float(np.abs(g[0]) @ accel)  # 7 m/s²
+    wide = (np.full(3, -1.0), np.full(3, 1.0))
+    # far above the margin: the square root binds (k·(d − m) = 10 m/s)
+    b = bs.clearance_bounds(np.array([1.01]), np.array([0.01]), g, *wide, accel, wide)
+    assert b[0] == pytest.approx(math.sqrt(2 * 0.5 * a_h * 1.0))
+    # near it, k·(d − m)
+    b = bs.clearance_bounds(np.array([0.02]), np.array([0.01]), g, *wide, accel, wide)
+    assert b[0] == pytest.approx(0.1)
+    # below it, from a box that cannot reach η of B's best rate: the limited box's best
+    lo, hi = np.full(3, -0.01), np.full(3, 0.01)
+    best = float(np.where(g[0] > 0, hi, lo) @ g[0])
+    b = bs.clearance_bounds(np.array([0.0]), np.array([0.01]), g, lo, hi, accel, wide)
+    assert b[0] == pytest.approx(-best)
+    # a box that only allows approach (moving fast towards): brake as hard as it allows
+    lo, hi = np.array([-0.9, 0.5, -0.9]), np.array([-0.8, 0.6, -0.8])
+    best = float(np.where(g[0] > 0, hi, lo) @ g[0])
+    assert best < 0
+    b = bs.clearance_bounds(np.array([0.015]), np.array([0.01]), g, lo, hi, accel, wide)
+    assert b[0] == pytest.approx(-best)  # −∇dᵀq̇ ≤ −ḋ_max: feasible at the box's corner
+    # the Γ bound: the same rules about Γ = 2
+    gg = g[0] * 10
+    assert bs.bound(50.0, gg, *wide, accel, wide) == pytest.approx(
+        min(10 * math.log(49.0), math.sqrt(2 * 0.5 * 10 * a_h * 48.0))
+    )
+    # without accel: the velocity box's bound, unchanged
+    assert bs.bound(1.5, gg, *wide) == pytest.approx(
+        max(bs.log_bound(1.5), -0.5 * BarrierSettings.best_rate(gg, *wide))
+    )

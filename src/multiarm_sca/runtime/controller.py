@@ -673,6 +673,7 @@ class SelfCollisionController:
         q_clamped = 0.0
         native = self._native
         motion = self.motion
+        level = 0  # relaxation of the limited box (0: none)
         if qdot_measured is not None:
             self._qdot_prev[...] = self._check_qdot(qdot_measured)
         if native is None or not native.valid(q):  # (compiled: the common case in C++)
@@ -689,7 +690,7 @@ class SelfCollisionController:
             if motion is None:
                 self.bounds(q, lo, hi)
             else:
-                motion(q, self._qdot_prev, self._acc_prev, lo, hi)
+                level = motion(q, self._qdot_prev, self._acc_prev, lo, hi)
         x = np.asarray(xdot_des, dtype=float)
         if x.shape != self._xdot_shape:
             self._check_xdot(xdot_des)  # raises ControllerError
@@ -711,6 +712,8 @@ class SelfCollisionController:
             timings.qp_update = time.perf_counter() - t1
         else:
             res = self._step_native(q, timings)
+            if motion is not None:
+                level = native.impl.relaxed
         t2 = time.perf_counter()
         n = self._q_shape[0]
         if not qp.finite:  # a model produced NaN/inf: no QP can be trusted, stop
@@ -730,6 +733,7 @@ class SelfCollisionController:
                 res.found = False
                 res.status += " but the clipped velocity violates a collision row"
             if not res.found and motion is not None:  # safety first: relax jerk, then acc.
+                level = 2
                 for stage in (1, 2):
                     res, qdot = self._relaxed_solve(q, stage, res)
                     if res.found:
@@ -742,7 +746,7 @@ class SelfCollisionController:
                 status, qdot, fb_status = self._fallback_velocity(lo, hi)
                 solver = f"{res.status}; fallback {fb_status}"
                 task_error = np.zeros(self._xdot_shape)
-        relaxed = self._advance_state(qdot)
+        relaxed = self._advance_state(qdot, status == StepStatus.SOLVED and level == 0)
         t3 = time.perf_counter()
         timings.solve += t3 - t2
         timings.total = t3 - t_start
@@ -782,11 +786,13 @@ class SelfCollisionController:
         self.last_solve = res
         return res, qdot
 
-    def _advance_state(self, qdot: np.ndarray) -> str:
+    def _advance_state(self, qdot: np.ndarray, boxed: bool = False) -> str:
         """The returned command becomes the previous one (q̇ₚ, aₚ); returns which limits it
-        breaks (``StepResult.limits_relaxed``; always ``""`` with the limits off)."""
+        breaks (``StepResult.limits_relaxed``; always ``""`` with the limits off, and when
+        ``boxed``: the command lies in an unrelaxed limited box, within the limits by
+        construction)."""
         prev, acc = self._qdot_prev, self._acc_prev
-        relaxed = "" if self.motion is None else self.motion.broken(qdot, prev, acc)
+        relaxed = "" if self.motion is None or boxed else self.motion.broken(qdot, prev, acc)
         np.subtract(qdot, prev, out=acc)
         acc /= self.dt
         prev[...] = qdot
