@@ -24,7 +24,9 @@ def model(panda_pair):
 
 
 def _fresh(panda_pair, model, **kw) -> SelfCollisionController:
-    return SelfCollisionController(panda_pair, [model], **kw)
+    # no acceleration limits: the steps after a bad input are compared with a fresh
+    # controller's, which has no previous command
+    return SelfCollisionController(panda_pair, [model], **{"limits": False, **kw})
 
 
 @pytest.mark.parametrize("bad", [1e300, 1e6, 1e3, -1e300])

@@ -570,8 +570,16 @@ class SelfCollisionController:
         return self._A_qdot
 
     def velocity_box(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(q̇_min, q̇_max) at q [rad/s] (new arrays; checks q)."""
-        return self._box(self.scene.check_q(q))
+        """(q̇_min, q̇_max) at q [rad/s] (new arrays; checks q): the velocity and position
+        box that every command respects (with the limits: with room to brake before the
+        position limits, :meth:`MotionLimits.position_box`; the acceleration and jerk bounds
+        of the next step come on top, from the previous command)."""
+        q = self.scene.check_q(q)
+        if self.motion is None:
+            return self._box(q)
+        lo, hi = np.empty_like(q), np.empty_like(q)
+        self.motion.position_box(q, lo, hi)
+        return lo, hi
 
     def _box(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         lo, hi = np.empty_like(q), np.empty_like(q)
