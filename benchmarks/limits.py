@@ -5,7 +5,7 @@ on the same episodes; then the compiled step with and without the limits, interl
 states of one episode.
 
     .venv/bin/python benchmarks/limits.py [--close 30] [--adversarial 5] [--timing 2000]
-        [--json out.json]   (--timing: close-work episodes whose states are timed)
+        [--activation 0.1] [--json out.json]   (--timing: close-work episodes timed)
 
 Reported per controller (sim.metrics): close-work success (reached among the seeds the
 unconstrained controller reaches), contacts, peak |q̈| and |jerk| per episode (median, max),
@@ -43,10 +43,19 @@ KEYS = (
 )
 
 
+#: the near field's activation distance [m] of the controllers (--activation)
+ACTIVATION = {"value": None}
+
+
+def _near_field(scene) -> NearField:
+    a = ACTIVATION["value"]
+    return NearField(scene) if a is None else NearField(scene, activation=a)
+
+
 def controllers(scene, twist: bool) -> dict:
     def nf(limits: bool) -> SelfCollisionController:
         return SelfCollisionController(
-            scene, [], twist=twist, near_field=NearField(scene), limits=limits
+            scene, [], twist=twist, near_field=_near_field(scene), limits=limits
         )
 
     return {
@@ -138,8 +147,10 @@ def main() -> None:
     p.add_argument("--adversarial", type=int, default=5, help="episodes per scenario")
     p.add_argument("--timing", type=int, default=2, help="close-work episodes timed")
     p.add_argument("--skip", default="", help="parts to skip: close,adversarial,timing")
+    p.add_argument("--activation", type=float, help="near-field activation [m] (default 0.03)")
     p.add_argument("--json")
     args = p.parse_args()
+    ACTIVATION["value"] = args.activation
     scene = load_scene("panda-pair")
     result: dict = {}
     if "timing" not in args.skip:

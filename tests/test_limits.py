@@ -397,3 +397,52 @@ def test_braked_bounds_of_the_rows():
     assert bs.bound(1.5, gg, *wide) == pytest.approx(
         max(bs.log_bound(1.5), -0.5 * BarrierSettings.best_rate(gg, *wide))
     )
+
+
+@pytest.fixture(scope="module")
+def bump_setup(panda_pair, close_q):
+    """A Γ bump (Γ 3 far, 0.5 at its centre) on the path of an unconstrained approach from
+    the close-work start, and that start."""
+    from _runtime_helpers import bump_model
+
+    free = SelfCollisionController(panda_pair, [], native=False, limits=False)
+    kin = panda_pair.kinematics()
+    kin.update(close_q)
+    X = kin.task_positions()
+    u = (X[1] - X[0]) / np.linalg.norm(X[1] - X[0])
+    q, path = close_q.copy(), [close_q.copy()]
+    for _ in range(150):
+        q = np.clip(q + DT * free.step(q, np.stack([0.2 * u, -0.2 * u])).qdot,
+                    panda_pair.lower, panda_pair.upper)  # fmt: skip
+        path.append(q.copy())
+    return bump_model(panda_pair, path[-1], close_q, gamma_far=3.0, gamma_center=0.5)
+
+
+@settings(max_examples=6, deadline=None, suppress_health_check=list(HealthCheck))
+@given(seed=st.integers(0, 2**31 - 1), scale=st.sampled_from([0.1, 1.0, 10.0, 1e3]))
+def test_gamma_invariant_and_limits_under_random_commands(
+    panda_pair, close_q, bump_setup, seed, scale
+):
+    """A Γ row always exists (no activation distance): with the braking bound, random
+    commands towards the bump never take Γ below min(Γ(0), 2) − tol, and no command breaks a
+    limit (from rest)."""
+    ctrl = SelfCollisionController(panda_pair, [bump_setup], twist=True, precision="float64")
+    rng = np.random.default_rng(seed)
+    kin = panda_pair.kinematics()
+    q = close_q.copy()
+    gammas, qdots = [], []
+    for _ in range(250):
+        kin.update(q)
+        X = kin.task_positions()
+        u = (X[1] - X[0]) / np.linalg.norm(X[1] - X[0])
+        x = scale * rng.normal(size=(2, 6))
+        x[0, :3] += scale * u
+        x[1, :3] -= scale * u
+        r = ctrl.step(q, x)
+        assert r.status == "solved" and r.limits_relaxed == "", r.solver
+        gammas.append(float(r.gamma[0]))
+        qdots.append(r.qdot)
+        q = np.clip(q + DT * r.qdot, panda_pair.lower, panda_pair.upper)
+    _within_limits(panda_pair, np.array(qdots))
+    assert min(gammas) >= min(gammas[0], 2.0) - 1e-3
+    assert min(gammas) < 2.3  # the row held the arms near the level
