@@ -141,6 +141,59 @@ def timing(scene, episodes: int) -> dict:
     }
 
 
+def penetration(scene, n: int) -> dict:
+    """From ``n`` configurations in contact (an unconstrained approach of the hands, sampled
+    along its contact steps), a zero command with the limits on: the configurations freed
+    within 1 s (500 steps) and the steps that break a limit, per controller (near field, the
+    shipped classifier, both)."""
+    from multiarm_sca.runtime.shipped import shipped_models
+    from multiarm_sca.sim.ground_truth import GroundTruth
+
+    gt = GroundTruth(scene)
+    builder = ScenarioBuilder(scene)
+    free = SelfCollisionController(scene, [], limits=False)
+    starts: list = []
+    seed = 0
+    while len(starts) < n:
+        q = close_work_episode(builder, seed).q0.copy()
+        seed += 1
+        kin = scene.kinematics()
+        inside = []
+        for _ in range(1500):
+            kin.update(q)
+            X = kin.task_positions()
+            u = (X[1] - X[0]) / np.linalg.norm(X[1] - X[0])
+            q = np.clip(q + 0.002 * free.step(q, np.stack([0.2 * u, -0.2 * u])).qdot,
+                        scene.lower, scene.upper)  # fmt: skip
+            if gt.collided(q):
+                inside.append(q.copy())
+        starts += inside[:: max(1, len(inside) // 4)][:4]
+    starts = starts[:n]
+    models = shipped_models(scene)
+    ctrls = {
+        "near-field": lambda: SelfCollisionController(scene, [], near_field=NearField(scene)),
+        "classifier": lambda: SelfCollisionController(scene, models),
+        "mix": lambda: SelfCollisionController(scene, models, near_field=NearField(scene)),
+    }
+    out = {}
+    for name, make in ctrls.items():
+        freed, broken, worst = 0, 0, 0.0
+        for start in starts:
+            c, q = make(), start.copy()
+            t_free = None
+            for k in range(500):
+                r = c.step(q, np.zeros((len(scene.arms), 3)))
+                broken += r.limits_relaxed != ""
+                q = np.clip(q + 0.002 * r.qdot, scene.lower, scene.upper)
+                if t_free is None and not gt.collided(q):
+                    t_free = (k + 1) * 0.002
+            freed += t_free is not None and not gt.collided(q)
+            worst = max(worst, t_free if t_free is not None else np.inf)
+        out[name] = {"freed": f"{freed}/{len(starts)}", "latest_free_s": worst,
+                     "steps_breaking_a_limit": broken, "steps": 500 * len(starts)}  # fmt: skip
+    return out
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--close", type=int, default=30)
@@ -148,6 +201,7 @@ def main() -> None:
     p.add_argument("--timing", type=int, default=2, help="close-work episodes timed")
     p.add_argument("--skip", default="", help="parts to skip: close,adversarial,timing")
     p.add_argument("--activation", type=float, help="near-field activation [m] (default 0.03)")
+    p.add_argument("--penetration", type=int, default=0, help="configurations in contact")
     p.add_argument("--json")
     args = p.parse_args()
     ACTIVATION["value"] = args.activation
@@ -162,6 +216,9 @@ def main() -> None:
     if "adversarial" not in args.skip:
         result["adversarial"] = adversarial(scene, args.adversarial)
         print(json.dumps(result["adversarial"], indent=1), flush=True)
+    if args.penetration:
+        result["penetration"] = penetration(scene, args.penetration)
+        print(json.dumps(result["penetration"], indent=1), flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(result, fh, indent=1)
