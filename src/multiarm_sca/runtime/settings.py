@@ -49,6 +49,19 @@ class ControllerSettings:
             near field), for every arm pair not in ``pair_margins``.
         pair_margins: margins [m] of single arm pairs, ``{"left,right": 0.02}`` (names or
             indices, as :meth:`Scene.arm_pair` reads them).
+        limits: bound every command by the joints' acceleration and jerk limits
+            (``Scene.acceleration_limit``, ``jerk_limit``) from the previous command, leave
+            room to brake before the position limits and the barriers
+            (:class:`~multiarm_sca.runtime.limits.MotionLimits`); False: velocity and position
+            limits only, as before the limits existed.
+        brake: β ∈ (0, 1], the share of the guaranteed deceleration the barriers' braking
+            bound counts on (:class:`~multiarm_sca.runtime.barrier.BarrierSettings`).
+        approach_speed: with the limits and a near field, the fastest approach [m/s] of two
+            bodies the near field's activation must brake before the margin
+            (:func:`~multiarm_sca.runtime.controller.brake_speed`); a smaller activation is a
+            :class:`ControllerError` naming the one needed. None: not checked
+            (``SelfCollisionController.brake_speed`` still says what the activation brakes).
+
 
     Every field is checked on construction by its entry of ``_CHECKS`` (numbers: real,
     finite, in range, numpy scalars accepted and stored as float; flags: ``bool`` only).
@@ -76,6 +89,9 @@ class ControllerSettings:
     q_tolerance: float = MEASURED_Q_TOLERANCE
     margin: float = 0.01
     pair_margins: Mapping[str, float] | None = None
+    limits: bool = True
+    brake: float = 0.5
+    approach_speed: float | None = None
 
     def __post_init__(self) -> None:
         for name, check in _CHECKS.items():  # each field alone, normalised (float, bool)
@@ -94,7 +110,9 @@ class ControllerSettings:
     @property
     def barrier(self) -> BarrierSettings:
         """The collision-constraint part of the settings."""
-        return BarrierSettings(k=self.k, delta=self.delta, push_fraction=self.push_fraction)
+        return BarrierSettings(
+            k=self.k, delta=self.delta, push_fraction=self.push_fraction, brake=self.brake
+        )
 
     @property
     def task_dim(self) -> int:
@@ -226,6 +244,9 @@ _CHECKS: dict[str, Check] = {
     "q_tolerance": real(0.0, low_open=False, unit="rad"),
     "margin": real(0.0, low_open=False, unit="m"),
     "pair_margins": _pair_margins,
+    "limits": boolean,
+    "brake": real(0.0, 1.0),
+    "approach_speed": lambda name, v: None if v is None else real(0.0, unit="m/s")(name, v),
 }
 
 

@@ -25,6 +25,8 @@ A scene file is TOML::
     task_frame = "panda_hand_tcp"
     feature_frames = ["panda_link3", ...]           # optional; key points of φ(q)
     base_frame = "panda_link0"                      # optional; default the robot's root link
+    acceleration = { panda_joint2 = 5.0 }           # optional [rad/s²]: a number, a list or
+    jerk = 2000.0                                   # a table per joint [rad/s³] (motion_limits)
 
 Arms appear in the order given; the active joint vector q is the concatenation of their joints.
 """
@@ -60,6 +62,9 @@ class ArmSpec:
     task_frame: str
     feature_frames: tuple[str, ...] | None = None
     base_frame: str | None = None
+    # (joint, limit) pairs of the scene file's acceleration [rad/s²] and jerk [rad/s³] keys
+    acceleration: tuple[tuple[str, float], ...] = ()
+    jerk: tuple[tuple[str, float], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -108,6 +113,8 @@ SCHEMA: dict[str, dict[str, str]] = {
         "task_frame": "frame name",
         "feature_frames": "array of frame names",
         "base_frame": "frame name",
+        "acceleration": "joint acceleration limits [rad/s²]: a number, a list or a table",
+        "jerk": "joint jerk limits [rad/s³]: a number, a list or a table",
     },
 }
 
@@ -176,6 +183,13 @@ def _names(value: Any, key: str, what: str) -> tuple[str, ...]:
     if not isinstance(value, list) or not value or not all(isinstance(v, str) and v for v in value):
         raise SceneError(f"{what}: '{key}' must be a non-empty list of names, got {value!r}")
     return tuple(value)
+
+
+def _joint_values(value: Any, joints: list, what: str) -> tuple[tuple[str, float], ...]:
+    """An arm's ``acceleration`` / ``jerk`` key as (joint, value) pairs (validated)."""
+    from multiarm_sca.scene.motion_limits import joint_overrides
+
+    return () if value is None else tuple(joint_overrides(value, joints, what).items())
 
 
 def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
@@ -261,6 +275,8 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
                 if ff is None or ff == []
                 else _names(ff, "feature_frames", what),
                 base_frame=_optional_string(a, "base_frame", what),
+                acceleration=_joint_values(a.get("acceleration"), joints, f"{what}.acceleration"),
+                jerk=_joint_values(a.get("jerk"), joints, f"{what}.jerk"),
             )
         )
     anames = [a.name for a in arms]

@@ -24,6 +24,7 @@ from multiarm_sca.runtime.ds import cap_speed
 from multiarm_sca.scene import Scene
 from multiarm_sca.scene.keypoints import existing_frame_id
 from multiarm_sca.sim.ground_truth import GroundTruth
+from multiarm_sca.sim.metrics import motion_metrics
 from multiarm_sca.sim.scenarios import PoseEpisode
 
 #: a hand has reached its target within this distance [m] ...
@@ -48,6 +49,7 @@ class PoseRecord:
         latency: (K,) wall time of each ``controller.step`` [s].
         status_counts: how often each step status occurred.
         extra: what the stepper adds to the summary (the physics' contacts and motion).
+        motion: :func:`~multiarm_sca.sim.metrics.motion_metrics` of the commands.
     """
 
     seed: int
@@ -61,6 +63,7 @@ class PoseRecord:
     latency: np.ndarray
     status_counts: dict
     extra: dict = field(default_factory=dict)
+    motion: dict = field(default_factory=dict)
 
 
 def _pose_errors(scene: Scene, data, q: np.ndarray, ep: PoseEpisode, fids: list[int]):
@@ -111,6 +114,7 @@ def run_pose_episode(
     n_steps = round(episode.duration / dt)
     q = episode.q0.astype(float).copy()
     lat = np.empty(n_steps)
+    commands = np.empty((n_steps, scene.n_active))
     xdot = np.empty((len(scene.arms), 6))
     contacts = 0
     clearances: list[float] = []
@@ -125,6 +129,7 @@ def run_pose_episode(
         q, res, lat[k] = stepper.advance(q, xdot)
         key = str(getattr(res.status, "value", res.status))
         statuses[key] = statuses.get(key, 0) + 1
+        commands[k] = res.qdot
         if gt.collided(q):
             contacts += 1
         if (k + 1) % clearance_every == 0:
@@ -146,6 +151,9 @@ def run_pose_episode(
         latency=lat,
         status_counts=statuses,
         extra=stepper_summary(stepper),
+        motion=motion_metrics(
+            commands, dt, scene.velocity_limit, scene.acceleration_limit, scene.jerk_limit
+        ),
     )
 
 
@@ -176,4 +184,5 @@ def pose_summary(rec: PoseRecord, sca: bool) -> dict:
         "latency": rec.latency,
         "status_counts": dict(rec.status_counts),
         **rec.extra,
+        "motion": dict(rec.motion),
     }

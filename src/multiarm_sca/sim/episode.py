@@ -27,6 +27,7 @@ import numpy as np
 from multiarm_sca.scene import Scene
 from multiarm_sca.sim.errors import SimulationError
 from multiarm_sca.sim.ground_truth import GroundTruth
+from multiarm_sca.sim.metrics import motion_metrics
 from multiarm_sca.sim.scenarios import Episode
 from multiarm_sca.sim.stepper import ClosedLoopStepper
 
@@ -253,6 +254,9 @@ def run_episode(
     )
     rec.summary = summarize(rec)
     rec.summary.update(stepper_summary(stepper))
+    rec.summary["motion"] = motion_metrics(
+        Qd, dt, scene.velocity_limit, scene.acceleration_limit, scene.jerk_limit
+    )
     return rec
 
 
