@@ -48,10 +48,10 @@ from typing import ParamSpec, TypeVar
 
 import numpy as np
 
+from multiarm_sca.runtime import native as native_module
 from multiarm_sca.runtime.clearance import ClearanceModel
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import GammaModel
-from multiarm_sca.runtime import native as native_module
 from multiarm_sca.runtime.limits import RELAXED, MotionLimits, VelocityBounds
 from multiarm_sca.runtime.native import ENV as NATIVE_ENV
 from multiarm_sca.runtime.native import wanted as native_wanted
