@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Cross-compile the C++ library's tests for aarch64 (Debian's g++-aarch64-linux-gnu) and run
-# them under qemu-user: the Γ evaluator (NEON copy of the kernel) and the kinematics and the
-# control step on the shared vectors. The near field needs coal's C++ library, which has no
+# them under qemu-user: the Γ evaluator (NEON copy of the kernel), the kinematics, the
+# control step with its limits and its QP solver. The near field needs coal's C++ library, which has no
 # aarch64 build here: it is left out (the Python extension then runs the near field in Python).
 #
 #   tools/aarch64_ctest.sh [BUILD_DIR]      # needs the venv (Eigen and proxsuite headers)
@@ -25,7 +25,7 @@ cmake -S cpp -B "$build" -G Ninja \
   -DCMAKE_PREFIX_PATH="$prefix" -DMULTIARM_SCA_PROXSUITE_INCLUDE="$prefix/include" \
   -DMULTIARM_SCA_BUILD_NEARFIELD=OFF -DMULTIARM_SCA_BUILD_EXAMPLES=OFF \
   -DMULTIARM_SCA_BUILD_PYTHON=OFF >/dev/null
-cmake --build "$build" --parallel 2 --target test_gamma test_step
+cmake --build "$build" --parallel 2
 # the installed-package test configures a user project with the host's compiler: not for a
 # cross build
 ctest --test-dir "$build" --output-on-failure -E find_package
