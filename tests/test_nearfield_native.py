@@ -141,15 +141,14 @@ def test_the_switch_turns_the_compiled_path_off(panda_pair, monkeypatch):
 
 
 @needs_native
-@pytest.mark.parametrize("max_rows", [8, 2])
-def test_compiled_rows_in_the_qp_equal_the_python_rows(panda_pair, approach, max_rows):
+def test_compiled_rows_in_the_qp_equal_the_python_rows(panda_pair, approach):
     """The QP rows written in C++ (margin per arm pair, the push cap below the margin, inactive
     rows beyond the count) equal those of fill_clearance_rows."""
     ctrls = [
         SelfCollisionController(
             panda_pair,
             [],
-            near_field=NearField(panda_pair, native=flag, max_rows=max_rows),
+            near_field=NearField(panda_pair, native=flag),
             margin=0.01,
             pair_margins={"left,right": 0.012},
             native=False,  # the Python step: the rows of fill_rows

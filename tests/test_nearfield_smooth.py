@@ -261,39 +261,3 @@ def test_arms_in_contact_are_freed_within_a_second_with_a_zero_command(
             free_at = k
     assert free_at is not None and free_at < 500
     assert not gt.collided(q) and gt.min_clearance(q) > 0.0
-
-
-def test_rows_fade_out_before_the_row_capacity_replaces_them(panda_pair):
-    """With more pairs near than rows (here one row), the capacity acts as a nearer activation
-    distance: a kept row whose distance is within the fade band below that of the closest pair
-    left out is relaxed (its bound above that of the same row with room for every pair), so
-    that where the two swap both have weight 0 (no step)."""
-    ep = close_work_episode(ScenarioBuilder(panda_pair), 2)
-    s = np.linspace(0.7, 1.3, 600)[:, None]
-    Q = np.clip(ep.q0 + s * (ep.q_goal - ep.q0), panda_pair.lower, panda_pair.upper)
-    xdot = np.zeros((2, 6))
-    ctrls = [
-        SelfCollisionController(
-            panda_pair, [], twist=True, margin=0.01,
-            near_field=NearField(panda_pair, native=False, max_rows=r), native=False,
-        )
-        for r in (1, 8)
-    ]  # fmt: skip
-    n = panda_pair.n_active
-    checked = 0
-    for q in Q:
-        small, big = (c.build_qp(q, xdot) for c in ctrls)
-        st, full = ctrls[0].near_field.state, ctrls[1].near_field.state
-        if not st.overflow or full.overflow:
-            continue
-        f = min(ctrls[0].near_field.fade, st.cap - 0.01 - FULL_ABOVE_MARGIN)  # the band
-        if not 0.0 < st.cap - st.distance[0] < f:
-            continue
-        rows1, rows8 = ctrls[0]._near_rows, ctrls[1]._near_rows
-        j = int(np.flatnonzero(full.pair[: full.count] == st.pair[0])[0])
-        Cj, lo, hi = big.C[rows8, :n][j], big.l_box[:n], big.u_box[:n]
-        if np.maximum(Cj * hi, Cj * lo).sum() - big.u[rows8][j] < 1e-3:
-            continue  # the row cuts nothing off the box: nothing to relax
-        assert small.u[rows1][0] > big.u[rows8][j] + 1e-6  # relaxed toward the box
-        checked += 1
-    assert checked >= 3

@@ -266,7 +266,7 @@ class NearFieldEvaluator {
     if (!(fade_ > 0.0) || count <= 0) return;
     weight_.resize(size_t(count));
     for (int r = 0; r < count; ++r)
-      weight_[size_t(r)] = fade_weight(distance[r], margin[r], std::min(activation_, cap_), fade_);
+      weight_[size_t(r)] = fade_weight(distance[r], margin[r], activation_, fade_);
     fade_rows(count, n_active(), weight_.data(), lo, hi, C, c0, c1, u, u0);
   }
 
@@ -285,7 +285,6 @@ class NearFieldEvaluator {
   /// The near field at the hull placements P (n_hulls × 12) and joint Jacobians J (6 × nv).
   NearFieldCounts evaluate(const StridedView& P, const StridedView& J, const NearFieldOutput& out) {
     NearFieldCounts c;
-    cap_ = std::numeric_limits<double>::infinity();
     const size_t n = hulls_.size();
     for (size_t k = 0; k < n; ++k) {  // bounding-sphere centres in the world
       const Eigen::Vector3d& v = centres_[k];
@@ -346,7 +345,6 @@ class NearFieldEvaluator {
       c.overflow = int(keep_.size()) - max_rows_;
       std::stable_sort(keep_.begin(), keep_.end(),
                        [this](size_t x, size_t y) { return dist_[x] < dist_[y]; });
-      cap_ = dist_[keep_[size_t(max_rows_)]];  // the closest pair left out: rows fade toward it
       keep_.resize(size_t(max_rows_));
       std::sort(keep_.begin(), keep_.end());
     }
@@ -425,7 +423,6 @@ class NearFieldEvaluator {
 
   double activation_;
   double fade_ = 0.0, witness_ = 0.0;
-  double cap_ = std::numeric_limits<double>::infinity();  // see evaluate (overflow)
   bool warm_ = false;
   std::vector<double> weight_, dots_, value_;
   std::vector<Eigen::Vector3d> world_, world_b_;

@@ -106,9 +106,6 @@ class NearFieldState:
     grad: np.ndarray
     pair: np.ndarray
     arm_pair: np.ndarray
-    #: with overflow, the distance [m] of the closest pair left out (Python path; inf without):
-    #: rows fade out toward it as toward the activation distance
-    cap: float = math.inf
 
     @property
     def min_distance(self) -> float:
@@ -490,7 +487,6 @@ class NearField:
         slack = np.einsum("ij,ij->i", diff, diff) - self._reach2  # < 0: sphere bound < act.
         active = np.flatnonzero(slack < 0.0)
         st.overflow = 0
-        st.cap = math.inf
         st.count = 0
         active = self._not_moved_near(active, P, C)  # (every evaluation: the travels)
         if not active.size:
@@ -510,9 +506,7 @@ class NearField:
         keep = [i for i, x in enumerate(dist) if x < act]
         if len(keep) > self.max_rows:
             st.overflow = len(keep) - self.max_rows
-            ranked = sorted(keep, key=dist.__getitem__)
-            st.cap = float(dist[ranked[self.max_rows]])
-            keep = sorted(ranked[: self.max_rows])
+            keep = sorted(sorted(keep, key=dist.__getitem__)[: self.max_rows])
         rows = st.count = len(keep)
         if not rows:
             return st
@@ -584,10 +578,7 @@ class NearField:
             fill_clearance_rows(st.value[:k], st.grad[:k], m, lo, hi, barrier, out, rows)
             if k and self.fade > 0.0:
                 start = rows.start or 0
-                # the row capacity acts as a nearer activation distance: a row about to be
-                # replaced by a closer pair fades out first
-                act = min(self.activation, st.cap)
-                w = fade_weight(st.distance[:k], m, act, self.fade)
+                w = fade_weight(st.distance[:k], m, self.activation, self.fade)
                 fade_rows(out.C[start : start + k, : len(lo)], out.u[start : start + k], w, lo, hi)
             return
         start = rows.start or 0
