@@ -136,7 +136,9 @@ def test_soft_gap_is_below_the_distance_and_best_along_its_direction():
     c, s_ = np.cos(0.3), np.sin(0.3)
     VB = cube @ np.array([[c, -s_, 0], [s_, c, 0], [0, 0, 1]]).T + [0.2, 0.01, 0.0]
     delta = 0.002
-    u, F, _, _ = soft_gap(cube, VB, np.array([1.0, 0.0, 0.0]), delta)
+    x = np.array([1.0, 0.0, 0.0])
+    u, F, _, _ = soft_gap(cube, VB, x, delta)
+    assert F >= soft_support(VB, x, 1, delta)[0] - soft_support(cube, x, 0, delta)[0]
     d = (VB @ u).min() - (cube @ u).max()
     assert d - 2 * delta * np.log(8) <= F <= d + 1e-15
     rng = np.random.default_rng(1)
@@ -160,6 +162,16 @@ def test_soft_gap_gradient_matches_finite_differences(panda_pair, into_contact):
         k = st.count
         d, v, g, pairs = (x[:k].copy() for x in (st.distance, st.value, st.grad, st.pair))
         assert np.all(v <= d + 1e-12)
+        P = nf._placements_now()
+        for r in range(k):  # never below the soft gap along coal's normal (ascent only)
+            if d[r] <= 1e-4:
+                continue
+            res = nf.geom_data.distanceResults[int(pairs[r])]
+            n = (res.getNearestPoint2() - res.getNearestPoint1()) / d[r]
+            ha, hb = nf.hull_pairs[int(pairs[r])]
+            VA, VB = (nf.hull_vertices[h] @ P[h, :9].reshape(3, 3) + P[h, 9:] for h in (ha, hb))
+            at_n = soft_support(VB, n, 1, 0.001)[0] - soft_support(VA, n, 0, 0.001)[0]
+            assert v[r] >= at_n - 1e-11  # SOFT_GAP_SLACK per step
         for r in range(min(k, 2)):
             if d[r] <= 1e-4:
                 continue

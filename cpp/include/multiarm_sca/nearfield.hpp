@@ -87,17 +87,21 @@ inline double soft_support(const std::vector<Eigen::Vector3d>& V, const Eigen::V
 
 /// Newton steps of the soft support gap's direction (multiarm_sca.runtime.nearfield).
 constexpr int kSoftGapSteps = 4;
+/// A step may lower the soft gap by this much [m] (round-off).
+constexpr double kSoftGapSlack = 1e-12;
 
 /// The soft support gap S_B(u) − S_A(u) maximised over the unit u from n by kSoftGapSteps
-/// Newton steps on the sphere (multiarm_sca.runtime.nearfield.soft_gap): u is updated in place,
+/// Newton steps on the sphere, each kept only if it raises the gap
+/// (multiarm_sca.runtime.nearfield.soft_gap): u is updated in place,
 /// pa and pb are the soft witnesses at the final u. Returns the gap [m].
 inline double soft_gap(const std::vector<Eigen::Vector3d>& VA,
                        const std::vector<Eigen::Vector3d>& VB, Eigen::Vector3d& u, double delta,
                        std::vector<double>& w, Eigen::Vector3d& pa, Eigen::Vector3d& pb) {
-  Eigen::Matrix3d ca, cb;
+  Eigen::Matrix3d ca, cb, da, db;
+  Eigen::Vector3d qa, qb;
+  double SA = soft_support(VA, u, 0, delta, w, pa, ca);
+  double SB = soft_support(VB, u, 1, delta, w, pb, cb);
   for (int it = 0; it < kSoftGapSteps; ++it) {
-    soft_support(VA, u, 0, delta, w, pa, ca);
-    soft_support(VB, u, 1, delta, w, pb, cb);
     const Eigen::Vector3d g = pb - pa;
     Eigen::Vector3d e1 = u.cross(Eigen::Vector3d(1, 0, 0));
     if (e1.dot(e1) < 0.01) e1 = u.cross(Eigen::Vector3d(0, 1, 0));
@@ -113,11 +117,19 @@ inline double soft_gap(const std::vector<Eigen::Vector3d>& VA,
     const double g1 = e1.dot(g), g2 = e2.dot(g);
     const double s1 = -(h22 * g1 - h12 * g2) / det;
     const double s2 = -(h11 * g2 - h12 * g1) / det;
-    u = u + s1 * e1 + s2 * e2;
-    u /= u.norm();
+    Eigen::Vector3d v = u + s1 * e1 + s2 * e2;
+    v /= v.norm();
+    const double tA = soft_support(VA, v, 0, delta, w, qa, da);
+    const double tB = soft_support(VB, v, 1, delta, w, qb, db);
+    if (!(tB - tA > SB - SA - kSoftGapSlack)) break;  // ascent (to round-off) only
+    u = v;
+    SA = tA;
+    SB = tB;
+    pa = qa;
+    pb = qb;
+    ca = da;
+    cb = db;
   }
-  const double SA = soft_support(VA, u, 0, delta, w, pa, ca);
-  const double SB = soft_support(VB, u, 1, delta, w, pb, cb);
   return SB - SA;
 }
 

@@ -635,6 +635,9 @@ def fade_rows(C: np.ndarray, u: np.ndarray, w: np.ndarray, lo: np.ndarray, hi: n
 
 #: Newton steps of the soft support gap's direction (:func:`soft_gap`)
 SOFT_GAP_STEPS = 4
+#: a step may lower the soft gap by this much [m] (round-off: near convergence both paths
+#: then take the same steps)
+SOFT_GAP_SLACK = 1e-12
 
 
 def soft_support(V: np.ndarray, u: np.ndarray, side: int, delta: float):
@@ -660,12 +663,13 @@ def soft_gap(VA: np.ndarray, VB: np.ndarray, n: np.ndarray, delta: float):
     in the placements, and at its best direction (∂F/∂u tangent to the sphere = 0) its
     gradient in q is ``uᵀ(J_{p̃_B} − J_{p̃_A})`` with the soft witnesses p̃ (envelope
     theorem). A step is taken only where the tangent Hessian
-    ``Eᵀ(−(Σ_A + Σ_B)/δ)E − (u·∇F)·I`` is negative definite (E: a tangent basis).
+    ``Eᵀ(−(Σ_A + Σ_B)/δ)E − (u·∇F)·I`` is negative definite (E: a tangent basis) and kept only
+    if it raises F (to ``SOFT_GAP_SLACK``), so F is at least its value at n.
     Returns (u, F(u) [m], p̃_A, p̃_B)."""
     u = np.asarray(n, dtype=float).copy()
+    SA, pa, ca = soft_support(VA, u, 0, delta)
+    SB, pb, cb = soft_support(VB, u, 1, delta)
     for _ in range(SOFT_GAP_STEPS):
-        _, pa, ca = soft_support(VA, u, 0, delta)
-        _, pb, cb = soft_support(VB, u, 1, delta)
         g = pb - pa
         e1 = np.cross(u, _EX)
         if e1 @ e1 < 0.01:
@@ -683,10 +687,13 @@ def soft_gap(VA: np.ndarray, VB: np.ndarray, n: np.ndarray, delta: float):
         g1, g2 = float(e1 @ g), float(e2 @ g)
         s1 = -(h22 * g1 - h12 * g2) / det
         s2 = -(h11 * g2 - h12 * g1) / det
-        u = u + s1 * e1 + s2 * e2
-        u /= np.linalg.norm(u)
-    SA, pa, _ = soft_support(VA, u, 0, delta)
-    SB, pb, _ = soft_support(VB, u, 1, delta)
+        v = u + s1 * e1 + s2 * e2
+        v /= np.linalg.norm(v)
+        tA, qa, da = soft_support(VA, v, 0, delta)
+        tB, qb, db = soft_support(VB, v, 1, delta)
+        if not tB - tA > SB - SA - SOFT_GAP_SLACK:  # ascent (to round-off) only
+            break
+        u, SA, pa, ca, SB, pb, cb = v, tA, qa, da, tB, qb, db
     return u, SB - SA, pa, pb
 
 
