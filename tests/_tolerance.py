@@ -51,3 +51,10 @@ def assert_sums_close(actual, desired, n: int, magnitude=None, dtype=np.float64,
     tol = sum_tolerance(n, mag, dtype)
     diff = float(np.abs(actual - desired).max(initial=0.0))
     assert diff <= tol, f"{what}: differs by {diff:.3g} > {tol:.3g} ({n} terms, |terms| {mag})"
+
+
+#: largest difference [rad/s] of two control-step velocities that solve the same QP, one by the
+#: compiled step's dual active set (exact to rounding) and one by proxsuite, which stops at a
+#: KKT residual of eps_abs = 1e-9: with the joint weight 10⁻³ as the Hessian's smallest
+#: eigenvalue, its q̇ is within √n·eps_abs/10⁻³ ≈ 4·10⁻⁶ of the exact one (n = 14 joints)
+QP_QDOT_TOL = 1e-5

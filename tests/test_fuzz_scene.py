@@ -110,6 +110,10 @@ VALID = {
     "task_frame": st.sampled_from(["panda_hand_tcp", "panda_link8"]),
     "feature_frames": st.lists(st.sampled_from(["panda_link3", "panda_link5"]), max_size=3),
     "base_frame": st.sampled_from(["panda_link0"]),
+    "acceleration": st.one_of(
+        st.floats(0.5, 20.0), st.lists(st.floats(0.5, 20.0), min_size=7, max_size=7)
+    ),
+    "jerk": st.floats(100.0, 1e4),
 }
 
 

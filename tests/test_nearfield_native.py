@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _tolerance import QP_QDOT_TOL
 from multiarm_sca.runtime import SelfCollisionController
 from multiarm_sca.runtime import native as native_mod
 from multiarm_sca.runtime.nearfield import NearField
@@ -115,7 +116,8 @@ def test_controller_gives_the_same_velocities_on_both_paths(panda_pair, approach
         a, b = (c.step(q, xdot) for c in ctrls)
         assert a.status == b.status
         assert a.near_pairs == b.near_pairs and a.clearance == b.clearance
-        np.testing.assert_allclose(a.qdot, b.qdot, rtol=0, atol=1e-9)
+        # the compiled step's exact solve against proxsuite's (tests/_tolerance.py)
+        np.testing.assert_allclose(a.qdot, b.qdot, rtol=0, atol=QP_QDOT_TOL)
         near += a.near_pairs > 0
     assert near >= 10
 

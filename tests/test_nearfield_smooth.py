@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _tolerance import QP_QDOT_TOL
 from multiarm_sca.runtime import SelfCollisionController
 from multiarm_sca.runtime import native as native_mod
 from multiarm_sca.runtime.nearfield import (
@@ -199,7 +200,7 @@ def test_rows_have_no_step_at_the_activation_distance(panda_pair):
     out = {}
     for fade in (0.0, 0.01):
         c = SelfCollisionController(
-            panda_pair, [], twist=True, margin=0.01,
+            panda_pair, [], twist=True, margin=0.01, limits=False,
             near_field=NearField(panda_pair, native=False, fade=fade), native=False,
         )  # fmt: skip
         rows = c._near_rows
@@ -247,7 +248,7 @@ def test_compiled_and_numpy_controllers_agree_along_a_long_sequence(panda_pair):
         near += a.near_pairs > 0
         q = np.clip(q + 0.002 * a.qdot, panda_pair.lower, panda_pair.upper)
     assert near >= 200  # the rows act over much of the sequence
-    assert worst <= 1e-6  # [rad/s]
+    assert worst <= QP_QDOT_TOL  # [rad/s]: the two paths' solvers (tests/_tolerance.py)
 
 
 @pytest.mark.parametrize("native", PATHS)

@@ -64,12 +64,13 @@ def test_library_calls_show_no_bar_by_default(capsys):
 
 
 def _without_timing(out: str) -> list[str]:
-    """The simulate table without its two latency columns (wall-clock, differs per run)."""
-    lines = []
-    for line in out.splitlines():
-        cols = re.split(r"\s{2,}", line.strip())
-        lines.append("  ".join(cols[:-2]) if len(cols) > 2 else line)
-    return lines
+    """The simulate table without its step-time columns (wall-clock, differs per run), found
+    by their headers."""
+    rows = [re.split(r"\s{2,}", line.strip()) for line in out.splitlines()]
+    if not rows:
+        return []
+    timing = {i for i, h in enumerate(rows[0]) if h.startswith("step p")}
+    return ["  ".join(c for i, c in enumerate(cols) if i not in timing) for cols in rows]
 
 
 def _json_without_timing(path) -> list[dict]:

@@ -44,8 +44,10 @@ def _inputs(scene, count: int, seed: int) -> list[np.ndarray]:
 def _shared_run(scene, native: bool, threads: int, steps: int, resets: bool, seed: int):
     """``threads`` threads stepping one controller (and, with ``resets``, one more resetting
     it all the while); returns the controller, each thread's inputs and results."""
+    # limits=False: with the joint limits a step depends on the previous command, so threads
+    # interleaving their commands could not be compared with one thread's
     ctrl = SelfCollisionController(scene, [], near_field=NearField(scene), twist=True,
-                                   native=native)  # fmt: skip
+                                   native=native, limits=False)  # fmt: skip
     inputs = [_inputs(scene, steps, seed + t) for t in range(threads)]
     results: list[list] = [[] for _ in range(threads)]
     errors: list[BaseException] = []
@@ -79,7 +81,7 @@ def _shared_run(scene, native: bool, threads: int, steps: int, resets: bool, see
 
 def _check_against_one_thread(scene, native: bool, inputs, results) -> None:
     ref = SelfCollisionController(scene, [], near_field=NearField(scene), twist=True,
-                                  native=native)  # fmt: skip
+                                  native=native, limits=False)  # fmt: skip
     for qs, got in zip(inputs, results, strict=True):
         assert len(got) == len(qs)
         for k, (q, res) in enumerate(zip(qs, got, strict=True)):
@@ -257,8 +259,9 @@ def test_commands_of_every_type(panda_pair, x, message, native):
 
 
 def test_real_inputs_of_other_types_are_converted(panda_pair):
-    """Lists, float32 and integer arrays are real numbers: the same step as float64."""
-    ctrl = SelfCollisionController(panda_pair, [])
+    """Lists, float32 and integer arrays are real numbers: the same step as float64 (without
+    the joint limits, whose state would make a repeated step differ)."""
+    ctrl = SelfCollisionController(panda_pair, [], limits=False)
     want = ctrl.step(panda_pair.home, NORMAL).qdot
     for q, x in [
         (list(panda_pair.home), NORMAL.tolist()),
