@@ -3,10 +3,11 @@
     .venv/bin/python benchmarks/step_floor.py [--episodes 3] [--json out.json]
 
 On the states of near-field close-work episodes of panda-pair (hands 8–40 mm from contact,
-twist targets at 3 /s; the states a near-field controller visits), the default controller
-(the exact near field, margin 10 mm, compiled step) steps every state twice in turn: with the
-step's QP solved by the dual active set on the reduced QP (the default, ``dense_qp.hpp``) and
-by proxsuite on the full QP (warm started). Reported per solver: the step's wall time from
+twist targets at 3 /s; the states a near-field controller visits), the near-field controller
+(margin 10 mm, compiled step) without the joint acceleration limits steps every state twice
+in turn: with the step's QP solved by the dual active set on the reduced QP
+(``dense_qp.hpp``) and by proxsuite on the full QP (warm started); then the default controller
+(with the limits: proxsuite). Reported per solver: the step's wall time from
 Python (median, p99), its parts as the compiled step times them (forward kinematics, the near
 field's distances and rows, the QP's update, the solve), the rest (the Python around the
 step: input checks, the command, the result), and the floor: the sum of the parts' medians
@@ -63,15 +64,20 @@ def main() -> int:
     parser.add_argument("--json", default=None, help="write the table's numbers as JSON")
     args = parser.parse_args()
     scene = load_scene("panda-pair")
+    # the active set solves the step's QP without the joint acceleration limits (with them the
+    # compiled step keeps proxsuite: cpp/include/multiarm_sca/step.hpp); the default controller
+    # (limits on) beside them
     ctrls = {
-        name: SelfCollisionController(scene, [], near_field=NearField(scene), twist=True)
-        for name in ("dual active set", "proxsuite")
+        name: SelfCollisionController(
+            scene, [], near_field=NearField(scene), twist=True, limits=name == "default"
+        )
+        for name in ("dual active set", "proxsuite", "default")
     }
     for c in ctrls.values():
         if not c.compiled:
             print(f"the compiled step is not available: {c.compiled_reason}")
             return 1
-    ctrls["proxsuite"]._native.impl.active_set = False
+    ctrls["proxsuite"]._native.impl.active_set = False  # (the default keeps proxsuite too)
     print(machine_note())
     print(f"backend: {ctrls['dual active set'].backend}")
     S = states(scene, args.episodes)

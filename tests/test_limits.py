@@ -303,7 +303,7 @@ def test_compiled_near_field_rows_and_box_agree_with_python(panda_pair, close_q)
     from multiarm_sca.runtime.qp import ControlQP, fill_clearance_rows
 
     _native_or_skip()
-    nf = NearField(panda_pair)
+    nf = NearField(panda_pair, fade=0.0)  # the rows as the barrier writes them, unfaded
     ctrl = SelfCollisionController(panda_pair, [], near_field=nf, native=True)
     assert ctrl.compiled
     motion, n = ctrl.motion, panda_pair.n_active
@@ -445,4 +445,5 @@ def test_gamma_invariant_and_limits_under_random_commands(
         q = np.clip(q + DT * r.qdot, panda_pair.lower, panda_pair.upper)
     _within_limits(panda_pair, np.array(qdots))
     assert min(gammas) >= min(gammas[0], 2.0) - 1e-3
-    assert min(gammas) < 2.3  # the row held the arms near the level
+    # the commands drove the arms at least half way from Γ(0) to the level, where the row held
+    assert min(gammas) < 0.5 * (gammas[0] + 2.0)

@@ -3,8 +3,10 @@
 // place and solved, with the numerics of runtime/limits.py, runtime/qp.py and
 // runtime/barrier.py. The solve: the QP reduced to q̇ (the slacks s = J q̇ − ẋ_des eliminated:
 // 14 variables for two Pandas, no equalities) by the dual active set of dense_qp.hpp, exact
-// and from scratch; where it does not end solved (infeasible, or its iteration limit),
-// proxsuite's dense solver on the full QP (warm started), whose status the caller then reads.
+// and from scratch; where it does not end solved (infeasible, or its iteration limit), and
+// always with the acceleration and jerk limits (whose capped rows can leave a single vertex
+// of the box feasible), proxsuite's dense solver on the full QP (warm started), whose status
+// the caller then reads.
 //
 // The control QP (z = [q̇; s], n joints, m task rows, p Γ rows, r extra rows):
 //
@@ -414,6 +416,10 @@ class ControlStep {
   bool solve_reduced() {
     const Eigen::Index n = n_, m = m_;
     if (n > DualActiveSetQP::kMaxN) return false;
+    // with the acceleration and jerk limits the rows' bounds are capped at what the box
+    // allows, which can leave a single vertex of the box feasible: proxsuite (warm started)
+    // solves those degenerate QPs, on which the active set can end infeasible by rounding
+    if (!s_.acceleration.empty()) return false;
     constexpr double inf = std::numeric_limits<double>::infinity();
     for (Eigen::Index i = 0; i < m; ++i)
       for (Eigen::Index j = 0; j < m; ++j)
@@ -426,6 +432,10 @@ class ControlStep {
     if (n_in_ > 0 && C_.rightCols(m).cwiseAbs().maxCoeff() != 0.0) return false;
     for (Eigen::Index j = n; j < nz_; ++j)
       if (l_box_[j] != -inf || u_box_[j] != inf) return false;
+    // a joint pinned by its box (both sides equal, as the limits' relaxation can make them)
+    // gives two opposite constraints the active set would cycle on: proxsuite takes those
+    for (Eigen::Index j = 0; j < n; ++j)
+      if (!(u_box_[j] - l_box_[j] > 1e-12 * std::max(1.0, std::abs(u_box_[j])))) return false;
     const auto J = A_.leftCols(n);
     const auto R = H_.bottomRightCorner(m, m);
     RJ_.noalias() = R * J;
@@ -448,8 +458,7 @@ class ControlStep {
     z_own_.setZero(n_in_ + nz_);
     for (Eigen::Index i = 0; i < n_in_; ++i) z_own_[i] = as_.lambda_rows()[size_t(i)];
     for (Eigen::Index j = 0; j < n; ++j) z_own_[n_in_ + j] = as_.lambda_box()[size_t(j)];
-    own_duals_ = true;
-    ready_ = false;  // a later proxsuite solve starts from scratch
+    own_duals_ = true;  // (proxsuite keeps its own state: a later solve of it warm starts)
     return true;
   }
 
