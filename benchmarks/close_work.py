@@ -157,18 +157,17 @@ def run_adversarial(scene, builder, model, names, n: int, n_pink: int, seed0: in
     return out
 
 
-def interleaved_step_times(scene, builder, model, names, n_eps: int = 3) -> dict:
-    """Step times [µs] of every controller on the same states: the states of near-field
-    close-work episodes (hands near each other), each state stepped by every controller in
-    turn (each controller warm-started on its own previous step)."""
-    ctrls = make_controllers(scene, model, ["none", *[x for x in names if x != "pink"]], True)
-    driver = make_controllers(scene, model, ["near-field"], True)["near-field"]
+def close_work_states(scene, builder, driver, n_eps: int = 3) -> list[tuple]:
+    """(q, twist) of the near-field close-work episodes 1000, 1001, ... driven by ``driver``
+    (the states a near-field controller visits: hands near each other; twists at 3 /s,
+    capped at 0.3 m/s)."""
     states = []
     for i in range(n_eps):
         ep = close_work_episode(builder, 1000 + i)
         data = scene.model.createData()
         fids = [scene.model.getFrameId(a.task_frame) for a in scene.arms]
         q = ep.q0.copy()
+        driver.reset()
         for _ in range(round(ep.duration / 0.002)):
             pin.framesForwardKinematics(scene.model, data, scene.to_pinocchio(q))
             xd = np.empty((2, 6))
@@ -181,6 +180,16 @@ def interleaved_step_times(scene, builder, model, names, n_eps: int = 3) -> dict
                     xd[a, :3] *= 0.3 / n3
             states.append((q.copy(), xd))
             q = np.clip(q + 0.002 * driver.step(q, xd).qdot, scene.lower, scene.upper)
+    return states
+
+
+def interleaved_step_times(scene, builder, model, names, n_eps: int = 3) -> dict:
+    """Step times [µs] of every controller on the same states: the states of near-field
+    close-work episodes (hands near each other), each state stepped by every controller in
+    turn (each controller warm-started on its own previous step)."""
+    ctrls = make_controllers(scene, model, ["none", *[x for x in names if x != "pink"]], True)
+    driver = make_controllers(scene, model, ["near-field"], True)["near-field"]
+    states = close_work_states(scene, builder, driver, n_eps)
     times: dict[str, list[float]] = {k: [] for k in ctrls}
     parts: dict[str, list[tuple]] = {k: [] for k in ctrls}
     near: list[int] = []

@@ -22,40 +22,14 @@ import json
 import time
 
 import numpy as np
-import pinocchio as pin
 
+from close_work import close_work_states
 from multiarm_sca.bench.timing import gc_paused, machine_note
 from multiarm_sca.runtime import NearField, SelfCollisionController
 from multiarm_sca.scene import load_scene
-from multiarm_sca.sim.scenarios import ScenarioBuilder, close_work_episode
+from multiarm_sca.sim.scenarios import ScenarioBuilder
 
 PARTS = ("kinematics", "near field", "QP update", "solve")
-
-
-def states(scene, n_eps: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(q, twist) of near-field close-work episodes, driven by the default controller."""
-    builder = ScenarioBuilder(scene)
-    driver = SelfCollisionController(scene, [], near_field=NearField(scene), twist=True)
-    data = scene.model.createData()
-    fids = [scene.model.getFrameId(a.task_frame) for a in scene.arms]
-    out = []
-    for i in range(n_eps):
-        ep = close_work_episode(builder, 1000 + i)
-        q = ep.q0.copy()
-        driver.reset()
-        for _ in range(round(ep.duration / 0.002)):
-            pin.framesForwardKinematics(scene.model, data, scene.to_pinocchio(q))
-            xd = np.empty((2, 6))
-            for a, f in enumerate(fids):
-                M = data.oMf[f]
-                xd[a, :3] = 3.0 * (ep.positions[a] - M.translation)
-                xd[a, 3:] = 3.0 * pin.log3(ep.rotations[a] @ M.rotation.T)
-                n3 = np.linalg.norm(xd[a, :3])
-                if n3 > 0.3:
-                    xd[a, :3] *= 0.3 / n3
-            out.append((q.copy(), xd))
-            q = np.clip(q + 0.002 * driver.step(q, xd).qdot, scene.lower, scene.upper)
-    return out
 
 
 def main() -> int:
@@ -80,7 +54,8 @@ def main() -> int:
     ctrls["proxsuite"]._native.impl.active_set = False  # (the default keeps proxsuite too)
     print(machine_note())
     print(f"backend: {ctrls['dual active set'].backend}")
-    S = states(scene, args.episodes)
+    driver = SelfCollisionController(scene, [], near_field=NearField(scene), twist=True)
+    S = close_work_states(scene, ScenarioBuilder(scene), driver, args.episodes)
     times = {k: np.empty(len(S)) for k in ctrls}
     parts = {k: np.empty((len(S), len(PARTS))) for k in ctrls}
     qdots = {k: np.empty((len(S), scene.n_active)) for k in ctrls}
