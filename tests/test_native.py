@@ -218,8 +218,8 @@ def test_cpp_tests_pass_under_ctest(tmp_path):
     run("cmake", "--build", build, "--parallel", "2")
     out = run("ctest", "--test-dir", build, "--output-on-failure", "-V")
     # 5 tests of the evaluator and the installed package; 4 of the kinematics, the step, its
-    # limits and its QP solver where proxsuite is found, 1 of the near field in the step where coal is
-    # found too; on x86-64 the vectors (and the step) again under each copy of the kernel,
+    # limits and its QP solver where proxsuite is found, 1 of the near field in the step where
+    # coal is found too; on x86-64 the vectors (and the step) again under each copy of the kernel,
     # skipped where the processor cannot run it
     x86 = platform.machine().lower() in ("x86_64", "amd64")
     counts = (8, 15, 16) if x86 else (5, 9, 10)

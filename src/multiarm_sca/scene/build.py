@@ -120,11 +120,11 @@ def build_model(spec: SceneSpec) -> BuiltModel:
     slow = np.flatnonzero(~(np.isfinite(velocity) & (velocity > 0)))  # NaN fails too
     if slow.size:
         k = int(slow[0])
-        arm = next(a for a in arms if a.index.start <= k < a.index.stop)
-        robot = next(r for r in spec.robots if r.name == arm.robot)
+        owner = next(a for a in arms if a.index.start <= k < a.index.stop)
+        robot = next(r for r in spec.robots if r.name == owner.robot)
         raise SceneError(
             f"{robot.urdf}: active joint '{joint_names[k].split(SEP, 1)[1]}' of arm "
-            f"'{arm.name}' has velocity limit {velocity[k]:g}; the controller needs a finite "
+            f"'{owner.name}' has velocity limit {velocity[k]:g}; the controller needs a finite "
             "<limit velocity> > 0 [rad/s or m/s]"
         )
     return BuiltModel(

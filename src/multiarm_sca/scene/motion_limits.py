@@ -44,7 +44,7 @@ DEFAULT_JERK_PER_ACCELERATION = 50.0
 
 #: per robot family (matched on the URDF file name): (acceleration, jerk) per joint name
 #: (None: the default rule)
-_PANDA = {
+_PANDA: dict[str, tuple[float | None, float | None]] = {
     f"panda_joint{i + 1}": (a, j)
     for i, (a, j) in enumerate(
         zip(
@@ -54,7 +54,7 @@ _PANDA = {
         )
     )
 }
-_UR = {
+_UR: dict[str, tuple[float | None, float | None]] = {
     name: (5.0, None)
     for name in (
         "shoulder_pan_joint",

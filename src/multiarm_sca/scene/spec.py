@@ -36,6 +36,7 @@ from __future__ import annotations
 import difflib
 import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -185,7 +186,7 @@ def _names(value: Any, key: str, what: str) -> tuple[str, ...]:
     return tuple(value)
 
 
-def _joint_values(value: Any, joints: list, what: str) -> tuple[tuple[str, float], ...]:
+def _joint_values(value: Any, joints: Sequence[str], what: str) -> tuple[tuple[str, float], ...]:
     """An arm's ``acceleration`` / ``jerk`` key as (joint, value) pairs (validated)."""
     from multiarm_sca.scene.motion_limits import joint_overrides
 
