@@ -4,10 +4,10 @@
 
 On the states of near-field close-work episodes of panda-pair (hands 8–40 mm from contact,
 twist targets at 3 /s; the states a near-field controller visits), the near-field controller
-(margin 10 mm, compiled step) without the joint acceleration limits steps every state twice
-in turn: with the step's QP solved by the dual active set on the reduced QP
-(``dense_qp.hpp``) and by proxsuite on the full QP (warm started); then the default controller
-(with the limits: proxsuite). Reported per solver: the step's wall time from
+(margin 10 mm, compiled step), with the joint acceleration and jerk limits (the default) and
+without them, steps every state in turn with the step's QP solved by the dual active set on
+the reduced QP (the default, ``dense_qp.hpp``) and by proxsuite on the full QP (warm
+started). Reported per solver: the step's wall time from
 Python (median, p99), its parts as the compiled step times them (forward kinematics, the near
 field's distances and rows, the QP's update, the solve), the rest (the Python around the
 step: input checks, the command, the result), and the floor: the sum of the parts' medians
@@ -38,22 +38,24 @@ def main() -> int:
     parser.add_argument("--json", default=None, help="write the table's numbers as JSON")
     args = parser.parse_args()
     scene = load_scene("panda-pair")
-    # the active set solves the step's QP without the joint acceleration limits (with them the
-    # compiled step keeps proxsuite: cpp/include/multiarm_sca/step.hpp); the default controller
-    # (limits on) beside them
+    # with the joint limits (the default) and without them, each QP solver
     ctrls = {
-        name: SelfCollisionController(
-            scene, [], near_field=NearField(scene), twist=True, limits=name == "default"
+        f"{solver}, limits {'on' if on else 'off'}": SelfCollisionController(
+            scene, [], near_field=NearField(scene), twist=True, limits=on
         )
-        for name in ("dual active set", "proxsuite", "default")
+        for on in (True, False)
+        for solver in ("dual active set", "proxsuite")
     }
     for c in ctrls.values():
         if not c.compiled:
             print(f"the compiled step is not available: {c.compiled_reason}")
             return 1
-    ctrls["proxsuite"]._native.impl.active_set = False  # (the default keeps proxsuite too)
+    for name, c in ctrls.items():
+        if name.startswith("proxsuite"):
+            c._native.impl.active_set = False
     print(machine_note())
-    print(f"backend: {ctrls['dual active set'].backend}")
+    first = "dual active set, limits on"  # the default controller
+    print(f"backend: {ctrls[first].backend}")
     driver = SelfCollisionController(scene, [], near_field=NearField(scene), twist=True)
     S = close_work_states(scene, ScenarioBuilder(scene), driver, args.episodes)
     times = {k: np.empty(len(S)) for k in ctrls}
@@ -70,7 +72,7 @@ def main() -> int:
                 t = res.timings
                 parts[name][i] = (t.kinematics, t.gamma, t.qp_update, t.solve)
                 qdots[name][i] = res.qdot
-                if name == "dual active set":
+                if name == first:
                     near[i] = res.near_pairs
                     solved_by_active_set += bool(c._native.impl.active_set_solved)
     out: dict = {"states": len(S), "near_pairs_mean": float(near.mean())}
@@ -99,7 +101,7 @@ def main() -> int:
             "median_us": med, "p99_us": p99, "floor_us": floor, "rest_us": rest,
             "parts_median_us": dict(zip(PARTS, pm.tolist(), strict=True)),
         }  # fmt: skip
-    diff = float(np.abs(qdots["dual active set"] - qdots["proxsuite"]).max())
+    diff = float(np.abs(qdots[first] - qdots["proxsuite, limits on"]).max())
     share = solved_by_active_set / len(S)
     print(
         f"\nlargest |q̇(active set) − q̇(proxsuite)| {diff:.2e} rad/s; "

@@ -102,8 +102,21 @@ class DualActiveSetQP {
           v_ = w_;
         }
         const double curvature = v_.squaredNorm();  // zᵀGz
-        const bool reachable = curvature > 1e-14 * std::max(1.0, w_.squaredNorm());
+        // (with n active constraints x is a vertex: p is reached by dropping one, never by x)
+        const bool reachable = k_ < n && curvature > 1e-14 * std::max(1.0, w_.squaredNorm());
         row(C, u, lo, hi, p, bound_p, ax_p, norm_p);
+        if (ax_p - bound_p <= tol * std::max(1.0, std::abs(bound_p))) {
+          // p was met on the way (by rounding: a degenerate vertex of the feasible set)
+          if (reachable && k_ < n) {  // tight now: active with the multiplier it has
+            active_[size_t(k_)] = p;
+            la_[size_t(k_)] = lp;
+            M_.col(k_).head(n_) = w_;
+            ++k_;
+          } else {  // aₚ = −N r: its multiplier passes to the active ones, which stay ≥ 0
+            for (int j = 0; j < k_; ++j) la_[size_t(j)] = std::max(0.0, la_[size_t(j)] - lp * r_[j]);
+          }
+          break;
+        }
         double t2 = kInf;
         if (reachable) t2 = (ax_p - bound_p) / curvature;
         double t1 = kInf;
@@ -122,7 +135,6 @@ class DualActiveSetQP {
         for (int j = 0; j < k_; ++j) la_[size_t(j)] += t * r_[j];
         lp += t;
         if (t2 <= t1) {  // p becomes active
-          if (k_ >= n) return finish(Infeasible, p, lp);  // (cannot happen: n independent)
           active_[size_t(k_)] = p;
           la_[size_t(k_)] = lp;
           M_.col(k_).head(n_) = w_;

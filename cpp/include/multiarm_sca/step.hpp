@@ -3,10 +3,8 @@
 // place and solved, with the numerics of runtime/limits.py, runtime/qp.py and
 // runtime/barrier.py. The solve: the QP reduced to q̇ (the slacks s = J q̇ − ẋ_des eliminated:
 // 14 variables for two Pandas, no equalities) by the dual active set of dense_qp.hpp, exact
-// and from scratch; where it does not end solved (infeasible, or its iteration limit), and
-// always with the acceleration and jerk limits (whose capped rows can leave a single vertex
-// of the box feasible), proxsuite's dense solver on the full QP (warm started), whose status
-// the caller then reads.
+// and from scratch; where it does not end solved (infeasible, or its iteration limit),
+// proxsuite's dense solver on the full QP (warm started), whose status the caller then reads.
 //
 // The control QP (z = [q̇; s], n joints, m task rows, p Γ rows, r extra rows):
 //
@@ -416,10 +414,6 @@ class ControlStep {
   bool solve_reduced() {
     const Eigen::Index n = n_, m = m_;
     if (n > DualActiveSetQP::kMaxN) return false;
-    // with the acceleration and jerk limits the rows' bounds are capped at what the box
-    // allows, which can leave a single vertex of the box feasible: proxsuite (warm started)
-    // solves those degenerate QPs, on which the active set can end infeasible by rounding
-    if (!s_.acceleration.empty()) return false;
     constexpr double inf = std::numeric_limits<double>::infinity();
     for (Eigen::Index i = 0; i < m; ++i)
       for (Eigen::Index j = 0; j < m; ++j)
@@ -443,8 +437,10 @@ class ControlStep {
     G_ += H_.topLeftCorner(n, n);
     c_ = g_.head(n) + J.transpose() * g_.tail(m);
     c_.noalias() -= RJ_.transpose() * b_;
+    // violations below 1e-9 [rad/s, or the rows' m/s] are rounding, not constraints to add:
+    // at a degenerate vertex (the limits' capped rows) a tighter test turns them infeasible
     const auto st = as_.solve(G_, c_, C_.leftCols(n), u_, l_box_.head(n), u_box_.head(n),
-                              s_.eps_abs, int(4 * (n + n_in_) + 20));
+                              std::max(s_.eps_abs, 1e-9), int(4 * (n + n_in_) + 20));
     if (st != DualActiveSetQP::Solved) return false;
     x_.head(n) = as_.x();
     x_.tail(m).noalias() = J * x_.head(n);
