@@ -39,6 +39,7 @@ import numpy as np
 import pinocchio as pin
 
 from multiarm_sca.bench.ik_peers import PinkController
+from multiarm_sca.bench.timing import load_average
 from multiarm_sca.runtime import SelfCollisionController, load_model
 from multiarm_sca.runtime.nearfield import NearField
 from multiarm_sca.scene import load_scene
@@ -321,19 +322,11 @@ def main() -> int:
             scene, builder, model, names, args.adversarial, args.pink_adversarial
         )
     print(report({k: v for k, v in res.items() if k != "steps"}))
-    print(f"\nwall time {time.perf_counter() - t0:.0f} s; load average {_load()}")
+    print(f"\nwall time {time.perf_counter() - t0:.0f} s; load average {load_average()}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=1, default=float)
     return 0
-
-
-def _load() -> str:
-    try:
-        with open("/proc/loadavg") as f:
-            return " ".join(f.read().split()[:3])
-    except OSError:
-        return "n/a"
 
 
 if __name__ == "__main__":

@@ -36,6 +36,7 @@ import numpy as np
 
 from multiarm_sca.bench.ik_peers import MARGIN, MinkController, PinkController
 from multiarm_sca.bench.peers import PeerUnavailable
+from multiarm_sca.bench.timing import load_average
 from multiarm_sca.runtime.nearfield import NearField
 from multiarm_sca.scene import load_scene
 from multiarm_sca.sim import ADVERSARIAL, ScenarioBuilder
@@ -210,19 +211,11 @@ def main() -> int:
         f"latency {args.latency} tick(s), encoder noise {args.noise:g} rad"
     )
     print("\n".join(text))
-    print(f"\nwall time {time.perf_counter() - t0:.0f} s; load average {_load()}")
+    print(f"\nwall time {time.perf_counter() - t0:.0f} s; load average {load_average()}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=1, default=float)
     return 0
-
-
-def _load() -> str:
-    try:
-        with open("/proc/loadavg") as f:
-            return " ".join(f.read().split()[:3])
-    except OSError:
-        return "n/a"
 
 
 if __name__ == "__main__":

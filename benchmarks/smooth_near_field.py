@@ -29,6 +29,7 @@ import time
 
 import numpy as np
 
+from multiarm_sca.bench.timing import load_average
 from multiarm_sca.runtime import SelfCollisionController
 from multiarm_sca.runtime.nearfield import NearField
 from multiarm_sca.scene import load_scene
@@ -156,19 +157,11 @@ def main() -> int:
             f"{min(r['min_clearance_mm'] for r in rows):.1f} | {np.median(pk):.1f} / "
             f"{pk.max():.1f} | {np.median(fl):.2f} / {fl.max():.2f} | {np.median(st):.0f} |"
         )
-    print(f"\nwall time {time.perf_counter() - t0:.0f} s; load average {_load()}")
+    print(f"\nwall time {time.perf_counter() - t0:.0f} s; load average {load_average()}")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=1)
     return 0
-
-
-def _load() -> str:
-    try:
-        with open("/proc/loadavg") as f:
-            return " ".join(f.read().split()[:3])
-    except OSError:
-        return "n/a"
 
 
 if __name__ == "__main__":

@@ -76,10 +76,17 @@ def host_reference_us(repeats: int = 2000) -> float:
     return time_calls(sequence, repeats, warmup=50)["median"]
 
 
+def load_average() -> str:
+    """The 1, 5 and 15 minute load averages, or "n/a" where the system has none."""
+    try:
+        return " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "n/a"
+
+
 def machine_note() -> str:
-    load = os.getloadavg()
     return (
-        f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} cores; "
+        f"load average {load_average()} on {os.cpu_count()} cores; "
         f"host reference {host_reference_us():.2f} µs (10 small numpy calls); "
         "gc disabled during the timed loops"
     )
