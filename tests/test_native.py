@@ -217,12 +217,12 @@ def test_cpp_tests_pass_under_ctest(tmp_path):
     run("cmake", "-S", ROOT / "cpp", "-B", build, *gen, *opts)
     run("cmake", "--build", build, "--parallel", "2")
     out = run("ctest", "--test-dir", build, "--output-on-failure", "-V")
-    # 5 tests of the evaluator and the installed package; 4 of the kinematics, the step, its
-    # limits and its QP solver where proxsuite is found, 1 of the near field in the step where
-    # coal is found too; on x86-64 the vectors (and the step) again under each copy of the kernel,
-    # skipped where the processor cannot run it
+    # 5 tests of the evaluator and the installed package; 5 of the kinematics, the step, its
+    # limits, its joint-command filter and its QP solver where proxsuite is found, 1 of the
+    # near field in the step where coal is found too; on x86-64 the vectors (and the step)
+    # again under each copy of the kernel, skipped where the processor cannot run it
     x86 = platform.machine().lower() in ("x86_64", "amd64")
-    counts = (8, 15, 16) if x86 else (5, 9, 10)
+    counts = (8, 16, 17) if x86 else (5, 10, 11)
     found = re.search(r"100% tests passed, 0 tests failed out of (\d+)", out)
     assert found and int(found.group(1)) in counts, out[-2000:]
     if x86:
@@ -231,6 +231,7 @@ def test_cpp_tests_pass_under_ctest(tmp_path):
     if "step_qp" in out:
         assert "ok: control_step against the installed package" in out
         assert re.search(r"dense QP: \d+ solved", out)
+        assert re.search(r"filter: [1-9]\d* unchanged, [1-9]\d* solved", out)
     if "nearfield_step" in out:
         assert "ok: the near field through add_subdirectory" in out
         assert "ok: without coal the near field is refused" in out

@@ -7,6 +7,7 @@ target_compile_options(test_step PRIVATE -UNDEBUG)
 add_test(NAME step_kinematics COMMAND test_step kinematics "${MULTIARM_SCA_VECTORS}")
 add_test(NAME step_qp COMMAND test_step step "${MULTIARM_SCA_VECTORS}")
 add_test(NAME step_limits COMMAND test_step limits "${MULTIARM_SCA_VECTORS}")
+add_test(NAME step_filter COMMAND test_step filter "${MULTIARM_SCA_VECTORS}")
 # the near field inside the step (tests/test_nearfield_step.cpp, vectors of
 # tests/_nearfield_step_vectors.py in ${MULTIARM_SCA_VECTORS}/step), where coal is found
 if(TARGET multiarm_sca_nearfield)

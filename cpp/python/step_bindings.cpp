@@ -248,6 +248,30 @@ void register_step(nb::module_& mod) {
            },
            nb::arg("q"), nb::arg("reset"),
            "evaluate(q), then (if finite) solve(); -1 not finite, 0 from scratch, 1 warm.")
+      .def("row_violation",
+           [](ControlStep& s, Vec qdot) {
+             need(int64_t(qdot.shape(0)) == s.n_q(), "qdot must have one entry per joint");
+             return s.row_violation(qdot.data());
+           },
+           nb::arg("qdot"), "The largest violation of the rows C q̇ ≤ u at qdot (inf: not finite).")
+      .def("filter_solve",
+           [](ControlStep& s, Vec qdot_des) {
+             need(int64_t(qdot_des.shape(0)) == s.n_q(), "qdot_des must have one entry per joint");
+             nb::gil_scoped_release release;
+             return s.filter_solve(qdot_des.data());
+           },
+           nb::arg("qdot_des"),
+           "The joint-command filter on the last evaluate()'s rows and box: 2 unchanged (safe), "
+           "1 solved by the dual active set, 0 not solved.")
+      .def("filter",
+           [](ControlStep& s, Vec q, Vec qdot_des) {
+             need(int64_t(q.shape(0)) == s.n_q(), "q must have one entry per joint");
+             need(int64_t(qdot_des.shape(0)) == s.n_q(), "qdot_des must have one entry per joint");
+             nb::gil_scoped_release release;
+             return s.filter(q.data(), qdot_des.data());
+           },
+           nb::arg("q"), nb::arg("qdot_des"),
+           "evaluate(q), then (if finite) filter_solve(qdot_des); -1 not finite.")
       .def("set_jump", &ControlStep::set_jump, nb::arg("jump"),
            "Joint distance between solves above which step() drops the warm start.")
       .def("reset", &ControlStep::reset, "Forget the warm start.")

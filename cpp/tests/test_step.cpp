@@ -233,11 +233,74 @@ int test_limits(const std::string& dir) {
   return failures;
 }
 
+// The joint-command filter (ControlStep::filter_solve) on the states of step.npz: a command
+// inside the box and the rows comes back unchanged (bit for bit); a command beyond the
+// velocity limits becomes the solution of min ½(q̇ − q̇_des)ᵀW̄(q̇ − q̇_des) under the rows and
+// the box, as proxsuite solves it, with the rows held; and the filter of that solution is
+// itself.
+int test_filter(const std::string& dir) {
+  const Arrays kv(dir + "/step/panda-pair.kinematics.npz");
+  const Arrays v(dir + "/step/step.npz");
+  std::vector<GammaEvaluator> models;
+  for (const std::string m : {"points", "distances"})
+    models.emplace_back(read_model_file(dir + "/" + m + ".npz"));
+  const auto settings = step_settings(v);
+  ControlStep step(SceneKinematics(tree_of(kv)), models, {false, false}, settings);
+  const Eigen::Index n = step.n_q(), p = Eigen::Index(models.size());
+  const Eigen::MatrixXd W = Eigen::Map<const ControlStep::RowMat>(v.all("W").data(), n, n);
+  step.configure(W, v.scalar("rho"));
+  const Eigen::MatrixXd Wn = W / (W.diagonal().sum() / double(n));
+  double worst_x = 0, worst_rows = 0, worst_again = 0;
+  int unchanged = 0, solved = 0;
+  for (size_t i = 0; i < v.rows("q"); ++i) {
+    const auto q = v.row("q", i);
+    step.evaluate(q.data());
+    // half the box's midpoint: inside the box; kept if it satisfies the rows
+    Eigen::VectorXd safe = 0.25 * (step.l_box().head(n) + step.u_box().head(n));
+    bool rows_hold = true;
+    for (Eigen::Index r = 0; r < p; ++r)
+      rows_hold = rows_hold && step.C().row(r).head(n).dot(safe) <= step.u()[r];
+    if (rows_hold) {
+      const int code = step.filter_solve(safe.data());
+      unchanged += code == 2 && (step.x().head(n) - safe).cwiseAbs().maxCoeff() == 0.0;
+    }
+    Eigen::VectorXd cmd(n);
+    for (Eigen::Index j = 0; j < n; ++j)
+      cmd[j] = (j % 3 == 0 ? -2.0 : 2.0) * settings.velocity[size_t(j)];
+    if (step.filter_solve(cmd.data()) != 1) continue;
+    ++solved;
+    const Eigen::VectorXd x = step.x().head(n);
+    worst_rows = std::max(worst_rows, step.row_violation(x.data()));
+    proxsuite::proxqp::dense::QP<double> ref(n, 0, p, true);
+    ref.settings.eps_abs = 1e-12;
+    ref.settings.eps_rel = 0.0;
+    ref.settings.max_iter = 10000;
+    const Eigen::MatrixXd C = step.C().topLeftCorner(p, n);
+    const Eigen::VectorXd g = -(Wn * cmd), u = step.u().head(p);
+    const Eigen::VectorXd l = Eigen::VectorXd::Constant(p, -1e20);
+    const Eigen::VectorXd lb = step.l_box().head(n), ub = step.u_box().head(n);
+    ref.init(Wn, g, proxsuite::nullopt, proxsuite::nullopt, C, l, u, lb, ub);
+    ref.solve();
+    worst_x = std::max(worst_x, (ref.results.x - x).cwiseAbs().maxCoeff());
+    const int again = step.filter_solve(x.data());
+    worst_again = std::max(worst_again, again == 2 ? 0.0 : (step.x().head(n) - x).cwiseAbs().maxCoeff());
+  }
+  check(unchanged > 0, "safe commands unchanged (" + std::to_string(unchanged) + ")");
+  check(solved > 0, "commands beyond the limits solved (" + std::to_string(solved) + ")");
+  check(worst_x < 1e-6, "the filter's q̇ within 1e-6 of proxsuite's (" + std::to_string(worst_x) + ")");
+  check(worst_rows <= 1e-9, "the rows hold (" + std::to_string(worst_rows) + ")");
+  check(worst_again <= 1e-9, "the filter of a filtered command is itself (" +
+                                 std::to_string(worst_again) + ")");
+  std::cout << "filter: " << unchanged << " unchanged, " << solved << " solved, q̇ " << worst_x
+            << ", rows " << worst_rows << "\n";
+  return failures;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   if (argc != 3) {
-    std::cerr << "usage: test_step kinematics|step|limits VECTOR_DIR\n";
+    std::cerr << "usage: test_step kinematics|step|limits|filter VECTOR_DIR\n";
     return 2;
   }
   const std::string what = argv[1], dir = argv[2];
@@ -246,6 +309,7 @@ int main(int argc, char** argv) {
     if (what == "kinematics") return test_kinematics(dir) ? 1 : 0;
     if (what == "step") return test_step(dir) ? 1 : 0;
     if (what == "limits") return test_limits(dir) ? 1 : 0;
+    if (what == "filter") return test_filter(dir) ? 1 : 0;
   } catch (const std::exception& e) {
     std::cerr << "FAIL: " << e.what() << "\n";
     return 1;

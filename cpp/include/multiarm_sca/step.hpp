@@ -30,6 +30,9 @@
 //   bᵢ = max(min(r(Γᵢ), √(2β a_Γ (Γᵢ − 2)) where Γᵢ > 2), −c),  c = η Γ̇_max if Γ̇_max ≥ 0,
 //   else Γ̇_max (the box need not contain 0).
 //
+// The joint-command filter (filter(), filter_solve()) uses the same rows and box with the
+// objective ½(q̇ − q̇_des)ᵀW(q̇ − q̇_des) instead of the task (see filter_solve()).
+//
 // The caller writes ẋ_des into b() and the extra rows (clearance rows, say) into C() and u()
 // (after evaluate(), which computes the box they may need, or from a set_extra_rows function
 // that evaluate() calls); H, g, the slack columns of A and
@@ -327,6 +330,76 @@ class ControlStep {
     const bool warm = ready_;
     solve();
     return warm ? 1 : 0;
+  }
+
+  /// The joint-command filter on the rows and the box of the last evaluate(): the safe joint
+  /// velocity nearest q̇_des (n) in W's norm. Returns 2 when q̇_des itself lies in the box
+  /// and satisfies every row (x = q̇_des, unchanged), 1 when the dual active set solved
+  ///   min ½(q̇ − q̇_des)ᵀ W̄ (q̇ − q̇_des)  under the rows and the box  (W̄ = W / mean Wⱼⱼ),
+  /// 0 when it did not (infeasible, its iteration limit, a joint pinned by its box: the caller
+  /// solves it otherwise). x() is [q̇; 0]; status() 0 and primal_residual() set for 1 and 2.
+  int filter_solve(const double* qdot_des) {
+    const auto t0 = Clock::now();
+    const Eigen::Index n = n_;
+    const Eigen::Map<const Eigen::VectorXd> cmd(qdot_des, n);
+    own_duals_ = false;
+    x_.setZero();
+    bool inside = cmd.allFinite();
+    for (Eigen::Index j = 0; j < n && inside; ++j)
+      inside = l_box_[j] <= cmd[j] && cmd[j] <= u_box_[j];
+    for (Eigen::Index i = 0; i < n_in_ && inside; ++i)
+      inside = C_.row(i).head(n).dot(cmd) <= u_[i];
+    int code = 0;
+    if (inside) {
+      x_.head(n) = cmd;
+      status_ = 0;
+      iterations_ = 0;
+      primal_residual_ = 0.0;
+      code = 2;
+    } else {
+      status_ = 5;  // PROXQP_NOT_RUN unless solved below
+      iterations_ = 0;
+      primal_residual_ = std::numeric_limits<double>::infinity();
+      bool pinned = n > DualActiveSetQP::kMaxN;
+      for (Eigen::Index j = 0; j < n && !pinned; ++j)
+        pinned = !(u_box_[j] - l_box_[j] > 1e-12 * std::max(1.0, std::abs(u_box_[j])));
+      if (!pinned) {
+        const auto W = H_.topLeftCorner(n, n);
+        G_ = W / (W.diagonal().sum() / double(n));
+        c_.noalias() = -(G_ * cmd);
+        const auto st = as_.solve(G_, c_, C_.leftCols(n), u_, l_box_.head(n), u_box_.head(n),
+                                  std::max(s_.eps_abs, 1e-9), int(4 * (n + n_in_) + 20));
+        iterations_ = as_.iterations();
+        if (st == DualActiveSetQP::Solved) {
+          x_.head(n) = as_.x();
+          status_ = 0;
+          primal_residual_ = DualActiveSetQP::violation(C_.leftCols(n), u_, l_box_.head(n),
+                                                        u_box_.head(n), as_.x());
+          code = 1;
+        }
+      }
+    }
+    t_.solve = seconds(t0, Clock::now());
+    return code;
+  }
+
+  /// The largest violation max(0, maxᵢ Cᵢ q̇ − uᵢ) of the rows at q̇ (n) [the rows' units];
+  /// +inf when q̇ or a row gives a non-finite value (the caller's check of a velocity).
+  double row_violation(const double* qdot) const {
+    const Eigen::Map<const Eigen::VectorXd> v(qdot, n_);
+    double worst = 0.0;
+    for (Eigen::Index i = 0; i < n_in_; ++i) {
+      const double r = C_.row(i).head(n_).dot(v) - u_[i];
+      if (!std::isfinite(r)) return std::numeric_limits<double>::infinity();
+      worst = std::max(worst, r);
+    }
+    return worst;
+  }
+
+  /// evaluate(q), then (if finite) filter_solve(q̇_des); -1 if not finite (nothing solved).
+  int filter(const double* q, const double* qdot_des) {
+    if (!evaluate(q)) return -1;
+    return filter_solve(qdot_des);
   }
 
   /// A function that fills extra rows of C and u at the end of every evaluate() (after the

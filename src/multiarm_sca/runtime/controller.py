@@ -22,7 +22,9 @@ of the exact near field (``near_field=``, :mod:`.nearfield`) below its activatio
 **d(t) ≥ min(d(0), m)** and pushes d back up to m from below (see
 :meth:`.barrier.BarrierSettings.clearance_bounds`).
 
-Statuses: ``solved`` (the control QP, verified); ``fallback`` (the control QP failed or was
+Statuses: ``solved`` (the control QP, verified); ``colliding`` (the same, while the arms
+are in contact: a clearance or near-field distance below 0; the velocity pushes them apart);
+``fallback`` (the control QP failed or was
 infeasible, e.g. two models demanding opposite motions: the velocity of the fallback QP, which
 violates the collision constraints least and ignores the task); ``zero`` (the fallback failed
 too, a model returned a non-finite Γ, or the measured q lies further than the tolerance past a
@@ -52,6 +54,7 @@ from multiarm_sca.runtime import native as native_module
 from multiarm_sca.runtime.clearance import ClearanceModel
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import GammaModel
+from multiarm_sca.runtime.joint_filter import FilterQP, command_bound, scale_command, unchanged
 from multiarm_sca.runtime.limits import RELAXED, MotionLimits, VelocityBounds
 from multiarm_sca.runtime.native import ENV as NATIVE_ENV
 from multiarm_sca.runtime.native import wanted as native_wanted
@@ -102,6 +105,10 @@ class StepStatus(StrEnum):
     """How the returned velocity was obtained (compare with strings: ``status == "solved"``)."""
 
     SOLVED = "solved"
+    #: solved while the arms are in contact (a clearance or near-field distance below 0; a
+    #: Γ below 1 alone does not count: Γ is a classifier's score): the velocity pushes them
+    #: apart, within the limits unless ``limits_relaxed`` says otherwise; send it
+    COLLIDING = "colliding"
     FALLBACK = "fallback"
     ZERO = "zero"
 
@@ -126,7 +133,7 @@ class StepResult:
 
     Attributes:
         qdot: (n_active,) joint velocities [rad/s], scene order; always inside the velocity box.
-        status: :class:`StepStatus` (``solved`` / ``fallback`` / ``zero``).
+        status: :class:`StepStatus` (``solved`` / ``colliding`` / ``fallback`` / ``zero``).
         gamma: (n_models,) Γᵢ(q) of the models at the input q (in the controller's precision).
         timings: :class:`StepTimings`.
         task_error: (n_arms, 3 or 6) slack ``J q̇ − ẋ_des`` (zeros unless ``solved``).
@@ -163,8 +170,9 @@ class StepResult:
 
     @property
     def ok(self) -> bool:
-        """True if the control QP was solved (the task was tracked as well as allowed)."""
-        return self.status == StepStatus.SOLVED
+        """True if the control QP was solved (``solved``, or ``colliding``: solved in contact;
+        the task was tracked as well as allowed)."""
+        return self.status == StepStatus.SOLVED or self.status == StepStatus.COLLIDING
 
 
 def _serialised(method: Callable[P, R]) -> Callable[P, R]:
@@ -407,12 +415,16 @@ class SelfCollisionController:
             keep_duals=s.keep_duals,
             diagonal_hessian=diagonal,
         )  # fmt: skip
+        #: the joint-command filter's QP (:meth:`filter`): the same rows and box
+        self._filter = FilterQP(H.copy(), self._qp.n_in, s.eps_abs, s.tol)
+        self._command_bound = command_bound(self.bounds.velocity_limit)
         self.last_solve: SolveResult | None = None
         # q of the last solve: a warm start from a configuration more than _q_jump away
         # [rad] (ten periods at the fastest joint's limit) is dropped, not used
         self._q_prev = np.full(n, np.nan)
         self._q_jump = 10.0 * self.dt * float(np.max(self.bounds.velocity_limit, initial=0.0))
         self._native: NativeStep | None = None
+        self._row_violation: Callable[[np.ndarray], float] | None = None
         self.compiled, self.compiled_reason = False, ""
         self._attach_native(native)
 
@@ -473,6 +485,7 @@ class SelfCollisionController:
         self._qp = qp = replace(self._qp, **views)
         n = self.scene.n_active
         self._native = step
+        self._row_violation = getattr(step.impl, "row_violation", None)
         self._gammas, self._grads = step.gammas, step.grads
         if self.motion is not None:  # the state the compiled box starts from, shared
             step.qdot_prev[...] = self._qdot_prev
@@ -558,14 +571,16 @@ class SelfCollisionController:
         (copies)."""
         return self._qdot_prev.copy(), self._acc_prev.copy()
 
-    def _check_qdot(self, qdot) -> np.ndarray:
-        v = np.asarray(qdot, dtype=float)
-        if v.shape != self._q_shape or not np.all(np.isfinite(v)):
+    def _check_qdot(self, qdot, name: str = "qdot") -> np.ndarray:
+        v = as_real_array(qdot, name, ControllerError)
+        if v.shape != self._q_shape:
             raise ControllerError(
-                f"qdot must be a finite vector of shape {self._q_shape} [rad/s], got shape "
-                f"{v.shape}",
+                f"{name} has shape {v.shape}; expected {self._q_shape} (joint velocities "
+                f"[rad/s] of {self.scene.n_active} joints, scene order)",
                 qdot,
             )
+        if not np.all(np.isfinite(v)):
+            raise ControllerError(f"{name} is not finite", qdot)
         return v
 
     # ------------------------------------------------------------------ inputs
@@ -684,6 +699,8 @@ class SelfCollisionController:
     def _collision_ok(self, qdot: np.ndarray) -> bool:
         """Every collision row of the control QP holds at ``qdot`` (to the solver tolerance)."""
         tol = self._solver.tol
+        if self._row_violation is not None:  # the same test in C++ (one call)
+            return bool(self._row_violation(qdot) <= tol)
         u = self._qp.u
         for i, row in enumerate(self._C_rows):  # one dot per row; NaN fails
             if not float(np.dot(row, qdot)) - u[i] <= tol:
@@ -727,15 +744,10 @@ class SelfCollisionController:
         if qdot_measured is not None:
             self._qdot_prev[...] = self._check_qdot(qdot_measured)
         if native is None or not native.valid(q):  # (compiled: the common case in C++)
-            try:
-                q = self._check_q(q)
-            except JointVectorError:
-                q, q_clamped = self._clamp_q(q)  # raises for the shape and non-finite values
-                if q_clamped > self.q_tolerance:
-                    self._check_xdot(xdot_des)  # a bad command is refused here too
-                    return self._stopped(q_clamped, t_start)
-            if native is not None:
-                q = np.ascontiguousarray(q, dtype=np.float64)
+            q, q_clamped = self._measured_q(q)
+            if q_clamped > self.q_tolerance:
+                self._check_xdot(xdot_des)  # a bad command is refused here too
+                return self._stopped(q_clamped, t_start)
         lo, hi = self._lo, self._hi  # views of the QP box
         if native is None:  # (the compiled step computes the box)
             if motion is None:
@@ -798,6 +810,9 @@ class SelfCollisionController:
                 solver = f"{res.status}; fallback {fb_status}"
                 task_error = np.zeros(self._xdot_shape)
         relaxed = self._advance_state(qdot, status == StepStatus.SOLVED and level == 0)
+        clearance = self._min_clearance()
+        if clearance < 0.0 and status == StepStatus.SOLVED:  # in contact (a distance < 0)
+            status = StepStatus.COLLIDING
         t3 = time.perf_counter()
         timings.solve += t3 - t2
         timings.total = t3 - t_start
@@ -810,24 +825,214 @@ class SelfCollisionController:
             task_error=task_error,
             solver=solver,
             iterations=iterations,
-            clearance=self._min_clearance(),
+            clearance=clearance,
             near_pairs=self._near_state.count if self._near_state is not None else 0,
             command_scale=command_scale,
             q_clamped=q_clamped,
         )
 
+    # ------------------------------------------------------------------ filter
+    @_serialised
+    def filter(
+        self, q: np.ndarray, qdot_des: np.ndarray, qdot_measured: np.ndarray | None = None
+    ) -> StepResult:
+        """The safe joint velocity nearest a joint command (a safety filter for any command
+        source: teleoperation, a learned policy, a joint-space controller).
+
+        The same rows, box and statuses as :meth:`step` (Γ rows, clearance and near-field
+        rows, velocity, position, acceleration and jerk limits, fallback, stop past a limit),
+        with the objective ``½(q̇ − q̇_des)ᵀW(q̇ − q̇_des)`` instead of a task
+        (:mod:`.joint_filter`): the least change in W's norm. A command that satisfies every
+        row and lies in the box (the limits' box from the previous command included) is
+        returned unchanged, bit for bit.
+
+        Args:
+            q: (n_active,) measured joint positions [rad], scene order (as in :meth:`step`).
+            qdot_des: (n_active,) the joint command [rad/s], scene order; scaled down as a
+                whole beyond :data:`~.joint_filter.COMMAND_RANGE` times the fastest velocity
+                limit (``command_scale``).
+            qdot_measured: as in :meth:`step`.
+
+        Returns:
+            :class:`StepResult` as :meth:`step`'s; ``task_error`` is ``qdot − qdot_des``
+            (n_active,) (zero where the command was safe).
+
+        Raises:
+            JointVectorError: q has the wrong shape or is not finite.
+            ControllerError: qdot_des has the wrong shape or is not finite.
+        """
+        t_start = time.perf_counter()
+        native, motion = self._native, self.motion
+        if qdot_measured is not None:
+            self._qdot_prev[...] = self._check_qdot(qdot_measured)
+        cmd, command_scale = self._joint_command(qdot_des)
+        q_clamped = 0.0
+        if native is None or not native.valid(q):
+            q, q_clamped = self._measured_q(q)
+            if q_clamped > self.q_tolerance:
+                return self._stopped(q_clamped, t_start, joint=True)
+        lo, hi, qp, filt = self._lo, self._hi, self._qp, self._filter
+        timings = StepTimings()
+        level = 0
+        if native is None:
+            if motion is None:
+                self.bounds(q, lo, hi)
+            else:
+                level = motion(q, self._qdot_prev, self._acc_prev, lo, hi)
+            self._evaluate(q, timings)
+            t1 = time.perf_counter()
+            fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp, *self._limited)
+            self._fill_clearance(qp, lo, hi)
+            timings.qp_update = time.perf_counter() - t1
+            code = 2 if qp.finite and filt.safe(cmd, self._C_qdot, qp.u, lo, hi) else 0
+        else:
+            code = self._filter_native(q, cmd, timings)
+            if motion is not None:
+                level = native.impl.relaxed
+        t2 = time.perf_counter()
+        n = self._q_shape[0]
+
+        def solve() -> SolveResult:
+            return filt.solve(cmd, self._C_qdot, qp.u, lo, hi)
+
+        if not qp.finite:
+            bad = "d" if np.isfinite(self._gammas).all() and np.isfinite(self._grads).all() else "Γ"
+            status, qdot, solver, iterations = StepStatus.ZERO, np.zeros(n), f"non-finite {bad}", 0
+        else:
+            if code == 2:
+                res = unchanged(cmd)
+                qdot = cmd.copy()
+            else:
+                res = filt.native_result(native.impl) if code == 1 and native else solve()
+                qdot = np.minimum(np.maximum(res.x[:n], lo), hi)
+                if res.found and not self._collision_ok(qdot):
+                    res.found = False
+                    res.status += " but the clipped velocity violates a collision row"
+                if not res.found and motion is not None:  # safety first: relax jerk, then acc.
+                    level = 2
+                    for stage in (1, 2):
+                        res, qdot = self._relaxed_solve(q, stage, res, solve)
+                        if res.found:
+                            break
+            self.last_solve = res
+            iterations = res.iterations
+            if res.found:
+                status, solver = StepStatus.SOLVED, res.status
+            else:
+                status, qdot, fb_status = self._fallback_velocity(lo, hi)
+                solver = f"{res.status}; fallback {fb_status}"
+        relaxed = self._advance_state(qdot, status == StepStatus.SOLVED and level == 0)
+        clearance = self._min_clearance()
+        if clearance < 0.0 and status == StepStatus.SOLVED:  # in contact (a distance < 0)
+            status = StepStatus.COLLIDING
+        t3 = time.perf_counter()
+        timings.solve += t3 - t2
+        timings.total = t3 - t_start
+        return StepResult(
+            qdot=qdot,
+            limits_relaxed=relaxed,
+            status=status,
+            gamma=self._gammas.copy(),
+            timings=timings,
+            task_error=qdot - cmd,
+            solver=solver,
+            iterations=iterations,
+            clearance=clearance,
+            near_pairs=self._near_state.count if self._near_state is not None else 0,
+            command_scale=command_scale,
+            q_clamped=q_clamped,
+        )
+
+    def filter_position(
+        self,
+        q: np.ndarray,
+        q_target: np.ndarray,
+        time_constant: float = 0.1,
+        qdot_measured: np.ndarray | None = None,
+    ) -> StepResult:
+        """:meth:`filter` of the joint command ``(q_target − q) / time_constant``: a target
+        position that comes at a lower rate than the control period (a teleoperation leader
+        arm, a policy at 10–50 Hz), approached as a first-order system of time constant
+        ``time_constant`` [s] (at least the control period) within the same constraints.
+
+        Raises:
+            JointVectorError: q or q_target has the wrong shape, is not finite, or q_target
+                lies outside the position limits.
+            ControllerError: time_constant is not a positive number.
+        """
+        if not (isinstance(time_constant, (int, float)) and time_constant > 0):
+            raise ControllerError(
+                f"time_constant must be a positive number of seconds, got {time_constant!r}",
+                time_constant,
+            )
+        target = self.scene.check_q(q_target)
+        qv = as_real_array(q, "q", JointVectorError)
+        if qv.shape != target.shape:
+            self.scene.check_q(q)  # raises JointVectorError naming the shape
+        return self.filter(q, (target - qv) / max(float(time_constant), self.dt), qdot_measured)
+
+    def _joint_command(self, qdot_des) -> tuple[np.ndarray, float]:
+        """The joint command checked (shape, finite) and scaled (``scale_command``)."""
+        v = as_real_array(qdot_des, "qdot_des", ControllerError)
+        if v.shape != self._q_shape:
+            self._check_qdot(v, "qdot_des")  # raises, naming the shape
+        top, bottom = float(v.max()), float(v.min())  # (NaN and ±inf show in one of them)
+        if not (math.isfinite(top) and math.isfinite(bottom)):
+            raise ControllerError("qdot_des is not finite", qdot_des)
+        if max(top, -bottom) <= self._command_bound:
+            return v, 1.0
+        return scale_command(v, self._command_bound)
+
+    def _filter_native(self, q: np.ndarray, cmd: np.ndarray, timings: StepTimings) -> int:
+        """The compiled rows, box and filter solve at q (the clearance sources' rows filled in
+        between); sets ``qp.finite``; returns -1 (not finite), 0 (not solved: solve in
+        Python), 1 (solved), 2 (the command is safe as it is)."""
+        native, qp = self._native, self._qp
+        assert native is not None
+        impl = native.impl
+        cmd = np.ascontiguousarray(cmd, dtype=np.float64)
+        if not self.sources:  # one call (the near field's rows included)
+            code = int(impl.filter(q, cmd))
+            if self.near_field is not None:
+                self._near_state = self.near_field.sync_step()
+            qp.finite = code >= 0
+        else:
+            qp.finite = self._evaluate_native(q)
+            self._fill_clearance(qp, self._lo, self._hi, near=False)
+            code = int(impl.filter_solve(cmd)) if qp.finite else -1
+        timings.kinematics, timings.gamma, timings.qp_update, timings.solve = impl.timings
+        return code
+
+    def _measured_q(self, q) -> tuple[np.ndarray, float]:
+        """The measured q checked, or clamped onto the limits it lies past (the distance past
+        them: the caller stops beyond ``q_tolerance``); contiguous float64 for the compiled
+        step."""
+        q_clamped = 0.0
+        try:
+            q = self._check_q(q)
+        except JointVectorError:
+            q, q_clamped = self._clamp_q(q)  # raises for the shape and non-finite values
+        if self._native is not None:
+            q = np.ascontiguousarray(q, dtype=np.float64)
+        return q, q_clamped
+
     def _relaxed_solve(
-        self, q: np.ndarray, stage: int, failed: SolveResult
+        self,
+        q: np.ndarray,
+        stage: int,
+        failed: SolveResult,
+        solve: Callable[[], SolveResult] | None = None,
     ) -> tuple[SolveResult, np.ndarray]:
-        """The control QP again with the box of relaxation ``stage`` (1: no jerk bound, 2: no
-        acceleration bound either) and the collision rows refilled for it; returns the checked
-        result (the failed one's status prefixed) and its clipped velocity."""
+        """The control QP (or ``solve``'s QP, on the same rows) again with the box of
+        relaxation ``stage`` (1: no jerk bound, 2: no acceleration bound either) and the
+        collision rows refilled for it; returns the checked result (the failed one's status
+        prefixed) and its clipped velocity."""
         assert self.motion is not None
         lo, hi, qp = self._lo, self._hi, self._qp
         self.motion(q, self._qdot_prev, self._acc_prev, lo, hi, stage)
         fill_collision_rows(self._gammas, self._grads, lo, hi, self.barrier, qp, *self._limited)
         self._fill_clearance(qp, lo, hi)
-        res = self._solver.solve(qp)
+        res = self._solver.solve(qp) if solve is None else solve()
         qdot = np.minimum(np.maximum(res.x[: len(lo)], lo), hi)
         if res.found and not self._collision_ok(qdot):
             res.found = False
@@ -915,8 +1120,9 @@ class SelfCollisionController:
             b *= scale
         return scale
 
-    def _stopped(self, q_clamped: float, t_start: float) -> StepResult:
-        """The result for a q too far past a limit to be trusted: q̇ = 0, Γ not evaluated."""
+    def _stopped(self, q_clamped: float, t_start: float, joint: bool = False) -> StepResult:
+        """The result for a q too far past a limit to be trusted: q̇ = 0, Γ not evaluated
+        (``joint``: of :meth:`filter`, whose task error is per joint)."""
         timings = StepTimings()
         qdot = np.zeros(self._q_shape[0])
         relaxed = self._advance_state(qdot)
@@ -927,7 +1133,7 @@ class SelfCollisionController:
             status=StepStatus.ZERO,
             gamma=np.full(len(self.models), np.nan),
             timings=timings,
-            task_error=np.zeros(self._xdot_shape),
+            task_error=np.zeros(self._q_shape if joint else self._xdot_shape),
             solver=f"q {q_clamped:.3g} past a position limit, beyond the limit tolerance "
             f"{self.q_tolerance:g}",
             q_clamped=q_clamped,

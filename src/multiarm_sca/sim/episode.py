@@ -4,7 +4,8 @@ At each control period ``k`` (``t = k·dt``):
 
 1. task positions ``X(q)`` (one forward-kinematics pass, no Jacobian), ``ẋ_des = f(X, t)``
    from the episode's DS;
-2. ``q̇ = ctrl.step(q, ẋ_des).qdot`` (wall time of the call recorded as the step latency);
+2. ``q̇ = ctrl.step(q, ẋ_des).qdot`` (a joint-command episode: ``ctrl.filter(q, q̇_des)`` of
+   ``episode.joint_command(q)``; the wall time of the call recorded as the step latency);
 3. explicit Euler ``q ← clip(q + dt·q̇, lower, upper)`` (:class:`.stepper.ClosedLoopStepper`);
 4. ground truth at the new q: exact mesh collision check every step, exact minimum inter-arm
    distance (clearance) every ``clearance_every`` steps and at the last step.
@@ -194,6 +195,7 @@ def run_episode(
     if not ctrl_cols:
         ctrl_cols = list(range(n_pairs))
     stepper = stepper or ClosedLoopStepper(scene, controller, dt)
+    joint, v_max = episode.joint_target is not None, scene.velocity_limit
     q = episode.q0.astype(float).copy()
     start_episode(stepper, q, episode.seed)
     Q[0] = q
@@ -204,8 +206,10 @@ def run_episode(
         phi = kin.features()
         X = H[k] = kin.task_positions()  # from the same FK pass
         TG[k] = ds.targets(t)
-        xdot = ds(X, t)
-        q_next, res, lat[k] = stepper.advance(q, xdot)
+        if joint:
+            q_next, res, lat[k] = stepper.advance(q, episode.joint_command(q, v_max), joint=True)
+        else:
+            q_next, res, lat[k] = stepper.advance(q, ds(X, t))
         qdot = np.asarray(res.qdot, dtype=float)
         gamma = np.atleast_1d(np.asarray(getattr(res, "gamma", []), dtype=float)).ravel()
         if gamma.size == len(ctrl_cols):

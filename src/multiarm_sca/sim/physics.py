@@ -494,20 +494,24 @@ class PhysicsStepper:
             q = q + self._rng.normal(0.0, self.settings.noise, q.shape)
         return q, self.physics.qdot(self.data)
 
-    def advance(self, q: np.ndarray, xdot_des: np.ndarray) -> tuple[np.ndarray, Any, float]:
+    def advance(
+        self, q: np.ndarray, xdot_des: np.ndarray, joint: bool = False
+    ) -> tuple[np.ndarray, Any, float]:
         """One control period: ``(true q at its end [rad], result of the controller's step,
-        wall time of the step call [s])``. ``q`` starts the episode if :meth:`reset` was not
-        called; otherwise the simulation's own state is used (the true q)."""
+        wall time of the step call [s])``; ``joint``: a joint command, filtered. ``q`` starts the
+        episode if :meth:`reset` was not called; otherwise the simulation's own state is used
+        (the true q)."""
         if not self._started:
             self.reset(q)
         mujoco = import_mujoco()
         ph, data = self.physics, self.data
         q_meas, qd_meas = self.measured()
         t0 = time.perf_counter()
+        call = self.controller.filter if joint else self.controller.step
         if self._measured_qdot:
-            res = self.controller.step(q_meas, xdot_des, qdot_measured=qd_meas)
+            res = call(q_meas, xdot_des, qdot_measured=qd_meas)
         else:
-            res = self.controller.step(q_meas, xdot_des)
+            res = call(q_meas, xdot_des)
         latency = time.perf_counter() - t0
         cmd = np.asarray(res.qdot, dtype=float).copy()
         self._queue.append(cmd)

@@ -23,6 +23,16 @@ Scenarios (``duration`` is the episode's time limit [s]):
   directions, starting at its two ends and meeting on the way, for ``move_time`` [s] (2 s, at
   most half the episode), then stay where they are (half a turn: each ends on the other's
   side, 10–18 cm above / below the other).
+* ``joint-collide``: no hand targets: joint commands drive the arms through each other. The
+  start is collision-free (clearance ≥ ``START_CLEARANCE``); every joint is commanded towards
+  a target configuration where the arms are in contact, drawn so that
+  the straight joint path between them passes through contact:
+  ``q̇_des(q) = s·(q_target − q)/τ`` with s ≤ 1 the largest factor keeping every
+  ``|q̇_des,ⱼ| ≤ speed·vⱼ`` (τ = ``JOINT_TIME_CONSTANT``, v the velocity limits, ``speed``
+  drawn in [0.5, 1]: the command saturates at up to the velocity limits far from the target).
+  The target brings the first two hands together (by IK) near the middle of where they
+  start. The controller runs as a joint-command filter (``SelfCollisionController.filter``);
+  the hand targets recorded are the hands at ``q_target``, never reached without contact.
 * ``obstacle``: ``cross`` with a sphere obstacle (radius 6 cm) on the middle of hand 0's
   straight path; the hands' DS are modulated around it (Khansari & Billard, margin η = 1.25),
   so the hand points must never enter it.
@@ -50,7 +60,7 @@ from multiarm_sca.sim.errors import ScenarioError, SimulationError
 from multiarm_sca.sim.ground_truth import GroundTruth
 from multiarm_sca.sim.ik import solve_ik
 
-SCENARIOS = ("swap", "same-point", "cross", "random", "moving", "obstacle")
+SCENARIOS = ("swap", "same-point", "cross", "random", "moving", "obstacle", "joint-collide")
 #: the scenarios of the done criterion
 ADVERSARIAL = ("swap", "same-point", "cross", "moving")
 #: minimum ground-truth clearance of a start configuration [m]
@@ -70,6 +80,12 @@ DURATION = 4.0
 OBSTACLE_MARGIN = 1.25
 #: travel time of the moving targets [s]
 MOVE_TIME = 2.0
+#: the scenario of joint commands into contact
+JOINT_COLLIDE = "joint-collide"
+#: time constant τ of the joint command towards the target [s]
+JOINT_TIME_CONSTANT = 0.2
+#: configurations on the straight joint path checked for contact
+PATH_CHECKS = 20
 
 
 @dataclass(frozen=True)
@@ -91,6 +107,10 @@ class Episode:
         targets: one target trajectory per arm (world frame, task frame position) [m].
         duration: time limit [s].
         obstacles: external obstacles (spheres) the DS is modulated around.
+        joint_target: (n_active,) [rad] a joint-command episode's target configuration (the
+            controller filters joint commands towards it: :meth:`joint_command`), or None
+            (the hands follow their targets).
+        joint_speed: the joint command's cap, a fraction of the velocity limits.
     """
 
     scenario: str
@@ -99,6 +119,17 @@ class Episode:
     targets: tuple[TargetTrajectory, ...]
     duration: float = DURATION
     obstacles: tuple[SphereSpec, ...] = field(default_factory=tuple)
+    joint_target: np.ndarray | None = None
+    joint_speed: float = 1.0
+
+    def joint_command(self, q: np.ndarray, velocity_limit: np.ndarray) -> np.ndarray:
+        """The joint command at q [rad/s] of a joint-command episode (see the module
+        docstring: towards ``joint_target``, capped at ``joint_speed`` × the limits)."""
+        if self.joint_target is None:
+            raise ScenarioError(f"episode '{self.scenario}' has no joint target")
+        cmd = (self.joint_target - q) / JOINT_TIME_CONSTANT
+        ratio = float(np.max(np.abs(cmd) / velocity_limit))
+        return cmd * (self.joint_speed / ratio) if ratio > self.joint_speed else cmd
 
     def final_targets(self) -> np.ndarray:
         """Target positions at the end of the episode (n_arms, 3) [m]."""
@@ -278,6 +309,8 @@ class ScenarioBuilder:
         """The episode of ``scenario`` drawn with ``seed`` (same seed, same episode)."""
         if scenario not in SCENARIOS:
             raise ScenarioError(f"unknown scenario '{scenario}' (known: {', '.join(SCENARIOS)})")
+        if scenario == JOINT_COLLIDE:
+            return self._joint_collide(seed)
         rng = np.random.default_rng([int(seed), SCENARIOS.index(scenario)])
         kin = self.scene.kinematics()
         for _ in range(200):
@@ -301,6 +334,39 @@ class ScenarioBuilder:
                 continue
             return Episode(scenario, int(seed), q0, targets, self.duration, obstacles)
         raise ScenarioError(f"scenario '{scenario}', seed {seed}: no valid episode in 200 draws")
+
+    def _joint_collide(self, seed: int) -> Episode:
+        """The ``joint-collide`` episode drawn with ``seed`` (see the module docstring)."""
+        rng = np.random.default_rng([int(seed), SCENARIOS.index(JOINT_COLLIDE)])
+        scene, gt = self.scene, self.gt
+        kin = scene.kinematics()
+        n_arms = len(scene.arms)
+        for _ in range(200):
+            q0 = self._random_free(rng)
+            # the target: the first two hands brought (by IK from q0) to points 0–4 cm apart
+            # around the middle of where they start, the others where they are
+            kin.update(q0)
+            X = kin.task_positions().copy()
+            mid = 0.5 * (X[0] + X[1]) + rng.normal(0.0, 0.05, 3)
+            offset = rng.normal(size=3)
+            offset *= rng.uniform(0.0, 0.02) / np.linalg.norm(offset)
+            X[0], X[1] = mid - offset, mid + offset
+            target = solve_ik(scene, q0, X[:n_arms], tol=5e-3).q
+            if not gt.collided(target):
+                continue
+            # contact on the way, not only at the end: the command must meet the other arm
+            path = np.linspace(0.0, 1.0, PATH_CHECKS)[1:-1]
+            if not any(gt.collided(q0 + f * (target - q0)) for f in path):
+                continue
+            kin.update(target)
+            goals = tuple(TargetTrajectory.constant(x) for x in kin.task_positions().copy())
+            return Episode(
+                JOINT_COLLIDE, int(seed), q0, goals, self.duration,
+                joint_target=target, joint_speed=float(rng.uniform(0.5, 1.0)),
+            )  # fmt: skip
+        raise ScenarioError(
+            f"scenario '{JOINT_COLLIDE}', seed {seed}: no valid episode in 200 draws"
+        )
 
     def episodes(self, scenario: str, n: int, seed: int = 0) -> list[Episode]:
         """``n`` episodes with seeds ``seed, seed + 1, ...``."""

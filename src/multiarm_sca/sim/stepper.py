@@ -30,11 +30,14 @@ class ClosedLoopStepper:
         self.dt = float(dt)
         self._lower, self._upper = scene.lower, scene.upper
 
-    def advance(self, q: np.ndarray, xdot_des: np.ndarray) -> tuple[np.ndarray, Any, float]:
+    def advance(
+        self, q: np.ndarray, xdot_des: np.ndarray, joint: bool = False
+    ) -> tuple[np.ndarray, Any, float]:
         """One control period from q: ``(q_next, result of the step, wall time of the step
-        call [s])``."""
+        call [s])``; ``joint``: ``xdot_des`` is a joint command, filtered
+        (``controller.filter``)."""
         t0 = time.perf_counter()
-        res = self.controller.step(q, xdot_des)
+        res = (self.controller.filter if joint else self.controller.step)(q, xdot_des)
         latency = time.perf_counter() - t0
         qdot = np.asarray(res.qdot, dtype=float)
         return np.clip(q + self.dt * qdot, self._lower, self._upper), res, latency
