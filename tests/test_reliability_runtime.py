@@ -91,7 +91,8 @@ def _check_against_one_thread(scene, native: bool, inputs, results) -> None:
             lo, hi = ref.velocity_box(q)
             assert np.all(res.qdot >= lo) and np.all(res.qdot <= hi)
             if k % 3:  # arms apart: the unique solution of the control QP
-                assert res.status == want.status == "solved", (res.solver, want.solver)
+                # solved (``colliding``: solved with the arms in contact, turned inwards)
+                assert res.status == want.status and res.ok, (res.solver, want.solver)
                 np.testing.assert_allclose(res.qdot, want.qdot, atol=QDOT_ATOL)
 
 

@@ -80,6 +80,9 @@ DURATION = 4.0
 OBSTACLE_MARGIN = 1.25
 #: travel time of the moving targets [s]
 MOVE_TIME = 2.0
+#: the random stream of the close-work episodes (fixed: the same seed, the same episode, as
+#: scenarios are added)
+CLOSE_WORK_STREAM = 1006
 #: the scenario of joint commands into contact
 JOINT_COLLIDE = "joint-collide"
 #: time constant τ of the joint command towards the target [s]
@@ -488,7 +491,7 @@ def close_work_episode(builder: ScenarioBuilder, seed: int) -> PoseEpisode:
     each hand 12–20 cm back from its goal, away from the other, by IK seeded at the goal.
     """
     sc, f, gt = builder.scene, builder.frame, builder.gt
-    rng = np.random.default_rng([int(seed), 1000 + len(SCENARIOS)])
+    rng = np.random.default_rng([int(seed), CLOSE_WORK_STREAM])
     for _ in range(200):
         centre = f.p(rng.uniform(-0.05, 0.05), rng.uniform(-0.12, 0.12), rng.uniform(0.0, 0.2))
         lateral = rng.normal(0.0, 0.03, 3) * [0.0, 1.0, 1.0]
