@@ -363,7 +363,9 @@ def test_committed_limits_vectors_are_the_python_truth(panda_pair):
 
 def test_braked_bounds_of_the_rows():
     """The rows' bounds with the acceleration limits: above the level the rate is also
-    bounded by √(2β·a_h·(h − h*)); the cap is min(η·max(ḣ_B, 0), ḣ_max) of the limited box."""
+    bounded by √(2β·a_h·(h − h*)); the cap is min(η·max(ḣ_B, 0), ḣ_max) of the limited box,
+    with ḣ_max of a clearance row at least −√(2·a_h·(d − m/2)) (full deceleration stops at half
+    the margin)."""
     from multiarm_sca.runtime.barrier import BarrierSettings
 
     bs = BarrierSettings(k=10.0, push_fraction=0.5, brake=0.5)
@@ -386,8 +388,17 @@ def test_braked_bounds_of_the_rows():
     lo, hi = np.array([-0.9, 0.5, -0.9]), np.array([-0.8, 0.6, -0.8])
     best = float(np.where(g[0] > 0, hi, lo) @ g[0])
     assert best < 0
+    # far enough to stop at the floor (half the margin) at full deceleration: feasible at the
+    # box's corner, −∇dᵀq̇ ≤ −ḋ_max
+    assert math.sqrt(2 * a_h * (0.05 - 0.005)) > -best
+    b = bs.clearance_bounds(np.array([0.05]), np.array([0.01]), g, lo, hi, accel, wide)
+    assert b[0] == pytest.approx(-best)
+    # too close for that: the approach allowed is the speed that stops at the floor, more
+    # than the limited box can brake (the step then relaxes the limits: safety first)
+    v_safe = math.sqrt(2 * a_h * (0.015 - 0.005))
+    assert v_safe < -best
     b = bs.clearance_bounds(np.array([0.015]), np.array([0.01]), g, lo, hi, accel, wide)
-    assert b[0] == pytest.approx(-best)  # −∇dᵀq̇ ≤ −ḋ_max: feasible at the box's corner
+    assert b[0] == pytest.approx(v_safe)
     # the Γ bound: the same rules about Γ = 2
     gg = g[0] * 10
     assert bs.bound(50.0, gg, *wide, accel, wide) == pytest.approx(

@@ -258,7 +258,8 @@ def test_infeasible_near_field_step_falls_back_as_the_python_step(panda_pair):
     # slack weight σ = 1e6 scales up: q̇ agree to that (3e-5 measured here with 8 rows)
     np.testing.assert_allclose(a.qdot, b.qdot, rtol=0, atol=1e-4)
     src.grad = np.zeros_like(g)  # no opposing demand: solved again
-    assert py.step(q, x).status == cc.step(q, x).status == "solved"
+    again = py.step(q, x), cc.step(q, x)
+    assert again[0].status == again[1].status and again[0].ok  # (colliding where d < 0)
 
 
 @needs_step

@@ -467,6 +467,10 @@ class NearFieldEvaluator {
   int64_t exact_calls_ = 0;
 };
 
+/// runtime/barrier.py SAFETY_FLOOR: with the acceleration limits, a clearance row never allows
+/// an approach faster than full deceleration can stop at this fraction of its margin.
+constexpr double kSafetyFloor = 0.5;
+
 /// The clearance rows of multiarm_sca.runtime.qp.fill_clearance_rows for finite distances:
 /// row r is −∇d_rᵀ/‖∇d_r‖ q̇ ≤ b_r/‖∇d_r‖ with b_r = k·(d_r − m_r), raised below the margin to
 /// −η·Σ_j max(∇d_rj·hi_j, ∇d_rj·lo_j) at the least (the box's best rate); a zero gradient gives a
@@ -474,7 +478,8 @@ class NearFieldEvaluator {
 /// C(r, j) is at C[r * c0 + j * c1], u_r at u[r * u0]. Returns whether every value written is
 /// finite. With the joint acceleration limits `accel` (n, or null) the bound is braked
 /// (runtime/barrier.py): max(min(k·(d − m), √(2β·a_d·(d − m)) above m), −c), a_d = Σⱼ |gⱼ| aⱼ,
-/// c = min(η·max(ḋ_max of the velocity box outer_lo/outer_hi, 0), ḋ_max) (β = brake).
+/// c = min(η·max(ḋ_max of the velocity box outer_lo/outer_hi, 0), max(ḋ_max, −√(2·a_d·(d −
+/// m_f)))), m_f = kSafetyFloor·m (β = brake).
 inline bool clearance_rows(int count, int capacity, int n, const double* distance,
                            const double* grad, const double* margin, const double* lo,
                            const double* hi, double k, double push, double* C, int64_t c0,
@@ -498,6 +503,9 @@ inline bool clearance_rows(int count, int capacity, int n, const double* distanc
       }
       const double room = std::max(b, 0.0) / k;
       if (room > 0.0) b = std::min(b, std::sqrt(2.0 * brake * a_d * room));
+      // never slower braking than full deceleration stopping at the floor (barrier.py)
+      const double floor = kSafetyFloor * margin[r];
+      best = std::max(best, -std::sqrt(2.0 * a_d * std::max(distance[r] - floor, 0.0)));
       b = std::max(b, -std::min(push * std::max(outer, 0.0), best));
     } else if (b < 0.0) {
       double best = 0.0;

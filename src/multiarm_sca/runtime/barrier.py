@@ -47,9 +47,14 @@ stop in one step): with ``ḣ_max = max_box ∇hᵀq̇`` and ``ḣ_B`` that of t
 position box B (before the acceleration bounds), the bound is ``max(b, −c)`` with
 ``c = min(η·max(ḣ_B, 0), ḣ_max)``: push out (or brake) as hard as the limited box allows, up to
 η of what the velocity box allows, so a row alone is always feasible in its box and a push-out
-speeds up at the acceleration limits instead of settling at one period's increment. Without
-``accel`` the bound is exactly the one above
-(the box then contains 0, ḣ_max ≥ 0).
+speeds up at the acceleration limits instead of settling at one period's increment. For a
+clearance row the allowed approach is never faster than ``v_safe = √(2·a_d·(d − m_f))``, the
+speed from which full deceleration a_d stops at the floor ``m_f = SAFETY_FLOOR·m`` (ḣ_max is
+replaced by ``max(ḣ_max, −v_safe)``): when a pair approaches faster than that (its row
+appeared too late for the acceleration limits: an approach beyond the activation's braking
+speed), the row asks more than the limited box can give and the step relaxes the limits
+(jerk, then acceleration; ``limits_relaxed`` says so): safety first. Without ``accel`` the
+bound is exactly the one above (the box then contains 0, ḣ_max ≥ 0).
 """
 
 from __future__ import annotations
@@ -58,6 +63,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+
+#: the floor of a clearance row with the acceleration limits, a fraction of its margin: an
+#: approach faster than full deceleration (Σⱼ |∇dⱼ| aⱼ) can stop at ``SAFETY_FLOOR · m`` is
+#: not allowed even if the limited box cannot brake it (the step then relaxes the limits)
+SAFETY_FLOOR = 0.5
 
 
 @dataclass(frozen=True)
@@ -162,11 +172,17 @@ class BarrierSettings:
         """
         b = self.k * (np.asarray(distance, dtype=float) - margin)
         if accel is not None:
+            a_d = np.abs(grads) @ accel
             room = np.maximum(b, 0.0) / self.k
-            b = np.minimum(b, np.sqrt(2.0 * self.brake * (np.abs(grads) @ accel) * room))
+            b = np.minimum(b, np.sqrt(2.0 * self.brake * a_d * room))
             best = np.einsum("ij,ij->i", np.where(grads > 0.0, hi, lo), grads)
             olo, ohi = (lo, hi) if outer is None else outer
             ob = np.einsum("ij,ij->i", np.where(grads > 0.0, ohi, olo), grads)
+            # never slower braking than full deceleration stopping at the floor: past that
+            # the row demands more than the limited box gives (safety first: relaxed)
+            floor = SAFETY_FLOOR * np.asarray(margin, dtype=float)
+            v_safe = np.sqrt(2.0 * a_d * np.maximum(np.asarray(distance, dtype=float) - floor, 0.0))
+            best = np.maximum(best, -v_safe)
             return np.maximum(b, -np.minimum(self.push_fraction * np.maximum(ob, 0.0), best))
         below = b < 0.0
         if below.any():
