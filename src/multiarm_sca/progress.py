@@ -1,5 +1,5 @@
-"""Progress bars on stderr for the long commands (``simulate``, ``evaluate``, ``pipeline``,
-``bench``).
+"""Progress bars on stderr for the long commands (``dataset generate``, ``train``,
+``simulate``, ``evaluate``, ``pipeline``, ``bench``, ``view --screenshot``).
 
 A bar is shown only when the ``multiarm_sca`` logger is enabled for INFO (the CLI sets it to
 INFO by default and to WARNING with ``-q/--quiet``) and the environment variable
@@ -30,21 +30,46 @@ LOGGER = "multiarm_sca"
 ENV = "MULTIARM_SCA_PROGRESS"
 
 
+def bars_allowed() -> bool:
+    """False when ``MULTIARM_SCA_PROGRESS`` is ``0`` (no bar whatever else asks for one)."""
+    return os.environ.get(ENV, "").strip() != "0"
+
+
 def progress_enabled() -> bool:
     """True when bars should be shown: the ``multiarm_sca`` logger is enabled for INFO and
     ``MULTIARM_SCA_PROGRESS`` is not ``0``."""
-    if os.environ.get(ENV, "").strip() == "0":
-        return False
-    return logging.getLogger(LOGGER).isEnabledFor(logging.INFO)
+    return bars_allowed() and logging.getLogger(LOGGER).isEnabledFor(logging.INFO)
+
+
+def detail_enabled() -> bool:
+    """True with ``-v`` (the ``multiarm_sca`` logger enabled for DEBUG): the solvers' own
+    lines and inner bars (e.g. the per-round Newton lines of ``train``) are shown."""
+    return logging.getLogger(LOGGER).isEnabledFor(logging.DEBUG)
+
+
+def verbosity() -> int:
+    """0 with ``-q`` (no bar), 1 by default (one bar per long step), 2 with ``-v`` (also the
+    solvers' detail): the ``verbose`` argument of the learning functions."""
+    if detail_enabled():
+        return 2
+    return 1 if progress_enabled() else 0
 
 
 class Progress:
     """One bar (or nothing, when disabled): :meth:`step` names what runs now, :meth:`advance`
     counts finished units."""
 
-    def __init__(self, total: int | None, desc: str, unit: str = "step", enabled: bool = True):
+    def __init__(
+        self,
+        total: int | None,
+        desc: str,
+        unit: str = "step",
+        enabled: bool = True,
+        scale: bool = False,
+    ):
+        """``scale``: counts shown with k/M prefixes (for rows or points)."""
         self._bar: Any = None
-        if enabled:
+        if enabled and bars_allowed():
             try:
                 from tqdm import tqdm
             except ModuleNotFoundError:  # an install without the data/train extras: no bar
@@ -55,6 +80,7 @@ class Progress:
                 unit=unit,
                 file=sys.stderr,
                 dynamic_ncols=True,
+                unit_scale=scale,
                 leave=None,  # kept on screen when outermost, removed when nested
             )
 
@@ -80,10 +106,12 @@ class Progress:
 
 
 @contextmanager
-def progress(total: int | None, desc: str, unit: str = "step") -> Iterator[Progress]:
+def progress(
+    total: int | None, desc: str, unit: str = "step", scale: bool = False
+) -> Iterator[Progress]:
     """A :class:`Progress` bar on stderr for ``total`` units (None: unknown), closed on exit;
     a silent one when :func:`progress_enabled` is False."""
-    bar = Progress(total, desc, unit, enabled=progress_enabled())
+    bar = Progress(total, desc, unit, enabled=progress_enabled(), scale=scale)
     try:
         yield bar
     finally:

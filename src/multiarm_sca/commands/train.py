@@ -220,6 +220,7 @@ def _train(args: argparse.Namespace) -> int:
         train_pair_model,
     )
     from multiarm_sca.outputs import check_output_file
+    from multiarm_sca.progress import verbosity
 
     if args.kind != "clearance" and (args.preset or args.margin is not None):
         usage("--preset and --margin are options of --kind clearance (the Γ model has neither)")
@@ -255,7 +256,7 @@ def _train(args: argparse.Namespace) -> int:
         test_fraction=args.test_fraction,
         n_jobs=args.jobs,
         seed=args.seed,
-        verbose=1 if logging.getLogger("multiarm_sca").isEnabledFor(logging.INFO) else 0,
+        verbose=verbosity(),
     )
     meta = provenance(args, data.attrs)
     o = None
@@ -285,22 +286,35 @@ def _train(args: argparse.Namespace) -> int:
         f"(total {o.seconds:.1f} s), training accuracy {est.train_accuracy_:.4f}"
     )
     if o.calibration is not None:
-        c = o.calibration
-        print(
-            f"calibration on {o.n_calibration} rows: offset {c.offset:.4g} for target "
-            f"{c.target:g}: missed {c.before['missed_collision_rate']:.5f} -> "
-            f"{c.after['missed_collision_rate']:.5f}, false alarm "
-            f"{c.before['false_alarm_rate']:.5f} -> {c.after['false_alarm_rate']:.5f}"
-        )
+        _report_calibration(o, args.calibration_fraction)
     if o.held_out:
         print(f"\nheld-out split ({o.n_test} rows):")
         print(format_metrics_table({f"held-out {k}": m for k, m in o.held_out.items()}))
     return 0
 
 
+def _report_calibration(o, fraction: float) -> None:
+    """The calibration line, and a warning when the calibration split has too few collided
+    rows to measure the target (:func:`multiarm_sca.learning.calibration.support_message`)."""
+    from multiarm_sca.learning.calibration import support_message
+
+    c = o.calibration
+    short = "" if c.supported else ", too few to measure the target"
+    print(
+        f"calibration on {o.n_calibration} rows ({c.n_collided} collided of {c.rows_needed} "
+        f"needed{short}): offset {c.offset:.4g} for target {c.target:g}: missed "
+        f"{c.before['missed_collision_rate']:.5f} -> {c.after['missed_collision_rate']:.5f}, "
+        f"false alarm {c.before['false_alarm_rate']:.5f} -> {c.after['false_alarm_rate']:.5f}"
+    )
+    warning = support_message(c, o.n_train + o.n_calibration + o.n_test, fraction)
+    if warning:  # on stderr, also with --quiet
+        logging.getLogger("multiarm_sca").warning(warning)
+
+
 def _train_clearance(args: argparse.Namespace) -> int:
     from multiarm_sca.commands.pipeline import PRESETS
     from multiarm_sca.learning.clearance import train_clearance_model
+    from multiarm_sca.progress import detail_enabled
     from multiarm_sca.scene.bodies import body_pairs, scene_bodies
 
     budget = PRESETS[args.preset].budget if args.preset else args.budget
@@ -339,7 +353,7 @@ def _train_clearance(args: argparse.Namespace) -> int:
         gamma=args.gamma or 0.08,
         n_jobs=args.jobs,
         seed=args.seed,
-        verbose=logging.getLogger("multiarm_sca").isEnabledFor(logging.INFO),
+        verbose=detail_enabled(),
     )
     mf = fit.model_file
     c = fit.calibration

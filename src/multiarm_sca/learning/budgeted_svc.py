@@ -26,6 +26,7 @@ steps on the working set (≈ |A|·B² flops each).
 
 from __future__ import annotations
 
+import sys
 import time
 from numbers import Integral, Real
 
@@ -70,7 +71,10 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
         chunk_rows: rows per kernel block.
         n_jobs: threads for the kernel passes (None: 1, -1: all cores).
         random_state: seed of the subsample and of the greedy draws.
-        verbose: 0 silent, 1 progress bars and one line per round.
+        verbose: 0 silent; 1 one progress bar on stderr for the whole fit (the points of
+            every pass over the data, the current phase named beside it); 2 also one line
+            per round (basis size, working set, Newton iterations and times) and a bar per
+            pass that lasts longer than a second.
 
     Attributes:
         classes_: the two labels; ``decision_function > 0`` means ``classes_[1]``.
@@ -145,15 +149,23 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
         return tags
 
     # ------------------------------------------------------------------ fit
-    def fit(self, X, y):
+    def fit(self, X, y, desc: str = "fit"):
         """Fit on features X (N, d) (float32 is used without a copy) and binary labels y.
 
         BLAS runs single-threaded inside; the parallel parts use ``n_jobs`` plain threads.
+        ``desc`` names the progress bar (``verbose`` ≥ 1).
         """
-        with threadpool_limits(1):
-            return self._fit(X, y)
+        from multiarm_sca.progress import Progress
 
-    def _fit(self, X, y):
+        n_passes = int(self.n_rounds) + int(self.n_refine) + 1
+        bar = Progress(n_passes * len(X), desc, unit="pt", enabled=bool(self.verbose), scale=True)
+        try:
+            with threadpool_limits(1):
+                return self._fit(X, y, bar)
+        finally:
+            bar.close()
+
+    def _fit(self, X, y, bar):
         X, y, y_idx, std = self._prepare_fit(X, y)
         ybin = np.where(y_idx == 1, 1.0, -1.0).astype(np.float32)
         n = X.shape[0]
@@ -162,18 +174,21 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
         budget = min(int(self.budget), n)
         self.history_ = []
 
+        bar.step(f"initial SVC on {min(self.n_init, n)} rows")
         basis_idx, beta, bias = self._initial_basis(X, ybin, std, budget, rng)
         Z = std.transform(X[basis_idx])
         Kbb = kernel_exact(Z, Z, self.gamma_)
         cap = int(min(n, max(budget + 1, self.cache_size * 1e6 / (4.0 * budget))))
         cache = np.empty((cap, budget), dtype=np.float32)
         sizes = np.linspace(len(basis_idx), budget, self.n_rounds + 1).round().astype(int)[1:]
-        for r in range(self.n_rounds + self.n_refine + 1):
+        n_passes = self.n_rounds + self.n_refine + 1
+        for r in range(n_passes):
             t0 = time.perf_counter()
-            final = r == self.n_rounds + self.n_refine
+            final = r == n_passes - 1
             basis = RBFBasis(Z, self.gamma_)
+            bar.step(f"pass {r + 1}/{n_passes}, {basis.size} basis vectors")
             margin, w_idx, w_margin, n_w, p = self._scan(
-                X, ybin, std, basis, beta, bias, cache, n_jobs, rng, desc=f"pass {r + 1}"
+                X, ybin, std, basis, beta, bias, cache, n_jobs, rng, f"pass {r + 1}", bar
             )
             t_scan = time.perf_counter() - t0
             rec = {
@@ -207,6 +222,7 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
                     basis_idx = np.concatenate([basis_idx, new])
                     beta = np.concatenate([beta, np.zeros(new.size)])
             t1 = time.perf_counter()
+            bar.step(f"Newton {r + 1}/{n_passes - 1}, {len(basis_idx)} basis vectors")
             res = solve_newton(
                 cache[:n_w, : len(basis_idx)],
                 ybin[w_idx],
@@ -239,9 +255,9 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
         return self
 
     def _log(self, rec: dict) -> None:
-        if self.verbose:
+        if self.verbose >= 2:
             parts = [f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in rec.items()]
-            tqdm.write("  ".join(parts))
+            tqdm.write("  ".join(parts), file=sys.stderr)
 
     def _initial_basis(self, X, ybin, std: Standardizer, budget: int, rng):
         """Support vectors of an SVC on a subsample, and β, b from Newton on that subsample."""
@@ -285,7 +301,9 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
         self._log(rec)
         return sub[pick], res.beta, res.bias
 
-    def _scan(self, X, ybin, std, basis: RBFBasis, beta, bias, cache, n_jobs: int, rng, desc):
+    def _scan(
+        self, X, ybin, std, basis: RBFBasis, beta, bias, cache, n_jobs: int, rng, desc, outer
+    ):
         """One pass over X: margins y·h of all points; kernel rows of the working set → cache.
 
         The working set holds the points with margin < ``margin_keep``. When it does not fit
@@ -312,8 +330,14 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
             sel = np.flatnonzero(m < thr)
             return sl, m, sel, K[sel]
 
-        bar = tqdm(total=n, desc=desc, disable=not self.verbose, unit="pt", leave=False)
-        for sl, m, sel, rows in map_chunks(work, n, n_jobs, self.chunk_rows, bar.update):
+        # a pass shorter than a second leaves no bar (delay), so small fits show no empty bars
+        bar = tqdm(total=n, desc=desc, disable=self.verbose < 2, unit="pt", leave=False, delay=1.0)
+
+        def done(k: int) -> None:
+            bar.update(k)
+            outer.advance(k)
+
+        for sl, m, sel, rows in map_chunks(work, n, n_jobs, self.chunk_rows, done):
             margin[sl] = m
             if p < 1.0:
                 keep = rng.random(sel.size) < p

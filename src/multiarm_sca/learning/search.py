@@ -57,14 +57,18 @@ def search_hyperparameters(
     n_val: int = 20000,
     n_jobs: int = 2,
     seed: int = 0,
+    verbose: int = 0,
     **estimator_kwargs,
 ) -> SearchResult:
-    """Grid search of (γ, C); see the module docstring.
+    """Grid search of (γ, C); see the module docstring. ``verbose`` ≥ 1: a progress bar on
+    stderr counts the fitted grid points.
 
     Raises:
         TrainingDataError: fewer than 2 rows per split.
     """
     from joblib import Parallel, delayed
+
+    from multiarm_sca.progress import Progress
 
     n = X.shape[0]
     n_train = min(n_train, n // 2)
@@ -76,8 +80,17 @@ def search_hyperparameters(
     Xtr, ytr, Xva, yva = X[tr], y[tr], X[va], y[va]
     kwargs = {"n_init": min(10000, n_train), "n_jobs": 1, **estimator_kwargs}
     grid = list(itertools.product(gammas, Cs))
-    rows = Parallel(n_jobs=n_jobs)(
-        delayed(_score)(Xtr, ytr, Xva, yva, g, c, budget, seed, kwargs) for g, c in grid
-    )
-    rows = sorted(rows, key=lambda r: (-r["accuracy"], r["missed_collision_rate"]))
+    bar = Progress(len(grid), "search γ, C", unit="fit", enabled=verbose >= 1)
+    rows = []
+    try:
+        for row in Parallel(n_jobs=n_jobs, return_as="generator_unordered")(
+            delayed(_score)(Xtr, ytr, Xva, yva, g, c, budget, seed, kwargs) for g, c in grid
+        ):
+            rows.append(row)
+            bar.step(f"gamma {row['gamma']:g} C {row['C']:g}: accuracy {row['accuracy']:.4f}")
+            bar.advance()
+    finally:
+        bar.close()
+    key = lambda r: (-r["accuracy"], r["missed_collision_rate"], r["gamma"], r["C"])  # noqa: E731
+    rows = sorted(rows, key=key)
     return SearchResult(best=rows[0], results=rows)

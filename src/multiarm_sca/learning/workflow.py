@@ -106,8 +106,12 @@ def train_pair_model(
     estimator_kwargs: dict | None = None,
     estimator=None,
     metadata: dict[str, Any] | None = None,
+    desc: str = "fit",
 ) -> TrainOutcome:
     """Fit, calibrate, measure and (with ``out``) export a Γ model for one arm pair.
+
+    ``verbose``: 0 silent, 1 one progress bar for the fit (named ``desc``) and one for a
+    search, 2 also the solver's lines per round (see :class:`BudgetedSVC`).
 
     ``estimator``: an unfitted classifier to use instead of the BudgetedSVC built from the
     arguments (e.g. the :class:`~multiarm_sca.learning.baseline.SubsampleSVC` baseline).
@@ -124,7 +128,9 @@ def train_pair_model(
         raise TrainingDataError("the training split has only one class", data.source)
     found = None
     if search:
-        found = search_hyperparameters(data.X[tr], data.y[tr], budget, n_jobs=n_jobs, seed=seed)
+        found = search_hyperparameters(
+            data.X[tr], data.y[tr], budget, n_jobs=n_jobs, seed=seed, verbose=verbose
+        )
         gamma = found.best["gamma"] if gamma is None else gamma
         C = found.best["C"] if C is None else C
     est = estimator or BudgetedSVC(
@@ -138,7 +144,11 @@ def train_pair_model(
     )
     Xtr = data.X if tr.size == n else data.X[tr]
     t1 = time.perf_counter()
-    est.fit(Xtr, data.y[tr] if tr.size != n else data.y)
+    yfit = data.y[tr] if tr.size != n else data.y
+    if isinstance(est, BudgetedSVC):
+        est.fit(Xtr, yfit, desc=desc)
+    else:
+        est.fit(Xtr, yfit)
     fit_s = time.perf_counter() - t1
     del Xtr
     calib = None
@@ -220,7 +230,7 @@ def choose_input(
     cands: dict[str, PairData] = {}
     for name in AUTO_INPUTS:
         cand = cands[name] = derive_input(sub, name, proximity_length)
-        o = train_pair_model(cand, **train_kwargs)
+        o = train_pair_model(cand, **{"desc": f"fit {name}", **train_kwargs})
         held = o.held_rows  # the same rows for every candidate (same row count and seed)
         m = classification_metrics(cand.y[held], o.held_decision, o.offset)
         missed, alarms = m["missed_collision_rate"], m["false_alarm_rate"]
@@ -278,6 +288,9 @@ def _metadata(o: TrainOutcome, data: PairData) -> dict:
             "target": o.calibration.target,
             "before": o.calibration.before,
             "after": o.calibration.after,
+            "n_collided": o.calibration.n_collided,
+            "rows_needed": o.calibration.rows_needed,
+            "supported": o.calibration.supported,
         }
     if o.search is not None:
         meta["search"] = o.search.results
