@@ -22,7 +22,15 @@ among those predicted at or above the model's margin); --plots writes clearance_
 
 --plots DIR writes PNGs: gamma_slice.png (Γ over joint 1 of each arm, the other joints fixed,
 with the exact collided region), calibration_curve.png (missed collision and false alarm over
-the offset, on each dataset) and, with several --model, accuracy_vs_budget.png.
+the offset, on each dataset) and, with several --model of different budgets,
+accuracy_vs_budget.png. A plot with nothing to draw (e.g. no collided configuration with
+Γ > 1 at offset 0: the calibration curve has no range) is not written; the output says why.
+
+A boundary set (--sampler boundary) is made of pairs of a free and a collided configuration
+within --tol of each other across the contact surface: half its rows are collided by
+construction and both rows of a pair get nearly the same Γ, so its false_alarm ≈ 1 −
+missed_collision. The output counts its pairs by Γ's verdicts and says what the number
+means (on which side of contact Γ = 1 lies, not the false alarms met in use).
 """
 
 
@@ -81,6 +89,8 @@ def _evaluate(args: argparse.Namespace) -> int:
             bar.advance()
         for path in paths:
             print(f"plot {path}")
+        for name, why in report.skipped.items():
+            print(f"no plot {name}: {why}")
     return 0
 
 
