@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import os
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -66,10 +67,18 @@ class Progress:
         unit: str = "step",
         enabled: bool = True,
         scale: bool = False,
+        lines: bool = False,
     ):
-        """``scale``: counts shown with k/M prefixes (for rows or points)."""
+        """``scale``: counts shown with k/M prefixes (for rows or points). ``lines``: no bar,
+        but one line per :meth:`step` (``desc unit k/total: name``, and the time so far), for
+        an outer loop whose steps draw bars of their own."""
         self._bar: Any = None
-        if enabled and bars_allowed():
+        self._lines = lines and enabled and bars_allowed()
+        self._done = 0
+        self._total = total
+        self._desc, self._unit = desc, unit
+        self._t0 = time.perf_counter()
+        if enabled and bars_allowed() and not lines:
             try:
                 from tqdm import tqdm
             except ModuleNotFoundError:  # an install without the data/train extras: no bar
@@ -86,16 +95,25 @@ class Progress:
 
     @property
     def shown(self) -> bool:
-        """Whether a bar is drawn."""
-        return self._bar is not None
+        """Whether a bar (or, with ``lines``, a line per step) is drawn."""
+        return self._bar is not None or self._lines
 
     def step(self, name: str) -> None:
         """Name the step that runs now (shown after the counts)."""
         if self._bar is not None:
             self._bar.set_postfix_str(name, refresh=True)
+        elif self._lines:
+            of = f"/{self._total}" if self._total is not None else ""
+            elapsed = time.perf_counter() - self._t0
+            print(
+                f"{self._desc} {self._unit} {self._done + 1}{of}: {name} ({elapsed:.0f} s so far)",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def advance(self, n: int = 1) -> None:
         """Count ``n`` more finished units."""
+        self._done += n
         if self._bar is not None:
             self._bar.update(n)
 
@@ -107,11 +125,12 @@ class Progress:
 
 @contextmanager
 def progress(
-    total: int | None, desc: str, unit: str = "step", scale: bool = False
+    total: int | None, desc: str, unit: str = "step", scale: bool = False, lines: bool = False
 ) -> Iterator[Progress]:
     """A :class:`Progress` bar on stderr for ``total`` units (None: unknown), closed on exit;
-    a silent one when :func:`progress_enabled` is False."""
-    bar = Progress(total, desc, unit, enabled=progress_enabled(), scale=scale)
+    a silent one when :func:`progress_enabled` is False. ``lines``: a header line per step
+    instead of a bar (see :class:`Progress`)."""
+    bar = Progress(total, desc, unit, enabled=progress_enabled(), scale=scale, lines=lines)
     try:
         yield bar
     finally:

@@ -25,7 +25,11 @@ presets:
          exists and matches the scene, n and sampler), budget 3000, test sets reused from
          datasets/test-{uniform,balanced,boundary}.zarr when they match, 100 episodes per
          scenario (hours)
-  smoke  tiny sizes and 1 s episodes: checks that the chain runs (seconds), nothing more"""
+  smoke  tiny sizes and 1 s episodes: checks that the chain runs (seconds), nothing more
+
+Each step starts with a one-line header on stderr (pipeline step k/n: name) and shows its
+own progress bars; -q passes --quiet to every step (no headers, no bars), -v passes -v (the
+solvers' detail)."""
 
 
 @dataclass(frozen=True)
@@ -150,10 +154,17 @@ def _run_step(step: StepRecord) -> StepRecord:
 
 def _dataset_step(name, scene_name, sampler, n, seed, out: Path) -> StepRecord:
     argv = ["dataset", "generate", "--scene", scene_name, "--sampler", sampler, "--n", str(n)]
-    argv += ["--seed", str(seed), "--features", "--out", str(out), "--quiet"]
+    argv += ["--seed", str(seed), "--features", "--out", str(out)]
     if out.exists():
         argv.append("--resume")
     return StepRecord(name, argv)
+
+
+def _verbosity_flags(args) -> list[str]:
+    """The pipeline's own -q/-v, passed on to every step."""
+    if getattr(args, "quiet", False):
+        return ["--quiet"]
+    return ["-v"] * int(getattr(args, "verbose", 0) or 0)
 
 
 def run(args) -> int:
@@ -187,10 +198,13 @@ def _run(args, stack: contextlib.ExitStack) -> int:
     pairs = reachable_pairs(scene)
     # per arm pair: datasets, train, evaluate; then simulate, bench
     n_steps = len(pairs) * (1 + len(preset.test_n) + 2) + 3
-    bar = stack.enter_context(progress(n_steps, "pipeline", unit="step"))
+    # a header line per step (the steps draw their own bars)
+    bar = stack.enter_context(progress(n_steps, "pipeline", unit="step", lines=True))
+    flags = _verbosity_flags(args)
 
     def do(step: StepRecord) -> StepRecord:
         bar.step(step.name)
+        step.argv += flags
         steps.append(_run_step(step))
         bar.advance()
         if step.rc:
@@ -251,6 +265,7 @@ def _pair_steps(
     if preset.shared_train and not tag and not why:
         train = Path(preset.shared_train)
         steps.append(StepRecord("dataset (train)", [], note=f"reused {train}"))
+        bar.step(f"dataset (train): reused {train}")
         bar.advance()
     else:
         step = _dataset_step(
@@ -264,6 +279,7 @@ def _pair_steps(
         if shared and not tag and not _matches(Path(shared), scene, None, kind):
             tests[kind] = Path(shared)
             steps.append(StepRecord(f"dataset (test {kind})", [], note=f"reused {shared}"))
+            bar.step(f"dataset (test {kind}): reused {shared}")
             bar.advance()
             continue
         tests[kind] = folder / f"test-{kind}.zarr"
@@ -275,7 +291,7 @@ def _pair_steps(
     name = f"{args.preset}-b{preset.budget}" + (f"-{tag}" if tag else "")
     model = out / "models" / f"{name}.npz"
     train_argv = ["train", "--dataset", str(train), "--budget", str(preset.budget)]
-    train_argv += ["--out", str(model), "--jobs", str(jobs), "--seed", str(args.seed), "--quiet"]
+    train_argv += ["--out", str(model), "--jobs", str(jobs), "--seed", str(args.seed)]
     do(StepRecord(f"train{suffix}", train_argv))
     ev = ["evaluate", "--model", str(model)]
     for path in tests.values():

@@ -14,7 +14,9 @@ coloured by their exact distance, joint sliders with the exact label and (--mode
 paths red where in contact, Γ and clearance over time). --streamlines draws a linear DS
 modulated around obstacles (--obstacle JSON, as in the modulation module) in 3-D.
 --screenshot PATH opens the viewer in headless Chromium (`make browser`), saves a PNG and
-exits. Needs the [viewer] extra: pip install 'multiarm-sca[viewer]'."""
+exits (checked first: without Chromium it fails before serving). It opens at the scene's home
+configuration (--q sets another); progress bars on stderr name what is being built and
+the screenshot's stage. Needs the [viewer] extra: pip install 'multiarm-sca[viewer]'."""
 
 
 def register(subparsers) -> None:
@@ -89,7 +91,10 @@ def run(args) -> int:
     size = _size(args.size)
     check_host(args.host)
     if args.screenshot:
+        from multiarm_sca.viz.browser import require_browser
+
         check_output_file(args.screenshot, "--screenshot")
+        require_browser()  # before the server starts: no Chromium, no screenshot
     try:  # the obstacles' and the attractor's own checks, before the server starts
         build_obstacles(args.obstacle)
         attractor = parse_point(args.attractor, "--attractor") if args.attractor else None

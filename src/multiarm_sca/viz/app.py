@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from multiarm_sca.progress import progress
 from multiarm_sca.scene import Scene
 from multiarm_sca.viz.errors import ViewerError, require_viser
 
@@ -54,41 +55,64 @@ class Viewer:
 
 
 def serve(scene: Scene, options: ViewerOptions, host: str = "127.0.0.1", port: int = 8080):
-    """Start a viser server on ``host:port`` showing ``scene`` and what ``options`` asks."""
+    """Start a viser server on ``host:port`` showing ``scene`` and what ``options`` asks.
+
+    A progress bar on stderr (see :mod:`multiarm_sca.progress`) names the part being built:
+    the meshes take seconds, an episode's contact markers and first frame more."""
+    # the scene view's 4 parts, the first frame, and what options asks for
+    parts = 5 + bool(options.models) + 2 * (options.episode is not None) + options.streamlines
+    with progress(parts, "viewer", unit="step") as bar:
+        return _serve(scene, options, host, port, bar)
+
+
+def _serve(scene: Scene, options: ViewerOptions, host: str, port: int, bar) -> Viewer:
     viser = require_viser()
     from multiarm_sca.runtime import load_model
     from multiarm_sca.viz.scene_view import SceneView, model_label, start_configuration
 
+    if options.models:
+        bar.step(f"load {len(options.models)} model(s)")
     models = [(model_label(p, m), m) for p in options.models for m in [load_model(p, scene)]]
+    if options.models:
+        bar.advance()
     episode = None
     if options.episode is not None:
         from multiarm_sca.viz.replay import load_episode
 
+        bar.step(f"load episode {options.episode}")
         episode = load_episode(options.episode, scene)
+        bar.advance()
     try:
         server = viser.ViserServer(host=host, port=port, verbose=False)
     except OSError as exc:
         raise ViewerError(f"cannot serve on {host}:{port}: {exc}") from None
     try:
-        view = SceneView(server, scene, models, expand_display=episode is None)
+        view = SceneView(server, scene, models, expand_display=episode is None, bar=bar)
         replay = None
         if options.streamlines:
+            bar.step("streamlines")
             add_streamlines(server, scene, options)
+            bar.advance()
         if episode is not None:
             from multiarm_sca.viz.replay import EpisodeReplay
 
+            bar.step(f"episode replay: {len(episode.contact_starts())} contact(s), plots")
             replay = EpisodeReplay(view, episode)
+            bar.advance()
             k = options.frame
             if k is None:
                 starts = episode.contact_starts()
                 k = int(starts[0]) if len(starts) else 0
             elif k < 0:
                 k = episode.n_steps + 1 + k
+            bar.step(f"frame {k}: exact clearances")
             replay.slider.value = int(np.clip(k, 0, episode.n_steps))
             replay.show(int(replay.slider.value), clearance=True)
         else:
+            bar.step("first configuration: exact clearances")
             q = start_configuration(scene) if options.q is None else scene.check_q(options.q)
             view.set_q(q, sliders=True)
+        bar.advance()
     except BaseException:
         server.stop()
         raise

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from multiarm_sca.scene import MultiarmScaError, Scene
+from multiarm_sca.scene import Scene
 from multiarm_sca.scene.keypoints import existing_frame_id
 from multiarm_sca.scene.urdf import rpy_to_matrix
 from multiarm_sca.scene.visual import visual_geometry_model
@@ -51,6 +51,8 @@ class SceneView:
         n_closest: geometry pairs drawn as lines (the closest ones).
         expand_display: open the display options (closed under a replay, to leave room for
             its plots).
+        bar: a :class:`~multiarm_sca.progress.Progress` whose steps name the parts being
+            built (the visual meshes take seconds); None: none.
     """
 
     def __init__(
@@ -60,10 +62,14 @@ class SceneView:
         models: Sequence[tuple[str, object]] = (),
         n_closest: int = N_CLOSEST,
         expand_display: bool = True,
+        bar=None,
     ):
         self.expand_display = expand_display
+        from multiarm_sca.progress import Progress
         from multiarm_sca.sim.ground_truth import GroundTruth
 
+        bar = bar or Progress(None, "", enabled=False)
+        bar.step("visual geometry")
         self.server = server
         self.scene = scene
         self.models = list(models)
@@ -77,16 +83,23 @@ class SceneView:
         self.truth = GroundTruth(scene)
         self._suppress = False
         self.state: State | None = None
+        bar.advance()
         server.scene.set_up_direction("+z")
         self._add_static()
+        bar.step(f"{len(self.visual.geometryObjects)} visual meshes")
         self._visual = self._add_meshes(self.visual, "visual", tint=True)
+        bar.advance()
+        bar.step(f"{len(scene.geom_model.geometryObjects)} collision meshes")
         self._collision = self._add_meshes(scene.geom_model, "collision", tint=False)
         for h in self._collision:
             if h is not None:
                 h.visible = False
+        bar.advance()
+        bar.step("frames, key points and controls")
         self._add_frames()
         self._add_gui()
         self._set_camera()
+        bar.advance()
 
     # ------------------------------------------------------------------ building
     def _add_static(self) -> None:
@@ -174,7 +187,8 @@ class SceneView:
 
     def _add_gui(self) -> None:
         gui, sc = self.server.gui, self.scene
-        gui.configure_theme(control_width="small", show_share_button=False)
+        # medium (320 px): joint names on one line beside their sliders at 1280×800
+        gui.configure_theme(control_width="medium", show_share_button=False)
         self.status = gui.add_markdown("")
         with gui.add_folder("Display", expand_by_default=self.expand_display):
             self.show_visual = gui.add_checkbox("visual meshes", True)
@@ -188,19 +202,16 @@ class SceneView:
                 1,
                 min(self.n_closest, len(sc.collision_pairs)),
             )
+        # one tab of sliders per arm: the panel then holds one arm's joints at a time and fits
+        # an 800 px high window (14 or 21 sliders in one list do not)
         self.joint_folder = gui.add_folder("Joints")
-        self.sliders = []
+        self.sliders = [None] * sc.n_active
         with self.joint_folder:
-            for k, name in enumerate(sc.joint_names):
-                s = gui.add_slider(
-                    name,
-                    float(sc.lower[k]),
-                    float(sc.upper[k]),
-                    0.001,
-                    float(sc.home[k]),
-                )
-                s.on_update(lambda _e: self._from_sliders())
-                self.sliders.append(s)
+            tabs = gui.add_tab_group()
+            for arm in sc.arms:
+                with tabs.add_tab(arm.name):
+                    for k in range(sc.n_active)[arm.index]:
+                        self.sliders[k] = self._add_slider(k)
             home = gui.add_button("home")
             home.on_click(lambda _e: self.set_q(sc.home, sliders=True))
 
@@ -211,6 +222,22 @@ class SceneView:
         for cb in (self.show_visual, self.show_collision, self.show_pairs, self.show_frames):
             cb.on_update(redraw)
         self.n_pairs.on_update(redraw)
+
+    def _add_slider(self, k: int):
+        """The slider of joint k: its name without the robot prefix (the tab names the arm),
+        the limits marked at both ends to one decimal (six-digit marks overlap)."""
+        sc = self.scene
+        lo, hi = float(sc.lower[k]), float(sc.upper[k])
+        s = self.server.gui.add_slider(
+            slider_label(sc.joint_names[k]),
+            lo,
+            hi,
+            0.001,
+            float(np.clip(sc.home[k], lo, hi)),
+            marks=((lo, mark_label(lo)), (hi, mark_label(hi))),
+        )
+        s.on_update(lambda _e: self._from_sliders())
+        return s
 
     def _set_camera(self) -> None:
         bases = np.array([r.xyz for r in self.scene.spec.robots], dtype=float)
@@ -330,18 +357,20 @@ class SceneView:
 
 
 def start_configuration(scene: Scene) -> np.ndarray:
-    """Where the viewer starts: the middle of the joint ranges when it is free, else the start
-    of the first ``swap`` episode (a free configuration with the hands facing each other)."""
-    from multiarm_sca.sim.ground_truth import GroundTruth
+    """Where the viewer starts: the scene's home configuration (``scene.home``, also what the
+    "home" button shows)."""
+    return np.asarray(scene.home, dtype=float).copy()
 
-    if not GroundTruth(scene).collided(scene.home):
-        return scene.home.copy()
-    try:
-        from multiarm_sca.sim.scenarios import ScenarioBuilder
 
-        return np.asarray(ScenarioBuilder(scene).episode("swap", 0).q0, dtype=float)
-    except MultiarmScaError:  # no such episode in this scene: the middle of the ranges
-        return scene.home.copy()
+def slider_label(joint_name: str) -> str:
+    """A joint's slider label: its name without the ``robot/`` prefix."""
+    return joint_name.split("/", 1)[-1]
+
+
+def mark_label(value: float) -> str:
+    """A joint limit as a slider mark: one decimal, no ``-0.0``."""
+    text = f"{value:.1f}"
+    return "0.0" if text == "-0.0" else text
 
 
 def model_label(path: str | Path, model) -> str:
