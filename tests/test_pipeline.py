@@ -35,5 +35,17 @@ def test_pipeline_smoke_writes_report_model_and_closed_loop(tmp_path, capsys):
     assert near[("all", True)]["collisions"] == 0
     cap = capsys.readouterr()
     assert "pipeline finished" in cap.out
-    # one bar for the chain (4 datasets, train, evaluate, simulate ×2, bench), on stderr only
+    # one header line per step of the chain (4 datasets, train, evaluate, simulate ×2,
+    # bench), on stderr only
     assert "pipeline" in cap.err and "9/9" in cap.err and "\r" not in cap.out
+    headers = [x for x in cap.err.replace("\r", "\n").splitlines() if "pipeline step" in x]
+    assert len(headers) == 9
+    assert headers[0].startswith("pipeline step 1/9: dataset (train) (")
+    assert headers[4].startswith("pipeline step 5/9: train (")
+    assert headers[8].startswith("pipeline step 9/9: bench (")
+    # the steps run without --quiet and show their own bars, the generation's and the fit's
+    assert "--quiet" not in report
+    assert "balanced train.zarr:" in cap.err and "fit proximities:" in cap.err
+    assert "round=" not in cap.err + cap.out  # no solver lines without -v
+    # the calibration on the smoke preset's 100 rows cannot measure 0.001: said in the report
+    assert "too few to measure the target" in report

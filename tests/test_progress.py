@@ -104,3 +104,46 @@ def test_quiet_level_is_restored_after_a_command(capsys):
     assert main(["-q", *SIM, "--episodes", "1", "--jobs", "1"]) == 0
     assert logger.level == logging.NOTSET
     capsys.readouterr()
+
+
+def test_lines_mode_writes_one_header_per_step_and_quiet_silences_it(capsys):
+    logger = logging.getLogger("multiarm_sca")
+    old = logger.level
+    try:
+        logger.setLevel(logging.INFO)
+        with progress(3, "chain", unit="step", lines=True) as bar:
+            assert bar.shown
+            for name in ("first", "second", "third"):
+                bar.step(name)
+                bar.advance()
+        err = capsys.readouterr().err
+        lines = err.splitlines()
+        assert [x.split(" (")[0] for x in lines] == [
+            "chain step 1/3: first",
+            "chain step 2/3: second",
+            "chain step 3/3: third",
+        ]
+        assert all(x.endswith(" s so far)") for x in lines) and "\r" not in err
+        logger.setLevel(logging.WARNING)
+        with progress(3, "chain", lines=True) as bar:
+            assert not bar.shown
+            bar.step("first")
+        assert capsys.readouterr().err == ""
+    finally:
+        logger.setLevel(old)
+
+
+def test_verbosity_follows_quiet_default_and_verbose(monkeypatch):
+    from multiarm_sca.progress import detail_enabled, verbosity
+
+    logger = logging.getLogger("multiarm_sca")
+    old = logger.level
+    try:
+        for level, want in ((logging.WARNING, 0), (logging.INFO, 1), (logging.DEBUG, 2)):
+            logger.setLevel(level)
+            assert verbosity() == want and detail_enabled() == (want == 2)
+        logger.setLevel(logging.INFO)
+        monkeypatch.setenv(ENV, "0")  # no bars; -v detail stays
+        assert verbosity() == 0
+    finally:
+        logger.setLevel(old)

@@ -260,11 +260,63 @@ def test_view_screenshot_option_serves_then_stops(monkeypatch, tmp_path, capsys)
         return path
 
     monkeypatch.setattr(browser, "screenshot", fake)
+    monkeypatch.setattr(browser, "require_browser", lambda: "chromium")  # any machine
     port = free_port()
     argv = ["view", "--port", str(port), "--screenshot", "x.png", "--size", "640x480"]
     assert main(argv) == 0
-    out = capsys.readouterr().out
+    cap = capsys.readouterr()
+    out = cap.out
     assert seen == {"url": f"http://localhost:{port}", "size": (640, 480)}
     assert f"viewer at http://localhost:{port}" in out and "screenshot" in out
     with socket.socket() as s:  # the server stopped: the port is free again
         s.bind(("127.0.0.1", port))
+    # a bar on stderr named what was built: the view's 4 parts and the first frame
+    assert "viewer:" in cap.err and "5/5" in cap.err and "visual meshes" in cap.err
+    assert "first configuration" in cap.err and "\r" not in out
+
+
+def test_view_screenshot_without_chromium_fails_before_serving(monkeypatch, tmp_path, capsys):
+    pytest.importorskip("viser")
+    import multiarm_sca.viz.app as app
+    import multiarm_sca.viz.browser as browser
+
+    def serve(*a, **k):
+        raise AssertionError("the server started")
+
+    monkeypatch.setattr(app, "serve", serve)
+    monkeypatch.setattr(browser, "find_chromium", lambda: None)
+    monkeypatch.delenv("MULTIARM_SCA_CHROMIUM", raising=False)
+    argv = ["view", "--port", str(free_port()), "--screenshot", str(tmp_path / "x.png")]
+    assert main(argv) == 1  # as the CLI's other failures
+    cap = capsys.readouterr()
+    assert cap.err.startswith("error: screenshots need Chromium, and none was found")
+    assert "make browser" in cap.err and "apt-get install chromium" in cap.err
+    assert cap.err.count("\n") == 1 and "viewer at" not in cap.out
+    assert not (tmp_path / "x.png").exists()
+    monkeypatch.setenv("MULTIARM_SCA_CHROMIUM", str(tmp_path / "none"))
+    assert main(argv) == 1
+    assert f"MULTIARM_SCA_CHROMIUM={tmp_path / 'none'} is not a file" in capsys.readouterr().err
+
+
+def test_viewer_opens_at_home_with_one_tab_of_short_sliders_per_arm():
+    pytest.importorskip("viser")
+    from multiarm_sca.viz.app import ViewerOptions, serve
+    from multiarm_sca.viz.scene_view import mark_label, slider_label, start_configuration
+
+    scene = load_scene("examples/scenes/ur5-pair.toml")
+    assert np.array_equal(start_configuration(scene), scene.home)
+    viewer = serve(scene, ViewerOptions(), port=free_port())
+    try:
+        view = viewer.view
+        assert np.allclose(view.state.q, scene.home)
+        assert [s.value for s in view.sliders] == pytest.approx(scene.home)
+        assert [s.label for s in view.sliders] == [n.split("/")[-1] for n in scene.joint_names]
+        assert all("/" not in s.label for s in view.sliders)
+        view.set_q(scene.lower, sliders=True)
+        view.sliders[0].value = float(scene.upper[0])  # the sliders still drive the view
+        view._from_sliders()
+        assert view.state.q[0] == pytest.approx(scene.upper[0])
+    finally:
+        viewer.stop()
+    assert slider_label("left/panda_joint1") == "panda_joint1"
+    assert [mark_label(v) for v in (-2.8973, -0.0175, 3.7525, 0.0)] == ["-2.9", "0.0", "3.8", "0.0"]

@@ -99,3 +99,78 @@ def test_browser_replays_an_exported_episode(tmp_path, capsys):
         return (img[..., 0] > 170) & (img[..., 1] < 100) & (img[..., 2] < 100)
 
     assert (red(shown) & ~red(hidden)).sum() > 30
+
+
+#: boxes [left, top, right, bottom] of the visible slider labels, limit marks and buttons
+LAYOUT_JS = """() => {
+  const shown = e => e.offsetParent !== null && e.getBoundingClientRect().width > 0;
+  const box = e => {
+    const r = e.getBoundingClientRect();
+    return [r.left, r.top, r.right, r.bottom];
+  };
+  const marks = [...document.querySelectorAll('.mantine-Slider-markLabel')].filter(shown).map(box);
+  const labels = [];
+  for (const s of [...document.querySelectorAll('.mantine-Slider-root')].filter(shown)) {
+    let row = s.parentElement;
+    while (row && !row.querySelector('label')) row = row.parentElement;
+    const l = row && row.querySelector('label');
+    if (l) labels.push([l.innerText, box(l)]);
+  }
+  const buttons = [...document.querySelectorAll('button')].filter(shown)
+    .map(b => [b.innerText, box(b)]);
+  return {marks, labels, buttons, width: window.innerWidth, height: window.innerHeight};
+}"""
+
+
+def _overlap(a, b) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+def test_browser_layout_fits_1280x800():
+    """At 1280×800 the joint sliders of each arm (one tab per arm) and the home button lie
+    inside the window, each joint name on one line, and no slider mark overlaps another mark
+    or a label."""
+    from playwright.sync_api import sync_playwright
+
+    from multiarm_sca.viz.app import ViewerOptions, serve
+    from multiarm_sca.viz.browser import GL_FLAGS
+    from multiarm_sca.viz.scene_view import slider_label
+
+    scene = load_scene("panda-pair")
+    viewer = serve(scene, ViewerOptions(), port=free_port())
+    layouts = {}
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(
+                executable_path=find_chromium(), headless=True, args=list(GL_FLAGS)
+            )
+            try:
+                page = browser.new_page(viewport={"width": 1280, "height": 800})
+                page.goto(viewer.url, timeout=120_000)
+                page.wait_for_selector(".mantine-Slider-root", timeout=120_000)
+                for arm in scene.arms:
+                    page.get_by_role("tab", name=arm.name).click()
+                    page.wait_for_timeout(500)
+                    layouts[arm.name] = page.evaluate(LAYOUT_JS)
+            finally:
+                browser.close()
+    finally:
+        viewer.stop()
+    for arm in scene.arms:
+        lay = layouts[arm.name]
+        names = [slider_label(scene.joint_names[k]) for k in range(scene.n_active)[arm.index]]
+        labels = dict(lay["labels"])
+        assert set(names) <= set(labels), (arm.name, sorted(labels))
+        home = [b for text, b in lay["buttons"] if text.strip() == "home"]
+        assert len(home) == 1
+        boxes = [labels[n] for n in names] + home
+        inside = [0 <= b[0] and b[2] <= lay["width"] and 0 <= b[1] and b[3] <= lay["height"]
+                  for b in boxes]  # fmt: skip
+        assert all(inside), (arm.name, boxes)
+        heights = [b[3] - b[1] for b in labels.values()]
+        assert max(heights) < 1.5 * min(heights), f"a joint name wraps: {heights}"
+        marks = lay["marks"]
+        assert len(marks) >= 2 * len(names)
+        for i, m in enumerate(marks):
+            assert not any(_overlap(m, o) for o in marks[i + 1 :]), ("marks overlap", m)
+            assert not any(_overlap(m, b) for b in labels.values()), ("mark on a label", m)

@@ -205,7 +205,7 @@ class SceneView:
         # one tab of sliders per arm: the panel then holds one arm's joints at a time and fits
         # an 800 px high window (14 or 21 sliders in one list do not)
         self.joint_folder = gui.add_folder("Joints")
-        self.sliders = [None] * sc.n_active
+        self.sliders: list = [None] * sc.n_active
         with self.joint_folder:
             tabs = gui.add_tab_group()
             for arm in sc.arms:
