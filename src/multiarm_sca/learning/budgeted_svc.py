@@ -155,18 +155,23 @@ class BudgetedSVC(KernelExpansionMixin, ClassifierMixin, BaseEstimator):
         BLAS runs single-threaded inside; the parallel parts use ``n_jobs`` plain threads.
         ``desc`` names the progress bar (``verbose`` ≥ 1).
         """
+        with threadpool_limits(1):
+            return self._fit(X, y, desc)
+
+    def _fit(self, X, y, desc: str):
         from multiarm_sca.progress import Progress
 
-        n_passes = int(self.n_rounds) + int(self.n_refine) + 1
-        bar = Progress(n_passes * len(X), desc, unit="pt", enabled=bool(self.verbose), scale=True)
+        X, y, y_idx, std = self._prepare_fit(X, y)  # checks the parameters and the data
+        n_passes = self.n_rounds + self.n_refine + 1
+        bar = Progress(
+            n_passes * X.shape[0], desc, unit="pt", enabled=bool(self.verbose), scale=True
+        )
         try:
-            with threadpool_limits(1):
-                return self._fit(X, y, bar)
+            return self._fit_passes(X, y, y_idx, std, bar)
         finally:
             bar.close()
 
-    def _fit(self, X, y, bar):
-        X, y, y_idx, std = self._prepare_fit(X, y)
+    def _fit_passes(self, X, y, y_idx, std, bar):
         ybin = np.where(y_idx == 1, 1.0, -1.0).astype(np.float32)
         n = X.shape[0]
         rng = check_random_state(self.random_state)
