@@ -5,8 +5,14 @@ A bar is shown only when the ``multiarm_sca`` logger is enabled for INFO (the CL
 INFO by default and to WARNING with ``-q/--quiet``) and the environment variable
 ``MULTIARM_SCA_PROGRESS`` is not ``0``. Bars write to stderr only, so stdout and every JSON
 output stay the same with or without them. tqdm comes with the ``data`` and ``train`` extras;
-without it there is no bar. The runtime layer does not use this module; ``sim``, ``bench``
-and the commands do.
+without it there is no bar. The runtime layer does not use this module; ``sim``, ``bench``,
+``learning``, ``viz`` and the commands do.
+
+Quiet by default, detail on ``-v``: a long step draws one bar; the solvers' own lines and
+inner bars (``train``'s per-round Newton lines and pass bars) need ``-v``
+(:func:`detail_enabled`, :func:`verbosity` gives the learning layer's ``verbose`` level). An
+outer loop whose steps draw their own bars (``pipeline``) uses ``lines=True``: one header
+line per step instead of a bar.
 
     with progress(total=len(jobs), desc="simulate", unit="episode") as bar:
         for job in jobs:
