@@ -24,6 +24,8 @@ from multiarm_sca.viz.errors import ViewerError
 SPEEDS = ("0.25", "0.5", "1", "2", "4")
 #: frames per second of the playback
 FPS = 25.0
+#: width / height of the replay plots: both fit under the episode controls at 1280×800
+PLOT_ASPECT = 2.4
 #: contact markers drawn at most
 MAX_CONTACT_MARKERS = 20
 TARGET_COLORS = ((30, 110, 220), (230, 120, 20), (130, 60, 180), (40, 150, 70))
@@ -211,7 +213,11 @@ class EpisodeReplay:
         data.append(ep.collided.astype(float))
         linear = {"x": uplot.Scale(time=False)}
         gui.add_uplot(
-            tuple(data), tuple(series), title="Γ and contact over time", aspect=1.6, scales=linear
+            tuple(data),
+            tuple(series),
+            title="Γ and contact over time",
+            aspect=PLOT_ASPECT,
+            scales=linear,
         )
         cs = [uplot.Series(label="t [s]")]
         cdata = [ep.clearance_t]
@@ -219,7 +225,7 @@ class EpisodeReplay:
             cs.append(uplot.Series(label=f"clearance {pairs[p] if p < len(pairs) else p} [m]"))
             cdata.append(ep.clearance[:, p])
         gui.add_uplot(
-            tuple(cdata), tuple(cs), title="exact clearance [m]", aspect=1.6, scales=linear
+            tuple(cdata), tuple(cs), title="exact clearance [m]", aspect=PLOT_ASPECT, scales=linear
         )
 
     def show(self, k: int, clearance: bool | None = None) -> None:
