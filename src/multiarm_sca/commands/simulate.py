@@ -58,7 +58,8 @@ def register(subparsers) -> None:
         action="append",
         default=[],
         metavar="M",
-        help="Γ model file, one per arm pair (repeat the option)",
+        help="Γ model file or shipped model name (panda-pair, baxter, panda-trio-a-b, ...), "
+        "one per arm pair (repeat the option)",
     )
     p.add_argument(
         "--scenario",
@@ -161,13 +162,12 @@ def run(args) -> int:
             check_output_dir(folder, option)
     if args.near_field and not args.model:
         raise UsageError("--near-field adds the near field to --model; without --model it is on")
-    for m in args.model:
-        _check_model_file(m)
+    models = [_check_model_file(m) for m in args.model]
     scene = args.scene
-    if scene is None and args.model:
+    if scene is None and models:
         from multiarm_sca.runtime.model_file import read_model_file, scene_of_model
 
-        scene = scene_of_model(read_model_file(args.model[0]), args.model[0])
+        scene = scene_of_model(read_model_file(models[0]), models[0])
     modes = (True, False) if args.compare else ((False,) if args.no_sca else (True,))
     dt = args.dt if args.control_rate is None else 1.0 / args.control_rate
     physics = None
@@ -184,7 +184,7 @@ def run(args) -> int:
         raise UsageError("--latency and --noise belong to --physics mujoco")
     settings = RunSettings(
         scene=scene or "panda-pair",
-        models=tuple(args.model),
+        models=tuple(models),
         near_field=args.near_field or not args.model,
         near_field_options={} if args.activation is None else {"activation": args.activation},
         controller_options={"margin": args.margin},
@@ -274,18 +274,23 @@ def _check_options(args) -> list[str]:
     return names
 
 
-def _check_model_file(path: str) -> None:
-    """A missing file, or a model of another kind than Γ, in one line."""
-    from pathlib import Path
-
+def _check_model_file(path: str) -> str:
+    """The file of ``--model path`` (a file or a shipped model's name, resolved by
+    :func:`~multiarm_sca.runtime.model_names.resolve_model_path`); neither, or a model of
+    another kind than Γ, in one line."""
+    from multiarm_sca.runtime.errors import ModelFormatError
     from multiarm_sca.runtime.model_file import file_kind, read_arrays
+    from multiarm_sca.runtime.model_names import resolve_model_path
     from multiarm_sca.sim.errors import SimulationError
 
-    if not Path(path).is_file():
-        raise SimulationError(f"model file '{path}' not found")
-    kind = file_kind(read_arrays(path), path)
+    try:
+        resolved = str(resolve_model_path(path))
+    except ModelFormatError as exc:
+        raise SimulationError(f"--model {path}: {exc.problem}") from None
+    kind = file_kind(read_arrays(resolved), path)
     if kind != "gamma":
         raise SimulationError(
             f"--model {path} is a {kind} model: simulate takes Γ model files (made by "
             "`multiarm-sca train`, --kind gamma)"
         )
+    return resolved

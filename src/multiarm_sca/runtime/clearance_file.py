@@ -21,7 +21,7 @@ Keys: ``format`` (``"multiarm-sca-gamma"``), ``format_version`` (3), ``kind``
 ``input_scale`` float64 (P, n_in), ``residual_bounds`` float64 (P, 2), ``rbf_gamma``,
 ``cap``, ``offset``, ``margin`` float64 scalars, ``arms`` str (2,), ``scene_fingerprint``
 str, ``metadata`` str (JSON object) and ``checksum`` (as for Γ models:
-:func:`~multiarm_sca.runtime.model_file.model_checksum`).
+:func:`~multiarm_sca.runtime.file_format.model_checksum`).
 
 Support geometry (files with the key ``geometry`` = ``"support"``; files without it are the
 capsule geometry above and load as before). The geometric term of a pair is the support gap
@@ -53,6 +53,8 @@ from typing import Any
 import numpy as np
 
 from multiarm_sca.runtime.errors import ModelFormatError
+from multiarm_sca.runtime.file_checks import check_arms_and_metadata, check_fields, check_keys
+from multiarm_sca.runtime.file_format import FORMAT, json_default, model_checksum, verify_checksum
 
 KIND = "clearance"
 #: the format version clearance files are written and read in
@@ -146,10 +148,8 @@ class ClearanceModelFile:
 
 def to_arrays(model: ClearanceModelFile, path: str | Path | None = None) -> dict[str, np.ndarray]:
     """The stored arrays of ``model`` (validated, with checksum)."""
-    from multiarm_sca.runtime.model_file import FORMAT, _json_default, model_checksum
-
     try:
-        metadata = json.dumps(dict(model.metadata), sort_keys=True, default=_json_default)
+        metadata = json.dumps(dict(model.metadata), sort_keys=True, default=json_default)
     except (TypeError, ValueError) as exc:
         raise ModelFormatError(path, f"metadata is not JSON serialisable: {exc}") from None
     f64 = np.float64
@@ -188,14 +188,11 @@ def to_arrays(model: ClearanceModelFile, path: str | Path | None = None) -> dict
 
 def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = None) -> None:
     """Check keys, dtypes, shapes and values of a clearance model (a ``checksum`` may be
-    present; see ``model_file.verify_checksum``); raise :class:`ModelFormatError` naming the
+    present; see ``file_format.verify_checksum``); raise :class:`ModelFormatError` naming the
     first problem."""
-    from multiarm_sca.runtime.model_file import FORMAT
 
     def fail(problem: str) -> None:
         raise ModelFormatError(path, problem)
-
-    from multiarm_sca.runtime.file_checks import check_arms_and_metadata, check_fields, check_keys
 
     support = any(k in arrays for k in SUPPORT_SCHEMA)
     schema = {**SCHEMA, **SUPPORT_SCHEMA} if support else SCHEMA
@@ -288,8 +285,6 @@ def from_arrays(
     arrays: Mapping[str, np.ndarray], path: str | Path | None = None
 ) -> ClearanceModelFile:
     """Validate stored arrays (fields and checksum) and build the :class:`ClearanceModelFile`."""
-    from multiarm_sca.runtime.model_file import verify_checksum
-
     validate_arrays(arrays, path)
     verify_checksum(arrays, path)
     arms = arrays["arms"]

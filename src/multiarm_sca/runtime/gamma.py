@@ -41,7 +41,8 @@ import numpy as np
 
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.file_checks import check_scene_identity
-from multiarm_sca.runtime.model_file import ModelFile, to_arrays
+from multiarm_sca.runtime.model_file import ModelFile, read_any_model_file, to_arrays
+from multiarm_sca.runtime.model_names import resolve_model_path
 from multiarm_sca.runtime.native import native_gamma
 from multiarm_sca.runtime.native_step import Unsupported, checked_kinematics
 from multiarm_sca.scene import Scene
@@ -437,7 +438,7 @@ def load_model(path: str | Path, scene: Scene, precision: str = "float64") -> Ga
 
     ``path`` may also be the name of a shipped model (``"panda-pair"``, ``"baxter"``,
     ``"panda-trio-a-b"``; see :mod:`multiarm_sca.runtime.shipped`) when no file of that name
-    exists.
+    exists (:func:`~multiarm_sca.runtime.model_names.resolve_model_path`).
 
     A file of kind ``"clearance"`` is returned as a
     :class:`~multiarm_sca.runtime.clearance.ClearanceModel` (same checks; ``precision`` does
@@ -448,11 +449,7 @@ def load_model(path: str | Path, scene: Scene, precision: str = "float64") -> Ga
     Raises:
         ModelFormatError: naming the file and the problem.
     """
-    from multiarm_sca.runtime.model_file import read_any_model_file
-    from multiarm_sca.runtime.shipped import is_shipped_name, shipped_model_path
-
-    if is_shipped_name(path):
-        path = shipped_model_path(str(path))
+    path = resolve_model_path(path)
     mf = read_any_model_file(path)
     if isinstance(mf, ModelFile):
         return GammaModel(scene, mf, path, precision=precision)

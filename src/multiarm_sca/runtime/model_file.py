@@ -39,28 +39,48 @@ done by :func:`multiarm_sca.runtime.load_model`.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from multiarm_sca.files import write_npz
+from multiarm_sca.runtime import clearance_file
 from multiarm_sca.runtime.archive import read_npz_arrays
+from multiarm_sca.runtime.clearance_file import ClearanceModelFile
 from multiarm_sca.runtime.errors import ModelFormatError
 from multiarm_sca.runtime.file_checks import check_arms_and_metadata, check_fields, check_keys
+from multiarm_sca.runtime.file_format import FORMAT, model_checksum, verify_checksum
+from multiarm_sca.runtime.file_format import json_default as _json_default
+from multiarm_sca.runtime.model_names import resolve_model_path
 from multiarm_sca.scene.distances import check_pairs, check_proximity_length, no_pairs
 from multiarm_sca.scene.errors import SceneError
 from multiarm_sca.scene.scene import Scene
 
-if TYPE_CHECKING:
-    from multiarm_sca.runtime.clearance_file import ClearanceModelFile
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "KEYS",
+    "KINDS",
+    "READ_VERSIONS",
+    "ModelFile",
+    "file_kind",
+    "model_checksum",
+    "parse_arrays",
+    "read_any_model_file",
+    "read_arrays",
+    "read_model_file",
+    "save_model",
+    "scene_of_model",
+    "to_arrays",
+    "validate_arrays",
+    "verify_checksum",
+]
 
-FORMAT = "multiarm-sca-gamma"
 FORMAT_VERSION = 4
 #: versions this package reads
 READ_VERSIONS = (1, 2, 3, 4)
@@ -140,29 +160,6 @@ class ModelFile:
     @property
     def n_features(self) -> int:
         return int(np.shape(self.support_vectors)[1])
-
-
-def _json_default(obj: Any) -> Any:
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
-
-
-def model_checksum(arrays: Mapping[str, np.ndarray]) -> str:
-    """Hex SHA-256 over every key except ``checksum``, sorted by name, of
-    ``name + array bytes + dtype + shape``."""
-    h = hashlib.sha256()
-    for name in sorted(k for k in arrays if k != "checksum"):
-        a = np.asarray(arrays[name])  # tobytes() is C order; keep 0-d arrays 0-d
-        h.update(name.encode())
-        h.update(a.tobytes())
-        h.update(str(a.dtype).encode())
-        h.update(str(a.shape).encode())
-    return h.hexdigest()
 
 
 def to_arrays(model: ModelFile, path: str | Path | None = None) -> dict[str, np.ndarray]:
@@ -273,24 +270,6 @@ def validate_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = 
     check_arms_and_metadata(arrays, fail)
 
 
-def verify_checksum(arrays: Mapping[str, np.ndarray], path: str | Path | None = None) -> None:
-    """The stored ``checksum`` is a string equal to :func:`model_checksum` of the other arrays,
-    or :class:`ModelFormatError`."""
-    if "checksum" not in arrays:
-        raise ModelFormatError(path, "missing key(s) checksum")
-    c = arrays["checksum"]
-    if c.dtype.kind != "U" or c.ndim != 0:
-        raise ModelFormatError(
-            path, f"'checksum' has dtype {c.dtype} and shape {c.shape}, expected a str scalar"
-        )
-    actual = model_checksum(arrays)
-    if str(c) != actual:
-        raise ModelFormatError(
-            path,
-            f"checksum mismatch (stored {str(c)[:12]}…, content {actual[:12]}…): corrupted file",
-        )
-
-
 def parse_arrays(arrays: Mapping[str, np.ndarray], path: str | Path | None = None) -> ModelFile:
     """Validate stored arrays (fields and checksum) and build the :class:`ModelFile`."""
     validate_arrays(arrays, path)
@@ -331,10 +310,9 @@ def save_model(path: str | Path, model: ModelFile | ClearanceModelFile) -> Path:
 
 
 def read_arrays(path: str | Path) -> dict[str, np.ndarray]:
-    """The arrays of an ``.npz`` model file, read without pickle (no validation)."""
-    path = Path(path)
-    if not path.is_file():
-        raise ModelFormatError(path, "no such file")
+    """The arrays of an ``.npz`` model file, read without pickle (no validation). ``path``
+    may be the name of a shipped model (:func:`~.model_names.resolve_model_path`)."""
+    path = resolve_model_path(path)
     if not zipfile.is_zipfile(path):
         raise ModelFormatError(path, "not an .npz archive")
     return read_npz_arrays(path)  # member sizes checked before anything is inflated
@@ -360,6 +338,7 @@ def read_model_file(path: str | Path) -> ModelFile:
     Raises:
         ModelFormatError: naming the file and the problem.
     """
+    path = resolve_model_path(path)
     arrays = read_arrays(path)
     if file_kind(arrays, path) != "gamma":
         raise ModelFormatError(path, "is a clearance model, not a Γ model (use load_model)")
@@ -373,10 +352,9 @@ def read_any_model_file(path: str | Path) -> ModelFile | ClearanceModelFile:
     Raises:
         ModelFormatError: naming the file and the problem.
     """
+    path = resolve_model_path(path)
     arrays = read_arrays(path)
     if file_kind(arrays, path) == "clearance":
-        from multiarm_sca.runtime import clearance_file
-
         return clearance_file.from_arrays(arrays, Path(path))
     return parse_arrays(arrays, Path(path))
 

@@ -14,58 +14,33 @@ models = shipped_models(scene)                     # every pair of the scene (pa
 
 A shipped model is valid for the scene it was trained on, identified by its fingerprint (URDF
 and mesh contents included): with other robot description files it is refused like any
-other model file of another scene.
+other model file of another scene. A model argument is resolved to its file by
+:func:`multiarm_sca.runtime.model_names.resolve_model_path` (a file first, then a shipped
+name).
 """
 
 from __future__ import annotations
 
-from importlib import resources
-from pathlib import Path
-
 from multiarm_sca.runtime.errors import ModelFormatError
+from multiarm_sca.runtime.gamma import load_model
+from multiarm_sca.runtime.model_names import (
+    SUFFIX,
+    is_shipped_name,
+    pair_names,
+    resolve_model_path,
+    shipped_model_names,
+    shipped_model_path,
+)
 from multiarm_sca.scene.scene import Scene
 
-SUFFIX = ".npz"
-
-
-def _folder() -> Path:
-    return Path(str(resources.files("multiarm_sca") / "models"))
-
-
-def shipped_model_names() -> list[str]:
-    """Names of the shipped models (file names without ``.npz``), sorted."""
-    folder = _folder()
-    if not folder.is_dir():
-        return []
-    return sorted(p.name[: -len(SUFFIX)] for p in folder.iterdir() if p.name.endswith(SUFFIX))
-
-
-def _pair_names(scene_name: str) -> list[str]:
-    names = shipped_model_names()
-    return [n for n in names if n == scene_name or n.startswith(f"{scene_name}-")]
-
-
-def shipped_model_path(name: str) -> Path:
-    """The file of the shipped model ``name``.
-
-    Raises:
-        ModelFormatError: no shipped model has that name (the message lists them).
-    """
-    if name not in shipped_model_names():
-        pairs = _pair_names(name)
-        hint = f"; its pairs are {', '.join(pairs)}" if pairs else ""
-        available = ", ".join(shipped_model_names()) or "none"
-        raise ModelFormatError(name, f"no shipped model of that name{hint} (shipped: {available})")
-    return _folder() / f"{name}{SUFFIX}"
-
-
-def is_shipped_name(path: str | Path) -> bool:
-    """True if ``path`` is not an existing file but the name of a shipped model (or of a scene
-    with shipped pair models)."""
-    text = str(path)
-    if Path(text).exists() or "/" in text or text.endswith(SUFFIX):
-        return False
-    return text in shipped_model_names() or bool(_pair_names(text))
+__all__ = [
+    "SUFFIX",
+    "is_shipped_name",
+    "resolve_model_path",
+    "shipped_model_names",
+    "shipped_model_path",
+    "shipped_models",
+]
 
 
 def shipped_models(scene: Scene, precision: str = "float64") -> list:
@@ -75,9 +50,7 @@ def shipped_models(scene: Scene, precision: str = "float64") -> list:
         ModelFormatError: no model is shipped for the scene's name, or a file does not match
             the scene (e.g. other robot description files: the fingerprint differs).
     """
-    from multiarm_sca.runtime.gamma import load_model
-
-    names = _pair_names(scene.name)
+    names = pair_names(scene.name)
     if not names:
         available = ", ".join(shipped_model_names()) or "none"
         raise ModelFormatError(
