@@ -51,6 +51,8 @@ def spec_to_dict(spec: SceneSpec) -> dict[str, Any]:
         for key in ("acceleration", "jerk"):
             if getattr(a, key):
                 arm[key] = dict(getattr(a, key))
+        if a.home is not None:
+            arm["home"] = list(a.home)
         arms.append(arm)
     g = spec.geometry
     return {

@@ -76,6 +76,7 @@ class Scene:
             spec.name, self.joint_names, self.lower, self.upper, self.velocity_limit
         )
         self.acceleration_limit, self.jerk_limit = self._motion_limits(spec, built.arms)
+        self._home = self._home_of(spec, built.arms)
 
         if self.geometry.mode == "convex":
             make_convex(self.geom_model)
@@ -126,6 +127,24 @@ class Scene:
                 dict(a.jerk), f"scene '{spec.name}': arm '{a.name}'",
             )  # fmt: skip
         return acc, jerk
+
+    def _home_of(self, spec: SceneSpec, arms: Sequence[Arm]) -> np.ndarray:
+        """(n_active,) the arms' ``home`` of the scene file, else the middle of their ranges;
+        :class:`SceneError` for a value outside its joint's range."""
+        home = 0.5 * (self.lower + self.upper)
+        for a, arm in zip(spec.arms, arms, strict=True):
+            if a.home is None:
+                continue
+            values = np.asarray(a.home, dtype=float)
+            lo, hi = self.lower[arm.index], self.upper[arm.index]
+            for j, v, low, high in zip(a.joints, values, lo, hi, strict=True):
+                if not low <= v <= high:
+                    raise SceneError(
+                        f"scene '{spec.name}': arm '{a.name}': home of joint {j!r} is {v:g}, "
+                        f"outside its range [{low:g}, {high:g}]"
+                    )
+            home[arm.index] = values
+        return home
 
     def _with_key_point_frames(self, arm: Arm) -> Arm:
         """The arm with its key-point frames: those of the spec, else chosen automatically."""
@@ -242,8 +261,9 @@ class Scene:
 
     @cached_property
     def home(self) -> np.ndarray:
-        """A configuration inside the limits: the middle of each joint range."""
-        return 0.5 * (self.lower + self.upper)
+        """The home configuration (inside the limits): each arm's ``home`` of the scene file,
+        else the middle of its joint ranges."""
+        return self._home
 
     # ------------------------------------------------------------------ identity
     def feature_spec(self) -> dict:

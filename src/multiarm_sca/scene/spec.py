@@ -25,10 +25,13 @@ A scene file is TOML::
     task_frame = "panda_hand_tcp"
     feature_frames = ["panda_link3", ...]           # optional; key points of φ(q)
     base_frame = "panda_link0"                      # optional; default the robot's root link
+    home = [0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785]  # optional; one value per joint
     acceleration = { panda_joint2 = 5.0 }           # optional [rad/s²]: a number, a list or
     jerk = 2000.0                                   # a table per joint [rad/s³] (motion_limits)
 
 Arms appear in the order given; the active joint vector q is the concatenation of their joints.
+An arm's ``home`` [rad or m] is its part of :attr:`Scene.home` (default: the middle of each
+joint range); it is not part of the scene's fingerprint.
 """
 
 from __future__ import annotations
@@ -66,6 +69,8 @@ class ArmSpec:
     # (joint, limit) pairs of the scene file's acceleration [rad/s²] and jerk [rad/s³] keys
     acceleration: tuple[tuple[str, float], ...] = ()
     jerk: tuple[tuple[str, float], ...] = ()
+    # the arm's home configuration [rad or m], one value per joint (None: mid-range)
+    home: tuple[float, ...] | None = None
 
 
 @dataclass(frozen=True)
@@ -116,6 +121,7 @@ SCHEMA: dict[str, dict[str, str]] = {
         "base_frame": "frame name",
         "acceleration": "joint acceleration limits [rad/s²]: a number, a list or a table",
         "jerk": "joint jerk limits [rad/s³]: a number, a list or a table",
+        "home": "one number per joint [rad or m]",
     },
 }
 
@@ -191,6 +197,19 @@ def _joint_values(value: Any, joints: Sequence[str], what: str) -> tuple[tuple[s
     from multiarm_sca.scene.motion_limits import joint_overrides
 
     return () if value is None else tuple(joint_overrides(value, joints, what).items())
+
+
+def _home(value: Any, joints: Sequence[str], what: str) -> tuple[float, ...] | None:
+    """An arm's ``home`` key: one finite number per joint (its range is checked by the scene)."""
+    if value is None:
+        return None
+    if not isinstance(value, list | tuple) or not all(_finite_number(v) for v in value):
+        raise SceneError(f"{what}: 'home' must be a list of finite numbers, got {value!r}")
+    if len(value) != len(joints):
+        raise SceneError(
+            f"{what}: 'home' has {len(value)} values, the arm has {len(joints)} joints"
+        )
+    return tuple(float(v) for v in value)
 
 
 def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
@@ -278,6 +297,7 @@ def spec_from_dict(data: dict, base_dir: Path | None, source: str) -> SceneSpec:
                 base_frame=_optional_string(a, "base_frame", what),
                 acceleration=_joint_values(a.get("acceleration"), joints, f"{what}.acceleration"),
                 jerk=_joint_values(a.get("jerk"), joints, f"{what}.jerk"),
+                home=_home(a.get("home"), joints, what),
             )
         )
     anames = [a.name for a in arms]
