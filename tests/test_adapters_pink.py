@@ -23,8 +23,9 @@ def _solver() -> str:
 
 
 def _start(scene, model) -> np.ndarray:
-    """Home with joint 1 of each arm turned by 0.6 rad (at home the hands touch)."""
-    q = scene.home.copy()
+    """The middle of the joint ranges with joint 1 of each arm turned by 0.6 rad (at the
+    middle the hands touch)."""
+    q = 0.5 * (scene.lower + scene.upper)
     for arm in scene.arms:
         q[np.arange(scene.n_active)[arm.index][0]] += 0.6
     assert model.gamma(q) > LEVEL

@@ -102,7 +102,7 @@ def test_three_arms_with_one_model_per_pair():
         for arms in names
     ]
     ctrl = SelfCollisionController(trio, models, keep_duals=True)
-    q = trio.home + 0.05
+    q = 0.5 * (trio.lower + trio.upper) + 0.05  # the middle of the joint ranges
     xdot = 0.05 * rng.normal(size=(3, 3))
     res = ctrl.step(q, xdot)
     assert res.status == "solved" and res.gamma.shape == (3,)
