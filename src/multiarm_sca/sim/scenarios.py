@@ -1,19 +1,24 @@
 """Closed-loop scenarios: seeded, reproducible episodes that drive the hands into each other.
 
-Positions are built in a frame attached to the shoulders (first joint origins) of the first two
-arms, so the same scenario works for any two facing arms:
+Positions are built in a frame attached to the first two arms, so the same scenario works for
+any two arms that face each other:
 
-    p(a, b, h) = m + a·u + b·v + h·e_z,
+    p(a, b, h) = m + a·D·u + b·D·v + h·D·e_z,
 
-with ``m`` the midpoint of the shoulders, ``u`` the unit vector from shoulder 0 to shoulder 1,
-``v = e_z × u`` and ``D`` the shoulder distance (1 m on panda-pair; ``a = ±D/2`` are the
-shoulders). Any further arm keeps its hand where it starts.
+with ``u`` the horizontal unit vector from shoulder 0 to shoulder 1 (first joint origins),
+``v = e_z × u``. ``m`` and ``D`` come from the arms' own reachable workspaces: each arm's reach
+is sampled (:func:`arm_reach`: the hand positions of random configurations of that arm, a
+shell around its shoulder), and the frame is the shoulder frame (``m`` the shoulders' midpoint,
+``D`` their distance: 1 m on panda-pair, ``a = ±1/2`` the shoulders) when the scenarios drawn
+in it land in both reaches, else the shoulder frame moved along ``u`` and shrunk until they
+do (:meth:`ScenarioBuilder.fit_frame`): for a UR10 facing a UR3 the hands meet near the UR3,
+not half-way. Any further arm keeps its hand where it starts.
 
 Scenarios (``duration`` is the episode's time limit [s]):
 
 * ``swap``: each hand starts on its own side (``a ≈ ∓0.2 D``) and heads for a point on the
   other arm's side (``a ≈ ±0.2 D``, small lateral/height offsets): head-on.
-* ``same-point``: both hands head for one point between the shoulders (cannot both be reached
+* ``same-point``: both hands head for one point near the middle ``m`` (cannot both be reached
   without contact; the per-arm reach rate is the interesting number).
 * ``cross``: straight paths that cross at the middle: hand 0 from ``(−a, −b)`` to ``(+a, +b)``,
   hand 1 from ``(+a, −b)`` to ``(−a, +b)``.
@@ -22,21 +27,24 @@ Scenarios (``duration`` is the episode's time limit [s]):
 * ``moving``: the targets travel on one horizontal circle around the middle in opposite
   directions, starting at its two ends and meeting on the way, for ``move_time`` [s] (2 s, at
   most half the episode), then stay where they are (half a turn: each ends on the other's
-  side, 10–18 cm above / below the other).
-* ``obstacle``: ``cross`` with a sphere obstacle (radius 6 cm) on the middle of hand 0's
+  side, 0.10–0.18 D above / below the other).
+* ``obstacle``: ``cross`` with a sphere obstacle (radius 0.06 D) on the middle of hand 0's
   straight path; the hands' DS are modulated around it (Khansari & Billard, margin η = 1.25),
   so the hand points must never enter it.
 
 Every episode's start configuration is collision-free with ground-truth clearance ≥
 ``START_CLEARANCE``, every target is reachable by each arm alone (position IK within 1 mm) and,
 except in ``same-point``, one configuration reaches all final targets at once with clearance ≥
-``GOAL_CLEARANCE`` (swap: goals 10–18 cm to either side of the middle; cross, moving: final
-targets 10–18 cm above / below the start height), so the task is feasible without contact and
-the goal-reached rate measures what the constraint costs.
+``GOAL_CLEARANCE`` (swap: goals 0.10–0.18 D to either side of the middle; cross, moving: final
+targets 0.10–0.18 D above / below the start height; D = 1 m on panda-pair), so the task is
+feasible without contact and the goal-reached rate measures what the constraint costs. A
+``moving`` draw after ``SIDEWAYS_AFTER`` failed ones puts its circle beside the shoulder line
+(two Z1 arms cannot cross their hands on it with that clearance).
 """
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -70,6 +78,23 @@ DURATION = 4.0
 OBSTACLE_MARGIN = 1.25
 #: travel time of the moving targets [s]
 MOVE_TIME = 2.0
+#: failed draws of ``moving`` after which its circle is drawn beside the shoulder line
+SIDEWAYS_AFTER = 50
+#: configurations sampled per arm for its reach (:func:`arm_reach`)
+REACH_SAMPLES = 3000
+#: quantiles of the sampled hand distances that bound an arm's reach shell
+REACH_QUANTILES = (0.0, 0.99)
+#: draws per scenario that score a frame in :func:`fit_frame`
+FIT_DRAWS = 20
+#: the scenarios whose endpoints the frame is fitted to
+FIT_SCENARIOS = ("swap", "same-point", "cross", "moving")
+#: a frame whose score reaches this is kept without a search
+FIT_GOOD = 0.8
+#: centre offsets along u [shoulder distances] and scales of D tried by the fit
+FIT_OFFSETS = (0.0, -0.1, 0.1, -0.2, 0.2, -0.3, 0.3)
+FIT_SCALES = (1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4)
+#: seed of the fit's draws
+FIT_SEED = 20240
 
 
 @dataclass(frozen=True)
@@ -116,7 +141,9 @@ class Episode:
 
 
 class _Frame:
-    """The shoulder frame (m, u, v, e_z, D) of the first two arms."""
+    """The scenario frame (m, u, v, e_z, D) of the first two arms: first the shoulder frame
+    (``m`` the shoulders' midpoint, ``D`` their distance), then fitted to the arms' reachable
+    workspaces by :func:`fit_frame` (``m`` moved along ``u``, ``D`` shrunk)."""
 
     def __init__(self, scene: Scene):
         if len(scene.arms) < 2:
@@ -140,9 +167,57 @@ class _Frame:
         self.ez = np.array([0.0, 0.0, 1.0])
         self.v = np.cross(self.ez, self.u)
         self.m = 0.5 * (s0 + s1)
+        self.shoulders = (s0, s1)
+        #: the shoulder distance [m] (D may be smaller once fitted)
+        self.shoulder_distance = self.D
 
     def p(self, a: float, b: float, h: float) -> np.ndarray:
         return self.m + a * self.D * self.u + b * self.D * self.v + h * self.D * self.ez
+
+    def moved(self, t: float, scale: float) -> _Frame:
+        """A copy with the centre moved by ``t`` shoulder distances along u and D scaled."""
+        out = copy.copy(self)
+        out.m = self.m + t * self.shoulder_distance * self.u
+        out.D = scale * self.shoulder_distance
+        return out
+
+
+@dataclass(frozen=True)
+class Reach:
+    """The reachable workspace of one arm's hand, from sampled configurations of the arm: the
+    shell ``inner ≤ ‖p − centre‖ ≤ outer`` around its shoulder [m]."""
+
+    centre: np.ndarray
+    inner: float
+    outer: float
+
+    def contains(self, P: np.ndarray) -> np.ndarray:
+        r = np.linalg.norm(np.atleast_2d(P) - self.centre, axis=1)
+        return (r >= self.inner) & (r <= self.outer)
+
+
+def arm_reach(scene: Scene, arm: int, n: int = REACH_SAMPLES, seed: int = 0) -> Reach:
+    """The hand's reach of arm ``arm``: the hand positions of ``n`` uniform random
+    configurations of that arm (the others at home; ranges wider than a turn taken as one
+    turn); the shell between the ``REACH_QUANTILES`` of their distance to the shoulder."""
+    sc = scene
+    a = sc.arms[arm]
+    lo = np.maximum(sc.lower[a.index], -np.pi)
+    hi = np.minimum(sc.upper[a.index], np.pi)
+    rng = np.random.default_rng([seed, arm])
+    model, data = sc.model, sc.model.createData()
+    fid = existing_frame_id(model, a.task_frame)
+    jid = model.getJointId(f"{a.robot}/{a.joints[0]}")
+    q = sc.home.copy()
+    P = np.empty((n, 3))
+    for k in range(n):
+        q[a.index] = rng.uniform(lo, hi)
+        pin.framesForwardKinematics(model, data, sc.to_pinocchio(q))
+        P[k] = data.oMf[fid].translation
+    centre = data.oMi[jid].translation.copy()
+    r = np.linalg.norm(P - centre, axis=1)
+    inner, outer = np.quantile(r, REACH_QUANTILES)
+    return Reach(centre, float(inner), float(outer))
 
 
 def _ik_seed(scene: Scene, rng: np.random.Generator, spread: float = 0.25) -> np.ndarray:
@@ -159,16 +234,70 @@ class ScenarioBuilder:
 
     def __init__(self, scene: Scene, duration: float = DURATION, move_time: float = MOVE_TIME):
         self.scene = scene
-        self.frame = _Frame(scene)
         self.gt = GroundTruth(scene)
         self.duration = float(duration)
         # the targets travel during at most the first half of the episode, then hold
         self.move_time = min(float(move_time), 0.5 * self.duration)
+        shoulders = _Frame(scene)
+        self.reach = (arm_reach(scene, 0), arm_reach(scene, 1))
+        self.frame = self.fit_frame(shoulders)
+
+    # -------------------------------------------------------------- the frame
+    def frame_score(self, frame: _Frame, floor: float = 0.0) -> float:
+        """The share of draws (``FIT_DRAWS`` per scenario of ``FIT_SCENARIOS``, fixed seeds)
+        whose every endpoint lies in the reach of its arm, for the scenario that scores
+        lowest: how well the arms' workspaces hold the scenarios drawn in ``frame``. Stops
+        early (returning that lower value) once a scenario scores ``floor`` or less."""
+        times = np.linspace(0.0, self.duration, 5)
+        worst = 1.0
+        for i, scenario in enumerate(FIT_SCENARIOS):
+            rng = np.random.default_rng([FIT_SEED, i])
+            hits = 0
+            for _ in range(FIT_DRAWS):
+                starts, targets, _ = self._points(scenario, rng, frame)
+                ok = True
+                for k in range(2):
+                    tr = targets[k]
+                    pts = [starts[k]] + [tr.position(float(t)) for t in times]
+                    ok = ok and bool(self.reach[k].contains(np.array(pts)).all())
+                hits += ok
+            worst = min(worst, hits / FIT_DRAWS)
+            if worst <= floor:
+                break
+        return worst
+
+    def fit_frame(self, shoulders: _Frame) -> _Frame:
+        """The scenario frame: the shoulder frame if the arms' workspaces hold its draws
+        (score at least ``FIT_GOOD``), else the first frame, from the largest scale down and
+        the centre nearest the middle out (``FIT_SCALES`` × ``FIT_OFFSETS``), that does; if
+        none does, the best scoring one (the shoulder frame when none scores better)."""
+        best, best_score = shoulders, self.frame_score(shoulders)
+        if best_score >= FIT_GOOD:
+            return shoulders
+        for scale in FIT_SCALES:
+            for t in sorted(FIT_OFFSETS, key=abs):
+                frame = shoulders.moved(t, scale)
+                score = self.frame_score(frame, best_score)
+                if score >= FIT_GOOD:
+                    return frame
+                if score > best_score:
+                    best, best_score = frame, score
+        return best
 
     # -------------------------------------------------------------- geometry of each scenario
-    def _points(self, scenario: str, rng: np.random.Generator):
-        """(start hand positions (2, 3), targets: list of 2 TargetTrajectory, obstacles)."""
-        f = self.frame
+    def _points(
+        self,
+        scenario: str,
+        rng: np.random.Generator,
+        frame: _Frame | None = None,
+        sideways: bool = False,
+    ):
+        """(start hand positions (2, 3), targets: list of 2 TargetTrajectory, obstacles), in
+        ``frame`` (default: the builder's). ``sideways``: the circle of ``moving`` is moved
+        0.12–0.22 D to one side of the shoulder line, so that the hands end crossed beside
+        it rather than above each other on it (drawn after ``SIDEWAYS_AFTER`` failed draws:
+        arms whose crossed links share one vertical plane, such as two Z1, need it)."""
+        f = self.frame if frame is None else frame
         h = rng.uniform(-0.02, 0.18)
         dz = rng.uniform(0.10, 0.18)  # cross, moving: final targets dz above / below h
         if scenario == "swap":
@@ -200,6 +329,8 @@ class ScenarioBuilder:
         if scenario == "moving":
             r = rng.uniform(0.17, 0.23)
             b0 = rng.uniform(-0.08, 0.08)
+            if sideways:
+                b0 = np.copysign(rng.uniform(0.12, 0.22), b0)
             side = rng.choice([-1.0, 1.0])  # meet on the +v or the −v side of the circle
             T = self.move_time
 
@@ -280,14 +411,15 @@ class ScenarioBuilder:
             raise ScenarioError(f"unknown scenario '{scenario}' (known: {', '.join(SCENARIOS)})")
         rng = np.random.default_rng([int(seed), SCENARIOS.index(scenario)])
         kin = self.scene.kinematics()
-        for _ in range(200):
+        for attempt in range(200):
             if scenario == "random":
                 q_rand = self._random_free(rng)
                 kin.update(self._random_free(rng))
                 X = kin.task_positions()
                 goals = tuple(TargetTrajectory.constant(x) for x in X.copy())
                 return Episode(scenario, int(seed), q_rand, goals, self.duration)
-            starts, targets2, obstacles = self._points(scenario, rng)
+            sideways = attempt >= SIDEWAYS_AFTER
+            starts, targets2, obstacles = self._points(scenario, rng, sideways=sideways)
             q0 = self._start(starts, rng)
             if q0 is None:
                 continue
@@ -337,10 +469,9 @@ def undrawable_scenarios(
     scene: Scene, names: Sequence[str], seed: int, duration: float = DURATION
 ) -> dict[str, str]:
     """The scenarios of ``names`` whose first episode (``seed``) cannot be drawn on ``scene``,
-    each with the reason. Some scenarios cannot be set up for some arms: ``moving`` ends with
-    the two hands crossed on the line between the shoulders, which two 6-joint arms in one
-    vertical plane cannot reach with the clearance the scenario asks for (z1-pair). Close work
-    is drawn by its own builder and not checked here."""
+    each with the reason (a scene whose arms cannot reach each other's side, or a scene file
+    whose arms are placed apart, can leave some out; every example scene draws them all). Close
+    work is drawn by its own builder and not checked here."""
     builder = ScenarioBuilder(scene, duration=duration)
     left: dict[str, str] = {}
     for name in names:
