@@ -50,13 +50,21 @@ def _towards(scene, q, other, speed):
     return speed * scene.velocity_limit * d / np.max(np.abs(d) / scene.velocity_limit)
 
 
+_BUILDERS: dict = {}
+
+
+def _builder(scene):
+    from multiarm_sca.sim.scenarios import ScenarioBuilder
+
+    if scene.fingerprint not in _BUILDERS:
+        _BUILDERS[scene.fingerprint] = ScenarioBuilder(scene)
+    return _BUILDERS[scene.fingerprint]
+
+
 def _colliding_target(scene, truth, rng):
     """A configuration where the arms are in contact (the target of a joint-collide
     episode: the hands brought together by IK)."""
-    from multiarm_sca.sim.scenarios import ScenarioBuilder
-
-    builder = ScenarioBuilder(scene)
-    return builder.episode("joint-collide", int(rng.integers(1 << 30))).joint_target
+    return _builder(scene).episode("joint-collide", int(rng.integers(1 << 30))).joint_target
 
 
 @pytest.mark.parametrize("native", [False, pytest.param(True, marks=needs_step)])
@@ -222,9 +230,7 @@ def test_starting_in_contact_has_its_own_status(scene, truth, native):
     near field's distance is below 0, pushes the arms apart within the acceleration limits
     (or says which it relaxed), and reports ``solved`` once they are apart; the filter
     reports the same."""
-    from multiarm_sca.sim.scenarios import ScenarioBuilder
-
-    ep = ScenarioBuilder(scene).episode("joint-collide", 6)
+    ep = _builder(scene).episode("joint-collide", 6)
     path = [ep.q0 + f * (ep.joint_target - ep.q0) for f in np.linspace(0, 1, 400)]
     first_hit = next(i for i, p in enumerate(path) if truth.collided(p))
     q = path[first_hit + 2]  # just past the first contact
