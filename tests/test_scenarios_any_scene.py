@@ -41,7 +41,7 @@ def test_every_scenario_yields_a_valid_episode_on_every_example_scene(builder):
         else:
             ep = builder.episode(name, 0)
             assert len(ep.targets) == len(sc.arms)
-            if name not in ("random", "same-point"):
+            if name not in ("random", "same-point", "joint-collide"):  # (goals in contact)
                 assert builder._goal_free(ep.q0, ep.targets), name
         assert np.all(ep.q0 >= sc.lower) and np.all(ep.q0 <= sc.upper)
         assert not gt.collided(ep.q0), name
