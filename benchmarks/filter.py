@@ -6,8 +6,8 @@
    the velocity limits towards a configuration in contact; the near-field controller, margin
    10 mm, limits on, compiled) run through ``ctrl.filter``: contacts (ground truth after
    every step), the smallest clearance, the steps within the acceleration and jerk limits.
-2. **Safe commands**: ``--safe`` commands far from contact and within the limits from the
-   previous command: the largest |output − input| (the filter returns a safe command
+2. **Safe commands**: ``--safe`` commands far from contact (≥ 15 cm) and from the position
+   limits (the middle 60 % of each range), within the limits from the previous command: the largest |output − input| (the filter returns a safe command
    unchanged).
 3. **Cost**: on the states of the filtered episodes, in one interleaved loop, ``filter(q,
    q̇_des)`` and ``step(q, J(q) q̇_des)`` (the hand velocities the joint command makes) of two
@@ -61,8 +61,11 @@ def safe_commands(scene, builder, count: int) -> float:
     rng = np.random.default_rng(7)
     worst = 0.0
     done = 0
+    lo, hi = 0.8 * scene.lower + 0.2 * scene.upper, 0.2 * scene.lower + 0.8 * scene.upper
     while done < count:
-        q = builder.gt.free_configuration(rng, 0.15)
+        q = rng.uniform(lo, hi)  # away from the position limits (their box brakes)
+        if builder.gt.min_clearance(q) < 0.15:
+            continue
         v = 0.05 * scene.velocity_limit * rng.uniform(-1, 1, scene.n_active)
         ctrl.reset(v)
         for _ in range(20):
