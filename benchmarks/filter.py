@@ -7,8 +7,8 @@
    10 mm, limits on, compiled) run through ``ctrl.filter``: contacts (ground truth after
    every step), the smallest clearance, the steps within the acceleration and jerk limits.
 2. **Safe commands**: ``--safe`` commands far from contact (≥ 15 cm) and from the position
-   limits (the middle 60 % of each range), within the limits from the previous command: the largest |output − input| (the filter returns a safe command
-   unchanged).
+   limits (the middle 60 % of each range), within the limits from the previous command: the
+   largest |output − input| (the filter returns a safe command unchanged).
 3. **Cost**: on the states of the filtered episodes, in one interleaved loop, ``filter(q,
    q̇_des)`` and ``step(q, J(q) q̇_des)`` (the hand velocities the joint command makes) of two
    controllers of the same configuration (which call comes first alternates, three passes);
