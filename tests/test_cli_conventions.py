@@ -13,7 +13,7 @@ import pytest
 import multiarm_sca
 from multiarm_sca import cli
 from multiarm_sca.cli import main
-from multiarm_sca.commands import common
+from multiarm_sca.commands import common, program
 
 
 def test_version_is_defined_once(capsys):
@@ -149,7 +149,7 @@ def test_the_extras_table_matches_pyproject():
 
 
 def test_a_command_module_that_fails_to_import_is_reported(monkeypatch, capsys):
-    monkeypatch.setattr(cli, "COMMAND_MODULES", (*cli.COMMAND_MODULES, "broken"))
+    monkeypatch.setattr(program, "COMMAND_MODULES", (*cli.COMMAND_MODULES, "broken"))
     monkeypatch.setitem(sys.modules, "multiarm_sca.commands.broken", None)  # import fails
     assert main(["scene", "list"]) == 0
     err = capsys.readouterr().err

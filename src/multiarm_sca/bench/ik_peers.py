@@ -21,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from multiarm_sca.bench.errors import PeerUnavailable
+
 #: our controller's clearance margin [m], the peers' minimum distance
 MARGIN = 0.01
 #: mink's collision detection distance [m]
@@ -69,8 +71,6 @@ class PinkController:
         from pink import Configuration
         from pink.barriers import SelfCollisionBarrier
         from pink.tasks import FrameTask
-
-        from multiarm_sca.bench.peers import PeerUnavailable
 
         self.scene, self.dt, self.twist = scene, dt, twist
         self.backend = _backend(solver)

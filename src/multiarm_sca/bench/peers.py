@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from multiarm_sca.bench.errors import PeerUnavailable
 from multiarm_sca.bench.timing import time_calls
 
 
@@ -60,10 +61,6 @@ def time_svc(n_sv: int, n_features: int, repeats: int, seed: int = 0) -> dict[st
     stats = time_calls(lambda: svc.decision_function(x), repeats)
     stats["n_support"] = int(svc.support_vectors_.shape[0])
     return stats
-
-
-class PeerUnavailable(Exception):
-    """A peer cannot run on this scene (the reason is its message)."""
 
 
 def time_pink(scene_convex, q: np.ndarray, repeats: int, dt: float = 0.002) -> dict[str, Any]:

@@ -136,7 +136,7 @@ def _matches(path: Path, scene, n: int | None, sampler: str) -> str:
 
 
 def _run_step(step: StepRecord) -> StepRecord:
-    from multiarm_sca.cli import main
+    from multiarm_sca.commands.program import main
 
     print(f"\n$ multiarm-sca {' '.join(step.argv)}", flush=True)
     tee = _Tee(sys.stdout)
@@ -162,7 +162,7 @@ def run(args) -> int:
 
 
 def _run(args, stack: contextlib.ExitStack) -> int:
-    from multiarm_sca.cli import build_parser
+    from multiarm_sca.commands.program import build_parser
     from multiarm_sca.progress import progress
     from multiarm_sca.scene import load_scene
     from multiarm_sca.sim.errors import SimulationError

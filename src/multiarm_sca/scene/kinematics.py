@@ -11,7 +11,8 @@ are read from Pinocchio's frame placements through one strided view (see
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import pinocchio as pin
@@ -19,9 +20,31 @@ import pinocchio as pin
 from multiarm_sca.scene.errors import SceneError
 
 if TYPE_CHECKING:
-    from multiarm_sca.scene.scene import Scene
+    from multiarm_sca.scene.build import Arm
+    from multiarm_sca.scene.joints import JointOrder
+    from multiarm_sca.scene.keypoints import KeyPoints
 
 _NONE, _POSITIONS, _JACOBIANS = 0, 1, 2
+
+
+class KinematicScene(Protocol):
+    """What :class:`Kinematics` reads of a scene: a :class:`~multiarm_sca.scene.Scene` (named
+    by this interface, so that this module does not import the scene module that imports it)."""
+
+    @property
+    def model(self) -> pin.Model: ...
+
+    @property
+    def arms(self) -> Sequence[Arm]: ...
+
+    @property
+    def order(self) -> JointOrder: ...
+
+    @property
+    def n_active(self) -> int: ...
+
+    @property
+    def key_points(self) -> KeyPoints: ...
 
 
 class Kinematics:
@@ -39,7 +62,7 @@ class Kinematics:
     def __reduce__(self):
         return (Kinematics, (self.scene,))
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: KinematicScene):
         self.scene = scene
         self.model = model = scene.model
         self.data = data = model.createData()
