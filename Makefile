@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 NATIVE_STAMP := $(VENV)/.native
 NATIVE_SRC := $(wildcard cpp/CMakeLists.txt cpp/pyproject.toml cpp/cmake/*.cmake cpp/include/multiarm_sca/*.hpp cpp/python/*.cpp)
 
-.PHONY: venv install test demo lint format bench latency browser clean
+.PHONY: venv install test demo lint format bench latency browser docs clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -51,6 +51,11 @@ bench: $(STAMP)
 # browser downloads are not used)
 browser:
 	command -v chromium >/dev/null || (apt-get update && apt-get install -y chromium)
+
+# the pages of docs/ and the API reference generated from the docstrings, into docs/_build/html
+# (Sphinx; a warning, an unresolved reference among them, fails the build)
+docs: $(STAMP)
+	$(BIN)/python -m sphinx -b html -W --keep-going -n -q docs docs/_build/html
 
 latency: $(STAMP)
 	$(BIN)/python -m pytest -q -m latency -s

@@ -136,8 +136,8 @@ class GammaBarrier(Barrier):
 
     def compute_qp_inequalities(self, configuration, dt: float = 1e-3):
         """``G Δq ≤ h`` with ``G = −∂h/∂q / dt`` and ``h = gain·α(h(q))`` as pink's
-        :class:`Barrier`, each row scaled to unit norm (a row with zero gradient is kept as is:
-        it constrains nothing where h ≥ 0)."""
+        :class:`~pink.barriers.Barrier`, each row scaled to unit norm (a row with zero gradient
+        is kept as is: it constrains nothing where h ≥ 0)."""
         value, J = self._barrier_and_jacobian(configuration)
         G = -J / dt
         h = np.array([self.gain[i] * self.gain_function(value[i]) for i in range(self.dim)])

@@ -268,7 +268,7 @@ class NativeStep:
         eps_abs, max_iter, diagonal_hessian: the solver's settings.
         motion: the controller's :class:`~multiarm_sca.runtime.limits.MotionLimits` (the
             acceleration and jerk bounds, computed in C++ from :attr:`qdot_prev` and
-            :attr:`acc_prev`), or None (limits off).
+            ``acc_prev``), or None (limits off).
 
     Raises:
         Unsupported: the scene's joints are not supported.

@@ -354,7 +354,7 @@ class NearField:
         oMi·iMg, world joint Jacobians: no Pinocchio pass) and write its clearance rows into
         its QP from inequality row ``row`` on (``max_rows`` rows; ``margins`` [m] per arm
         pair, ``scene.arm_pairs`` order). The cached bound is shared with :meth:`evaluate`;
-        after each step, :meth:`sync_step` brings :attr:`state` up to date.
+        after each step, :meth:`sync_step` brings ``state`` up to date.
 
         Raises:
             ValueError: the near field is not compiled with the step, or the rows do not fit.
@@ -383,7 +383,7 @@ class NearField:
         return joints, np.ascontiguousarray(placement, dtype=np.float64)
 
     def sync_step(self) -> NearFieldState:
-        """The :attr:`state` after an evaluation by an attached compiled step (its row counts;
+        """The ``state`` after an evaluation by an attached compiled step (its row counts;
         the rows themselves are written in place). Returns the reused state."""
         st = self.state
         st.count, st.overflow, _ = self._ev.last_counts

@@ -11,10 +11,10 @@ Joint origins alone leave two gaps that a Γ model cannot learn around:
   off that axis.
 
 :func:`covering_frames` adds, for each gap, the ``<link>@centre`` key point (the centre of the
-bounding box of the link's collision geometry, :func:`~multiarm_sca.scene.keypoints.
-add_centre_frames`) that closes it: the farthest uncovered body first, until every body is
-within :data:`COVER_RADIUS`; then for each unseen joint the body it moves whose centre moves
-fastest with it (at least :data:`MIN_LEVER` [m/rad]).
+bounding box of the link's collision geometry, :func:`~.keypoints.add_centre_frames`) that
+closes it: the farthest uncovered body first, until every body is within :data:`COVER_RADIUS`;
+then for each unseen joint the body it moves whose centre moves fastest with it (at least
+:data:`MIN_LEVER` [m/rad]).
 """
 
 from __future__ import annotations

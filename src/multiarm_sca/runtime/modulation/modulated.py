@@ -77,7 +77,7 @@ class ModulatedDS:
     """Nominal DS ``f`` modulated around ``obstacles`` (all of the same dimension d).
 
     Args:
-        nominal: ``f``: (N, d) -> (N, d) (e.g. :class:`.LinearDS`).
+        nominal: ``f``: (N, d) -> (N, d) (e.g. :class:`.nominal.LinearDS`).
         obstacles: list of :class:`.Obstacle` (may be empty: then ``ẋ = f``); the list can be
             changed later through the ``obstacles`` attribute.
         basis: ``"reference"`` (default) or ``"normal"``.
