@@ -43,8 +43,8 @@ myst_heading_anchors = 3
 # every cross-reference must resolve (sphinx-build -n)
 nitpicky = True
 # other libraries' types in signatures: their documentation is not part of this build (no
-# network to fetch inventories), so references into these packages (and the standard library)
-# are not checked
+# network to fetch inventories), so references into these packages, and qualified references
+# into the standard library (``pathlib.Path``), are not checked
 EXTERNAL = (
     "numpy",
     "np",
@@ -60,17 +60,20 @@ EXTERNAL = (
     "pink",
     "viser",
     "trimesh",
-    *sorted(sys.stdlib_module_names),
 )
-nitpick_ignore_regex = [(r"py:.*", rf"({'|'.join(EXTERNAL)})(\..+)?")]
+STDLIB = tuple(sorted(sys.stdlib_module_names))
+nitpick_ignore_regex = [
+    (r"py:.*", rf"({'|'.join(EXTERNAL)})(\..+)?"),
+    (r"py:.*", rf"({'|'.join(STDLIB)})\..+"),
+    # private names (a leading underscore) are not part of the reference
+    (r"py:.*", r"(.+\.)?_[A-Za-z]\w*"),
+]
 nitpick_ignore = [
     ("py:class", "Path"),
     # sim/physics.py's module docstring names a function that is not there (the MuJoCo model is
     # built by PhysicsModel)
     ("py:func", "compile_scene"),
 ]
-# private names (a leading underscore) are not part of the reference
-nitpick_ignore_regex.append((r"py:.*", r"(.+\.)?_[A-Za-z]\w*"))
 
 autodoc_member_order = "bysource"
 # type hints in the signatures (``description`` makes every type a field whose reference
@@ -311,7 +314,8 @@ def _unique_suffix_match(domain, target: str) -> str | None:
     """The one documented object whose name ends with ``target`` (``Scene.arm_pair``; a single
     name only if it is a class, exception, function or module-level name)."""
     name = target.lstrip(".~")
-    if not name or name.startswith("multiarm_sca.") or name.split(".")[0] in EXTERNAL:
+    top = name.split(".")[0]
+    if not name or top == "multiarm_sca" or top in EXTERNAL or (top in STDLIB and "." in name):
         return None
     index = _suffix_index(domain)
     found = [
