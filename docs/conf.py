@@ -70,9 +70,6 @@ nitpick_ignore_regex = [
 ]
 nitpick_ignore = [
     ("py:class", "Path"),
-    # sim/physics.py's module docstring names a function that is not there (the MuJoCo model is
-    # built by PhysicsModel)
-    ("py:func", "compile_scene"),
 ]
 
 autodoc_member_order = "bysource"

@@ -1,7 +1,7 @@
 """The closed loop with rigid-body physics: the scene compiled into MuJoCo from the same URDFs,
 each arm driven by its own joint servo, our controller commanding it at its control rate.
 
-Model (:func:`compile_scene`):
+Model (:class:`PhysicsModel`):
 
 * every robot of the scene is its own URDF read by MuJoCo (the scene's merged, prefixed URDF of
   that robot alone, absolute mesh paths) and attached with ``MjSpec.attach`` at the robot's base

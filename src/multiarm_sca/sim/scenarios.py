@@ -103,7 +103,7 @@ SIDEWAYS_AFTER = 50
 REACH_SAMPLES = 3000
 #: quantiles of the sampled hand distances that bound an arm's reach shell
 REACH_QUANTILES = (0.0, 0.99)
-#: draws per scenario that score a frame in :func:`fit_frame`
+#: draws per scenario that score a frame in :meth:`ScenarioBuilder.fit_frame`
 FIT_DRAWS = 20
 #: the scenarios whose endpoints the frame is fitted to
 FIT_SCENARIOS = ("swap", "same-point", "cross", "moving")
@@ -177,7 +177,7 @@ class Episode:
 class _Frame:
     """The scenario frame (m, u, v, e_z, D) of the first two arms: first the shoulder frame
     (``m`` the shoulders' midpoint, ``D`` their distance), then fitted to the arms' reachable
-    workspaces by :func:`fit_frame` (``m`` moved along ``u``, ``D`` shrunk)."""
+    workspaces by :meth:`ScenarioBuilder.fit_frame` (``m`` moved along ``u``, ``D`` shrunk)."""
 
     def __init__(self, scene: Scene):
         if len(scene.arms) < 2:
