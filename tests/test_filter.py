@@ -249,3 +249,24 @@ def test_starting_in_contact_has_its_own_status(scene, truth, native):
     assert statuses[0] == "colliding" and statuses[-1] == "solved"
     assert set(statuses) <= {"colliding", "solved"}
     assert not truth.collided(q)
+
+
+@pytest.mark.parametrize("path", ["python", pytest.param("compiled", marks=needs_step), "old"])
+def test_a_command_beyond_the_box_ramps_up_at_the_acceleration_limits(scene, truth, path):
+    """From rest, a constant command beyond the acceleration bound: every period the velocity
+    grows by a·dt (the box moves; a warm start left on the old bound must not stall it), on
+    the Python filter, the compiled one, and the compiled step of an extension built before
+    the filter (the filter solved in Python on its rows)."""
+    if path == "old" and not HAVE:
+        pytest.skip("multiarm_sca_native without the filter")
+    ctrl = _controller(scene, native=path != "python")
+    if path == "old":
+        ctrl._native_filter = None
+    q = _free(scene, truth, np.random.default_rng(8), clearance=0.3)
+    cmd = np.full(scene.n_active, 0.4)
+    step = scene.acceleration_limit * ctrl.dt
+    for k in range(1, 6):
+        res = ctrl.filter(q, cmd)
+        assert res.status == "solved", res.solver
+        np.testing.assert_allclose(res.qdot, np.minimum(k * step, cmd), rtol=1e-6, atol=1e-9)
+        q = q + ctrl.dt * res.qdot

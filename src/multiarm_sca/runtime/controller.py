@@ -425,6 +425,7 @@ class SelfCollisionController:
         self._q_jump = 10.0 * self.dt * float(np.max(self.bounds.velocity_limit, initial=0.0))
         self._native: NativeStep | None = None
         self._row_violation: Callable[[np.ndarray], float] | None = None
+        self._native_filter: Callable[[np.ndarray, np.ndarray], int] | None = None
         self.compiled, self.compiled_reason = False, ""
         self._attach_native(native)
 
@@ -486,6 +487,7 @@ class SelfCollisionController:
         n = self.scene.n_active
         self._native = step
         self._row_violation = getattr(step.impl, "row_violation", None)
+        self._native_filter = getattr(step.impl, "filter", None)
         self._gammas, self._grads = step.gammas, step.grads
         if self.motion is not None:  # the state the compiled box starts from, shared
             step.qdot_prev[...] = self._qdot_prev
@@ -991,8 +993,13 @@ class SelfCollisionController:
         assert native is not None
         impl = native.impl
         cmd = np.ascontiguousarray(cmd, dtype=np.float64)
-        if not self.sources:  # one call (the near field's rows included)
-            code = int(impl.filter(q, cmd))
+        if self._native_filter is None:  # an extension built before the filter: solve here
+            qp.finite = self._evaluate_native(q)
+            self._fill_clearance(qp, self._lo, self._hi, near=False)
+            safe = qp.finite and self._filter.safe(cmd, self._C_qdot, qp.u, self._lo, self._hi)
+            code = (2 if safe else 0) if qp.finite else -1
+        elif not self.sources:  # one call (the near field's rows included)
+            code = int(self._native_filter(q, cmd))
             if self.near_field is not None:
                 self._near_state = self.near_field.sync_step()
             qp.finite = code >= 0
