@@ -1,18 +1,24 @@
 """A complete fixed-rate control loop around the self-collision controller.
 
-What a robot integration does every period, with a simulated robot in place of the hardware:
+What a robot integration does every period, with a simulated robot in place of the hardware,
+with the loop helpers of :mod:`multiarm_sca.runtime.loop`:
 
 1. read the measured joint state, a ``JointState``-style message (joint names and positions in
    the robot's order, possibly with joints the scene does not control, e.g. grippers);
-2. map it to the scene's joint order (:class:`JointMap`);
+2. map it to the scene's joint order (:class:`~multiarm_sca.runtime.JointMap`);
 3. compute the desired task velocities (here: a linear DS that swaps the two hands, the
-   adversarial case in which the self-collision constraint is active);
-4. run :meth:`SelfCollisionController.step` and act on its status: ``solved`` and
-   ``fallback`` velocities are sent (both are inside the velocity box and come from a checked
-   solver status); any other status, a status this loop does not know, and a step that raised
-   (a measured q that is not finite or has the wrong shape) send zero velocity, a safe stop
-   for a velocity-controlled robot. After ``max_errors`` consecutive failed steps the loop
-   stops;
+   adversarial case in which the self-collision constraint is active), or get none this
+   period: the last command is followed while it is at most ``command_timeout`` old
+   (:class:`~multiarm_sca.runtime.CommandWatchdog`), after that a zero joint command through
+   :meth:`SelfCollisionController.filter` ramps the arms to rest within the acceleration
+   limits, and a new command resumes;
+4. run :meth:`SelfCollisionController.step` and act on its status
+   (:class:`~multiarm_sca.runtime.StatusHandler`): ``solved`` and ``fallback`` velocities are
+   sent (both are inside the velocity box and come from a checked solver status; a fallback
+   is logged, rate-limited); any other status, a status this loop does not know, and a step
+   that raised (a measured q that is not finite or has the wrong shape) send zero velocity, a
+   safe stop for a velocity-controlled robot. After ``max_errors`` consecutive failed steps
+   the loop stops;
 5. send the command in the robot's joint names: the joint velocities themselves
    (``mode="velocity"``) or, for a position-controlled robot, the position one period ahead,
    ``q_cmd = q_measured + dt * qdot`` (``mode="position"``);
@@ -21,10 +27,11 @@ What a robot integration does every period, with a simulated robot in place of t
 Run it::
 
     python examples/control_loop.py --steps 1000          # panda-pair, shipped model, 500 Hz
+    python examples/control_loop.py --stall-after 300     # the commands stop: a ramp to rest
 
-It needs the runtime install and ``loop-rate-limiters`` (``pip install
-'multiarm-sca[examples]'``). ``tests/test_examples.py`` runs it for a few hundred steps and
-checks the trajectory against the exact meshes.
+It needs the runtime install, the robots of the built-in scenes and ``loop-rate-limiters``
+(``pip install 'multiarm-sca[robots,examples]'``). ``tests/test_examples.py`` runs it for a
+few hundred steps and checks the trajectory against the exact meshes.
 """
 
 from __future__ import annotations
@@ -33,98 +40,23 @@ import argparse
 import logging
 from collections import Counter
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from multiarm_sca.runtime import SelfCollisionController, load_model, shipped_models
+from multiarm_sca.runtime import (
+    CommandWatchdog,
+    JointCommand,
+    JointMap,
+    JointState,
+    SelfCollisionController,
+    StatusHandler,
+    load_model,
+    shipped_models,
+)
 from multiarm_sca.runtime.ds import LinearDS, TargetTrajectory
 from multiarm_sca.scene import JointVectorError, Scene, load_scene
 
 log = logging.getLogger("multiarm_sca.examples.control_loop")
-
-#: statuses whose velocity is sent to the robot; everything else stops it
-SEND_STATUSES = ("solved", "fallback")
-
-
-@dataclass
-class JointState:
-    """A measured joint state as a robot driver publishes it (like ROS ``sensor_msgs/JointState``).
-
-    Attributes:
-        name: joint names, the driver's order.
-        position: positions [rad or m], same order.
-        stamp: time [s].
-    """
-
-    name: list[str]
-    position: np.ndarray
-    stamp: float = 0.0
-
-
-@dataclass
-class JointCommand:
-    """A command in the robot's joint names: velocities [rad/s] or positions [rad]."""
-
-    name: list[str]
-    values: np.ndarray
-    mode: str = "velocity"
-
-
-def ros_style_name(scene_name: str) -> str:
-    """``left/panda_joint1`` -> ``left_panda_joint1``, the usual prefixing of joint names of
-    several robots in one ROS description."""
-    return scene_name.replace("/", "_")
-
-
-class JointMap:
-    """Maps between a robot's joint names and the scene order.
-
-    Args:
-        scene: the scene (its ``joint_names`` are ``arm/joint``).
-        robot_name: the robot's name of each scene joint (default :func:`ros_style_name`);
-            or pass ``names`` to give them explicitly, scene order.
-
-    Messages may list the joints in any order and contain joints the scene does not control;
-    the index of a message layout is computed once and reused while the layout stays the same.
-    """
-
-    def __init__(
-        self,
-        scene: Scene,
-        robot_name: Callable[[str], str] = ros_style_name,
-        names: Sequence[str] | None = None,
-    ):
-        self.scene_names = list(scene.joint_names)
-        self.robot_names = (
-            list(names) if names is not None else [robot_name(n) for n in self.scene_names]
-        )
-        if len(self.robot_names) != len(self.scene_names) or len(set(self.robot_names)) != len(
-            self.robot_names
-        ):
-            raise ValueError("the robot joint names must be distinct, one per scene joint")
-        self._layout: tuple[str, ...] | None = None
-        self._index = np.zeros(len(self.scene_names), dtype=np.intp)
-
-    def index(self, names: Sequence[str]) -> np.ndarray:
-        """Positions in a message with joint ``names`` of the scene joints, scene order."""
-        layout = tuple(names)
-        if layout != self._layout:
-            where = {n: i for i, n in enumerate(layout)}
-            missing = [r for r in self.robot_names if r not in where]
-            if missing:
-                raise KeyError(f"joint state lacks the scene joint(s) {', '.join(missing)}")
-            self._index = np.array([where[r] for r in self.robot_names], dtype=np.intp)
-            self._layout = layout
-        return self._index
-
-    def to_scene(self, msg: JointState) -> np.ndarray:
-        """q in scene order (n_active,) from a message."""
-        return np.asarray(msg.position, dtype=float)[self.index(msg.name)]
-
-    def to_robot(self, values: np.ndarray, mode: str = "velocity") -> JointCommand:
-        """A command in the robot's names from values in scene order."""
-        return JointCommand(list(self.robot_names), np.array(values, dtype=float), mode)
 
 
 class SimulatedRobot:
@@ -195,15 +127,24 @@ def swap_task(scene: Scene, q0: np.ndarray, gain: float = 2.0, max_speed: float 
     return xdot_des
 
 
-@dataclass
 class LoopReport:
-    """What a run of the loop did."""
+    """What a run of the loop did (the counts are those of the loop's :class:`StatusHandler`)."""
 
-    steps: int = 0
-    statuses: Counter = field(default_factory=Counter)
-    errors: int = 0
-    min_gamma: float = np.inf
-    q: list[np.ndarray] = field(default_factory=list)  # measured q, scene order, every step
+    def __init__(self, statuses: StatusHandler):
+        self.handler = statuses
+        self.steps = 0
+        self.min_gamma = np.inf
+        self.q: list[np.ndarray] = []  # measured q, scene order, every step
+
+    @property
+    def statuses(self) -> Counter:
+        """Steps by status (the failed steps are :attr:`errors`)."""
+        return Counter({k: v for k, v in self.handler.counts.items() if k != "error"})
+
+    @property
+    def errors(self) -> int:
+        """Steps that raised (a reading that is not finite or has the wrong shape)."""
+        return self.handler.counts["error"]
 
     def summary(self) -> str:
         counts = ", ".join(f"{k} {v}" for k, v in sorted(self.statuses.items()))
@@ -215,17 +156,24 @@ class LoopReport:
 
 class ControlLoop:
     """One controller, one joint map, one task: :meth:`cycle` turns a measured joint state
-    into a command; :meth:`run` does it at a fixed rate against a robot."""
+    into a command; :meth:`run` does it at a fixed rate against a robot.
+
+    ``task(q)`` gives the desired task velocities for the measured q, or None when no new
+    command came this period; the last command is followed while it is at most
+    ``command_timeout`` seconds old (:class:`CommandWatchdog`, on the readings' time stamps),
+    after that the arms ramp to rest within the acceleration limits until a new command comes.
+    """
 
     def __init__(
         self,
         scene: Scene,
         models,
-        task: Callable[[np.ndarray], np.ndarray],
+        task: Callable[[np.ndarray], np.ndarray | None],
         joint_map: JointMap,
         dt: float = 0.002,
         mode: str = "velocity",
         max_errors: int = 10,
+        command_timeout: float = 0.1,
     ):
         if mode not in ("velocity", "position"):
             raise ValueError(f"mode must be 'velocity' or 'position', got {mode!r}")
@@ -236,36 +184,35 @@ class ControlLoop:
         self.dt = dt
         self.mode = mode
         self.max_errors = max_errors
-        self.report = LoopReport()
-        self._consecutive_errors = 0
-        self._zero = np.zeros(scene.n_active)
+        self.handler = StatusHandler(scene.n_active, log, max_errors=max_errors)
+        self.watchdog = CommandWatchdog(command_timeout, log)
+        self.report = LoopReport(self.handler)
+        self._xdot: np.ndarray | None = None
 
     def cycle(self, msg: JointState) -> JointCommand:
-        """The command for one measured joint state (never raises for a bad reading)."""
+        """The command for one measured joint state (never raises for a bad reading, unless
+        ``max_errors`` of them come in a row)."""
         rep = self.report
         rep.steps += 1
         q = self.map.to_scene(msg)
         rep.q.append(q)
         try:
-            res = self.controller.step(q, self.task(q))
+            res = self._result(q, msg.stamp)
         except JointVectorError as exc:  # not finite or wrong shape: stop this period
-            rep.errors += 1
-            self._consecutive_errors += 1
-            log.warning("step failed, sending zero velocity: %s", exc)
-            if self._consecutive_errors >= self.max_errors:
-                raise RuntimeError(f"{self.max_errors} consecutive failed steps: {exc}") from exc
-            return self._command(q, self._zero)
-        self._consecutive_errors = 0
-        status = str(res.status)
-        rep.statuses[status] += 1
+            return self._command(q, self.handler.failed(exc))
         if res.gamma.size:
             rep.min_gamma = min(rep.min_gamma, float(res.gamma.min()))
-        if status in SEND_STATUSES and np.all(np.isfinite(res.qdot)):
-            if status != "solved":
-                log.debug("step %d: %s (%s)", rep.steps, status, res.solver)
-            return self._command(q, res.qdot)
-        log.warning("step %d: status %s, sending zero velocity", rep.steps, status)
-        return self._command(q, self._zero)
+        return self._command(q, self.handler.handle(res))
+
+    def _result(self, q: np.ndarray, stamp: float):
+        xdot = self.task(q)
+        if xdot is not None:
+            self._xdot = xdot
+            self.watchdog.command(stamp)
+        if self._xdot is not None and self.watchdog.fresh(stamp):
+            return self.controller.step(q, self._xdot)
+        self.watchdog.fresh(stamp)  # no command yet: logs it once
+        return self.watchdog.stop(self.controller, q)
 
     def _command(self, q: np.ndarray, qdot: np.ndarray) -> JointCommand:
         if self.mode == "velocity":
@@ -286,6 +233,19 @@ class ControlLoop:
             if rate is not None:
                 rate.sleep()
         return self.report
+
+
+def stalling(task: Callable[[np.ndarray], np.ndarray], after: int):
+    """``task`` for its first ``after`` calls, then no new command (None): a command source
+    that stops publishing."""
+    calls = 0
+
+    def xdot_des(q: np.ndarray) -> np.ndarray | None:
+        nonlocal calls
+        calls += 1
+        return task(q) if calls <= after else None
+
+    return xdot_des
 
 
 def reaching_start(scene: Scene, models, turn: float = 0.6) -> np.ndarray:
@@ -312,14 +272,20 @@ def build(
     mode: str = "velocity",
     noise: float = 0.0,
     seed: int = 0,
+    command_timeout: float = 0.1,
+    stall_after: int | None = None,
 ) -> tuple[ControlLoop, SimulatedRobot]:
-    """The loop and a simulated robot at :func:`reaching_start`."""
+    """The loop and a simulated robot at :func:`reaching_start` (with ``stall_after``, the
+    task stops giving commands after that many periods)."""
     scene = load_scene(scene_name)
     models = [load_model(model, scene)] if model else shipped_models(scene)
     q0 = reaching_start(scene, models)
     jmap = JointMap(scene)
     robot = SimulatedRobot(scene, q0, dt, jmap.robot_names, noise=noise, seed=seed)
-    loop = ControlLoop(scene, models, swap_task(scene, q0), jmap, dt=dt, mode=mode)
+    task = swap_task(scene, q0)
+    if stall_after is not None:
+        task = stalling(task, stall_after)
+    loop = ControlLoop(scene, models, task, jmap, dt=dt, mode=mode, command_timeout=command_timeout)
     return loop, robot
 
 
@@ -332,9 +298,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--mode", choices=("velocity", "position"), default="velocity")
     p.add_argument("--noise", type=float, default=0.0, help="encoder noise [rad]")
     p.add_argument("--fast", action="store_true", help="do not sleep between periods")
+    p.add_argument(
+        "--command-timeout", type=float, default=0.1,
+        help="oldest task command followed [s]; then the arms ramp to rest",
+    )  # fmt: skip
+    p.add_argument(
+        "--stall-after", type=int, metavar="STEPS",
+        help="the task stops giving commands after STEPS periods (shows the stop)",
+    )  # fmt: skip
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    loop, robot = build(args.scene, args.model, args.dt, args.mode, args.noise)
+    loop, robot = build(
+        args.scene, args.model, args.dt, args.mode, args.noise,
+        command_timeout=args.command_timeout, stall_after=args.stall_after,
+    )  # fmt: skip
     report = loop.run(robot, args.steps, realtime=not args.fast)
     print(report.summary())
     return 0

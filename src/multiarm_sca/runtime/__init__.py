@@ -25,6 +25,14 @@ from multiarm_sca.runtime.controller import (
 from multiarm_sca.runtime.errors import ControllerError, ModelFormatError
 from multiarm_sca.runtime.gamma import GammaModel, load_model
 from multiarm_sca.runtime.limits import VelocityBounds
+from multiarm_sca.runtime.loop import (
+    CommandWatchdog,
+    JointCommand,
+    JointMap,
+    JointMapError,
+    JointState,
+    StatusHandler,
+)
 from multiarm_sca.runtime.model_file import (
     ModelFile,
     read_any_model_file,
@@ -41,17 +49,23 @@ __all__ = [
     "BarrierSettings",
     "ClearanceModel",
     "ClearanceModelFile",
+    "CommandWatchdog",
     "ControlQP",
     "ControllerError",
     "ControllerSettings",
     "DenseQPSolver",
     "GammaModel",
+    "JointCommand",
+    "JointMap",
+    "JointMapError",
+    "JointState",
     "ModelFile",
     "ModelFormatError",
     "NearField",
     "NearFieldState",
     "SelfCollisionController",
     "SolveResult",
+    "StatusHandler",
     "StepResult",
     "StepStatus",
     "StepTimings",
