@@ -38,7 +38,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -47,6 +47,16 @@ if TYPE_CHECKING:
     from multiarm_sca.scene import Scene
 
 log = logging.getLogger("multiarm_sca.runtime.loop")
+
+
+class Log(Protocol):
+    """What the helpers log through: a ``logging.Logger`` or anything with its ``info`` and
+    ``warning`` methods (``%``-style arguments), e.g. a wrapper of a ROS node's logger."""
+
+    def info(self, msg: str, *args: Any) -> Any: ...
+
+    def warning(self, msg: str, *args: Any) -> Any: ...
+
 
 #: statuses whose velocity is sent to the robot; everything else sends zero velocity
 SEND_STATUSES = ("solved", "fallback")
@@ -252,16 +262,14 @@ class CommandWatchdog:
         stops: how many times a command went stale.
     """
 
-    def __init__(
-        self, max_age: float, logger: logging.Logger | None = None, rest_tolerance: float = 1e-9
-    ):
+    def __init__(self, max_age: float, logger: Log | None = None, rest_tolerance: float = 1e-9):
         max_age = float(max_age)
         if not (math.isfinite(max_age) and max_age > 0.0):
             raise ValueError(f"max_age must be a finite time > 0 [s], got {max_age}")
         if not (math.isfinite(rest_tolerance) and rest_tolerance >= 0.0):
             raise ValueError(f"rest_tolerance must be finite and ≥ 0, got {rest_tolerance}")
         self.max_age = max_age
-        self.log = logger or log
+        self.log: Log = logger or log
         self.rest_tolerance = float(rest_tolerance)
         self.stamp = -math.inf
         self.stopping = False
@@ -360,7 +368,7 @@ class StatusHandler:
     def __init__(
         self,
         n_active: int,
-        logger: logging.Logger | None = None,
+        logger: Log | None = None,
         warn_interval: float = 1.0,
         max_errors: int = 10,
         clock: Callable[[], float] = time.monotonic,
@@ -372,7 +380,7 @@ class StatusHandler:
         if int(max_errors) != max_errors or max_errors < 1:
             raise ValueError(f"max_errors must be a positive integer, got {max_errors}")
         self.n = int(n_active)
-        self.log = logger or log
+        self.log: Log = logger or log
         self.warn_interval = float(warn_interval)
         self.max_errors = int(max_errors)
         self.clock = clock

@@ -44,8 +44,9 @@ def example_robot_data_share() -> Path:
         if (cand / "example-robot-data" / "robots").is_dir():
             return cand.resolve()
     raise SceneError(
-        "cannot find the example-robot-data package (robots/ folder); install it with "
-        "`pip install example-robot-data` or set MULTIARM_SCA_ERD_SHARE"
+        "cannot find the example-robot-data package (robots/ folder), which the built-in "
+        "scenes and erd: paths need; it comes with the [robots] extra: "
+        "pip install 'multiarm-sca[robots]' (or set MULTIARM_SCA_ERD_SHARE)"
     )
 
 
