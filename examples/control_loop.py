@@ -13,12 +13,12 @@ with the loop helpers of :mod:`multiarm_sca.runtime.loop`:
    :meth:`SelfCollisionController.filter` ramps the arms to rest within the acceleration
    limits, and a new command resumes;
 4. run :meth:`SelfCollisionController.step` and act on its status
-   (:class:`~multiarm_sca.runtime.StatusHandler`): ``solved`` and ``fallback`` velocities are
-   sent (both are inside the velocity box and come from a checked solver status; a fallback
-   is logged, rate-limited); any other status, a status this loop does not know, and a step
-   that raised (a measured q that is not finite or has the wrong shape) send zero velocity, a
-   safe stop for a velocity-controlled robot. After ``max_errors`` consecutive failed steps
-   the loop stops;
+   (:class:`~multiarm_sca.runtime.StatusHandler`): ``solved``, ``colliding`` (solved in
+   contact: it pushes the arms apart) and ``fallback`` velocities are sent (all inside the
+   velocity box, from a checked solver status; the last two are logged, rate-limited); any
+   other status, a status this loop does not know, and a step that raised (a measured q that
+   is not finite or has the wrong shape) send zero velocity, a safe stop for a
+   velocity-controlled robot. After ``max_errors`` consecutive failed steps the loop stops;
 5. send the command in the robot's joint names: the joint velocities themselves
    (``mode="velocity"``) or, for a position-controlled robot, the position one period ahead,
    ``q_cmd = q_measured + dt * qdot`` (``mode="position"``);

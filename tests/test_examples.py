@@ -11,10 +11,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from multiarm_sca.runtime import native as native_mod
+from multiarm_sca.runtime import native_step
+
 pytest.importorskip("loop_rate_limiters", reason="the examples extra is not installed")
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 STEPS = 300
+#: a compiled extension built before the joint-command filter cannot run ``ctrl.filter``
+#: (rebuild it: ``make``); without the compiled step the Python filter runs
+OLD_NATIVE = native_step.step_available() and not hasattr(native_mod.module().Step, "filter")
+needs_filter = pytest.mark.skipif(
+    OLD_NATIVE, reason="the installed multiarm_sca_native predates the joint-command filter"
+)
 
 
 def _example(name: str):
@@ -116,3 +125,45 @@ def test_control_loop_sends_velocities_only_for_solved_and_fallback(loop_module,
     cmd = loop.cycle(robot.read())
     np.testing.assert_array_equal(cmd.values, qdot if sent else 0.0)
     assert loop.report.statuses[status] == 1
+
+
+def test_control_loop_help_runs():
+    import subprocess
+
+    out = subprocess.run(
+        [sys.executable, str(EXAMPLES / "control_loop.py"), "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "--command-timeout" in out.stdout and "--stall-after" in out.stdout
+
+
+@needs_filter
+def test_control_loop_ramps_to_rest_when_the_commands_stop(loop_module):
+    """The task stops giving commands after 100 periods: the loop follows the last one for
+    ``command_timeout`` (0.1 s), then the watchdog's stop ramps the arms to rest within the
+    acceleration limits; a new command resumes."""
+    loop, robot = loop_module.build("panda-pair", dt=0.002, stall_after=100)
+    scene, dt = loop.scene, loop.dt
+    accel = scene.acceleration_limit
+    prev = np.zeros(scene.n_active)
+    sent = []
+    for k in range(300):
+        cmd = loop.cycle(robot.read())
+        assert np.all(np.abs(cmd.values - prev) <= accel * dt * (1 + 1e-6) + 1e-9), k
+        prev = cmd.values
+        sent.append(cmd.values)
+        robot.write(cmd)
+    speed = np.abs(np.array(sent)).max(axis=1)
+    assert speed[120] > 0.05  # still following the last command 0.04 s after it
+    assert loop.watchdog.stopping and loop.watchdog.stops == 1 and loop.watchdog.at_rest
+    assert speed[-1] <= 1e-9
+    assert set(loop.report.statuses) <= {"solved", "fallback"} and loop.report.errors == 0
+    assert (np.array(loop.report.q) >= scene.lower).all()
+    assert (np.array(loop.report.q) <= scene.upper).all()
+    # the source publishes again: the loop resumes
+    loop.task = loop_module.swap_task(scene, robot.scene_q())
+    cmd = loop.cycle(robot.read())
+    assert not loop.watchdog.stopping and np.abs(cmd.values).max() > 0.0

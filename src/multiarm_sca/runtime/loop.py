@@ -8,9 +8,10 @@ commands and statuses.
   :meth:`SelfCollisionController.filter`, whose acceleration limits bound the change of the
   command per period, so the arms ramp to rest instead of jumping to zero velocity.
 - :class:`StatusHandler`: a :class:`StepResult` in, the velocity to send out, with the log and
-  the counts: ``solved`` is sent; ``fallback`` is sent with a warning; ``zero`` (and a status it
-  does not know, a velocity that is not finite, a step that raised) sends zero velocity with a
-  warning. Warnings are rate-limited: at most one per status per ``warn_interval`` seconds,
+  the counts: ``solved`` is sent; ``colliding`` (solved while the arms are in contact: the
+  velocity pushes them apart) and ``fallback`` are sent with a warning; ``zero`` (and a status
+  it does not know, a velocity that is not finite, a step that raised) sends zero velocity
+  with a warning. Warnings are rate-limited: at most one per status per ``warn_interval`` seconds,
   with how many occurred since the last one.
 
 ```python
@@ -59,7 +60,7 @@ class Log(Protocol):
 
 
 #: statuses whose velocity is sent to the robot; everything else sends zero velocity
-SEND_STATUSES = ("solved", "fallback")
+SEND_STATUSES = ("solved", "colliding", "fallback")
 
 
 class JointMapError(KeyError, ValueError):
@@ -341,8 +342,9 @@ class CommandWatchdog:
 class StatusHandler:
     """Turns each step's result into the velocity to send, logs and counts.
 
-    ``solved``: its velocity is sent. ``fallback``: sent (inside the velocity box, from a
-    checked solver status) with a warning. ``zero``, a status this handler does not know and a
+    ``solved``: its velocity is sent. ``colliding`` (solved in contact, the velocity pushes
+    the arms apart) and ``fallback`` (inside the velocity box, from a checked solver status):
+    sent with a warning. ``zero``, a status this handler does not know and a
     velocity that is not finite: zero velocity with a warning. :meth:`failed` (a step that
     raised, e.g. for a measured q that is not finite): zero velocity with a warning; after
     ``max_errors`` failures in a row it raises.
@@ -361,7 +363,8 @@ class StatusHandler:
 
     Attributes:
         counts: ``Counter`` of the statuses handled (``"error"`` for the failed steps).
-        sent: how many velocities of a step were sent (``solved`` and ``fallback``).
+        sent: how many velocities of a step were sent (``solved``, ``colliding``,
+            ``fallback``).
         consecutive_errors: failed steps since the last step that did not raise.
     """
 
@@ -402,6 +405,11 @@ class StatusHandler:
             self.sent += 1
             if status == "fallback":
                 self._warn(status, now, "status fallback (%s), sending its velocity", res.solver)
+            elif status == "colliding":
+                self._warn(
+                    status, now, "status colliding (clearance %.4f m): sending the velocity "
+                    "that pushes the arms apart", res.clearance,
+                )  # fmt: skip
             return qdot
         if status in SEND_STATUSES:
             self._warn(status, now, "status %s with an unusable velocity, sending zero", status)
