@@ -206,7 +206,7 @@ class JointMap:
         return self.values_to_scene(msg.name, msg.position, "positions")
 
     def from_robot_order(self, values: Any) -> np.ndarray:
-        """Values listed in :attr:`robot_names` order (a message without names) in scene order.
+        """Values listed in ``robot_names`` order (a message without names) in scene order.
 
         Raises:
             JointMapError: not one value per scene joint.
