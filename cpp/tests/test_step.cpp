@@ -255,14 +255,20 @@ int test_filter(const std::string& dir) {
   for (size_t i = 0; i < v.rows("q"); ++i) {
     const auto q = v.row("q", i);
     step.evaluate(q.data());
-    // half the box's midpoint: inside the box; kept if it satisfies the rows
-    Eigen::VectorXd safe = 0.25 * (step.l_box().head(n) + step.u_box().head(n));
-    bool rows_hold = true;
-    for (Eigen::Index r = 0; r < p; ++r)
-      rows_hold = rows_hold && step.C().row(r).head(n).dot(safe) <= step.u()[r];
-    if (rows_hold) {
+    // the box's midpoint with the rows loosened: inside everything, so unchanged bit for bit;
+    // and refused as soon as one row excludes it
+    {
+      const Eigen::VectorXd kept = step.u().head(p);
+      const Eigen::VectorXd safe = 0.5 * (step.l_box().head(n) + step.u_box().head(n));
+      for (Eigen::Index r = 0; r < p; ++r)
+        step.u()[r] = std::abs(step.C().row(r).head(n).dot(safe)) + 1.0;
       const int code = step.filter_solve(safe.data());
-      unchanged += code == 2 && (step.x().head(n) - safe).cwiseAbs().maxCoeff() == 0.0;
+      bool same = code == 2;
+      for (Eigen::Index j = 0; j < n; ++j) same = same && step.x()[j] == safe[j];
+      step.u()[0] = step.C().row(0).head(n).dot(safe) - 1e-3;  // the first row excludes it
+      const bool refused = step.filter_solve(safe.data()) != 2;
+      unchanged += same && (refused || step.C().row(0).head(n).norm() == 0.0);
+      step.u().head(p) = kept;
     }
     Eigen::VectorXd cmd(n);
     for (Eigen::Index j = 0; j < n; ++j)
