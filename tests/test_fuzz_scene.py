@@ -114,6 +114,7 @@ VALID = {
         st.floats(0.5, 20.0), st.lists(st.floats(0.5, 20.0), min_size=7, max_size=7)
     ),
     "jerk": st.floats(100.0, 1e4),
+    "home": st.lists(st.floats(-1.0, 1.0), min_size=1, max_size=7),
 }
 
 
