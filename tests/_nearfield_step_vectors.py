@@ -57,7 +57,7 @@ def _hands_together(kin, q: np.ndarray) -> np.ndarray:
 def controller(scene, native: bool = False) -> SelfCollisionController:
     """The Python step with the Python near field (the truth of the vectors), or (``native``)
     the compiled step with the compiled near field."""
-    nf = NearField(scene, native=native)
+    nf = NearField(scene, native=native, activation=0.03)  # (as the vectors were written)
     nf.set_gjk(1e-12, 1000)
     return SelfCollisionController(
         scene, [], near_field=nf, margin=0.01, twist=True, dt=0.002, precision="float64",

@@ -167,6 +167,8 @@ def test_bad_clearance_settings_are_refused(panda_pair):
     with pytest.raises(ControllerError, match="clearance_and_grad"):
         SelfCollisionController(panda_pair, [], clearance=[object()])
     with pytest.raises(ControllerError, match="activation"):
-        SelfCollisionController(panda_pair, [], near_field=NearField(panda_pair), margin=0.03)
+        SelfCollisionController(
+            panda_pair, [], near_field=NearField(panda_pair, activation=0.03), margin=0.03
+        )
     with pytest.raises(ControllerError, match="NearField"):
         SelfCollisionController(panda_pair, [], near_field=object())

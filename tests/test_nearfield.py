@@ -128,11 +128,11 @@ def test_cached_bound_skips_only_pairs_beyond_the_activation_distance(panda_pair
     Q = np.clip(ep.q0 + s * (ep.q_goal - ep.q0), panda_pair.lower, panda_pair.upper)
     rng = np.random.default_rng(5)
     Q = np.vstack([Q, Q[rng.permutation(len(Q))[:20]]])  # jumps back and forth
-    nf = NearField(panda_pair, native=native)
+    nf = NearField(panda_pair, native=native, activation=0.03)
     fresh_calls, rows = 0, 0
     for q in Q:
         st = nf.evaluate(q)
-        ref = NearField(panda_pair, native=native)
+        ref = NearField(panda_pair, native=native, activation=0.03)
         st2 = ref.evaluate(q)
         fresh_calls += ref.exact_calls
         assert (st.count, st.overflow) == (st2.count, st2.overflow)

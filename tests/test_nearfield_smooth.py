@@ -201,7 +201,8 @@ def test_rows_have_no_step_at_the_activation_distance(panda_pair):
     for fade in (0.0, 0.01):
         c = SelfCollisionController(
             panda_pair, [], twist=True, margin=0.01, limits=False,
-            near_field=NearField(panda_pair, native=False, fade=fade), native=False,
+            near_field=NearField(panda_pair, native=False, fade=fade, activation=0.03),
+            native=False,
         )  # fmt: skip
         rows = c._near_rows
         n = panda_pair.n_active

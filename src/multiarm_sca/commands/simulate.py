@@ -86,7 +86,7 @@ def register(subparsers) -> None:
         "--activation",
         type=positive_float,
         default=None,
-        help="near-field activation distance [m] (default 0.03; must exceed margin + 5 mm)",
+        help="near-field activation distance [m] (default 0.1; must exceed margin + 5 mm)",
     )
     mode = p.add_mutually_exclusive_group()
     mode.add_argument(

@@ -64,8 +64,12 @@ from multiarm_sca.runtime.qp import ControlQP, fill_clearance_rows
 from multiarm_sca.runtime.settings import check_near_field_options
 from multiarm_sca.scene import Scene
 
-#: default activation distance [m]: pairs whose broad-phase bound is below get exact distances
-ACTIVATION = 0.03
+#: default activation distance [m]: pairs whose broad-phase bound is below get exact distances.
+#: 10 cm leaves the rows room to brake within the joints' acceleration limits: on panda-pair's
+#: adversarial scenarios the median episode's peak acceleration is the Panda's 20 rad/s² (with
+#: 3 cm: 476–494 rad/s² in cross and moving, where rows appeared too late), for 12 % more step
+#: time (docs/design.md, "Invariant")
+ACTIVATION = 0.1
 #: slack [m] of the cached bound (covers the GJK tolerance of the distance it starts from)
 BOUND_SLACK = 1e-5
 #: default number of constraint rows the near field may fill per step (the closest pairs)
