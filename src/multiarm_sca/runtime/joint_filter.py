@@ -48,7 +48,7 @@ class FilterQP:
         self.tol = tol
         self.solver = DenseQPSolver(
             n, 0, n_in, eps_abs, max_iter=max_iter, tol=tol, keep_duals=False,
-            diagonal_hessian=is_diagonal(self.qp.H), duality_gap=True,
+            diagonal_hessian=is_diagonal(self.qp.H), duality_gap=True, warm_start=False,
         )  # fmt: skip
 
     @staticmethod
@@ -63,9 +63,8 @@ class FilterQP:
         self, cmd: np.ndarray, C: np.ndarray, u: np.ndarray, lo: np.ndarray, hi: np.ndarray
     ) -> SolveResult:
         """The filter QP with the rows (C, u) and the box [lo, hi] (copied in), from scratch:
-        on a new proxsuite object (a re-initialised one keeps its previous result as the
-        warm start, which passes the residuals on the bound of a box that moved: the command
-        then never ramps up), with the duality gap checked."""
+        no initial guess (a warm start from the previous result passed the residuals on the
+        bound of a box that moved: the command never ramped up), the duality gap checked."""
         qp = self.qp
         np.matmul(qp.H, cmd, out=qp.g)
         qp.g *= -1.0
@@ -73,7 +72,6 @@ class FilterQP:
         qp.u[...] = u
         qp.l_box[...] = lo
         qp.u_box[...] = hi
-        self.solver.reset()
         return self.solver.solve(qp, update_hessian=True)
 
     def native_result(self, impl) -> SolveResult:

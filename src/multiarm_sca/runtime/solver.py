@@ -105,6 +105,9 @@ class DenseQPSolver:
         keep_duals: copy the multipliers into each :class:`SolveResult` (for KKT checks).
         diagonal_hessian: every H this solver sees is diagonal (proxsuite's diagonal Hessian
             type: cheaper products in every iteration); checked at each (re)initialisation.
+        duality_gap: check the duality gap too (:data:`DUALITY_GAP`).
+        warm_start: start each solve from the previous result (False: from no initial
+            guess, for QPs whose objective changes every solve).
     """
 
     def __init__(
@@ -118,8 +121,10 @@ class DenseQPSolver:
         keep_duals: bool = True,
         diagonal_hessian: bool = False,
         duality_gap: bool = False,
+        warm_start: bool = True,
     ):
         self.n, self.n_eq, self.n_in = n, n_eq, n_in
+        self.warm_start = bool(warm_start)
         self.duality_gap = bool(duality_gap)
         self.tol = tol
         self.keep_duals = keep_duals
@@ -144,7 +149,9 @@ class DenseQPSolver:
         s.eps_primal_inf = self.eps_abs
         s.max_iter = self.max_iter
         s.verbose = False
-        s.initial_guess = proxqp.WARM_START_WITH_PREVIOUS_RESULT
+        s.initial_guess = (
+            proxqp.WARM_START_WITH_PREVIOUS_RESULT if self.warm_start else proxqp.NO_INITIAL_GUESS
+        )
         if self.duality_gap:  # see DUALITY_GAP
             s.check_duality_gap = True
             s.eps_duality_gap_abs = DUALITY_GAP
