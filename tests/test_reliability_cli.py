@@ -466,7 +466,7 @@ def test_a_nan_urdf_limit_is_one_line(tmp_path, capfd):
 
 USAGE = [
     (["simulate", "--scenario", "bogus"], "--scenario"),
-    (["simulate", "--margin", "0.05"], "must exceed --margin"),
+    (["simulate", "--margin", "0.1"], "must exceed --margin"),
     (["simulate", "--activation", "0.012"], "--activation 0.012"),
     (["simulate", "--dt", "1"], "--dt 1"),
     (["simulate", "--keep", "bogus"], "--keep"),
