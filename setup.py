@@ -36,6 +36,8 @@ class BuildNative(build_ext):
         if self.inplace or getattr(self, "editable_mode", False):
             self.announce("editable install: the compiled extension is built by make", level=2)
             return
+        # an extension left in build/ by an earlier build is not shipped if this one fails
+        Path(self.get_ext_fullpath("multiarm_sca_native")).unlink(missing_ok=True)
         try:
             self._build()
         except (OSError, subprocess.CalledProcessError) as exc:
