@@ -72,6 +72,14 @@ def register(subparsers) -> None:
         "--seed", type=non_negative_int, default=0, help="first seed (seeds seed..seed+N-1)"
     )
     p.add_argument(
+        "--safety",
+        default=None,
+        metavar="NAME",
+        help="the collision rows by name: near-field (the default without --model: exact "
+        "distances near contact), classifier (the --model Γ rows), mix (both); "
+        "multiarm_sca.runtime.safety",
+    )
+    p.add_argument(
         "--near-field",
         action="store_true",
         help="with --model: also the exact near field (it is the default without --model)",
@@ -254,6 +262,8 @@ def _check_options(args) -> list[str]:
         names = scenario_names(args.scenario)
     except ScenarioError as exc:
         usage(f"--scenario: {exc}")
+    if args.safety is not None:
+        _apply_safety(args)
     k = ControllerSettings.k
     if args.dt * k >= 1:
         usage(
@@ -272,6 +282,26 @@ def _check_options(args) -> list[str]:
     elif args.activation is not None:
         usage("--activation sets the near field's distance: it needs --near-field with --model")
     return names
+
+
+def _apply_safety(args) -> None:
+    """``--safety NAME`` as the rows it names (the presets of :mod:`multiarm_sca.runtime.safety`):
+    ``classifier`` is ``--model`` alone, ``mix`` ``--model --near-field``, ``near-field`` no
+    ``--model``; a contradiction is a usage error."""
+    from multiarm_sca.runtime.errors import ControllerError
+    from multiarm_sca.runtime.safety import safety_preset
+
+    try:
+        preset = safety_preset(args.safety)
+    except ControllerError as exc:
+        usage(f"--safety: {exc}")
+    if args.near_field:
+        usage(f"--near-field with --safety {preset.name}: --safety names the rows (mix: both)")
+    if preset.gamma and not args.model:
+        usage(f"--safety {preset.name} needs --model (a Γ model per arm pair)")
+    if args.model and not preset.gamma:
+        usage(f"--safety {preset.name} takes no --model (mix adds the models' rows)")
+    args.near_field = preset.near_field and preset.gamma
 
 
 def _check_model_file(path: str) -> str:

@@ -41,11 +41,18 @@ from multiarm_sca.runtime.model_file import (
 )
 from multiarm_sca.runtime.nearfield import NearField, NearFieldState
 from multiarm_sca.runtime.qp import ControlQP, build_fallback_qp, build_qp
+from multiarm_sca.runtime.safety import (
+    DEFAULT_SAFETY,
+    SafetyPreset,
+    safety_controller,
+    safety_preset,
+)
 from multiarm_sca.runtime.settings import ControllerSettings
 from multiarm_sca.runtime.shipped import shipped_model_names, shipped_model_path, shipped_models
 from multiarm_sca.runtime.solver import DenseQPSolver, SolveResult
 
 __all__ = [
+    "DEFAULT_SAFETY",
     "BarrierSettings",
     "ClearanceModel",
     "ClearanceModelFile",
@@ -63,6 +70,7 @@ __all__ = [
     "ModelFormatError",
     "NearField",
     "NearFieldState",
+    "SafetyPreset",
     "SelfCollisionController",
     "SolveResult",
     "StatusHandler",
@@ -76,6 +84,8 @@ __all__ = [
     "load_model",
     "read_any_model_file",
     "read_model_file",
+    "safety_controller",
+    "safety_preset",
     "save_model",
     "shipped_model_names",
     "shipped_model_path",
