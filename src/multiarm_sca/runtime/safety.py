@@ -78,7 +78,7 @@ def safety_controller(
 
     Args:
         scene: the scene.
-        safety: a name of :data:`PRESETS`.
+        safety: a name of ``PRESETS`` (``SAFETY_NAMES``).
         models: the Γ models (presets with ``gamma``; refused by the others).
         near_field_options: arguments of the :class:`NearField` (e.g. ``activation``).
         **options: settings of the controller (``margin=0.01``, ``dt=0.002``, ...).
