@@ -48,9 +48,9 @@ from multiarm_sca.runtime import (
     JointCommand,
     JointMap,
     JointState,
-    SelfCollisionController,
     StatusHandler,
     load_model,
+    safety_controller,
     shipped_models,
 )
 from multiarm_sca.runtime.ds import LinearDS, TargetTrajectory
@@ -178,7 +178,10 @@ class ControlLoop:
         if mode not in ("velocity", "position"):
             raise ValueError(f"mode must be 'velocity' or 'position', got {mode!r}")
         self.scene = scene
-        self.controller = SelfCollisionController(scene, list(models), dt=dt)
+        # the safety preset of the models given: their Γ rows (classifier), or the near field
+        self.controller = safety_controller(
+            scene, "classifier" if models else "near-field", list(models), dt=dt
+        )
         self.task = task
         self.map = joint_map
         self.dt = dt

@@ -59,9 +59,9 @@ from multiarm_sca.runtime import (
     ControllerError,
     JointMap,
     JointMapError,
-    SelfCollisionController,
     StatusHandler,
     load_model,
+    safety_controller,
     shipped_models,
 )
 from multiarm_sca.scene import JointVectorError, load_scene
@@ -84,11 +84,15 @@ class SelfCollisionNode(Node):
         timeout = float(self.declare_parameter("command_timeout", 0.1).value)
         self.frame = str(self.declare_parameter("frame", "world").value)
         twist = bool(self.declare_parameter("twist", False).value)
+        # the collision rows by name (multiarm_sca.runtime.safety): classifier, mix, near-field
+        safety = str(self.declare_parameter("safety", "classifier").value)
         self.scene = scene = load_scene(scene_name)
         files = [f for f in model_files if f]
         models = [load_model(f, scene) for f in files] if files else shipped_models(scene)
         self.dt = 1.0 / rate
-        self.controller = SelfCollisionController(scene, models, dt=self.dt, twist=twist)
+        self.controller = safety_controller(
+            scene, safety, models if safety != "near-field" else [], dt=self.dt, twist=twist
+        )
         default_names = JointMap(scene).robot_names
         names = list(self.declare_parameter("command_joints", default_names).value)
         self.map = JointMap(scene, names=names)
