@@ -42,6 +42,7 @@ from multiarm_sca.bench.ik_peers import PinkController
 from multiarm_sca.bench.timing import load_average
 from multiarm_sca.runtime import SelfCollisionController, load_model
 from multiarm_sca.runtime.nearfield import NearField
+from multiarm_sca.runtime.safety import PRESETS, safety_controller
 from multiarm_sca.scene import load_scene
 from multiarm_sca.sim import ADVERSARIAL, ScenarioBuilder
 from multiarm_sca.sim.close_work import run_pose_episode
@@ -55,18 +56,17 @@ STEP_PARTS = ("kinematics", "gamma", "qp_update", "solve")
 
 def make_controllers(scene, models: dict, names, twist: bool) -> dict:
     """The named controllers; ``models``: ``classifier`` (a Γ model) and optionally
-    ``learned`` (a clearance model)."""
+    ``learned`` (a clearance model). The safety presets (``near-field``, ``classifier``,
+    ``mix``: :mod:`multiarm_sca.runtime.safety`) are built by ``safety_controller``; the
+    others are variants measured beside them."""
     out = {}
     model, learned = models["classifier"], models.get("learned")
     for name in names:
-        if name == "none":
+        if name in PRESETS:
+            gamma = [model] if PRESETS[name].gamma else []
+            out[name] = safety_controller(scene, name, gamma, twist=twist, margin=MARGIN)
+        elif name == "none":
             out[name] = SelfCollisionController(scene, [], twist=twist)
-        elif name == "classifier":
-            out[name] = SelfCollisionController(scene, [model], twist=twist)
-        elif name == "near-field":
-            out[name] = SelfCollisionController(
-                scene, [], twist=twist, near_field=NearField(scene), margin=MARGIN
-            )
         elif name == "near-field-py":  # the same, on the numpy/Pinocchio path
             out[name] = SelfCollisionController(
                 scene, [], twist=twist, near_field=NearField(scene, native=False), margin=MARGIN
@@ -80,10 +80,6 @@ def make_controllers(scene, models: dict, names, twist: bool) -> dict:
                 raise SystemExit("controller 'learned' needs --clearance-model")
             out[name] = SelfCollisionController(
                 scene, [], twist=twist, clearance=[learned], margin=MARGIN
-            )
-        elif name == "mix":
-            out[name] = SelfCollisionController(
-                scene, [model], twist=twist, near_field=NearField(scene), margin=MARGIN
             )
         elif name == "pink":
             out[name] = PinkController(scene, NearField(scene).geom_model, twist)
