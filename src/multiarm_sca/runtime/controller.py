@@ -54,7 +54,7 @@ from multiarm_sca.runtime import native as native_module
 from multiarm_sca.runtime.clearance import ClearanceModel
 from multiarm_sca.runtime.errors import ControllerError
 from multiarm_sca.runtime.gamma import GammaModel
-from multiarm_sca.runtime.joint_filter import FilterQP, command_bound, scale_command, unchanged
+from multiarm_sca.runtime.joint_filter import FilterQP, command_bound, unchanged
 from multiarm_sca.runtime.limits import RELAXED, MotionLimits, VelocityBounds
 from multiarm_sca.runtime.native import ENV as NATIVE_ENV
 from multiarm_sca.runtime.native import wanted as native_wanted
@@ -782,35 +782,81 @@ class SelfCollisionController:
         t2 = time.perf_counter()
         n = self._q_shape[0]
         if not qp.finite:  # a model produced NaN/inf: no QP can be trusted, stop
-            bad = "d" if np.isfinite(self._gammas).all() and np.isfinite(self._grads).all() else "Γ"
-            status, qdot, solver, iterations = StepStatus.ZERO, np.zeros(n), f"non-finite {bad}", 0
+            status, qdot, solver, iterations = StepStatus.ZERO, np.zeros(n), self._non_finite(), 0
             task_error = np.zeros(self._xdot_shape)
         else:
             if res is None:
                 self._reset_after_jump(q)
                 self._q_prev[...] = q
                 res = self._solver.solve(qp)
-            self.last_solve = res
+            res, qdot, level = self._checked(q, res, level)
+            status, qdot, solver = self._settled(res, qdot)
             iterations = res.iterations
-            qdot = np.maximum(res.x[:n], lo)  # clipped into the box (one new array)
-            np.minimum(qdot, hi, out=qdot)
-            if res.found and not self._collision_ok(qdot):
-                res.found = False
-                res.status += " but the clipped velocity violates a collision row"
-            if not res.found and motion is not None:  # safety first: relax jerk, then acc.
-                level = 2
-                for stage in (1, 2):
-                    res, qdot = self._relaxed_solve(q, stage, res)
-                    if res.found:
-                        break
-            if res.found:
-                status = StepStatus.SOLVED
-                task_error = res.x[n:].reshape(self._xdot_shape)
-                solver = res.status
-            else:
-                status, qdot, fb_status = self._fallback_velocity(lo, hi)
-                solver = f"{res.status}; fallback {fb_status}"
-                task_error = np.zeros(self._xdot_shape)
+            found = status == StepStatus.SOLVED
+            task_error = (
+                res.x[n:].reshape(self._xdot_shape) if found else np.zeros(self._xdot_shape)
+            )
+        return self._result(
+            qdot, status, level, task_error, solver, iterations, timings, t_start, t2,
+            command_scale, q_clamped,
+        )  # fmt: skip
+
+    def _checked(
+        self,
+        q: np.ndarray,
+        res: SolveResult,
+        level: int,
+        solve: Callable[[], SolveResult] | None = None,
+    ) -> tuple[SolveResult, np.ndarray, int]:
+        """``res``'s velocity clipped into the box and checked against the collision rows;
+        refused with the limits on, solved again (``solve``, default the control QP) with the
+        box relaxed, jerk, then acceleration: safety first. Returns (the result, its clipped
+        velocity, the relaxation level)."""
+        lo, hi = self._lo, self._hi
+        qdot = np.maximum(res.x[: len(lo)], lo)  # clipped into the box (one new array)
+        np.minimum(qdot, hi, out=qdot)
+        if res.found and not self._collision_ok(qdot):
+            res.found = False
+            res.status += " but the clipped velocity violates a collision row"
+        if not res.found and self.motion is not None:
+            level = 2
+            for stage in (1, 2):
+                res, qdot = self._relaxed_solve(q, stage, res, solve)
+                if res.found:
+                    break
+        self.last_solve = res
+        return res, qdot, level
+
+    def _settled(self, res: SolveResult, qdot: np.ndarray) -> tuple[StepStatus, np.ndarray, str]:
+        """(status, velocity, solver line): ``res``'s checked velocity if found, else the
+        fallback's."""
+        if res.found:
+            return StepStatus.SOLVED, qdot, res.status
+        status, qdot, fb_status = self._fallback_velocity(self._lo, self._hi)
+        return status, qdot, f"{res.status}; fallback {fb_status}"
+
+    def _non_finite(self) -> str:
+        """Why a QP with ``finite`` false was not solved: the Γ or the distances."""
+        finite = np.isfinite(self._gammas).all() and np.isfinite(self._grads).all()
+        return f"non-finite {'d' if finite else 'Γ'}"
+
+    def _result(
+        self,
+        qdot: np.ndarray,
+        status: StepStatus,
+        level: int,
+        task_error: np.ndarray,
+        solver: str,
+        iterations: int,
+        timings: StepTimings,
+        t_start: float,
+        t2: float,
+        command_scale: float,
+        q_clamped: float,
+    ) -> StepResult:
+        """The command becomes the previous one; ``colliding`` where a solved step is in
+        contact; the timings closed; the :class:`StepResult` of :meth:`step` and
+        :meth:`filter`."""
         relaxed = self._advance_state(qdot, status == StepStatus.SOLVED and level == 0)
         clearance = self._min_clearance()
         if clearance < 0.0 and status == StepStatus.SOLVED:  # in contact (a distance < 0)
@@ -898,52 +944,21 @@ class SelfCollisionController:
             return filt.solve(cmd, self._C_qdot, qp.u, lo, hi)
 
         if not qp.finite:
-            bad = "d" if np.isfinite(self._gammas).all() and np.isfinite(self._grads).all() else "Γ"
-            status, qdot, solver, iterations = StepStatus.ZERO, np.zeros(n), f"non-finite {bad}", 0
+            status, qdot, solver, iterations = StepStatus.ZERO, np.zeros(n), self._non_finite(), 0
         else:
             if code == 2:
                 res = unchanged(cmd)
                 qdot = cmd.copy()
+                self.last_solve = res
             else:
                 res = filt.native_result(native.impl) if code == 1 and native else solve()
-                qdot = np.minimum(np.maximum(res.x[:n], lo), hi)
-                if res.found and not self._collision_ok(qdot):
-                    res.found = False
-                    res.status += " but the clipped velocity violates a collision row"
-                if not res.found and motion is not None:  # safety first: relax jerk, then acc.
-                    level = 2
-                    for stage in (1, 2):
-                        res, qdot = self._relaxed_solve(q, stage, res, solve)
-                        if res.found:
-                            break
-            self.last_solve = res
+                res, qdot, level = self._checked(q, res, level, solve)
+            status, qdot, solver = self._settled(res, qdot)
             iterations = res.iterations
-            if res.found:
-                status, solver = StepStatus.SOLVED, res.status
-            else:
-                status, qdot, fb_status = self._fallback_velocity(lo, hi)
-                solver = f"{res.status}; fallback {fb_status}"
-        relaxed = self._advance_state(qdot, status == StepStatus.SOLVED and level == 0)
-        clearance = self._min_clearance()
-        if clearance < 0.0 and status == StepStatus.SOLVED:  # in contact (a distance < 0)
-            status = StepStatus.COLLIDING
-        t3 = time.perf_counter()
-        timings.solve += t3 - t2
-        timings.total = t3 - t_start
-        return StepResult(
-            qdot=qdot,
-            limits_relaxed=relaxed,
-            status=status,
-            gamma=self._gammas.copy(),
-            timings=timings,
-            task_error=qdot - cmd,
-            solver=solver,
-            iterations=iterations,
-            clearance=clearance,
-            near_pairs=self._near_state.count if self._near_state is not None else 0,
-            command_scale=command_scale,
-            q_clamped=q_clamped,
-        )
+        return self._result(
+            qdot, status, level, qdot - cmd, solver, iterations, timings, t_start, t2,
+            command_scale, q_clamped,
+        )  # fmt: skip
 
     def filter_position(
         self,
@@ -974,16 +989,19 @@ class SelfCollisionController:
         return self.filter(q, (target - qv) / max(float(time_constant), self.dt), qdot_measured)
 
     def _joint_command(self, qdot_des) -> tuple[np.ndarray, float]:
-        """The joint command checked (shape, finite) and scaled (``scale_command``)."""
+        """The joint command checked (shape, finite) and scaled down as a whole where a
+        component exceeds :func:`~.joint_filter.command_bound` (returns it and the factor)."""
         v = as_real_array(qdot_des, "qdot_des", ControllerError)
         if v.shape != self._q_shape:
             self._check_qdot(v, "qdot_des")  # raises, naming the shape
         top, bottom = float(v.max()), float(v.min())  # (NaN and ±inf show in one of them)
         if not (math.isfinite(top) and math.isfinite(bottom)):
             raise ControllerError("qdot_des is not finite", qdot_des)
-        if max(top, -bottom) <= self._command_bound:
+        big = max(top, -bottom)
+        if big <= self._command_bound:
             return v, 1.0
-        return scale_command(v, self._command_bound)
+        scale = self._command_bound / big  # (the direction kept)
+        return v * scale, scale
 
     def _filter_native(self, q: np.ndarray, cmd: np.ndarray, timings: StepTimings) -> int:
         """The compiled rows, box and filter solve at q (the clearance sources' rows filled in

@@ -89,15 +89,6 @@ def unchanged(cmd: np.ndarray) -> SolveResult:
 
 
 def command_bound(velocity_limit: np.ndarray) -> float:
-    """The largest joint command component [rad/s] :func:`scale_command` leaves as it is."""
+    """The largest joint command component [rad/s] the filter takes as it is (beyond, the
+    command is scaled down as a whole)."""
     return COMMAND_RANGE * float(np.max(velocity_limit, initial=0.0))
-
-
-def scale_command(cmd: np.ndarray, bound: float) -> tuple[np.ndarray, float]:
-    """``cmd`` scaled down as a whole if a component exceeds ``bound`` (:func:`command_bound`);
-    returns (command, factor: 1.0 unchanged)."""
-    big = max(float(cmd.max()), -float(cmd.min()))
-    if big <= bound:
-        return cmd, 1.0
-    scale = bound / big
-    return cmd * scale, scale
