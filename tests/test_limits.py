@@ -431,9 +431,7 @@ def bump_setup(panda_pair, close_q):
 
 # derandomized: the last assertion (the commands reach half way to the level) depends on the
 # seed's noise, and a seed drawn anew on each run let it fail by chance (seed 6439, scale 1)
-@settings(
-    max_examples=6, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True
-)
+@settings(max_examples=6, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 @given(seed=st.integers(0, 2**31 - 1), scale=st.sampled_from([0.1, 1.0, 10.0, 1e3]))
 def test_gamma_invariant_and_limits_under_random_commands(
     panda_pair, close_q, bump_setup, seed, scale
